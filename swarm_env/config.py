@@ -1,0 +1,382 @@
+"""Configuration of the swarm environment: frozen dataclasses validated on construction.
+
+Every number of the world is a field here, with the default of our reconstruction of the
+paper's Figure 4 (see ``SPEC.md`` section 2 and the README). A bad value raises
+:class:`ConfigError` naming the field and the value, at construction, never at ``step``.
+
+=====================  =======================================================================
+class                  what it holds
+=====================  =======================================================================
+:class:`RobotConfig`   disc radius, physical speed/acceleration limits of one robot
+:class:`SensorConfig`  range-sensor range and number of angular sectors
+:class:`CourseConfig`  the generated obstacle course (layers, walls, start/target squares)
+:class:`EpisodeConfig` controller period Δt, episode length, physics sub-step, dynamics mode
+:class:`RewardConfig`  the RL reward's weights (progress toward the source, collision penalty)
+:class:`SwarmConfig`   all of the above plus the number of robots
+=====================  =======================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
+
+Dynamics = Literal["physics", "ideal"]
+DYNAMICS_MODES: tuple[str, ...] = ("physics", "ideal")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field and the value."""
+
+
+def _finite(owner: str, name: str, value: Any) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{owner}.{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ConfigError(f"{owner}.{name} must be finite, got {value!r}")
+    return number
+
+
+def _positive(owner: str, name: str, value: Any) -> None:
+    if _finite(owner, name, value) <= 0:
+        raise ConfigError(f"{owner}.{name} must be > 0, got {value!r}")
+
+
+def _non_negative(owner: str, name: str, value: Any) -> None:
+    if _finite(owner, name, value) < 0:
+        raise ConfigError(f"{owner}.{name} must be >= 0, got {value!r}")
+
+
+def _integer(owner: str, name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{owner}.{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _pair(owner: str, name: str, value: Any) -> None:
+    if not (isinstance(value, tuple) and len(value) == 2):
+        raise ConfigError(f"{owner}.{name} must be a tuple of 2 numbers, got {value!r}")
+    for v in value:
+        _finite(owner, name, v)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """One holonomic disc robot (the paper's Robotnik Summit XL Steel, Section 5.1).
+
+    Attributes:
+        radius: disc radius in m (1 m diameter robots).
+        max_speed: physical speed limit in m/s; every command is saturated to it by magnitude.
+        max_accel: physical acceleration limit in m/s² of the ``"physics"`` dynamics' low-level
+            velocity controller. The paper only says "very high"; 5 m/s² is the smallest round
+            value that admits Table 1's tuning (A+ = 2.43 m/s², |A−| = 2A+ = 4.86 m/s², eq. 30),
+            as Section 3.5's guideline (step 3) requires.
+    """
+
+    radius: float = 0.5
+    max_speed: float = 3.0
+    max_accel: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "max_speed", "max_accel"):
+            _positive("RobotConfig", name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The obstacle range sensor (Section 5.1).
+
+    Attributes:
+        range: detection range in m, measured as free distance (surface to surface).
+        n_sectors: equal angular sectors, world frame, sector k covers
+            [k·360/n, (k+1)·360/n) degrees counter-clockwise from +x; only the closest body
+            of each sector is reported.
+    """
+
+    range: float = 3.0
+    n_sectors: int = 6
+
+    def __post_init__(self) -> None:
+        _positive("SensorConfig", "range", self.range)
+        _integer("SensorConfig", "n_sectors", self.n_sectors, 1)
+
+
+@dataclass(frozen=True)
+class CourseConfig:
+    """The generated obstacle course: our reconstruction of the paper's Figure 4.
+
+    Obstacles of ``obstacle_radius`` sit in vertical layers at ``layer_x``; layer i holds
+    ``layer_counts[i]`` obstacles spread over the height between the walls with equal free gaps
+    g = (H − 2rn)/(n + 1) to each other and to both walls, then jittered by ±``jitter_x`` in x
+    and ±``jitter_y_fraction``·(g − ``min_gap``) in y, which keeps every gap ≥ ``min_gap``.
+    Coordinates put the origin at the start square's centre, so x reads as metres travelled.
+
+    Attributes:
+        source: the source (global minimum of the cost) at the target square's centre, m.
+        x_min, x_max: left and right walls, m.
+        half_height: walls at y = ±half_height, m.
+        layer_x: x of each obstacle layer (the dotted lines of the paper's Figure 5), m.
+        layer_counts: obstacles per layer (denser toward the target).
+        obstacle_radius: obstacle radius, m.
+        jitter_x: uniform x jitter amplitude, m.
+        jitter_y_fraction: y jitter amplitude as a fraction of (g − min_gap).
+        min_gap: the smallest free gap the generator guarantees, m (1.2 m: the paper's
+            1 m robots pass 1.2 m openings).
+        start_center, start_size: the start square (robot centres are sampled inside it), m.
+        start_min_separation: smallest centre-to-centre distance of the starting robots, m.
+        target_size: side of the target square around the source, m (drawn only).
+        seed: the course seed: the same seed gives the same obstacle jitter.
+    """
+
+    source: tuple[float, float] = (60.0, 0.0)
+    x_min: float = -6.0
+    x_max: float = 66.0
+    half_height: float = 11.6
+    layer_x: tuple[float, ...] = (7.0, 12.5, 18.0, 23.5, 29.0, 34.5, 40.0, 45.5, 51.0)
+    layer_counts: tuple[int, ...] = (5, 5, 6, 6, 7, 8, 9, 10, 10)
+    obstacle_radius: float = 0.5
+    jitter_x: float = 0.25
+    jitter_y_fraction: float = 0.2
+    min_gap: float = 1.2
+    start_center: tuple[float, float] = (0.0, 0.0)
+    start_size: float = 4.0
+    start_min_separation: float = 2.0
+    target_size: float = 4.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        own = "CourseConfig"
+        _integer(own, "seed", self.seed, 0)
+        _pair(own, "source", self.source)
+        _pair(own, "start_center", self.start_center)
+        for name in ("x_min", "x_max"):
+            _finite(own, name, getattr(self, name))
+        for name in ("half_height", "obstacle_radius", "start_size", "target_size"):
+            _positive(own, name, getattr(self, name))
+        for name in ("jitter_x", "jitter_y_fraction", "min_gap", "start_min_separation"):
+            _non_negative(own, name, getattr(self, name))
+        if self.x_max <= self.x_min:
+            raise ConfigError(f"{own}.x_max must be > x_min={self.x_min}, got {self.x_max!r}")
+        object.__setattr__(self, "layer_x", tuple(float(x) for x in self.layer_x))
+        object.__setattr__(self, "layer_counts", tuple(self.layer_counts))
+        if len(self.layer_x) != len(self.layer_counts):
+            raise ConfigError(
+                f"{own}.layer_counts must have one entry per layer_x ({len(self.layer_x)}), "
+                f"got {self.layer_counts!r}"
+            )
+        for x in self.layer_x:
+            if not (self.x_min < x < self.x_max):
+                raise ConfigError(f"{own}.layer_x must lie inside the walls, got {x!r}")
+        height = 2.0 * self.half_height
+        for n in self.layer_counts:
+            _integer(own, "layer_counts", n, 0)
+            gap = (height - 2.0 * self.obstacle_radius * n) / (n + 1)
+            if gap < self.min_gap:
+                raise ConfigError(
+                    f"{own}.layer_counts: {n} obstacles of radius {self.obstacle_radius} leave "
+                    f"gaps of {gap:.3f} m < min_gap={self.min_gap} in a {height} m high course"
+                )
+        for name, (x, y) in (("source", self.source), ("start_center", self.start_center)):
+            if not (self.x_min < x < self.x_max and abs(y) < self.half_height):
+                raise ConfigError(f"{own}.{name} must lie inside the walls, got {(x, y)!r}")
+        half = self.start_size / 2.0
+        cx, cy = self.start_center
+        if cx - half <= self.x_min or cx + half >= self.x_max or abs(cy) + half >= self.half_height:
+            raise ConfigError(f"{own}.start_size={self.start_size} does not fit inside the walls")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Timing and dynamics of an episode.
+
+    Attributes:
+        dt: controller period Δt in s (eq. 12): one ``env.step`` is Δt of simulated time.
+        max_steps: episode length in controller steps (truncation).
+        physics_dt: pymunk sub-step in s (the low-level controller rate; the paper's Gazebo
+            robots ran their motor controllers at 0.1 s). Δt must be a whole multiple of it.
+        dynamics: ``"physics"`` — robots have inertia and a low-level velocity controller
+            applies bounded forces (≤ max_accel) at every sub-step to track the command;
+            ``"ideal"`` — the command is followed exactly, x[k+1] = x[k] + Δt·u[k+1]
+            (the paper's MATLAB runs).
+    """
+
+    dt: float = 1.0
+    max_steps: int = 750
+    physics_dt: float = 0.1
+    dynamics: Dynamics = "physics"
+
+    def __post_init__(self) -> None:
+        _positive("EpisodeConfig", "dt", self.dt)
+        _positive("EpisodeConfig", "physics_dt", self.physics_dt)
+        _integer("EpisodeConfig", "max_steps", self.max_steps, 1)
+        if self.dynamics not in DYNAMICS_MODES:
+            raise ConfigError(
+                f"EpisodeConfig.dynamics must be one of {DYNAMICS_MODES}, got {self.dynamics!r}"
+            )
+        ratio = self.dt / self.physics_dt
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ConfigError(
+                f"EpisodeConfig.physics_dt={self.physics_dt} must divide dt={self.dt} "
+                "into a whole number of sub-steps"
+            )
+
+    @property
+    def substeps(self) -> int:
+        """Physics sub-steps per controller step."""
+        return max(1, round(self.dt / self.physics_dt))
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The per-robot reward for RL (the baselines ignore it).
+
+    reward = progress_weight · (cost[k] − cost[k+1]) − collision_penalty · [collided this step],
+    where cost is the distance to the source: progress toward the source in m, minus a
+    one-off penalty when the robot is disabled.
+    """
+
+    progress_weight: float = 1.0
+    collision_penalty: float = 10.0
+
+    def __post_init__(self) -> None:
+        _finite("RewardConfig", "progress_weight", self.progress_weight)
+        _non_negative("RewardConfig", "collision_penalty", self.collision_penalty)
+
+
+def _square_grid_capacity(size: float, separation: float) -> int:
+    """Robots a square of side ``size`` holds on a square grid of pitch ≥ ``separation``."""
+    if separation <= 0:
+        return 10**9
+    per_side = math.floor(size / separation + 1e-9) + 1
+    return per_side * per_side
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """Everything that defines a swarm episode.
+
+    Attributes:
+        n_robots: swarm size N (the paper: 6).
+        robot, sensor, course, episode, reward: the parts above.
+    """
+
+    n_robots: int = 6
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    course: CourseConfig = field(default_factory=CourseConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        _integer("SwarmConfig", "n_robots", self.n_robots, 1)
+        for name, kind in (
+            ("robot", RobotConfig),
+            ("sensor", SensorConfig),
+            ("course", CourseConfig),
+            ("episode", EpisodeConfig),
+            ("reward", RewardConfig),
+        ):
+            if not isinstance(getattr(self, name), kind):
+                raise ConfigError(
+                    f"SwarmConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}"
+                )
+        r, c = self.robot.radius, self.course
+        if c.start_min_separation < 2 * r:
+            raise ConfigError(
+                f"CourseConfig.start_min_separation={c.start_min_separation} must be at least "
+                f"a robot diameter ({2 * r}) so that robots never start overlapping"
+            )
+        capacity = _square_grid_capacity(c.start_size, c.start_min_separation)
+        if self.n_robots > capacity:
+            raise ConfigError(
+                f"SwarmConfig.n_robots={self.n_robots} robots cannot fit the "
+                f"{c.start_size} m start square {c.start_min_separation} m apart "
+                f"(at most {capacity}); enlarge course.start_size"
+            )
+        # No tunnelling: in one sub-step two robots close at most 2·max_speed·physics_dt, which
+        # must stay below the smallest sum of radii, so every contact is seen (see world.py).
+        closing = 2.0 * self.robot.max_speed * self.episode.physics_dt
+        smallest = r + min(r, c.obstacle_radius)
+        if closing >= smallest:
+            raise ConfigError(
+                f"EpisodeConfig.physics_dt={self.episode.physics_dt} is too long for "
+                f"max_speed={self.robot.max_speed}: robots may close {closing:.3f} m per sub-step, "
+                f"not less than the smallest contact distance {smallest:.3f} m"
+            )
+
+    # --- flat keywords -----------------------------------------------------------------
+    FLAT_FIELDS = {
+        "n_robots": None,
+        "dt": "episode",
+        "max_steps": "episode",
+        "physics_dt": "episode",
+        "dynamics": "episode",
+        "radius": "robot",
+        "max_speed": "robot",
+        "max_accel": "robot",
+        "sensor_range": ("sensor", "range"),
+        "n_sectors": "sensor",
+        "course_seed": ("course", "seed"),
+        "progress_weight": "reward",
+        "collision_penalty": "reward",
+    }
+
+    def with_overrides(self, **overrides: Any) -> SwarmConfig:
+        """A copy with flat keywords (``dt=0.5``, ``n_robots=10``, ...) applied.
+
+        The keywords are those of :data:`SwarmConfig.FLAT_FIELDS` plus every
+        :class:`CourseConfig` field; an unknown keyword raises :class:`ConfigError`.
+        """
+        parts: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        course_fields = {f.name for f in fields(CourseConfig)}
+        for key, value in overrides.items():
+            target = self.FLAT_FIELDS.get(key, "course" if key in course_fields else "?")
+            if target is None:
+                top[key] = value
+            elif target == "?":
+                known = sorted(set(self.FLAT_FIELDS) | course_fields)
+                raise ConfigError(f"unknown config keyword {key!r}; known: {', '.join(known)}")
+            elif isinstance(target, tuple):
+                parts.setdefault(target[0], {})[target[1]] = value
+            else:
+                parts.setdefault(target, {})[key] = value
+        for part, changes in parts.items():
+            if part == "course":
+                changes = {
+                    k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()
+                }
+            top[part] = replace(getattr(self, part), **changes)
+        return replace(self, **top)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready nested dict of every field."""
+        out: dict[str, Any] = {"n_robots": self.n_robots}
+        for name in ("robot", "sensor", "course", "episode", "reward"):
+            part = getattr(self, name)
+            out[name] = {
+                f.name: list(v) if isinstance(v := getattr(part, f.name), tuple) else v
+                for f in fields(part)
+            }
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SwarmConfig:
+        """Inverse of :meth:`to_dict`."""
+        kinds = {
+            "robot": RobotConfig,
+            "sensor": SensorConfig,
+            "course": CourseConfig,
+            "episode": EpisodeConfig,
+            "reward": RewardConfig,
+        }
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            if key in kinds:
+                value = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+                kwargs[key] = kinds[key](**value)
+            else:
+                kwargs[key] = value
+        return cls(**kwargs)

@@ -1,0 +1,235 @@
+"""The obstacle course: our reconstruction of the paper's Figure 4.
+
+A :class:`Course` is plain geometry — circular obstacles, four walls, the start and target
+squares, the source and the obstacle layers' x positions (the dotted lines of Figure 5). It is
+made by :meth:`Course.generate` from a :class:`~swarm_env.config.CourseConfig` (seeded: one seed,
+one course), given explicitly by :meth:`Course.from_circles`, or read from JSON by
+:meth:`Course.load`. It knows nothing of pymunk; :mod:`swarm_env.world` builds the space from it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.config import ConfigError, CourseConfig
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Course:
+    """Obstacle-course geometry (metres, origin at the start square's centre).
+
+    Attributes:
+        obstacles: (M, 3) float array of circles ``x, y, radius``.
+        x_min, x_max, half_height: the walls at x = x_min, x = x_max and y = ±half_height.
+        source: the source position; the cost of a position is its distance to it.
+        layer_x: x of each obstacle layer, ascending (for plots and "layers passed").
+        start_center, start_size: the start square.
+        target_size: side of the target square drawn around the source.
+    """
+
+    obstacles: np.ndarray
+    x_min: float
+    x_max: float
+    half_height: float
+    source: tuple[float, float]
+    layer_x: tuple[float, ...]
+    start_center: tuple[float, float] = (0.0, 0.0)
+    start_size: float = 4.0
+    target_size: float = 4.0
+
+    def __post_init__(self) -> None:
+        obstacles = np.array(self.obstacles, dtype=np.float64).reshape(-1, 3)
+        if not np.isfinite(obstacles).all():
+            raise ConfigError("Course.obstacles must be finite (x, y, radius) triples")
+        if (obstacles[:, 2] <= 0).any():
+            bad = obstacles[obstacles[:, 2] <= 0][0]
+            raise ConfigError(f"Course.obstacles radius must be > 0, got {tuple(bad)}")
+        object.__setattr__(self, "obstacles", _readonly(obstacles))
+        object.__setattr__(self, "layer_x", tuple(sorted(float(x) for x in self.layer_x)))
+        object.__setattr__(self, "source", (float(self.source[0]), float(self.source[1])))
+        object.__setattr__(
+            self, "start_center", (float(self.start_center[0]), float(self.start_center[1]))
+        )
+        if not (self.x_max > self.x_min and self.half_height > 0):
+            raise ConfigError(
+                f"Course walls must enclose an area, got x_min={self.x_min}, "
+                f"x_max={self.x_max}, half_height={self.half_height}"
+            )
+
+    # --- construction ----------------------------------------------------------------------
+    @classmethod
+    def generate(cls, config: CourseConfig | None = None) -> Course:
+        """Generate the layered course of ``config`` with its seed (see :class:`CourseConfig`).
+
+        Layer i's n obstacles sit at y_j = −H/2 + g + r + j(2r + g), g = (H − 2rn)/(n + 1),
+        then move by x ~ U(±jitter_x) and y ~ U(±jitter_y_fraction·(g − min_gap)). Two
+        neighbours move apart or together by at most 2·jitter_y_fraction·(g − min_gap) in y,
+        so with jitter_y_fraction ≤ 0.5 every free gap stays ≥ min_gap (x jitter only widens).
+        """
+        c = config or CourseConfig()
+        rng = np.random.default_rng(c.seed)
+        r = c.obstacle_radius
+        height = 2.0 * c.half_height
+        rows = []
+        for x, n in zip(c.layer_x, c.layer_counts, strict=True):
+            if n == 0:
+                continue
+            gap = (height - 2.0 * r * n) / (n + 1)
+            j = np.arange(n)
+            ys = -c.half_height + gap + r + j * (2.0 * r + gap)
+            dy = c.jitter_y_fraction * max(gap - c.min_gap, 0.0)
+            xs = x + rng.uniform(-c.jitter_x, c.jitter_x, n)
+            ys = ys + rng.uniform(-dy, dy, n)
+            rows.append(np.column_stack([xs, ys, np.full(n, r)]))
+        obstacles = np.concatenate(rows) if rows else np.zeros((0, 3))
+        return cls(
+            obstacles=obstacles,
+            x_min=c.x_min,
+            x_max=c.x_max,
+            half_height=c.half_height,
+            source=c.source,
+            layer_x=c.layer_x,
+            start_center=c.start_center,
+            start_size=c.start_size,
+            target_size=c.target_size,
+        )
+
+    @classmethod
+    def from_circles(
+        cls,
+        circles: Sequence[Sequence[float]],
+        *,
+        base: CourseConfig | None = None,
+        layer_x: Sequence[float] | None = None,
+    ) -> Course:
+        """A course with the given circles ``(x, y, radius)`` and ``base``'s walls and squares.
+
+        ``layer_x`` defaults to no layers (nothing to count as passed).
+        """
+        c = base or CourseConfig()
+        return cls(
+            obstacles=np.asarray(circles, dtype=np.float64).reshape(-1, 3),
+            x_min=c.x_min,
+            x_max=c.x_max,
+            half_height=c.half_height,
+            source=c.source,
+            layer_x=tuple(layer_x or ()),
+            start_center=c.start_center,
+            start_size=c.start_size,
+            target_size=c.target_size,
+        )
+
+    # --- files -----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict; :meth:`from_dict` reads it back."""
+        return {
+            "obstacles": self.obstacles.tolist(),
+            "x_min": self.x_min,
+            "x_max": self.x_max,
+            "half_height": self.half_height,
+            "source": list(self.source),
+            "layer_x": list(self.layer_x),
+            "start_center": list(self.start_center),
+            "start_size": self.start_size,
+            "target_size": self.target_size,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Course:
+        """Build a course from :meth:`to_dict`'s format; unknown keys are an error."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"unknown course keys {sorted(unknown)}; known: {sorted(known)}")
+        missing = {"obstacles", "x_min", "x_max", "half_height", "source"} - set(data)
+        if missing:
+            raise ConfigError(f"course file lacks {sorted(missing)}")
+        return cls(**{**{"layer_x": ()}, **data})
+
+    def save(self, path: str | Path) -> None:
+        """Write the course as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Course:
+        """Read a course written by :meth:`save` (JSON)."""
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    # --- derived geometry ------------------------------------------------------------------
+    @property
+    def walls(self) -> np.ndarray:
+        """(4, 4) wall segments ``x1, y1, x2, y2``: bottom, right, top, left."""
+        x0, x1, h = self.x_min, self.x_max, self.half_height
+        return np.array([[x0, -h, x1, -h], [x1, -h, x1, h], [x1, h, x0, h], [x0, h, x0, -h]])
+
+    def cost(self, positions: np.ndarray) -> np.ndarray:
+        """The cost of each position: its distance to the source (Section 5.1)."""
+        d = np.asarray(positions, dtype=np.float64) - np.asarray(self.source)
+        return np.hypot(d[..., 0], d[..., 1])
+
+    def layers_passed(self, x: float | np.ndarray) -> int | np.ndarray:
+        """How many layers lie strictly behind x (SPEC section 5)."""
+        passed = np.searchsorted(np.asarray(self.layer_x), x, side="left")
+        return int(passed) if np.ndim(passed) == 0 else passed
+
+    def min_gap(self) -> float:
+        """Smallest free gap between two obstacles or an obstacle and a wall (m)."""
+        o = self.obstacles
+        if len(o) == 0:
+            return math.inf
+        d = np.hypot(o[:, None, 0] - o[None, :, 0], o[:, None, 1] - o[None, :, 1])
+        d = d - o[:, None, 2] - o[None, :, 2]
+        np.fill_diagonal(d, np.inf)
+        wall = np.minimum.reduce(
+            [
+                o[:, 0] - self.x_min - o[:, 2],
+                self.x_max - o[:, 0] - o[:, 2],
+                self.half_height - np.abs(o[:, 1]) - o[:, 2],
+            ]
+        )
+        return float(min(d.min(), wall.min()))
+
+
+def sample_start(
+    rng: np.random.Generator,
+    n: int,
+    center: tuple[float, float],
+    size: float,
+    min_separation: float,
+    *,
+    attempts: int = 200,
+) -> np.ndarray:
+    """N robot centres uniform in the start square, pairwise ≥ ``min_separation`` apart.
+
+    Sequential rejection sampling, restarted up to ``attempts`` times; if that fails (a swarm
+    packed near the square's capacity), N distinct random cells of the densest square grid of
+    pitch ≥ ``min_separation`` are used instead, which always fits when the config validated.
+    """
+    half = size / 2.0
+    lo = np.asarray(center) - half
+    for _ in range(attempts):
+        points = np.empty((n, 2))
+        placed = 0
+        for _ in range(50 * n):
+            candidate = lo + rng.uniform(0.0, size, 2)
+            if placed == 0 or np.min(np.hypot(*(points[:placed] - candidate).T)) >= min_separation:
+                points[placed] = candidate
+                placed += 1
+                if placed == n:
+                    return points
+    per_side = math.floor(size / min_separation + 1e-9) + 1 if min_separation > 0 else n
+    pitch = size / (per_side - 1) if per_side > 1 else 0.0
+    cells = rng.choice(per_side * per_side, size=n, replace=False)
+    return lo + np.column_stack([cells % per_side, cells // per_side]) * pitch

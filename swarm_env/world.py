@@ -1,0 +1,336 @@
+"""The pymunk world: robots, obstacles and walls, sub-stepped motion and contact detection.
+
+Robots are dynamic pymunk circles, obstacles and walls static shapes; each shape carries a key
+(robots 0..N−1, then obstacles, then walls) so that a contact names its bodies. Every shape is
+a *sensor*: the world detects contacts and never resolves them, because a contact disables the
+robot (SPEC section 2) and a disabled robot stays where it touched. One controller step of Δt
+runs ``n = Δt / physics_dt`` sub-steps of h:
+
+1. **drive** the bodies with the (already saturated) commands u — ``"ideal"``: every body's
+   velocity is u, so x[k+1] = x[k] + Δt·u[k+1] exactly (eq. 12); ``"physics"``: a low-level
+   velocity controller changes each velocity by at most max_accel·h per sub-step toward u
+   (the impulse of a bounded force: inertia), then the body moves with its new velocity;
+2. **step** the pymunk space; its collision handlers (``begin``/``separate`` for robot–robot,
+   robot–obstacle and robot–wall) keep the set of *near* pairs — robot shapes are padded by
+   the farthest a robot moves in one sub-step, so a pair that touches during a sub-step
+   overlaps padded at its end;
+3. **resolve contacts exactly** for the near pairs: a swept-circle test gives the first time of
+   contact within the step (ideal: one straight segment per step; physics: per sub-step); the
+   robot is put back at that contact point and frozen. A moving pair freezes both robots; a
+   robot that hits a frozen one freezes itself only.
+
+Nothing tunnels at any commanded speed: commands are saturated to max_speed, the pads cover
+the largest sub-step displacement, config validation keeps two robots from closing a contact
+distance in one sub-step, and the swept test is exact for straight motion.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch as pbatch
+
+from swarm_env.config import SwarmConfig
+from swarm_env.course import Course
+
+ROBOT, OBSTACLE, WALL = 1, 2, 3
+_CONTACT_EPS = 1e-9  # numerical slack of the exact contact test (m)
+
+
+def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
+    """Scale each row of ``commands`` down to at most ``max_speed`` in magnitude (not per axis)."""
+    speed = np.hypot(commands[:, 0], commands[:, 1])
+    scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
+    return commands * scale[:, None]
+
+
+def _first_contact_circle(a: np.ndarray, w: np.ndarray, reach: float) -> float:
+    """First t in [0, 1] with |a + t·w| <= reach (a: start offset, w: relative motion), else inf."""
+    c = a @ a - reach * reach
+    if c <= _CONTACT_EPS:
+        return 0.0
+    ww = w @ w
+    if ww == 0.0:
+        return math.inf
+    b = a @ w
+    if b >= 0.0:
+        return math.inf  # moving apart
+    disc = b * b - ww * c
+    if disc < 0.0:
+        return math.inf
+    t = (-b - math.sqrt(disc)) / ww
+    return t if t <= 1.0 else math.inf
+
+
+def _first_contact_segment(p: np.ndarray, w: np.ndarray, seg: np.ndarray, reach: float) -> float:
+    """First t in [0, 1] a circle of radius ``reach`` moving p → p + w touches segment ``seg``."""
+    s0, s1 = seg[:2], seg[2:]
+    d = s1 - s0
+    length2 = d @ d
+    best = math.inf
+    if length2 > 0.0:
+        n = np.array([-d[1], d[0]]) / math.sqrt(length2)
+        h0 = (p - s0) @ n
+        hw = w @ n
+        side = 1.0 if h0 >= 0.0 else -1.0
+        h0, hw = side * h0, side * hw
+        if h0 <= reach + _CONTACT_EPS:
+            t = 0.0
+        elif hw < 0.0:
+            t = (reach - h0) / hw
+        else:
+            t = math.inf
+        if t <= 1.0:
+            foot = p + t * w - s0
+            u = (foot @ d) / length2
+            if 0.0 <= u <= 1.0:
+                best = t
+    for end in (s0, s1):
+        best = min(best, _first_contact_circle(p - end, w, reach))
+    return best
+
+
+class World:
+    """The pymunk space of one episode and the robots' state arrays.
+
+    Attributes (NumPy views the env reads, updated by :meth:`advance`):
+        positions: (N, 2) robot centres.
+        velocities: (N, 2) robot velocities (the command in ``"ideal"`` mode, 0 when frozen).
+        active: (N,) False once a robot has collided.
+    """
+
+    def __init__(self, config: SwarmConfig, course: Course) -> None:
+        self.config = config
+        self.course = course
+        self.n = config.n_robots
+        self.radius = config.robot.radius
+        self.ideal = config.episode.dynamics == "ideal"
+        self.substeps = config.episode.substeps
+        self.h = config.episode.dt / self.substeps
+        self.max_speed = config.robot.max_speed
+        self.max_dv = config.robot.max_accel * self.h
+        self.pad = self.max_speed * self.h + 1e-6
+        self.positions = np.zeros((self.n, 2))
+        self.velocities = np.zeros((self.n, 2))
+        self.active = np.ones(self.n, dtype=bool)
+        self._obstacles = np.ascontiguousarray(course.obstacles)
+        self._walls = np.ascontiguousarray(course.walls)
+        self._near: set[tuple[int, int]] = set()  # (robot, body key) pairs overlapping padded
+        self._touched: set[tuple[int, int]] = set()  # pairs that were near during this step
+        self._newly_frozen: list[int] = []
+        # pymunk batch buffers: writers export preallocated arrays (filled in place, never
+        # resized); the reader owns its own storage. A buffer is never used both ways. Batch
+        # records run over the robots in insertion order, then the space's static body (its
+        # row stays at rest at the origin, where it is).
+        self._vel_fields = pbatch.BodyFields.VELOCITY
+        self._pos_fields = pbatch.BodyFields.POSITION
+        self._state_fields = pbatch.BodyFields.POSITION | pbatch.BodyFields.VELOCITY
+        self._vel_out = np.zeros((self.n + 1, 2))
+        self._state_out = np.zeros((self.n + 1, 4))
+        self._vel_writer = pbatch.Buffer()
+        self._vel_writer.set_float_buf(self._vel_out.reshape(-1))
+        self._state_writer = pbatch.Buffer()
+        self._state_writer.set_float_buf(self._state_out.reshape(-1))
+        self._reader = pbatch.Buffer()
+        self.space: pymunk.Space | None = None
+
+    # --- body keys: robots 0..N-1, obstacles N..N+M-1, walls after ---------------------------
+    def _key_kind(self, key: int) -> int:
+        if key < self.n:
+            return ROBOT
+        return OBSTACLE if key < self.n + len(self._obstacles) else WALL
+
+    def reset(self, positions: np.ndarray) -> None:
+        """Build a fresh space with the robots at ``positions`` (at rest, all active).
+
+        A fresh space per episode keeps pymunk's contact caches out of the next episode, so an
+        episode depends on its seed only.
+        """
+        self.positions[:] = positions
+        self.velocities[:] = 0.0
+        self.active[:] = True
+        # Fresh sets per space: a discarded space calls `separate` on its old pairs when freed.
+        self._near = set()
+        self._touched = set()
+        self._newly_frozen.clear()
+        space = pymunk.Space()
+        space.iterations = 1
+        # Static shapes hang on the space's own static body (so batch reads and writes see the
+        # robots only); each shape carries its key.
+        ground = space.static_body
+        for key, (x, y, r) in enumerate(self._obstacles, start=self.n):
+            circle = pymunk.Circle(ground, float(r), (float(x), float(y)))
+            space.add(self._shape(circle, OBSTACLE, key))
+        for key, (x1, y1, x2, y2) in enumerate(self._walls, start=self.n + len(self._obstacles)):
+            seg = pymunk.Segment(ground, (float(x1), float(y1)), (float(x2), float(y2)), 0.0)
+            space.add(self._shape(seg, WALL, key))
+        self._bodies = []
+        for key in range(self.n):
+            body = pymunk.Body(1.0, math.inf)
+            body.position = (float(positions[key, 0]), float(positions[key, 1]))
+            space.add(body, self._shape(pymunk.Circle(body, self.radius + self.pad), ROBOT, key))
+            self._bodies.append(body)
+        near, touched = self._near, self._touched
+
+        def begin(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+            a, b = arbiter.shapes
+            pair = (a.key, b.key) if a.key < b.key else (b.key, a.key)
+            near.add(pair)
+            touched.add(pair)
+
+        def separate(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+            a, b = arbiter.shapes
+            near.discard((a.key, b.key) if a.key < b.key else (b.key, a.key))
+
+        for other in (ROBOT, OBSTACLE, WALL):
+            space.on_collision(ROBOT, other, begin=begin, separate=separate)
+        self.space = space
+        self._reader.clear()
+        pbatch.get_space_bodies(self.space, self._pos_fields, self._reader)
+        records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
+        if len(records) != self.n + 1 or not np.array_equal(records[: self.n], self.positions):
+            raise RuntimeError("pymunk's batch records are not the robots in index order")
+
+    @staticmethod
+    def _shape(shape: pymunk.Shape, kind: int, key: int) -> pymunk.Shape:
+        shape.sensor = True
+        shape.collision_type = kind
+        shape.key = key
+        return shape
+
+    # --- motion --------------------------------------------------------------------------------
+    def advance(self, commands: np.ndarray) -> np.ndarray:
+        """Move the swarm by one controller step under ``commands`` (N, 2), already saturated.
+
+        Frozen robots ignore their command. Returns the indices of the robots that collided
+        during this step.
+        """
+        commands = np.where(self.active[:, None], commands, 0.0)
+        before = self.active.copy()
+        if self.ideal:
+            self._advance_ideal(commands)
+        else:
+            for _ in range(self.substeps):
+                self._substep_physics(commands)
+        return np.flatnonzero(before & ~self.active)
+
+    def _write_velocities(self, velocities: np.ndarray) -> None:
+        self._vel_out[: self.n] = velocities
+        pbatch.set_space_bodies(self.space, self._vel_fields, self._vel_writer)
+
+    def _write_state(self, positions: np.ndarray, velocities: np.ndarray) -> None:
+        self._state_out[: self.n, :2] = positions
+        self._state_out[: self.n, 2:] = velocities
+        pbatch.set_space_bodies(self.space, self._state_fields, self._state_writer)
+
+    def _read_positions(self) -> np.ndarray:
+        self._reader.clear()
+        pbatch.get_space_bodies(self.space, self._pos_fields, self._reader)
+        records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
+        return records[: self.n].copy()
+
+    def _advance_ideal(self, commands: np.ndarray) -> None:
+        start = self.positions.copy()
+        self._touched.clear()
+        self._touched.update(self._near)
+        # Re-anchor the bodies on the exact eq. 12 positions (sub-step sums drift by ~1e-15).
+        self._write_state(start, commands)
+        for _ in range(self.substeps):
+            self.space.step(self.h)
+        motion = commands * self.config.episode.dt
+        end = start + motion  # eq. 12, exactly
+        if self._touched:
+            self._resolve(start, motion, end)
+        self.positions[:] = end
+        self.velocities[:] = np.where(self.active[:, None], commands, 0.0)
+        self._sync_frozen()
+
+    def _substep_physics(self, commands: np.ndarray) -> None:
+        start = self.positions.copy()
+        dv = commands - self.velocities
+        norm = np.hypot(dv[:, 0], dv[:, 1])
+        dv *= np.minimum(1.0, self.max_dv / np.maximum(norm, 1e-300))[:, None]
+        velocities = np.where(self.active[:, None], self.velocities + dv, 0.0)
+        # The bounded force m·dv/h held over the sub-step changes the velocity by dv; pymunk
+        # moves each body with the velocity it has at the start of the sub-step.
+        self._touched.clear()
+        self._touched.update(self._near)
+        self._write_velocities(velocities)
+        self.space.step(self.h)
+        end = self._read_positions()
+        self.velocities[:] = velocities
+        if self._touched:
+            self._resolve(start, end - start, end)
+        self.positions[:] = end
+        self._sync_frozen()
+
+    # --- contacts ------------------------------------------------------------------------------
+    def _contact_time(self, i: int, key: int, start: np.ndarray, motion: np.ndarray,
+                      frozen_at: dict[int, np.ndarray]) -> float:
+        """First contact time in [0, 1] of robot i with body ``key`` over this (sub-)step."""
+        kind = self._key_kind(key)
+        if kind == ROBOT:
+            other0 = frozen_at.get(key)
+            if other0 is None:
+                other0, w_other = start[key], motion[key]
+            else:
+                w_other = np.zeros(2)
+            return _first_contact_circle(start[i] - other0, motion[i] - w_other, 2 * self.radius)
+        if kind == OBSTACLE:
+            x, y, r = self._obstacles[key - self.n]
+            return _first_contact_circle(start[i] - (x, y), motion[i], self.radius + r)
+        seg = self._walls[key - self.n - len(self._obstacles)]
+        return _first_contact_segment(start[i], motion[i], seg, self.radius)
+
+    def _resolve(self, start: np.ndarray, motion: np.ndarray, end: np.ndarray) -> None:
+        """Freeze every robot that touches a body during the step, in time order.
+
+        ``end`` is overwritten with the contact point of each newly frozen robot. An event is
+        (time, robot, body key, against_frozen): events with a robot computed while that robot
+        was still moving go stale once it freezes, and are recomputed against where it stopped.
+        """
+        moving = self.active.copy()
+        events: list[tuple[float, int, int, bool]] = []
+        for a, b in sorted(self._touched):
+            if moving[a]:
+                i, key = a, b
+            elif b < self.n and moving[b]:
+                i, key = b, a
+            else:
+                continue  # a frozen robot and a body that does not move
+            t = self._contact_time(i, key, start, motion, {})
+            if t <= 1.0:
+                events.append((t, i, key, key < self.n and not moving[key]))
+        heapq.heapify(events)
+        frozen_at: dict[int, np.ndarray] = {}
+        while events:
+            t, i, key, against_frozen = heapq.heappop(events)
+            if i in frozen_at or (key in frozen_at and not against_frozen):
+                continue
+            hit = [i, key] if key < self.n and self.active[key] else [i]
+            for j in hit:
+                frozen_at[j] = start[j] + t * motion[j]
+                end[j] = frozen_at[j]
+                self.active[j] = False
+                self._newly_frozen.append(j)
+            # Robots still moving may run into a robot that stopped mid-step.
+            for j in hit:
+                for m in np.flatnonzero(self.active).tolist():
+                    tm = self._contact_time(m, j, start, motion, frozen_at)
+                    if tm < t:  # the path crossed j's final place before j got there
+                        rest = start[m] + t * motion[m] - frozen_at[j]
+                        tm = t if rest @ rest <= (2 * self.radius) ** 2 else math.inf
+                    if tm <= 1.0:
+                        heapq.heappush(events, (tm, m, j, True))
+
+    def _sync_frozen(self) -> None:
+        """Put newly frozen robots' pymunk bodies at their contact points, at rest."""
+        for i in self._newly_frozen:
+            body = self._bodies[i]
+            body.position = (float(self.positions[i, 0]), float(self.positions[i, 1]))
+            body.velocity = (0.0, 0.0)
+            self.space.reindex_shapes_for_body(body)
+        self._newly_frozen.clear()
