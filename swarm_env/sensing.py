@@ -82,6 +82,10 @@ class Sensor:
         free = np.concatenate([free_rob, free_obs, free_wall], axis=1)
         return offsets, free
 
+    def free_distances(self, positions: np.ndarray) -> np.ndarray:
+        """(N, B) free distance of every robot to every body, ignoring range and sectors."""
+        return self._offsets(np.asarray(positions, dtype=np.float64))[1]
+
     def sense(self, positions: np.ndarray) -> SectorReadings:
         """Sector readings of every robot at ``positions`` (N, 2)."""
         positions = np.asarray(positions, dtype=np.float64)

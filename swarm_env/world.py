@@ -191,7 +191,7 @@ class World:
         self._reader.clear()
         pbatch.get_space_bodies(self.space, self._pos_fields, self._reader)
         records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
-        if len(records) != self.n + 1 or not np.array_equal(records[: self.n], self.positions):
+        if len(records) != self.n + 1 or not np.array_equal(records[: self.n], positions):
             raise RuntimeError("pymunk's batch records are not the robots in index order")
 
     @staticmethod
@@ -208,14 +208,51 @@ class World:
         Frozen robots ignore their command. Returns the indices of the robots that collided
         during this step.
         """
-        commands = np.where(self.active[:, None], commands, 0.0)
+        u = np.where(self.active[:, None], commands, 0.0)
         before = self.active.copy()
+        start = self.positions.copy()
+        self._touched.clear()
+        self._touched.update(self._near)
         if self.ideal:
-            self._advance_ideal(commands)
-        else:
+            # One straight segment per step: x[k+1] = x[k] + Δt·u[k+1] (eq. 12), exactly.
+            path = np.stack([start, start + self.config.episode.dt * u])
+            self._write_state(start, u)
             for _ in range(self.substeps):
-                self._substep_physics(commands)
+                self.space.step(self.h)
+            final_velocity = u
+        else:
+            velocity = self._controller_profile(u)
+            path = np.concatenate([start[None], start + self.h * np.cumsum(velocity, axis=0)])
+            # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15).
+            self._write_state(start, velocity[0])
+            self.space.step(self.h)
+            for s in range(1, self.substeps):
+                if not np.array_equal(velocity[s], velocity[s - 1]):
+                    self._write_velocities(velocity[s])
+                self.space.step(self.h)
+            final_velocity = velocity[-1]
+        end = path[-1].copy()
+        if self._touched:
+            self._resolve(path, end)
+        self.positions[:] = end
+        self.velocities[:] = np.where(self.active[:, None], final_velocity, 0.0)
+        self._sync_frozen()
         return np.flatnonzero(before & ~self.active)
+
+    def _controller_profile(self, u: np.ndarray) -> np.ndarray:
+        """(n, N, 2) sub-step velocities of the bounded-acceleration velocity controller.
+
+        Each sub-step the velocity moves toward the command by at most max_accel·h; the step
+        keeps the direction u − v, so v walks the straight segment from v[k] to u at that rate
+        and stays there (never overshooting, hence |v| ≤ max(|v[k]|, |u|) ≤ max_speed).
+        """
+        gap = u - self.velocities
+        distance = np.hypot(gap[:, 0], gap[:, 1])
+        direction = gap / np.maximum(distance, 1e-300)[:, None]
+        reach = np.arange(1, self.substeps + 1)[:, None] * self.max_dv  # (n, 1)
+        arrived = reach >= distance[None, :]
+        partial = self.velocities[None] + np.minimum(reach, distance[None])[..., None] * direction
+        return np.where(arrived[..., None], u[None], partial)
 
     def _write_velocities(self, velocities: np.ndarray) -> None:
         self._vel_out[: self.n] = velocities
@@ -226,66 +263,52 @@ class World:
         self._state_out[: self.n, 2:] = velocities
         pbatch.set_space_bodies(self.space, self._state_fields, self._state_writer)
 
-    def _read_positions(self) -> np.ndarray:
+    def body_positions(self) -> np.ndarray:
+        """The robots' positions as pymunk holds them (for tests and debugging)."""
         self._reader.clear()
         pbatch.get_space_bodies(self.space, self._pos_fields, self._reader)
         records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
         return records[: self.n].copy()
 
-    def _advance_ideal(self, commands: np.ndarray) -> None:
-        start = self.positions.copy()
-        self._touched.clear()
-        self._touched.update(self._near)
-        # Re-anchor the bodies on the exact eq. 12 positions (sub-step sums drift by ~1e-15).
-        self._write_state(start, commands)
-        for _ in range(self.substeps):
-            self.space.step(self.h)
-        motion = commands * self.config.episode.dt
-        end = start + motion  # eq. 12, exactly
-        if self._touched:
-            self._resolve(start, motion, end)
-        self.positions[:] = end
-        self.velocities[:] = np.where(self.active[:, None], commands, 0.0)
-        self._sync_frozen()
-
-    def _substep_physics(self, commands: np.ndarray) -> None:
-        start = self.positions.copy()
-        dv = commands - self.velocities
-        norm = np.hypot(dv[:, 0], dv[:, 1])
-        dv *= np.minimum(1.0, self.max_dv / np.maximum(norm, 1e-300))[:, None]
-        velocities = np.where(self.active[:, None], self.velocities + dv, 0.0)
-        # The bounded force m·dv/h held over the sub-step changes the velocity by dv; pymunk
-        # moves each body with the velocity it has at the start of the sub-step.
-        self._touched.clear()
-        self._touched.update(self._near)
-        self._write_velocities(velocities)
-        self.space.step(self.h)
-        end = self._read_positions()
-        self.velocities[:] = velocities
-        if self._touched:
-            self._resolve(start, end - start, end)
-        self.positions[:] = end
-        self._sync_frozen()
-
     # --- contacts ------------------------------------------------------------------------------
-    def _contact_time(self, i: int, key: int, start: np.ndarray, motion: np.ndarray,
+    def _contact_time(self, i: int, key: int, path: np.ndarray,
                       frozen_at: dict[int, np.ndarray]) -> float:
-        """First contact time in [0, 1] of robot i with body ``key`` over this (sub-)step."""
-        kind = self._key_kind(key)
-        if kind == ROBOT:
-            other0 = frozen_at.get(key)
-            if other0 is None:
-                other0, w_other = start[key], motion[key]
-            else:
-                w_other = np.zeros(2)
-            return _first_contact_circle(start[i] - other0, motion[i] - w_other, 2 * self.radius)
-        if kind == OBSTACLE:
-            x, y, r = self._obstacles[key - self.n]
-            return _first_contact_circle(start[i] - (x, y), motion[i], self.radius + r)
-        seg = self._walls[key - self.n - len(self._obstacles)]
-        return _first_contact_segment(start[i], motion[i], seg, self.radius)
+        """First contact time τ ∈ [0, segments] of robot i with body ``key`` along ``path``.
 
-    def _resolve(self, start: np.ndarray, motion: np.ndarray, end: np.ndarray) -> None:
+        ``path`` is (segments + 1, N, 2): positions at the sub-step boundaries; motion within a
+        segment is straight. τ = s + t means segment s at fraction t; inf if no contact.
+        """
+        mine = path[:, i]
+        kind = self._key_kind(key)
+        if kind == WALL:
+            seg = self._walls[key - self.n - len(self._obstacles)]
+            for s in range(len(path) - 1):
+                t = _first_contact_segment(mine[s], mine[s + 1] - mine[s], seg, self.radius)
+                if t <= 1.0:
+                    return s + t
+            return math.inf
+        if kind == ROBOT:
+            other = frozen_at.get(key)
+            rel = mine - (path[:, key] if other is None else other)
+            reach = 2.0 * self.radius
+        else:
+            x, y, r = self._obstacles[key - self.n]
+            rel = mine - (x, y)
+            reach = self.radius + r
+        for s in range(len(path) - 1):
+            t = _first_contact_circle(rel[s], rel[s + 1] - rel[s], reach)
+            if t <= 1.0:
+                return s + t
+        return math.inf
+
+    @staticmethod
+    def _at(path: np.ndarray, i: int, tau: float) -> np.ndarray:
+        """Robot i's position at path time τ."""
+        s = min(int(tau), len(path) - 2)
+        t = tau - s
+        return path[s, i] + t * (path[s + 1, i] - path[s, i])
+
+    def _resolve(self, path: np.ndarray, end: np.ndarray) -> None:
         """Freeze every robot that touches a body during the step, in time order.
 
         ``end`` is overwritten with the contact point of each newly frozen robot. An event is
@@ -301,29 +324,29 @@ class World:
                 i, key = b, a
             else:
                 continue  # a frozen robot and a body that does not move
-            t = self._contact_time(i, key, start, motion, {})
-            if t <= 1.0:
-                events.append((t, i, key, key < self.n and not moving[key]))
+            tau = self._contact_time(i, key, path, {})
+            if tau < math.inf:
+                events.append((tau, i, key, key < self.n and not moving[key]))
         heapq.heapify(events)
         frozen_at: dict[int, np.ndarray] = {}
         while events:
-            t, i, key, against_frozen = heapq.heappop(events)
+            tau, i, key, against_frozen = heapq.heappop(events)
             if i in frozen_at or (key in frozen_at and not against_frozen):
                 continue
             hit = [i, key] if key < self.n and self.active[key] else [i]
             for j in hit:
-                frozen_at[j] = start[j] + t * motion[j]
+                frozen_at[j] = self._at(path, j, tau)
                 end[j] = frozen_at[j]
                 self.active[j] = False
                 self._newly_frozen.append(j)
             # Robots still moving may run into a robot that stopped mid-step.
             for j in hit:
                 for m in np.flatnonzero(self.active).tolist():
-                    tm = self._contact_time(m, j, start, motion, frozen_at)
-                    if tm < t:  # the path crossed j's final place before j got there
-                        rest = start[m] + t * motion[m] - frozen_at[j]
-                        tm = t if rest @ rest <= (2 * self.radius) ** 2 else math.inf
-                    if tm <= 1.0:
+                    tm = self._contact_time(m, j, path, frozen_at)
+                    if tm < tau:  # the path crossed j's final place before j got there
+                        rest = self._at(path, m, tau) - frozen_at[j]
+                        tm = tau if rest @ rest <= (2 * self.radius) ** 2 else math.inf
+                    if tm < math.inf:
                         heapq.heappush(events, (tm, m, j, True))
 
     def _sync_frozen(self) -> None:
