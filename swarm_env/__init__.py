@@ -1,9 +1,13 @@
 """swarm_env: robot-swarm obstacle course for PSO control (Rossides et al. 2021).
 
 ``swarm_env.parallel_env(**cfg)`` gives the PettingZoo ParallelEnv, ``swarm_env.env(**cfg)``
-its AEC form. PettingZoo has no environment registry and Gymnasium's registry holds
-single-agent ``gymnasium.Env`` classes only, so the env is not registered; import it instead.
+its AEC form. Where PettingZoo has a registry (1.27 and later) importing this package also
+registers both forms as ``swarm_env/Swarm-v0``:
+``pettingzoo.make("parallel", "swarm_env/Swarm-v0", n_robots=6)``. (Gymnasium's registry
+holds single-agent ``gymnasium.Env`` classes only, so the env is not registered there.)
 """
+
+import pettingzoo as _pettingzoo
 
 from swarm_env.config import (
     ConfigError,
@@ -20,9 +24,16 @@ from swarm_env.metrics import SwarmMetrics
 from swarm_env.swarm_v0 import env, parallel_env, raw_env
 
 __version__ = "0.1.0"
+REGISTRY_ID = "swarm_env/Swarm-v0"
+
+if hasattr(_pettingzoo, "register"):
+    for _kind, _entry in (("parallel", "parallel_env"), ("aec", "env")):
+        if REGISTRY_ID not in getattr(_pettingzoo, f"{_kind}_registry", {}):
+            _pettingzoo.register(_kind, REGISTRY_ID, entry_point=f"swarm_env.swarm_v0:{_entry}")
 
 __all__ = [
     "ENV_NAME",
+    "REGISTRY_ID",
     "ConfigError",
     "Course",
     "CourseConfig",

@@ -116,7 +116,7 @@ class Course:
     ) -> Course:
         """A course with the given circles ``(x, y, radius)`` and ``base``'s walls and squares.
 
-        ``layer_x`` defaults to no layers (nothing to count as passed).
+        ``layer_x`` (for plots and "layers passed") defaults to ``base.layer_x``.
         """
         c = base or CourseConfig()
         return cls(
@@ -125,7 +125,7 @@ class Course:
             x_max=c.x_max,
             half_height=c.half_height,
             source=c.source,
-            layer_x=tuple(layer_x or ()),
+            layer_x=tuple(c.layer_x if layer_x is None else layer_x),
             start_center=c.start_center,
             start_size=c.start_size,
             target_size=c.target_size,

@@ -4,7 +4,9 @@ Each robot splits its surroundings into ``n_sectors`` equal world-frame sectors,
 covering directions [k·2π/S, (k+1)·2π/S) counter-clockwise from +x. Every body — obstacle,
 other robot (active or disabled) or wall — lies in the sector that holds the direction from the
 robot's centre to the body's nearest point (a circle's centre; a wall's perpendicular foot),
-and counts when its free distance (surface to surface, 0 at contact) is at most the range.
+and counts when its free distance (surface to surface, 0 at contact) is at most the range. A
+direction on a sector edge (to within 1e-9 of a sector's width) belongs to the sector that
+starts there.
 Each sector reports its closest body only:
 
 ==========  ============  =====================================================================
@@ -22,6 +24,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+_EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors
 
 
 @dataclass(frozen=True)
@@ -92,12 +96,14 @@ class Sensor:
         n, s = len(positions), self.n_sectors
         offsets, free = self._offsets(positions)
         angle = np.arctan2(offsets[..., 1], offsets[..., 0]) % (2.0 * np.pi)
-        sector = np.minimum((angle * (s / (2.0 * np.pi))).astype(np.intp), s - 1)
+        # A direction within 1e-9 of a sector's first edge belongs to that sector, whatever
+        # the rounding of atan2 (so a body at exactly 60° is in sector 1, not 0).
+        sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
         key = np.where(free <= self.range, free, np.inf)
         # (N, B, S): each body's distance in its own sector, inf elsewhere; argmin per sector.
         per_sector = np.where(sector[..., None] == np.arange(s), key[..., None], np.inf)
         closest = per_sector.argmin(axis=1)
-        distance = np.take_along_axis(key, closest, axis=1)
+        distance = np.take_along_axis(per_sector, closest[:, None, :], axis=1)[:, 0, :]
         present = np.isfinite(distance)
         rows = np.arange(n)[:, None]
         vec = offsets[rows, closest]

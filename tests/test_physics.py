@@ -1,0 +1,179 @@
+"""World physics: contacts in both dynamics modes, no tunnelling, eq. 12, the speed limit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarm_env
+from swarm_env.config import SwarmConfig
+from swarm_env.course import Course
+from swarm_env.world import World, saturate
+
+MODES = ("ideal", "physics")
+
+
+def one_robot_env(dynamics: str, circles, start, max_steps: int = 40, **kw):
+    env = swarm_env.parallel_env(
+        n_robots=len(start), course=circles, dynamics=dynamics, max_steps=max_steps, **kw
+    )
+    env.reset(seed=0, options={"positions": start})
+    return env
+
+
+def drive(env, command, steps: int):
+    """Step with a constant command for every live robot; return the info of robot_0's end."""
+    last = {}
+    for _ in range(steps):
+        if not env.agents:
+            break
+        _, _, term, _, infos = env.step({a: np.asarray(command, float) for a in env.agents})
+        last.update(infos)
+        if term.get("robot_0"):
+            break
+    return last
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+@pytest.mark.parametrize("speed", [0.05, 0.7, 2.9, 3.0, 50.0, 1e9])
+def test_robot_driven_at_an_obstacle_collides_and_freezes(dynamics, speed):
+    env = one_robot_env(dynamics, [[10.0, 0.0, 0.5]], [[0.0, 0.0]], max_steps=400)
+    infos = drive(env, [speed, 0.0], 400)
+    assert infos["robot_0"]["collided"], "a robot driven straight at an obstacle must collide"
+    assert env.agents == []
+    x = env.world.positions[0, 0]
+    # stopped exactly at contact: centre distance = radius sum, no penetration (no tunnelling)
+    assert x == pytest.approx(10.0 - 1.0, abs=1e-9)
+    frozen = env.world.positions.copy()
+    assert not env.world.active[0]
+    assert np.array_equal(env.world.velocities[0], [0.0, 0.0])
+    np.testing.assert_allclose(env.world.body_positions(), frozen, atol=1e-12)
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+@pytest.mark.parametrize("direction", [(1, 0), (-1, 0), (0, 1), (0, -1), (0.6, 0.8)])
+def test_robot_driven_at_a_wall_collides(dynamics, direction):
+    env = one_robot_env(dynamics, [], [[0.0, 0.0]], max_steps=200)
+    infos = drive(env, 3.0 * np.asarray(direction), 200)
+    assert infos["robot_0"]["collided"]
+    x, y = env.world.positions[0]
+    c = env.course
+    gaps = [x - c.x_min, c.x_max - x, c.half_height - y, y + c.half_height]
+    assert min(gaps) == pytest.approx(0.5, abs=1e-9)  # touching the wall, not through it
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+def test_clear_corridor_never_collides(dynamics):
+    # two rows of obstacles 1.2 m apart (free gap) along y = 0; the robot drives between them
+    xs = np.arange(5.0, 50.0, 1.5)
+    circles = [[x, 1.1, 0.5] for x in xs] + [[x, -1.1, 0.5] for x in xs]
+    env = one_robot_env(dynamics, circles, [[0.0, 0.0]], max_steps=18)
+    infos = drive(env, [3.0, 0.0], 18)  # 54 m at most: short of the right wall at x = 66
+    assert not infos["robot_0"]["collided"]
+    assert env.world.active[0]
+    assert env.world.positions[0, 0] > 50.0
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+def test_grazing_contact_between_substeps_is_detected(dynamics):
+    # The robot passes an obstacle so that the centre distance dips to 0.995 m (< 1 m contact
+    # distance) only between two sub-step ends: a discrete overlap test would miss it.
+    circles = [[3.15, 0.995, 0.5]]
+    env = one_robot_env(dynamics, circles, [[0.0, 0.0]], max_steps=5)
+    env.world.velocities[0] = (3.0, 0.0)  # already at speed: straight motion from the start
+    infos = drive(env, [3.0, 0.0], 5)
+    assert infos["robot_0"]["collided"]
+    d = np.hypot(*(env.world.positions[0] - [3.15, 0.995]))
+    assert d == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+def test_head_on_pair_both_disabled_at_contact(dynamics):
+    env = one_robot_env(dynamics, [], [[0.0, 5.0], [9.0, 5.0]], max_steps=10)
+    term = {}
+    while env.agents:
+        _, _, term, _, _ = env.step(
+            {"robot_0": np.array([3.0, 0.0]), "robot_1": np.array([-3.0, 0.0])}
+        )
+    assert term == {"robot_0": True, "robot_1": True}  # disabled on the same step
+    p = env.world.positions
+    assert np.hypot(*(p[0] - p[1])) == pytest.approx(1.0, abs=1e-9)
+    assert (p[0, 0] + p[1, 0]) / 2 == pytest.approx(4.5, abs=1e-9)
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+def test_mover_hitting_a_disabled_robot_disables_only_itself(dynamics):
+    env = one_robot_env(dynamics, [[4.0, 0.0, 0.5]], [[0.0, 0.0], [-4.0, 0.0], [0.0, 6.0]])
+    while "robot_0" in env.agents:
+        env.step({a: np.array([3.0, 0.0]) if a == "robot_0" else np.zeros(2) for a in env.agents})
+    frozen = env.world.positions[0].copy()
+    assert frozen[0] == pytest.approx(3.0, abs=1e-9)
+    while "robot_1" in env.agents:
+        env.step({a: np.array([3.0, 0.0]) if a == "robot_1" else np.zeros(2) for a in env.agents})
+    assert not env.world.active[1] and env.world.active[2]
+    assert np.array_equal(env.world.positions[0], frozen)  # the frozen robot did not move
+    assert np.hypot(*(env.world.positions[1] - frozen)) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_ideal_mode_follows_eq_12_exactly():
+    env = one_robot_env("ideal", [], [[0.0, 0.0], [0.0, 4.0]], max_steps=50)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        before = env.world.positions.copy()
+        u = rng.uniform(-0.5, 0.5, (2, 2))
+        env.step({"robot_0": u[0], "robot_1": u[1]})
+        expected = before + env.dt * saturate(u, 3.0)
+        assert np.array_equal(env.world.positions, expected)  # bit for bit: x + Δt·u
+        np.testing.assert_array_equal(env.world.velocities, saturate(u, 3.0))
+
+
+def test_ideal_mode_with_other_dt():
+    env = one_robot_env("ideal", [], [[0.0, 0.0]], dt=0.5, physics_dt=0.05, max_steps=5)
+    env.step({"robot_0": np.array([1.0, -2.0])})
+    assert np.array_equal(env.world.positions[0], [0.5, -1.0])
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+def test_speed_limit_saturates_magnitude(dynamics):
+    env = one_robot_env(dynamics, [], [[0.0, 0.0]], max_steps=20)
+    obs = None
+    for _ in range(6):
+        obs, *_ = env.step({"robot_0": np.array([100.0, 100.0])})
+    lay = env.obs_layout
+    command = obs["robot_0"][lay["last_command"]]
+    assert np.hypot(*command) == pytest.approx(3.0, rel=1e-6)
+    # saturated by magnitude: direction kept (not per component, which would give (3, 3))
+    assert command[0] == pytest.approx(command[1], rel=1e-6)
+    speed = np.hypot(*env.world.velocities[0])
+    assert speed <= 3.0 + 1e-12
+
+
+def test_physics_mode_has_bounded_acceleration():
+    cfg_accel = 5.0
+    env = one_robot_env("physics", [], [[0.0, 0.0]], max_steps=20)
+    sub = env.world
+    profile = sub._controller_profile(np.array([[3.0, 0.0]]))
+    steps = np.diff(np.concatenate([np.zeros((1, 1, 2)), profile]), axis=0)
+    assert np.all(np.hypot(steps[..., 0], steps[..., 1]) <= cfg_accel * sub.h + 1e-12)
+    np.testing.assert_array_equal(profile[-1, 0], [3.0, 0.0])  # arrives, never overshoots
+    env.step({"robot_0": np.array([3.0, 0.0])})
+    # inertia: from rest the robot covers less than Δt·u in the first step
+    assert 0.0 < env.world.positions[0, 0] < 3.0
+    np.testing.assert_allclose(env.world.velocities[0], [3.0, 0.0])
+
+
+def test_saturate_keeps_slow_commands():
+    u = np.array([[1.0, 2.0], [0.0, 0.0], [30.0, -40.0]])
+    out = saturate(u, 3.0)
+    np.testing.assert_array_equal(out[:2], u[:2])
+    np.testing.assert_allclose(out[2], [1.8, -2.4])
+
+
+def test_world_batch_order_check_and_fresh_space_per_reset():
+    cfg = SwarmConfig(n_robots=2)
+    world = World(cfg, Course.from_circles([], base=cfg.course))
+    world.reset(np.array([[0.0, 0.0], [0.0, 3.0]]))
+    first = world.space
+    world.reset(np.array([[0.0, 0.0], [0.0, 3.0]]))
+    assert world.space is not first
+    np.testing.assert_array_equal(world.body_positions(), [[0.0, 0.0], [0.0, 3.0]])

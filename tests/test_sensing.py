@@ -1,0 +1,104 @@
+"""Sector readings against hand-computed geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm_env.course import Course
+from swarm_env.sensing import Sensor
+
+WALLS = Course.from_circles([]).walls  # x in [-6, 66], y in [-11.6, 11.6]
+
+
+def sensor(obstacles, walls=WALLS, n_sectors=6, sensor_range=3.0):
+    return Sensor(np.asarray(obstacles, float).reshape(-1, 3), walls, 0.5, sensor_range, n_sectors)
+
+
+def test_obstacle_in_the_right_sector_at_the_right_free_distance():
+    # obstacle of radius 0.5 at distance 2.5 in direction 100° → sector 1 ([60°, 120°))
+    angle = math.radians(100)
+    centre = 2.5 * np.array([math.cos(angle), math.sin(angle)])
+    r = sensor([[*centre, 0.5]]).sense(np.zeros((1, 2)))
+    assert r.present[0].tolist() == [False, True, False, False, False, False]
+    assert r.distance[0, 1] == pytest.approx(2.5 - 0.5 - 0.5)
+    np.testing.assert_allclose(r.direction[0, 1], [math.cos(angle), math.sin(angle)])
+    assert r.body[0, 1] == 1  # robots 0..N-1 come first, then obstacles
+    # empty sectors read the range and no direction
+    assert np.all(r.distance[0, [0, 2, 3, 4, 5]] == 3.0)
+    assert np.all(r.direction[0, [0, 2, 3, 4, 5]] == 0.0)
+
+
+def test_closest_body_of_a_sector_wins():
+    obstacles = [[2.5, 0.3, 0.5], [1.8, 0.2, 0.5], [2.9, 0.5, 0.5]]  # all in sector 0
+    r = sensor(obstacles).sense(np.zeros((1, 2)))
+    assert r.present[0, 0]
+    assert r.distance[0, 0] == pytest.approx(math.hypot(1.8, 0.2) - 1.0)
+    assert r.body[0, 0] == 1 + 1
+
+
+def test_out_of_range_bodies_do_not_count_and_range_is_inclusive():
+    r = sensor([[4.0, 0.0, 0.5], [0.0, -5.0, 0.5]]).sense(np.zeros((1, 2)))
+    assert r.present[0, 0]  # free distance exactly 3.0 counts (≤ range)
+    assert r.distance[0, 0] == pytest.approx(3.0)
+    assert not r.present[0, 4]  # free distance 4.0 > range
+
+
+def test_walls_and_other_robots_are_bodies():
+    positions = np.array([[0.0, 10.0], [1.5, 10.0]])  # near the top wall y = 11.6
+    r = sensor([]).sense(positions)
+    # robot 0: top wall straight up (90° → sector 1), robot 1 at 0° (sector 0)
+    assert r.present[0, 1] and r.distance[0, 1] == pytest.approx(11.6 - 10.0 - 0.5)
+    np.testing.assert_allclose(r.direction[0, 1], [0.0, 1.0])
+    assert r.body[0, 0] == 1 and r.distance[0, 0] == pytest.approx(0.5)
+    # robot 1 sees robot 0 at 180° → sector 3
+    assert r.body[1, 3] == 0 and r.distance[1, 3] == pytest.approx(0.5)
+    np.testing.assert_allclose(r.direction[1, 3], [-1.0, 0.0])
+
+
+def test_sector_edges_belong_to_the_sector_that_starts_there():
+    # directions of exactly 0°, 60°, 120°, ... fall in sectors 0, 1, 2, ...
+    for k in range(6):
+        a = math.radians(60 * k)
+        centre = 2.0 * np.array([math.cos(a), math.sin(a)])
+        r = sensor([[*centre, 0.5]]).sense(np.zeros((1, 2)))
+        assert np.flatnonzero(r.present[0]).tolist() == [k], k
+
+
+def test_vectorized_matches_brute_force():
+    rng = np.random.default_rng(4)
+    obstacles = np.column_stack([rng.uniform(-5, 20, 40), rng.uniform(-10, 10, 40), np.full(40, 0.5)])
+    positions = np.column_stack([rng.uniform(-4, 18, 12), rng.uniform(-9, 9, 12)])
+    s = sensor(obstacles)
+    r = s.sense(positions)
+    for i, p in enumerate(positions):
+        best = [(math.inf, -1)] * 6
+        bodies = [(q, 0.5, j) for j, q in enumerate(positions) if j != i]
+        bodies += [(o[:2], o[2], len(positions) + j) for j, o in enumerate(obstacles)]
+        for q, rad, key in bodies:
+            d = q - p
+            free = math.hypot(*d) - 0.5 - rad
+            k = int((math.atan2(d[1], d[0]) % (2 * math.pi)) * 3 / math.pi + 1e-9) % 6
+            if free <= 3.0 and free < best[k][0]:
+                best[k] = (free, key)
+        for w, (x1, y1, x2, y2) in enumerate(WALLS):
+            a, b = np.array([x1, y1]), np.array([x2, y2])
+            t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+            d = a + t * (b - a) - p
+            free = math.hypot(*d) - 0.5
+            k = int((math.atan2(d[1], d[0]) % (2 * math.pi)) * 3 / math.pi + 1e-9) % 6
+            if free <= 3.0 and free < best[k][0]:
+                best[k] = (free, len(positions) + len(obstacles) + w)
+        for k in range(6):
+            if best[k][1] < 0:
+                assert not r.present[i, k]
+            else:
+                assert r.body[i, k] == best[k][1]
+                assert r.distance[i, k] == pytest.approx(best[k][0])
+
+
+def test_other_sector_counts():
+    r = sensor([[0.0, 2.0, 0.5]], n_sectors=4).sense(np.zeros((1, 2)))
+    assert np.flatnonzero(r.present[0]).tolist() == [1]
