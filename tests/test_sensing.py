@@ -69,7 +69,9 @@ def test_sector_edges_belong_to_the_sector_that_starts_there():
 
 def test_vectorized_matches_brute_force():
     rng = np.random.default_rng(4)
-    obstacles = np.column_stack([rng.uniform(-5, 20, 40), rng.uniform(-10, 10, 40), np.full(40, 0.5)])
+    obstacles = np.column_stack(
+        [rng.uniform(-5, 20, 40), rng.uniform(-10, 10, 40), np.full(40, 0.5)]
+    )
     positions = np.column_stack([rng.uniform(-4, 18, 12), rng.uniform(-9, 9, 12)])
     s = sensor(obstacles)
     r = s.sense(positions)
