@@ -174,6 +174,7 @@ class SwarmEnv(ParallelEnv):
         self._live = np.zeros(self.n_robots, dtype=bool)
         self._np_random: np.random.Generator | None = None
         self._renderer: Any = None
+        self._metrics: SwarmMetrics | None = None
 
     # --- spaces -----------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -213,6 +214,7 @@ class SwarmEnv(ParallelEnv):
                 c.start_min_separation,
             )
         self.world.reset(positions)
+        self._metrics = None
         self.agents = list(self.possible_agents)
         self._live[:] = True
         self.step_count = 0
@@ -246,6 +248,7 @@ class SwarmEnv(ParallelEnv):
         self.last_command[live] = commands[live]
         previous_cost = self.cost
         collided_now = self.world.advance(commands)
+        self._metrics = None
         self.step_count += 1
         positions = self.world.positions
         self.cost = self.course.cost(positions)
@@ -279,6 +282,22 @@ class SwarmEnv(ParallelEnv):
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         commands = np.zeros((self.n_robots, 2))
+        # Fast path: exactly the live agents, each a finite (2,) command.
+        if len(actions) == len(self.agents):
+            try:
+                index = [self.agent_name_mapping[a] for a in actions]
+                values = np.asarray(list(actions.values()), dtype=np.float64)
+            except (KeyError, TypeError, ValueError):
+                index = None
+            if (index is not None and values.shape == (len(index), 2)
+                    and self._live[index].all() and np.isfinite(values).all()):
+                commands[index] = values
+                return commands
+        self._explain_bad_actions(actions)
+        return commands  # unreachable: _explain_bad_actions raises
+
+    def _explain_bad_actions(self, actions: Mapping[str, Any]) -> None:
+        """Raise the error that names the first bad agent or value."""
         for agent, action in actions.items():
             i = self.agent_name_mapping.get(agent)
             if i is None:
@@ -296,11 +315,8 @@ class SwarmEnv(ParallelEnv):
                 raise ValueError(f"action for {agent!r} must have shape (2,), got {value.shape}")
             if not np.isfinite(value).all():
                 raise ValueError(f"action for {agent!r} must be finite, got {value.tolist()}")
-            commands[i] = value
         missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise KeyError(f"missing actions for live agents {missing}")
-        return commands
+        raise KeyError(f"missing actions for live agents {missing}")
 
     def _check_positions(self, positions: Any) -> np.ndarray:
         p = np.asarray(positions, dtype=np.float64)
@@ -357,7 +373,9 @@ class SwarmEnv(ParallelEnv):
 
     def swarm_metrics(self) -> SwarmMetrics:
         """Fitness (eq. 42), collided count and layers passed of the swarm now."""
-        return swarm_metrics(self.world.positions, self.world.active, self.course)
+        if self._metrics is None:
+            self._metrics = swarm_metrics(self.world.positions, self.world.active, self.course)
+        return self._metrics
 
     # --- rendering --------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

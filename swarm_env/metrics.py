@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,7 +30,13 @@ class SwarmMetrics:
 
     def to_dict(self) -> dict[str, float | int]:
         """A plain dict (for infos and JSON)."""
-        return asdict(self)
+        return {
+            "fitness": self.fitness,
+            "n_collided": self.n_collided,
+            "n_operational": self.n_operational,
+            "collided_fraction": self.collided_fraction,
+            "layers_passed": self.layers_passed,
+        }
 
 
 def fitness(positions: np.ndarray) -> float:

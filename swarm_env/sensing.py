@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 _EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors
+_DENSE_ROBOTS = 48  # up to this many robots every robot pair is a candidate; beyond, a grid
+_DENSE_PAIRS = 2000  # robots × (robots + obstacles) up to which the dense pass is used
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,8 @@ class Sensor:
         robot_radius: radius of every robot, m.
         sensor_range: detection range on the free distance, m.
         n_sectors: number of equal angular sectors.
+        bounds: ``(x_min, x_max, y_min, y_max)`` the robots stay in (default: the walls' and
+            obstacles' bounding box), the extent of the static obstacle grid.
     """
 
     def __init__(
@@ -56,6 +60,7 @@ class Sensor:
         robot_radius: float,
         sensor_range: float,
         n_sectors: int,
+        bounds: tuple[float, float, float, float] | None = None,
     ) -> None:
         self.obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
         self.walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
@@ -65,6 +70,7 @@ class Sensor:
         self._wall_a = self.walls[:, :2]
         self._wall_d = self.walls[:, 2:] - self.walls[:, :2]
         self._wall_len2 = np.maximum((self._wall_d**2).sum(axis=1), 1e-300)
+        self._build_obstacle_grid(bounds)
 
     def _offsets(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, B, 2) offsets robot → nearest point of every body and (N, B) free distances."""
@@ -90,14 +96,92 @@ class Sensor:
         """(N, B) free distance of every robot to every body, ignoring range and sectors."""
         return self._offsets(np.asarray(positions, dtype=np.float64))[1]
 
+    # --- candidate pairs -------------------------------------------------------------------
+    def _build_obstacle_grid(self, bounds: tuple[float, float, float, float] | None) -> None:
+        """Static index: for each grid cell, the obstacles a robot in it can sense.
+
+        Cells are squares of side ``reach`` = range + robot radius + largest obstacle radius;
+        an obstacle is listed for a cell when its centre lies within ``reach`` of the cell's
+        rectangle, so no obstacle within range of a robot in the cell is ever left out.
+        """
+        o = self.obstacles
+        r_max = float(o[:, 2].max()) if len(o) else 0.0
+        reach = self.range + self.radius + r_max
+        if bounds is None:
+            pts = np.concatenate([o[:, :2], self.walls[:, :2], self.walls[:, 2:]])
+            bounds = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
+        x0, x1, y0, y1 = bounds
+        self._cell = reach
+        self._origin = np.array([x0, y0])
+        self._nx = max(1, int(np.ceil((x1 - x0) / reach)))
+        self._ny = max(1, int(np.ceil((y1 - y0) / reach)))
+        ix, iy = np.meshgrid(np.arange(self._nx), np.arange(self._ny), indexing="ij")
+        lo = self._origin + np.stack([ix.ravel(), iy.ravel()], axis=1) * reach  # (C, 2)
+        hi = lo + reach
+        gap = np.maximum(np.maximum(lo[:, None] - o[None, :, :2], o[None, :, :2] - hi[:, None]), 0)
+        near = np.hypot(gap[..., 0], gap[..., 1]) <= reach  # (C, M)
+        counts = near.sum(axis=1)
+        self._cand_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
+        self._cand_index = np.nonzero(near)[1].astype(np.intp)  # row-major: grouped by cell
+
+    def _cells(self, positions: np.ndarray) -> np.ndarray:
+        cell = np.floor((positions - self._origin) / self._cell).astype(np.intp)
+        np.clip(cell[:, 0], 0, self._nx - 1, out=cell[:, 0])
+        np.clip(cell[:, 1], 0, self._ny - 1, out=cell[:, 1])
+        return cell
+
+    @staticmethod
+    def _expand(owner: np.ndarray, start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray,
+                                                                                  np.ndarray]:
+        """Flatten ranges [start, start + count) per owner into (owner, position) pairs."""
+        total = int(count.sum())
+        rows = np.repeat(owner, count)
+        first = np.cumsum(count) - count
+        pos = np.arange(total) - np.repeat(first, count) + np.repeat(start, count)
+        return rows, pos
+
+    def _robot_pairs(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ordered robot pairs (i, j), i ≠ j, that may be within range of each other."""
+        n = len(positions)
+        if n <= _DENSE_ROBOTS:
+            i, j = np.divmod(np.arange(n * n), n)
+            keep = i != j
+            return i[keep], j[keep]
+        reach = self.range + 2.0 * self.radius
+        cell = np.floor((positions - positions.min(axis=0)) / reach).astype(np.intp)
+        ny = int(cell[:, 1].max()) + 3
+        ids = (cell[:, 0] + 1) * ny + (cell[:, 1] + 1)
+        order = np.argsort(ids, kind="stable")
+        sorted_ids = ids[order]
+        rows, cols = [], []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                target = ids + dx * ny + dy
+                start = np.searchsorted(sorted_ids, target, side="left")
+                stop = np.searchsorted(sorted_ids, target, side="right")
+                r, pos = self._expand(np.arange(n), start, stop - start)
+                rows.append(r)
+                cols.append(order[pos])
+        i, j = np.concatenate(rows), np.concatenate(cols)
+        keep = i != j
+        return i[keep], j[keep]
+
     def sense(self, positions: np.ndarray) -> SectorReadings:
-        """Sector readings of every robot at ``positions`` (N, 2)."""
+        """Sector readings of every robot at ``positions`` (N, 2).
+
+        Small swarms take a dense pass over every (robot, body) pair; larger ones a sparse
+        pass over candidate pairs from spatial grids. Both keep, per (robot, sector), the
+        closest body within range, ties to the lowest body index, and give identical readings.
+        """
         positions = np.asarray(positions, dtype=np.float64)
+        if len(positions) * (len(positions) + len(self.obstacles)) <= _DENSE_PAIRS:
+            return self._sense_dense(positions)
+        return self._sense_sparse(positions)
+
+    def _sense_dense(self, positions: np.ndarray) -> SectorReadings:
         n, s = len(positions), self.n_sectors
         offsets, free = self._offsets(positions)
         angle = np.arctan2(offsets[..., 1], offsets[..., 0]) % (2.0 * np.pi)
-        # A direction within 1e-9 of a sector's first edge belongs to that sector, whatever
-        # the rounding of atan2 (so a body at exactly 60° is in sector 1, not 0).
         sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
         key = np.where(free <= self.range, free, np.inf)
         # (N, B, S): each body's distance in its own sector, inf elsewhere; argmin per sector.
@@ -105,8 +189,7 @@ class Sensor:
         closest = per_sector.argmin(axis=1)
         distance = np.take_along_axis(per_sector, closest[:, None, :], axis=1)[:, 0, :]
         present = np.isfinite(distance)
-        rows = np.arange(n)[:, None]
-        vec = offsets[rows, closest]
+        vec = offsets[np.arange(n)[:, None], closest]
         norm = np.hypot(vec[..., 0], vec[..., 1])
         direction = np.where(present[..., None], vec / np.maximum(norm, 1e-12)[..., None], 0.0)
         return SectorReadings(
@@ -114,4 +197,66 @@ class Sensor:
             direction=direction,
             present=present,
             body=np.where(present, closest, -1),
+        )
+
+    def _sense_sparse(self, positions: np.ndarray) -> SectorReadings:
+        """Candidate pairs only: every robot pair (a grid beyond 48 robots), the obstacles the
+        static grid lists for each robot's cell, and every wall."""
+        n, s = len(positions), self.n_sectors
+        m = len(self.obstacles)
+        # robots
+        ri, rj = self._robot_pairs(positions)
+        d_rob = positions[rj] - positions[ri]
+        free_rob = np.hypot(d_rob[:, 0], d_rob[:, 1]) - 2.0 * self.radius
+        # obstacles listed for each robot's cell
+        cell = self._cells(positions)
+        flat = cell[:, 0] * self._ny + cell[:, 1]
+        start = self._cand_start[flat]
+        oi, pos = self._expand(np.arange(n), start, self._cand_start[flat + 1] - start)
+        ok = self._cand_index[pos]
+        d_obs = self.obstacles[ok, :2] - positions[oi]
+        free_obs = np.hypot(d_obs[:, 0], d_obs[:, 1]) - self.radius - self.obstacles[ok, 2]
+        # walls: the nearest point of each segment
+        p = positions[:, None, :]
+        rel = p - self._wall_a[None]
+        t = np.clip((rel * self._wall_d[None]).sum(axis=2) / self._wall_len2, 0.0, 1.0)
+        d_wall = (self._wall_a[None] + t[..., None] * self._wall_d[None] - p).reshape(-1, 2)
+        free_wall = np.hypot(d_wall[:, 0], d_wall[:, 1]) - self.radius
+        w = len(self.walls)
+        wi = np.repeat(np.arange(n), w)
+        wk = np.tile(np.arange(w), n) + n + m
+
+        owner = np.concatenate([ri, oi, wi])
+        body = np.concatenate([rj, ok + n, wk])
+        offset = np.concatenate([d_rob, d_obs, d_wall])
+        free = np.concatenate([free_rob, free_obs, free_wall])
+        inside = free <= self.range
+        owner, body, offset, free = owner[inside], body[inside], offset[inside], free[inside]
+        angle = np.arctan2(offset[:, 1], offset[:, 0]) % (2.0 * np.pi)
+        # A direction within 1e-9 of a sector's first edge belongs to that sector, whatever
+        # the rounding of atan2 (so a body at exactly 60° is in sector 1, not 0).
+        sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
+        slot = owner * s + sector
+        order = np.lexsort((body, free, slot))
+        slot_sorted = slot[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = slot_sorted[1:] != slot_sorted[:-1]
+        win = order[first]
+        where = slot[win]
+
+        distance = np.full(n * s, self.range)
+        distance[where] = free[win]
+        present = np.zeros(n * s, dtype=bool)
+        present[where] = True
+        closest = np.full(n * s, -1, dtype=np.intp)
+        closest[where] = body[win]
+        direction = np.zeros((n * s, 2))
+        vec = offset[win]
+        norm = np.hypot(vec[:, 0], vec[:, 1])
+        direction[where] = vec / np.maximum(norm, 1e-12)[:, None]
+        return SectorReadings(
+            distance=distance.reshape(n, s),
+            direction=direction.reshape(n, s, 2),
+            present=present.reshape(n, s),
+            body=closest.reshape(n, s),
         )

@@ -67,12 +67,13 @@ def test_sector_edges_belong_to_the_sector_that_starts_there():
         assert np.flatnonzero(r.present[0]).tolist() == [k], k
 
 
-def test_vectorized_matches_brute_force():
+@pytest.mark.parametrize("n_robots", [12, 90])  # 90 > 48 exercises the robot grid
+def test_vectorized_matches_brute_force(n_robots):
     rng = np.random.default_rng(4)
     obstacles = np.column_stack(
-        [rng.uniform(-5, 20, 40), rng.uniform(-10, 10, 40), np.full(40, 0.5)]
+        [rng.uniform(-5, 60, 120), rng.uniform(-10, 10, 120), rng.uniform(0.2, 0.9, 120)]
     )
-    positions = np.column_stack([rng.uniform(-4, 18, 12), rng.uniform(-9, 9, 12)])
+    positions = np.column_stack([rng.uniform(-4, 60, n_robots), rng.uniform(-9, 9, n_robots)])
     s = sensor(obstacles)
     r = s.sense(positions)
     for i, p in enumerate(positions):
@@ -104,3 +105,16 @@ def test_vectorized_matches_brute_force():
 def test_other_sector_counts():
     r = sensor([[0.0, 2.0, 0.5]], n_sectors=4).sense(np.zeros((1, 2)))
     assert np.flatnonzero(r.present[0]).tolist() == [1]
+
+
+def test_dense_and_sparse_passes_agree_exactly():
+    rng = np.random.default_rng(9)
+    obstacles = np.column_stack(
+        [rng.uniform(-5, 60, 80), rng.uniform(-10, 10, 80), rng.uniform(0.2, 0.9, 80)]
+    )
+    s = sensor(obstacles)
+    for n in (1, 6, 30, 70):
+        positions = np.column_stack([rng.uniform(-4, 60, n), rng.uniform(-9, 9, n)])
+        a, b = s._sense_dense(positions), s._sense_sparse(positions)
+        for field in ("distance", "direction", "present", "body"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), (n, field)
