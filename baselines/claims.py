@@ -153,3 +153,41 @@ def claims_markdown(summary: dict[str, Any], title: str | None = None) -> str:
         mark = {True: "yes", False: "**no**", None: "not run"}[claim.holds]
         lines.append(f"| {claim.number} | {claim.text} | {claim.measured} | {mark} |")
     return "\n".join(lines) + "\n"
+
+
+PAPER_GAZEBO_DVC_MEAN = 47.0  # Section 5.3: DVC reaches "an average fitness of 47"
+
+
+def physics_claim(ideal: dict[str, Any], physics: dict[str, Any]) -> Claim:
+    """Finding 6: with inertia the results stay close to the ideal ones and DVC stays best.
+
+    "Close" is judged case by case: the physics median final fitness within 25% (or 2 m) of
+    the ideal one, and the median collided count within one robot.
+    """
+    shared = [c for c in ideal["cases"] if c in physics["cases"]]
+    dvc = "adapted_rpso_dvc"
+    if dvc not in shared or len(shared) < 2:
+        return Claim("6", "Physics mode close to ideal; DVC best (mean fitness ~47)", "", None)
+    best = max(shared, key=lambda c: _med(physics, c, "final_fitness"))
+    far = []
+    for c in shared:
+        fi, fp = _med(ideal, c, "final_fitness"), _med(physics, c, "final_fitness")
+        ki, kp = _med(ideal, c, "collided"), _med(physics, c, "collided")
+        if abs(fp - fi) > max(2.0, 0.25 * abs(fi)) or abs(kp - ki) > 1:
+            far.append(f"{c} ({fi:.1f}→{fp:.1f} m, {ki:g}→{kp:g} collided)")
+    mean = _mean(physics, dvc, "final_fitness")
+    return Claim(
+        "6", "Physics mode (inertia, the paper's Gazebo): results close to the ideal ones, DVC "
+        f"still best, its mean fitness about {PAPER_GAZEBO_DVC_MEAN:g}",
+        f"best case {best}; DVC mean final fitness {mean:.1f} m (ideal "
+        f"{_mean(ideal, dvc, 'final_fitness'):.1f}); cases far from ideal: {far or 'none'}",
+        best == dvc and not far,
+    )
+
+
+def physics_claim_markdown(ideal: dict[str, Any], physics: dict[str, Any]) -> str:
+    """Finding 6 as a one-row Markdown table."""
+    claim = physics_claim(ideal, physics)
+    mark = {True: "yes", False: "**no**", None: "not run"}[claim.holds]
+    return ("| # | the paper reports | we measured | reproduced |\n|---|---|---|---|\n"
+            f"| {claim.number} | {claim.text} | {claim.measured} | {mark} |\n")

@@ -9,12 +9,13 @@ course and a GIF of one DVC episode.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from baselines.cases import TABLE1_CASES, PolicyParams, make_policy
-from baselines.claims import claims_markdown
+from baselines.claims import claims_markdown, physics_claim_markdown
 from baselines.evaluate import EvalConfig, evaluate
 
 
@@ -48,23 +49,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--modes", nargs="+", default=["ideal", "physics"],
                    choices=["ideal", "physics"])
     p.add_argument("--max-steps", type=int, default=None, help="default: the env's (750)")
+    p.add_argument("--report-only", action="store_true",
+                   help="rebuild summary.md from the existing <out>/<mode>/summary.json")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     pages = ["# Paper reproduction: Table 1's seven cases\n",
              "Made by `make reproduce` (`python -m baselines.reproduce`). Cases are named by "
              "ρ = c3/(c1 + c2): Table 1's printed labels are swapped (SPEC section 4).\n"]
+    summaries = {}
     for mode in args.modes:
         env = {"dynamics": mode}
         if args.max_steps is not None:
             env["max_steps"] = args.max_steps
         cfg = EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers,
                          env=env)
-        print(f"== {mode}: {len(cfg.cases)} cases × {cfg.repeats} repeats", file=sys.stderr)
-        summary = evaluate(cfg, args.out / mode)
+        if args.report_only:
+            summary = json.loads((args.out / mode / "summary.json").read_text())
+        else:
+            print(f"== {mode}: {len(cfg.cases)} cases × {cfg.repeats} repeats", file=sys.stderr)
+            summary = evaluate(cfg, args.out / mode)
+        summaries[mode] = summary
         pages.append(claims_markdown(summary))
         pages.append(f"![Figure 5, {mode}]({mode}/fitness.png)\n\n"
                      f"![Figure 6, {mode}]({mode}/collisions.png)\n")
         print(f"{mode}: wall time {summary['wall_time_s']:.1f} s", file=sys.stderr)
+    if {"ideal", "physics"} <= set(summaries):
+        pages.append("## Ideal vs physics dynamics\n")
+        pages.append(physics_claim_markdown(summaries["ideal"], summaries["physics"]))
     gif = record_dvc_episode(args.out)
     pages.append(f"One DVC episode (ideal dynamics, seed 0): ![DVC episode]({gif.name})\n")
     (args.out / "summary.md").write_text("\n".join(pages))
