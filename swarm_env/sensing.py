@@ -70,15 +70,26 @@ class Sensor:
         self._wall_a = self.walls[:, :2]
         self._wall_d = self.walls[:, 2:] - self.walls[:, :2]
         self._wall_len2 = np.maximum((self._wall_d**2).sum(axis=1), 1e-300)
+        self._wall_keys = np.arange(len(self.walls))[None, :]
         self._build_obstacle_grid(bounds)
 
-    def _offsets(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, B, 2) offsets robot → nearest point of every body and (N, B) free distances."""
+    def _offsets(self, positions: np.ndarray, grid: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Offsets robot → nearest point of each body (N, B, 2), free distances (N, B) and the
+        bodies' keys (N, B): the other robots, the obstacles (all, or with ``grid`` those the
+        static grid lists for the robot's cell, padded with a far-away dummy), the walls."""
         n = len(positions)
         p = positions[:, None, :]
         # obstacles
-        d_obs = self.obstacles[None, :, :2] - p
-        free_obs = np.hypot(d_obs[..., 0], d_obs[..., 1]) - self.radius - self.obstacles[:, 2]
+        if grid:
+            cell = self._cells(positions)
+            keys = self._cand_table[cell[:, 0] * self._ny + cell[:, 1]]  # (N, K)
+            obs = self._obstacles_padded[keys]
+        else:
+            keys = np.broadcast_to(np.arange(len(self.obstacles)), (n, len(self.obstacles)))
+            obs = np.broadcast_to(self.obstacles, (n, *self.obstacles.shape))
+        d_obs = obs[..., :2] - p
+        free_obs = np.hypot(d_obs[..., 0], d_obs[..., 1]) - self.radius - obs[..., 2]
         # other robots (a robot never senses itself)
         d_rob = positions[None, :, :] - p
         free_rob = np.hypot(d_rob[..., 0], d_rob[..., 1]) - 2.0 * self.radius
@@ -90,7 +101,9 @@ class Sensor:
         free_wall = np.hypot(d_wall[..., 0], d_wall[..., 1]) - self.radius
         offsets = np.concatenate([d_rob, d_obs, d_wall], axis=1)
         free = np.concatenate([free_rob, free_obs, free_wall], axis=1)
-        return offsets, free
+        walls = np.broadcast_to(self._wall_keys + n + len(self.obstacles), (n, len(self.walls)))
+        body = np.concatenate([np.broadcast_to(np.arange(n), (n, n)), keys + n, walls], axis=1)
+        return offsets, free, body
 
     def free_distances(self, positions: np.ndarray) -> np.ndarray:
         """(N, B) free distance of every robot to every body, ignoring range and sectors."""
@@ -123,6 +136,15 @@ class Sensor:
         counts = near.sum(axis=1)
         self._cand_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
         self._cand_index = np.nonzero(near)[1].astype(np.intp)  # row-major: grouped by cell
+        # The same lists padded to one width for the dense pass; the pad is a dummy obstacle
+        # (index M) far outside any range, so it never wins a sector.
+        width = max(1, int(counts.max()) if len(counts) else 1)
+        table = np.full((len(counts), width), len(o), dtype=np.intp)
+        for c in range(len(counts)):
+            a, b = self._cand_start[c], self._cand_start[c + 1]
+            table[c, : b - a] = self._cand_index[a:b]
+        self._cand_table = table
+        self._obstacles_padded = np.vstack([o, [[1e12, 1e12, 0.0]]])
 
     def _cells(self, positions: np.ndarray) -> np.ndarray:
         cell = np.floor((positions - self._origin) / self._cell).astype(np.intp)
@@ -180,7 +202,7 @@ class Sensor:
 
     def _sense_dense(self, positions: np.ndarray) -> SectorReadings:
         n, s = len(positions), self.n_sectors
-        offsets, free = self._offsets(positions)
+        offsets, free, bodies = self._offsets(positions, grid=True)
         angle = np.arctan2(offsets[..., 1], offsets[..., 0]) % (2.0 * np.pi)
         sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
         key = np.where(free <= self.range, free, np.inf)
@@ -189,14 +211,15 @@ class Sensor:
         closest = per_sector.argmin(axis=1)
         distance = np.take_along_axis(per_sector, closest[:, None, :], axis=1)[:, 0, :]
         present = np.isfinite(distance)
-        vec = offsets[np.arange(n)[:, None], closest]
+        rows = np.arange(n)[:, None]
+        vec = offsets[rows, closest]
         norm = np.hypot(vec[..., 0], vec[..., 1])
         direction = np.where(present[..., None], vec / np.maximum(norm, 1e-12)[..., None], 0.0)
         return SectorReadings(
             distance=np.where(present, distance, self.range),
             direction=direction,
             present=present,
-            body=np.where(present, closest, -1),
+            body=np.where(present, bodies[rows, closest], -1),
         )
 
     def _sense_sparse(self, positions: np.ndarray) -> SectorReadings:
