@@ -158,8 +158,9 @@ def claims_markdown(summary: dict[str, Any], title: str | None = None) -> str:
 PAPER_GAZEBO_DVC_MEAN = 47.0  # Section 5.3: DVC reaches "an average fitness of 47"
 
 
-def physics_claim(ideal: dict[str, Any], physics: dict[str, Any]) -> Claim:
-    """Finding 6: with inertia the results stay close to the ideal ones and DVC stays best.
+def physics_claims(ideal: dict[str, Any], physics: dict[str, Any]) -> list[Claim]:
+    """Finding 6: with inertia the results stay close to the ideal ones, DVC stays best (6a),
+    and DVC's mean fitness is about the paper's 47 m (6b, within 15%).
 
     "Close" is judged case by case: the physics median final fitness within 25% (or 2 m) of
     the ideal one, and the median collided count within one robot.
@@ -167,7 +168,7 @@ def physics_claim(ideal: dict[str, Any], physics: dict[str, Any]) -> Claim:
     shared = [c for c in ideal["cases"] if c in physics["cases"]]
     dvc = "adapted_rpso_dvc"
     if dvc not in shared or len(shared) < 2:
-        return Claim("6", "Physics mode close to ideal; DVC best (mean fitness ~47)", "", None)
+        return [Claim("6", "Physics mode close to ideal; DVC best (mean fitness ~47)", "", None)]
     best = max(shared, key=lambda c: _med(physics, c, "final_fitness"))
     far = []
     for c in shared:
@@ -176,18 +177,22 @@ def physics_claim(ideal: dict[str, Any], physics: dict[str, Any]) -> Claim:
         if abs(fp - fi) > max(2.0, 0.25 * abs(fi)) or abs(kp - ki) > 1:
             far.append(f"{c} ({fi:.1f}→{fp:.1f} m, {ki:g}→{kp:g} collided)")
     mean = _mean(physics, dvc, "final_fitness")
-    return Claim(
-        "6", "Physics mode (inertia, the paper's Gazebo): results close to the ideal ones, DVC "
-        f"still best, its mean fitness about {PAPER_GAZEBO_DVC_MEAN:g}",
-        f"best case {best}; DVC mean final fitness {mean:.1f} m (ideal "
-        f"{_mean(ideal, dvc, 'final_fitness'):.1f}); cases far from ideal: {far or 'none'}",
-        best == dvc and not far,
-    )
+    return [
+        Claim("6a", "Physics mode (inertia, the paper's Gazebo): results close to the ideal "
+              "ones, DVC still best",
+              f"best case {best}; cases far from ideal: {far or 'none'}",
+              best == dvc and not far),
+        Claim("6b", f"… DVC reaching a mean fitness of about {PAPER_GAZEBO_DVC_MEAN:g} m",
+              f"DVC mean final fitness {mean:.1f} m (ideal "
+              f"{_mean(ideal, dvc, 'final_fitness'):.1f} m)",
+              abs(mean - PAPER_GAZEBO_DVC_MEAN) <= 0.15 * PAPER_GAZEBO_DVC_MEAN),
+    ]
 
 
 def physics_claim_markdown(ideal: dict[str, Any], physics: dict[str, Any]) -> str:
-    """Finding 6 as a one-row Markdown table."""
-    claim = physics_claim(ideal, physics)
-    mark = {True: "yes", False: "**no**", None: "not run"}[claim.holds]
-    return ("| # | the paper reports | we measured | reproduced |\n|---|---|---|---|\n"
-            f"| {claim.number} | {claim.text} | {claim.measured} | {mark} |\n")
+    """Finding 6 as Markdown table rows."""
+    rows = ["| # | the paper reports | we measured | reproduced |", "|---|---|---|---|"]
+    for claim in physics_claims(ideal, physics):
+        mark = {True: "yes", False: "**no**", None: "not run"}[claim.holds]
+        rows.append(f"| {claim.number} | {claim.text} | {claim.measured} | {mark} |")
+    return "\n".join(rows) + "\n"
