@@ -218,17 +218,18 @@ def sample_start(
     pitch ≥ ``min_separation`` are used instead, which always fits when the config validated.
     """
     half = size / 2.0
-    lo = np.asarray(center) - half
+    lo = np.asarray(center, dtype=np.float64) - half
+    tries = 50 * n
     for _ in range(attempts):
-        points = np.empty((n, 2))
-        placed = 0
-        for _ in range(50 * n):
-            candidate = lo + rng.uniform(0.0, size, 2)
-            if placed == 0 or np.min(np.hypot(*(points[:placed] - candidate).T)) >= min_separation:
-                points[placed] = candidate
-                placed += 1
-                if placed == n:
-                    return points
+        # One attempt draws its candidates in one call (the same numbers as one draw per
+        # try) and checks them with plain floats: N is small and this runs at every reset.
+        candidates = (lo + rng.uniform(0.0, size, (tries, 2))).tolist()
+        placed: list[list[float]] = []
+        for cx, cy in candidates:
+            if all(math.hypot(px - cx, py - cy) >= min_separation for px, py in placed):
+                placed.append([cx, cy])
+                if len(placed) == n:
+                    return np.array(placed)
     per_side = math.floor(size / min_separation + 1e-9) + 1 if min_separation > 0 else n
     pitch = size / (per_side - 1) if per_side > 1 else 0.0
     cells = rng.choice(per_side * per_side, size=n, replace=False)
