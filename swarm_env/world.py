@@ -47,15 +47,18 @@ def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
     return commands * scale[:, None]
 
 
-def _first_contact_circle(a: np.ndarray, w: np.ndarray, reach: float) -> float:
-    """First t in [0, 1] with |a + t·w| <= reach (a: start offset, w: relative motion), else inf."""
-    c = a @ a - reach * reach
+def _first_contact_circle(ax: float, ay: float, wx: float, wy: float, reach: float) -> float:
+    """First t in [0, 1] with |a + t·w| <= reach (a: start offset, w: relative motion), else inf.
+
+    Plain floats: this runs for every near pair of a step, on 2-vectors.
+    """
+    c = ax * ax + ay * ay - reach * reach
     if c <= _CONTACT_EPS:
         return 0.0
-    ww = w @ w
+    ww = wx * wx + wy * wy
     if ww == 0.0:
         return math.inf
-    b = a @ w
+    b = ax * wx + ay * wy
     if b >= 0.0:
         return math.inf  # moving apart
     disc = b * b - ww * c
@@ -65,18 +68,20 @@ def _first_contact_circle(a: np.ndarray, w: np.ndarray, reach: float) -> float:
     return t if t <= 1.0 else math.inf
 
 
-def _first_contact_segment(p: np.ndarray, w: np.ndarray, seg: np.ndarray, reach: float) -> float:
+def _first_contact_segment(px: float, py: float, wx: float, wy: float,
+                           seg: tuple[float, float, float, float], reach: float) -> float:
     """First t in [0, 1] a circle of radius ``reach`` moving p → p + w touches segment ``seg``."""
-    s0, s1 = seg[:2], seg[2:]
-    d = s1 - s0
-    length2 = d @ d
+    x0, y0, x1, y1 = seg
+    dx, dy = x1 - x0, y1 - y0
+    length2 = dx * dx + dy * dy
     best = math.inf
     if length2 > 0.0:
-        n = np.array([-d[1], d[0]]) / math.sqrt(length2)
-        h0 = (p - s0) @ n
-        hw = w @ n
-        side = 1.0 if h0 >= 0.0 else -1.0
-        h0, hw = side * h0, side * hw
+        length = math.sqrt(length2)
+        nx, ny = -dy / length, dx / length
+        h0 = (px - x0) * nx + (py - y0) * ny
+        hw = wx * nx + wy * ny
+        if h0 < 0.0:
+            h0, hw = -h0, -hw
         if h0 <= reach + _CONTACT_EPS:
             t = 0.0
         elif hw < 0.0:
@@ -84,12 +89,11 @@ def _first_contact_segment(p: np.ndarray, w: np.ndarray, seg: np.ndarray, reach:
         else:
             t = math.inf
         if t <= 1.0:
-            foot = p + t * w - s0
-            u = (foot @ d) / length2
+            u = ((px + t * wx - x0) * dx + (py + t * wy - y0) * dy) / length2
             if 0.0 <= u <= 1.0:
                 best = t
-    for end in (s0, s1):
-        best = min(best, _first_contact_circle(p - end, w, reach))
+    for ex, ey in ((x0, y0), (x1, y1)):
+        best = min(best, _first_contact_circle(px - ex, py - ey, wx, wy, reach))
     return best
 
 
@@ -118,6 +122,8 @@ class World:
         self.active = np.ones(self.n, dtype=bool)
         self._obstacles = np.ascontiguousarray(course.obstacles)
         self._walls = np.ascontiguousarray(course.walls)
+        self._obstacle_list = [tuple(o) for o in self._obstacles.tolist()]
+        self._wall_list = [tuple(w) for w in self._walls.tolist()]
         self._near: set[tuple[int, int]] = set()  # (robot, body key) pairs overlapping padded
         self._touched: set[tuple[int, int]] = set()  # pairs that were near during this step
         self._newly_frozen: list[int] = []
@@ -226,8 +232,9 @@ class World:
             # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15).
             self._write_state(start, velocity[0])
             self.space.step(self.h)
+            changed = (velocity[1:] != velocity[:-1]).any(axis=(1, 2)).tolist()
             for s in range(1, self.substeps):
-                if not np.array_equal(velocity[s], velocity[s - 1]):
+                if changed[s - 1]:
                     self._write_velocities(velocity[s])
                 self.space.step(self.h)
             final_velocity = velocity[-1]
@@ -271,42 +278,50 @@ class World:
         return records[: self.n].copy()
 
     # --- contacts ------------------------------------------------------------------------------
-    def _contact_time(self, i: int, key: int, path: np.ndarray,
-                      frozen_at: dict[int, np.ndarray]) -> float:
+    def _contact_time(self, i: int, key: int, path: list,
+                      frozen_at: dict[int, tuple[float, float]]) -> float:
         """First contact time τ ∈ [0, segments] of robot i with body ``key`` along ``path``.
 
-        ``path`` is (segments + 1, N, 2): positions at the sub-step boundaries; motion within a
-        segment is straight. τ = s + t means segment s at fraction t; inf if no contact.
+        ``path`` is the (segments + 1, N, 2) positions at the sub-step boundaries as nested
+        lists; motion within a segment is straight. τ = s + t means segment s at fraction t;
+        inf if no contact.
         """
-        mine = path[:, i]
         kind = self._key_kind(key)
+        segments = len(path) - 1
         if kind == WALL:
-            seg = self._walls[key - self.n - len(self._obstacles)]
-            for s in range(len(path) - 1):
-                t = _first_contact_segment(mine[s], mine[s + 1] - mine[s], seg, self.radius)
+            seg = self._wall_list[key - self.n - len(self._obstacles)]
+            for s in range(segments):
+                (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
+                t = _first_contact_segment(x0, y0, x1 - x0, y1 - y0, seg, self.radius)
                 if t <= 1.0:
                     return s + t
             return math.inf
         if kind == ROBOT:
-            other = frozen_at.get(key)
-            rel = mine - (path[:, key] if other is None else other)
             reach = 2.0 * self.radius
+            fixed = frozen_at.get(key)
         else:
-            x, y, r = self._obstacles[key - self.n]
-            rel = mine - (x, y)
+            ox, oy, r = self._obstacle_list[key - self.n]
             reach = self.radius + r
-        for s in range(len(path) - 1):
-            t = _first_contact_circle(rel[s], rel[s + 1] - rel[s], reach)
+            fixed = (ox, oy)
+        for s in range(segments):
+            (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
+            if fixed is None:
+                (q0x, q0y), (q1x, q1y) = path[s][key], path[s + 1][key]
+            else:
+                (q0x, q0y), (q1x, q1y) = fixed, fixed
+            ax, ay = x0 - q0x, y0 - q0y
+            t = _first_contact_circle(ax, ay, (x1 - q1x) - ax, (y1 - q1y) - ay, reach)
             if t <= 1.0:
                 return s + t
         return math.inf
 
     @staticmethod
-    def _at(path: np.ndarray, i: int, tau: float) -> np.ndarray:
+    def _at(path: list, i: int, tau: float) -> tuple[float, float]:
         """Robot i's position at path time τ."""
         s = min(int(tau), len(path) - 2)
         t = tau - s
-        return path[s, i] + t * (path[s + 1, i] - path[s, i])
+        (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
+        return (x0 + t * (x1 - x0), y0 + t * (y1 - y0))
 
     def _resolve(self, path: np.ndarray, end: np.ndarray) -> None:
         """Freeze every robot that touches a body during the step, in time order.
@@ -316,6 +331,7 @@ class World:
         was still moving go stale once it freezes, and are recomputed against where it stopped.
         """
         moving = self.active.copy()
+        path = path.tolist()
         events: list[tuple[float, int, int, bool]] = []
         for a, b in sorted(self._touched):
             if moving[a]:
@@ -328,7 +344,7 @@ class World:
             if tau < math.inf:
                 events.append((tau, i, key, key < self.n and not moving[key]))
         heapq.heapify(events)
-        frozen_at: dict[int, np.ndarray] = {}
+        frozen_at: dict[int, tuple[float, float]] = {}
         while events:
             tau, i, key, against_frozen = heapq.heappop(events)
             if i in frozen_at or (key in frozen_at and not against_frozen):
@@ -344,8 +360,9 @@ class World:
                 for m in np.flatnonzero(self.active).tolist():
                     tm = self._contact_time(m, j, path, frozen_at)
                     if tm < tau:  # the path crossed j's final place before j got there
-                        rest = self._at(path, m, tau) - frozen_at[j]
-                        tm = tau if rest @ rest <= (2 * self.radius) ** 2 else math.inf
+                        (mx, my), (jx, jy) = self._at(path, m, tau), frozen_at[j]
+                        close = (mx - jx) ** 2 + (my - jy) ** 2 <= (2 * self.radius) ** 2
+                        tm = tau if close else math.inf
                     if tm < math.inf:
                         heapq.heappush(events, (tm, m, j, True))
 
