@@ -73,21 +73,13 @@ class Sensor:
         self._wall_keys = np.arange(len(self.walls))[None, :]
         self._build_obstacle_grid(bounds)
 
-    def _offsets(self, positions: np.ndarray, grid: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _offsets(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Offsets robot → nearest point of each body (N, B, 2), free distances (N, B) and the
-        bodies' keys (N, B): the other robots, the obstacles (all, or with ``grid`` those the
-        static grid lists for the robot's cell, padded with a far-away dummy), the walls."""
+        bodies' keys (N, B), over every body: the other robots, the obstacles, the walls."""
         n = len(positions)
         p = positions[:, None, :]
-        # obstacles
-        if grid:
-            cell = self._cells(positions)
-            keys = self._cand_table[cell[:, 0] * self._ny + cell[:, 1]]  # (N, K)
-            obs = self._obstacles_padded[keys]
-        else:
-            keys = np.broadcast_to(np.arange(len(self.obstacles)), (n, len(self.obstacles)))
-            obs = np.broadcast_to(self.obstacles, (n, *self.obstacles.shape))
+        keys = np.broadcast_to(np.arange(len(self.obstacles)), (n, len(self.obstacles)))
+        obs = np.broadcast_to(self.obstacles, (n, *self.obstacles.shape))
         d_obs = obs[..., :2] - p
         free_obs = np.hypot(d_obs[..., 0], d_obs[..., 1]) - self.radius - obs[..., 2]
         # other robots (a robot never senses itself)
@@ -144,13 +136,71 @@ class Sensor:
             a, b = self._cand_start[c], self._cand_start[c + 1]
             table[c, : b - a] = self._cand_index[a:b]
         self._cand_table = table
+        self._cell_max = np.array([self._nx - 1, self._ny - 1])
+        self._buffers: dict[int, dict[str, np.ndarray]] = {}
         self._obstacles_padded = np.vstack([o, [[1e12, 1e12, 0.0]]])
 
     def _cells(self, positions: np.ndarray) -> np.ndarray:
         cell = np.floor((positions - self._origin) / self._cell).astype(np.intp)
-        np.clip(cell[:, 0], 0, self._nx - 1, out=cell[:, 0])
-        np.clip(cell[:, 1], 0, self._ny - 1, out=cell[:, 1])
-        return cell
+        return np.minimum(np.maximum(cell, 0), self._cell_max)
+
+    def _dense_buffers(self, n: int) -> dict[str, np.ndarray]:
+        """Reused arrays of the dense pass for n robots: columns robots | obstacles | walls."""
+        buffers = self._buffers.get(n)
+        if buffers is None:
+            k, w, m = self._cand_table.shape[1], len(self.walls), len(self.obstacles)
+            b = n + k + w
+            body = np.empty((n, b), dtype=np.intp)
+            body[:, :n] = np.arange(n)
+            body[:, n + k:] = np.arange(w) + n + m
+            buffers = {
+                "offsets": np.empty((n, b, 2)),
+                "free": np.empty((n, b)),
+                "body": body,
+                "diag": (np.arange(n), np.arange(n)),
+                "t": np.empty((n, w)),
+            }
+            self._buffers = {n: buffers}  # one swarm size at a time
+        return buffers
+
+    def _offsets_grid(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`_offsets`, with the obstacles the static grid lists for each robot's cell
+        (padded with a far-away dummy), written into reused buffers."""
+        n = len(positions)
+        buf = self._dense_buffers(n)
+        k = self._cand_table.shape[1]
+        offsets, free, body = buf["offsets"], buf["free"], buf["body"]
+        p = positions[:, None, :]
+        # other robots (a robot never senses itself)
+        d_rob = offsets[:, :n]
+        np.subtract(positions[None, :, :], p, out=d_rob)
+        f_rob = free[:, :n]
+        np.hypot(d_rob[..., 0], d_rob[..., 1], out=f_rob)
+        f_rob -= 2.0 * self.radius
+        f_rob[buf["diag"]] = np.inf
+        # obstacles listed for the robot's cell
+        cell = self._cells(positions)
+        keys = self._cand_table[cell[:, 0] * self._ny + cell[:, 1]]  # (N, K)
+        obs = self._obstacles_padded[keys]
+        d_obs = offsets[:, n:n + k]
+        np.subtract(obs[..., :2], p, out=d_obs)
+        f_obs = free[:, n:n + k]
+        np.hypot(d_obs[..., 0], d_obs[..., 1], out=f_obs)
+        f_obs -= self.radius
+        f_obs -= obs[..., 2]
+        body[:, n:n + k] = keys
+        body[:, n:n + k] += n
+        # walls: the nearest point of each segment
+        rel = p - self._wall_a[None]
+        t = buf["t"]
+        np.divide((rel * self._wall_d[None]).sum(axis=2), self._wall_len2, out=t)
+        np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+        d_wall = offsets[:, n + k:]
+        np.subtract(self._wall_a[None] + t[..., None] * self._wall_d[None], p, out=d_wall)
+        f_wall = free[:, n + k:]
+        np.hypot(d_wall[..., 0], d_wall[..., 1], out=f_wall)
+        f_wall -= self.radius
+        return offsets, free, body
 
     @staticmethod
     def _expand(owner: np.ndarray, start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray,
@@ -202,15 +252,15 @@ class Sensor:
 
     def _sense_dense(self, positions: np.ndarray) -> SectorReadings:
         n, s = len(positions), self.n_sectors
-        offsets, free, bodies = self._offsets(positions, grid=True)
+        offsets, free, bodies = self._offsets_grid(positions)
         angle = np.arctan2(offsets[..., 1], offsets[..., 0]) % (2.0 * np.pi)
         sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
         key = np.where(free <= self.range, free, np.inf)
         # (N, B, S): each body's distance in its own sector, inf elsewhere; argmin per sector.
         per_sector = np.where(sector[..., None] == np.arange(s), key[..., None], np.inf)
         closest = per_sector.argmin(axis=1)
-        distance = np.take_along_axis(per_sector, closest[:, None, :], axis=1)[:, 0, :]
-        present = np.isfinite(distance)
+        distance = per_sector.min(axis=1)
+        present = distance < np.inf
         rows = np.arange(n)[:, None]
         vec = offsets[rows, closest]
         norm = np.hypot(vec[..., 0], vec[..., 1])
