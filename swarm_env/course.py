@@ -58,6 +58,7 @@ class Course:
             raise ConfigError(f"Course.obstacles radius must be > 0, got {tuple(bad)}")
         object.__setattr__(self, "obstacles", _readonly(obstacles))
         object.__setattr__(self, "layer_x", tuple(sorted(float(x) for x in self.layer_x)))
+        object.__setattr__(self, "_layer_array", np.array(self.layer_x, dtype=np.float64))
         object.__setattr__(self, "source", (float(self.source[0]), float(self.source[1])))
         object.__setattr__(
             self, "start_center", (float(self.start_center[0]), float(self.start_center[1]))
@@ -181,7 +182,7 @@ class Course:
 
     def layers_passed(self, x: float | np.ndarray) -> int | np.ndarray:
         """How many layers lie strictly behind x (SPEC section 5)."""
-        passed = np.searchsorted(np.asarray(self.layer_x), x, side="left")
+        passed = np.searchsorted(self._layer_array, x, side="left")
         return int(passed) if np.ndim(passed) == 0 else passed
 
     def min_gap(self) -> float:

@@ -261,18 +261,26 @@ class SwarmEnv(ParallelEnv):
         terminated = ~self.world.active
         truncated = self.step_count >= self.max_steps
 
-        observations = self._observations(live)
+        live_index = [i for i, alive in enumerate(live.tolist()) if alive]
+        obs = self.observation_array()
         metrics = self.swarm_metrics().to_dict()
-        rewards, terminations, truncations, infos = {}, {}, {}, {}
-        for i in np.flatnonzero(live).tolist():
-            a = self.possible_agents[i]
-            rewards[a] = float(reward[i])
-            terminations[a] = bool(terminated[i])
-            truncations[a] = bool(truncated and not terminated[i])
-            infos[a] = {"collided": bool(terminated[i]), "cost": float(self.cost[i]),
-                        "swarm": metrics}
-        self._live = self.world.active.copy() if not truncated else np.zeros_like(self._live)
-        self.agents = [self.possible_agents[i] for i in np.flatnonzero(self._live).tolist()]
+        names = self.possible_agents
+        reward_list, terminated_list, cost_list = reward.tolist(), terminated.tolist(), \
+            self.cost.tolist()
+        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+        for i in live_index:
+            a = names[i]
+            observations[a] = obs[i]
+            rewards[a] = reward_list[i]
+            terminations[a] = terminated_list[i]
+            truncations[a] = truncated and not terminated_list[i]
+            infos[a] = {"collided": terminated_list[i], "cost": cost_list[i], "swarm": metrics}
+        if truncated:
+            self._live[:] = False
+            self.agents = []
+        else:
+            self._live[:] = self.world.active
+            self.agents = [names[i] for i in live_index if not terminated_list[i]]
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos

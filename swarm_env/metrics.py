@@ -41,7 +41,7 @@ class SwarmMetrics:
 
 def fitness(positions: np.ndarray) -> float:
     """Eq. 42: the mean x-coordinate of all robots."""
-    return float(np.mean(positions[:, 0]))
+    return float(positions[:, 0].sum() / len(positions))
 
 
 def swarm_metrics(positions: np.ndarray, active: np.ndarray, course: Course) -> SwarmMetrics:

@@ -115,6 +115,8 @@ class World:
         self.substeps = config.episode.substeps
         self.h = config.episode.dt / self.substeps
         self.max_speed = config.robot.max_speed
+        self.dt = config.episode.dt
+        self._n_active = self.n
         self.max_dv = config.robot.max_accel * self.h
         self.pad = self.max_speed * self.h + 1e-6
         self.positions = np.zeros((self.n, 2))
@@ -158,6 +160,7 @@ class World:
         self.positions[:] = positions
         self.velocities[:] = 0.0
         self.active[:] = True
+        self._n_active = self.n
         # Fresh sets per space: a discarded space calls `separate` on its old pairs when freed.
         self._near = set()
         self._touched = set()
@@ -214,37 +217,46 @@ class World:
         Frozen robots ignore their command. Returns the indices of the robots that collided
         during this step.
         """
-        u = np.where(self.active[:, None], commands, 0.0)
-        before = self.active.copy()
-        start = self.positions.copy()
+        all_active = self._n_active == self.n
+        u = commands if all_active else np.where(self.active[:, None], commands, 0.0)
+        start = self.positions
         self._touched.clear()
         self._touched.update(self._near)
+        step = self.space.step
         if self.ideal:
             # One straight segment per step: x[k+1] = x[k] + Δt·u[k+1] (eq. 12), exactly.
-            path = np.stack([start, start + self.config.episode.dt * u])
+            path = np.empty((2, self.n, 2))
+            path[0] = start
+            np.add(start, self.dt * u, out=path[1])
             self._write_state(start, u)
             for _ in range(self.substeps):
-                self.space.step(self.h)
+                step(self.h)
             final_velocity = u
         else:
             velocity = self._controller_profile(u)
             path = np.concatenate([start[None], start + self.h * np.cumsum(velocity, axis=0)])
             # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15).
             self._write_state(start, velocity[0])
-            self.space.step(self.h)
+            step(self.h)
             changed = (velocity[1:] != velocity[:-1]).any(axis=(1, 2)).tolist()
             for s in range(1, self.substeps):
                 if changed[s - 1]:
                     self._write_velocities(velocity[s])
-                self.space.step(self.h)
+                step(self.h)
             final_velocity = velocity[-1]
         end = path[-1].copy()
+        newly: list[int] = []
         if self._touched:
             self._resolve(path, end)
+            newly = list(self._newly_frozen)
         self.positions[:] = end
-        self.velocities[:] = np.where(self.active[:, None], final_velocity, 0.0)
+        if newly:
+            self._n_active = int(self.active.sum())
+            self.velocities[:] = np.where(self.active[:, None], final_velocity, 0.0)
+        else:
+            self.velocities[:] = final_velocity
         self._sync_frozen()
-        return np.flatnonzero(before & ~self.active)
+        return np.array(sorted(newly), dtype=np.intp)
 
     def _controller_profile(self, u: np.ndarray) -> np.ndarray:
         """(n, N, 2) sub-step velocities of the bounded-acceleration velocity controller.
