@@ -221,6 +221,12 @@ def _check_layout(layout: Any) -> tuple[dict[str, slice], int, int]:
 def parse_observations(observations: Any, layout: Mapping[str, slice]) -> SwarmObservation:
     """Split an (n, obs_dim) batch into the fields of :class:`SwarmObservation`."""
     lay, n_sectors, obs_dim = _check_layout(layout)
+    return _parse(observations, lay, n_sectors, obs_dim)
+
+
+def _parse(observations: Any, lay: dict[str, slice], n_sectors: int,
+           obs_dim: int) -> SwarmObservation:
+    """:func:`parse_observations` for a layout already checked (the per-step path)."""
     obs = np.asarray(observations, dtype=np.float64)
     if obs.ndim != 2 or obs.shape[1] != obs_dim:
         raise ValueError(
@@ -265,6 +271,12 @@ def repulsion(
             f"repulsion needs s (n, S), dirs (n, S, 2), present (n, S); got {s.shape}, "
             f"{dirs.shape}, {present.shape}"
         )
+    return _repulsion(s, dirs, present, g, eps)
+
+
+def _repulsion(s: np.ndarray, dirs: np.ndarray, present: np.ndarray, g: float,
+               eps: float) -> np.ndarray:
+    """:func:`repulsion` for checked arguments (the per-step path)."""
     weight = np.where(present, g / np.maximum(s, eps), 0.0)
     return -(weight[..., None] * dirs).sum(axis=1)
 
@@ -272,6 +284,11 @@ def repulsion(
 def squash(z: np.ndarray, mode: str = "sign", scale: float = 1.0) -> np.ndarray:
     """The bounding function of eqs. 13/38: ``sgn`` (eq. 14, sgn(0) = 0) or ``tanh(z/scale)``."""
     mode, scale = _check_squash(mode, scale)
+    return _squash(z, mode, scale)
+
+
+def _squash(z: np.ndarray, mode: str, scale: float) -> np.ndarray:
+    """:func:`squash` for checked arguments (the per-step path)."""
     if mode == "sign":
         return np.sign(z)
     return np.tanh(np.asarray(z, dtype=np.float64) / scale)
@@ -313,21 +330,23 @@ def dvc_coefficients(
         raise ValueError(f"s must have shape (n, S) with S >= 1, got {arr.shape}")
     if np.isnan(arr).any():
         raise ValueError("s must not contain NaN")
-    arr = np.sort(arr, axis=-1)
-    s1 = arr[..., 0]
-    s2 = arr[..., 1] if arr.shape[-1] > 1 else s1
+    return _dvc_coefficients(arr, a, b, t, speed, d)
 
-    def c_hat(dist: np.ndarray) -> np.ndarray:
-        u = np.minimum(a * np.maximum(dist, 0.0) / t, speed)  # eqs. 39-40, capped
-        accel = b * u / t  # eq. 33
-        return accel * t / math.sqrt(d)  # eq. 31
 
-    c_hat1 = c_hat(s1)
-    c_hat2 = c_hat(s2)
-    c1 = c_hat1 / 2.0
+def _dvc_coefficients(arr: np.ndarray, a: float, b: float, t: float, speed: float,
+                      d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`dvc_coefficients` for checked arguments (the per-step path)."""
+    if arr.shape[-1] > 1:
+        two = np.partition(arr, 1, axis=-1)[..., :2]  # s1, s2: the two smallest, ascending
+    else:
+        two = np.concatenate([arr, arr], axis=-1)
+    # Steps 1 and 2 at once on (s1, s2): eqs. 39-40 (capped), 33, then 31.
+    u = np.minimum(a * np.maximum(two, 0.0) / t, speed)
+    c_hat = b * u / t * t / math.sqrt(d)
+    c1 = c_hat[..., 0] / 2.0
     c2 = c1.copy()
-    c3 = np.maximum(c_hat2 - c1 - c2, 0.0)  # >= 0 up to rounding, since s2 >= s1
-    omega = np.full(s1.shape, 1.0 - b)
+    c3 = np.maximum(c_hat[..., 1] - c1 - c2, 0.0)  # >= 0 up to rounding, since s2 >= s1
+    omega = np.full(c1.shape, 1.0 - b)
     return omega, c1, c2, c3
 
 
@@ -400,7 +419,7 @@ class _ScriptedPolicy:
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """(n, obs_dim) observations → (n, 2) float64 commands."""
-        obs = parse_observations(observations, self.layout)
+        obs = _parse(observations, self.layout, self.n_sectors, self.obs_dim)
         n = obs.x.shape[0]
         r = np.asarray(self.rng.random((3, n, 2)), dtype=np.float64)  # r1, r2, r3 (eq. 3)
         if r.shape != (3, n, 2):
@@ -511,7 +530,7 @@ class AdaptedPSO(PSO):
     _adapted = True
 
     def _f(self, z: np.ndarray) -> np.ndarray:
-        return squash(z, self.squash, self.tanh_scale)
+        return _squash(z, self.squash, self.tanh_scale)
 
     def _update(self, obs: SwarmObservation, r: np.ndarray) -> np.ndarray:
         return (
@@ -576,7 +595,7 @@ class OriginalRPSO(PSO):
         return cls(info.layout, **kw)
 
     def _force(self, obs: SwarmObservation) -> np.ndarray:
-        return repulsion(obs.s, obs.dirs, obs.present, self.gamma, self.epsilon)
+        return _repulsion(obs.s, obs.dirs, obs.present, self.gamma, self.epsilon)
 
     def _update(self, obs: SwarmObservation, r: np.ndarray) -> np.ndarray:
         return super()._update(obs, r) + self.c3 * r[2] * self._force(obs)
@@ -705,15 +724,15 @@ class AdaptedRPSODVC(_ScriptedPolicy):
         s = obs.s
         if self.sensor_range is not None:
             s = np.where(obs.present, s, self.sensor_range)
-        return dvc_coefficients(s, self.alpha, self.beta, self.dt, self.desired_speed, 2)
+        return _dvc_coefficients(s, self.alpha, self.beta, self.dt, self.desired_speed, 2)
 
     def _update(self, obs: SwarmObservation, r: np.ndarray) -> np.ndarray:
         omega, c1, c2, c3 = self.coefficients(obs)
         self.last_coefficients = {"omega": omega, "c1": c1, "c2": c2, "c3": c3}
-        force = repulsion(obs.s, obs.dirs, obs.present, self.gamma, self.epsilon)
+        force = _repulsion(obs.s, obs.dirs, obs.present, self.gamma, self.epsilon)
 
         def f(z: np.ndarray) -> np.ndarray:
-            return squash(z, self.squash, self.tanh_scale)
+            return _squash(z, self.squash, self.tanh_scale)
 
         return (
             omega[:, None] * obs.u
