@@ -1,0 +1,163 @@
+"""A trained SB3 model as a swarm :class:`~swarm_env.policy.Policy`, and its evaluation case.
+
+:func:`load_model_case` is what ``baselines.evaluate --model runs/ppo/model.zip`` calls: it
+rebuilds the env the model was trained in (the env config saved in ``config.json`` beside the
+model, updated by the evaluation's env options, which win) behind the same action wrapper, and
+returns it with a :class:`ModelPolicy`. The policy acts deterministically (the mean action), so
+the evaluation's per-episode seed only drives the env.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from swarm_env.config import SwarmConfig
+
+ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
+# What a wrapper's actions mean: VelocityBounds "pso" takes normalized terms in [-1, 1]^2,
+# "clip" and the bare env take velocity commands (so a model may move between those two).
+_ACTION_KIND = {"pso": "normalized", "clip": "velocity", "none": "velocity"}
+
+
+def model_file(path: str | Path) -> Path:
+    """The model zip of ``path``: the file itself, ``path.zip``, or ``model.zip`` in a folder."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.zip"
+    elif not p.exists() and p.with_name(p.name + ".zip").exists():
+        p = p.with_name(p.name + ".zip")
+    if not p.is_file():
+        raise FileNotFoundError(f"no SB3 model at {path}")
+    return p
+
+
+def load_config(path: str | Path) -> dict[str, Any] | None:
+    """The ``config.json`` that ``agents.train`` saved beside the model (None if there is none).
+
+    ``path`` is the model zip or its folder.
+    """
+    p = Path(path)
+    cfg = (p if p.is_dir() else p.parent) / "config.json"
+    if not cfg.is_file():
+        return None
+    return json.loads(cfg.read_text())
+
+
+def model_algo(path: str | Path, config: dict[str, Any] | None = None) -> str:
+    """The model's algorithm: ``config["algo"]``, else read from the zip's policy class."""
+    if config and config.get("algo"):
+        algo = str(config["algo"]).lower()
+    else:
+        with zipfile.ZipFile(model_file(path)) as z:
+            data = json.loads(z.read("data"))
+        module = str(data.get("policy_class", {}).get("__module__", ""))
+        algo = next((a for a in ALGOS if f".{a}." in f".{module}."), "")
+    if algo not in ALGOS:
+        raise ValueError(f"cannot tell the SB3 algorithm of {path} (one of {list(ALGOS)})")
+    return algo
+
+
+class ModelPolicy:
+    """An SB3 model behind the swarm policy interface (deterministic actions).
+
+    ``__call__`` maps (n, obs_dim) observations of the live robots to (n, 2) actions in the
+    model's action space, which is the action space of the env it was trained in (normalized
+    terms for VelocityBounds "pso", velocities for "clip" and "none").
+    """
+
+    def __init__(self, model: Any, name: str = "model") -> None:
+        self.model = model
+        self.name = name
+        self.seed: int | None = None
+        shape = getattr(model.observation_space, "shape", None)
+        self.obs_dim = int(shape[0]) if shape else None
+
+    def reset(self, seed: int | None = None) -> None:
+        """Accept the episode seed (the policy is deterministic: nothing to re-seed)."""
+        self.seed = seed
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observations, dtype=np.float32)
+        if obs.ndim != 2 or (self.obs_dim is not None and obs.shape[1] != self.obs_dim):
+            raise ValueError(
+                f"policy {self.name!r} expects (n, {self.obs_dim}) observations, got {obs.shape}"
+            )
+        if obs.shape[0] == 0:
+            return np.zeros((0, 2))
+        actions, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(actions, dtype=np.float64).reshape(obs.shape[0], -1)
+
+
+def _check_spaces(model: Any, env: ParallelEnv, path: Path, wrapper: str,
+                  trained: str | None) -> None:
+    agent = env.possible_agents[0]
+    obs_space, act_space = env.observation_space(agent), env.action_space(agent)
+    if model.observation_space.shape != obs_space.shape:
+        raise ValueError(
+            f"model {path} takes observations of shape {model.observation_space.shape}, the env "
+            f"gives {obs_space.shape} (was n_sectors changed?)"
+        )
+    if model.action_space.shape != act_space.shape:
+        raise ValueError(f"model {path} outputs actions of shape {model.action_space.shape}, "
+                         f"the env takes {act_space.shape}")
+    if trained is not None:
+        mismatch = _ACTION_KIND[trained] != _ACTION_KIND[wrapper]
+    else:  # no record: a [-1, 1] model belongs to "pso", anything else to a velocity env
+        unit = bool(np.all(model.action_space.low == -1) and np.all(model.action_space.high == 1))
+        mismatch = unit != (wrapper == "pso")
+    if mismatch:
+        raise ValueError(
+            f"model {path} was trained with wrapper {trained or 'unknown'!r} "
+            f"(action space {model.action_space}); wrapper {wrapper!r} gives its actions another "
+            "meaning (pso: normalized terms; clip/none: velocities)"
+        )
+
+
+def load_model_case(
+    path: str | Path,
+    env_overrides: dict[str, Any] | None = None,
+    wrapper: str = "auto",
+    *,
+    name: str | None = None,
+) -> tuple[ParallelEnv, ModelPolicy]:
+    """The env and the policy of a trained model, for :func:`~swarm_env.policy.rollout`.
+
+    Args:
+        path: the model zip (or its folder) written by ``agents.train``.
+        env_overrides: flat env keywords of the evaluation; they update the env config saved
+            at training time (the defaults if no ``config.json`` is beside the model).
+        wrapper: ``"pso"``, ``"clip"``, ``"none"``, or ``"auto"``: the wrapper recorded in
+            ``config.json`` (with its U and β), else ``"pso"``. A velocity model (``"clip"``
+            or ``"none"``) may run under either velocity wrapper; ``"pso"`` and the velocity
+            wrappers do not mix (ValueError).
+        name: the policy's name; default the case key of ``baselines.evaluate`` (the
+            algorithm, lowercased, or the file stem without a ``config.json``).
+    """
+    from agents.envs import WRAPPERS, make_env
+
+    file = model_file(path)
+    config = load_config(file)
+    algo = model_algo(file, config)
+    recorded = (config or {}).get("wrapper") or {}
+    trained = recorded.get("mode") if config else None
+    if wrapper == "auto":
+        wrapper = trained or "pso"
+    if wrapper not in WRAPPERS:
+        raise ValueError(f"wrapper must be one of {list(WRAPPERS)} or 'auto', got {wrapper!r}")
+    base = SwarmConfig.from_dict(config["env"]) if config and "env" in config else SwarmConfig()
+    env_config = base.with_overrides(**(env_overrides or {}))
+    env = make_env(env_config, wrapper, recorded.get("max_speed"), recorded.get("beta", 0.9))
+
+    from stable_baselines3 import PPO, SAC, TD3
+
+    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+    model = cls.load(file, device="cpu")
+    _check_spaces(model, env, file, wrapper, trained)
+    key = name or (algo if config else file.stem)
+    return env, ModelPolicy(model, key)

@@ -1,0 +1,236 @@
+"""SB3 comparators: training CLI, evaluation through baselines.evaluate, spaces, bounds, seeding.
+
+Real (tiny) SB3 runs on 2 robots and short episodes, so the file stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("supersuit")
+
+from gymnasium import spaces  # noqa: E402
+
+from agents.envs import BlackDeath, make_env, make_vec_env  # noqa: E402
+from agents.policy import ModelPolicy, load_config, load_model_case  # noqa: E402
+from agents.train import resolve_hyperparameters, train  # noqa: E402
+from swarm_env.config import SwarmConfig  # noqa: E402
+from swarm_env.policy import act  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL_ENV = {"n_robots": 2, "max_steps": 50}
+TINY_PPO = {"n_steps": 16, "batch_size": 32, "n_epochs": 1, "net_arch": [16, 16]}
+
+
+def _run(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A PPO model trained for ~2,000 steps by the CLI (2 robots, 50-step episodes)."""
+    out = tmp_path_factory.mktemp("ppo")
+    _run(["-m", "agents.train", "--algo", "ppo", "--timesteps", "2000", "--seed", "0",
+          "--n-envs", "2", "--n-robots", "2", "--max-steps", "50", "--n-steps", "64",
+          "--batch-size", "64", "--n-epochs", "2", "--checkpoint-every", "1000",
+          "--no-progress-bar", "--verbose", "0", "--out", str(out)])
+    return out
+
+
+def test_cli_trains_saves_and_evaluates_next_to_a_baseline(trained: Path, tmp_path: Path):
+    assert (trained / "model.zip").is_file()
+    cfg = json.loads((trained / "config.json").read_text())
+    assert cfg["algo"] == "ppo" and cfg["status"] == "done" and cfg["seed"] == 0
+    assert cfg["n_envs"] == 2 and cfg["n_slots"] == 4 and cfg["timesteps_done"] >= 2000
+    assert cfg["env"] == SwarmConfig().with_overrides(**SMALL_ENV).to_dict()
+    assert cfg["wrapper"]["mode"] == "pso" and cfg["wrapper"]["tuning"]["U"] == pytest.approx(2.7)
+    assert cfg["hyperparameters"]["n_steps"] == 64 and cfg["wall_time_s"] > 0
+    assert cfg["versions"]["stable_baselines3"]
+    checkpoints = sorted(p.name for p in (trained / "checkpoints").iterdir())
+    assert checkpoints == ["config.json", "ppo_1000_steps.zip", "ppo_2000_steps.zip"]
+
+    out = tmp_path / "eval"
+    _run(["-m", "baselines.evaluate", "--out", str(out), "--repeats", "2", "--max-steps", "30",
+          "--n-robots", "2", "--workers", "1", "--cases", "adapted_rpso_dvc", "--model",
+          str(trained / "model.zip"), "--quiet", "--no-plots"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["cases"]) == ["adapted_rpso_dvc", "ppo"]
+    assert summary["seeds"] == [0, 1]
+    rows = (out / "episodes.csv").read_text().splitlines()[1:]
+    seeds = {case: [r.split(",")[1] for r in rows if r.startswith(case + ",")]
+             for case in summary["cases"]}
+    assert seeds["ppo"] == seeds["adapted_rpso_dvc"] == ["0", "1"]
+    assert len(summary["cases"]["ppo"]["fitness_curve_median"]) == 31
+
+
+@pytest.mark.parametrize("wrapper", ["pso", "clip", "none"])
+def test_sb3_spaces_are_the_wrappers(wrapper: str):
+    from stable_baselines3 import PPO
+
+    config = SwarmConfig().with_overrides(**SMALL_ENV)
+    env = make_env(config, wrapper)
+    vec = make_vec_env(lambda: make_env(config, wrapper), n_envs=2)
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=32, device="cpu")
+    agent = env.possible_agents[0]
+    assert vec.num_envs == 4
+    assert model.observation_space == env.observation_space(agent) == spaces.Box(
+        -np.inf, np.inf, (37,), np.float32)
+    assert model.action_space == env.action_space(agent)
+    u_j = {"pso": 1.0, "clip": env.tuning.U_j if wrapper == "clip" else 0, "none": 3.0}[wrapper]
+    assert model.action_space.shape == (2,)
+    np.testing.assert_allclose(model.action_space.high, u_j, rtol=1e-6)
+    np.testing.assert_allclose(model.action_space.low, -u_j, rtol=1e-6)
+    assert np.all(model.action_space.high <= u_j)  # float32 bound never exceeds U_j
+    vec.close()
+
+
+def test_trained_policy_obeys_the_velocity_bounds(trained: Path):
+    env, policy = load_model_case(trained / "model.zip", {"max_steps": 40}, "auto")
+    assert isinstance(policy, ModelPolicy) and policy.name == "ppo"
+    assert env.unwrapped.max_steps == 40 and env.unwrapped.n_robots == 2  # saved config kept
+    t = env.tuning
+    u_j, c_hat, omega = t.U_j, t.c_hat, t.omega
+    tol = 1e-9
+    for seed in (0, 1):
+        obs, infos = env.reset(seed=seed)
+        policy.reset(seed)
+        previous = {a: np.zeros(2) for a in env.agents}
+        steps = 0
+        while env.agents:
+            agents = list(env.agents)
+            actions = act(policy, obs, agents)
+            obs, _, _, _, infos = env.step(actions)
+            for a in agents:
+                u = np.asarray(infos[a]["velocity_bounds"]["command"])
+                assert np.all(np.abs(actions[a]) <= 1.0)  # normalized actions
+                assert np.all(np.abs(u) <= u_j + tol)  # Theorem 1, eq. 25
+                du = np.abs(u - previous[a])
+                assert np.all(du <= 2 * c_hat + tol)  # Theorem 2: |A-_j| dt = 2 c_hat
+                if steps == 0:
+                    assert np.all(du <= c_hat + tol)  # from rest: A+_j dt = c_hat
+                np.testing.assert_allclose(u, np.clip(omega * previous[a] + c_hat * actions[a],
+                                                      -u_j, u_j), atol=1e-12)
+                previous[a] = u
+            steps += 1
+        assert steps >= 1
+
+
+def _first_update(tmp_path: Path, seed: int, name: str) -> tuple[dict, list]:
+    result = train("ppo", 64, seed, 2, "pso", tmp_path / name, dict(SMALL_ENV),
+                   hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
+    buf = result.model.rollout_buffer
+    data = {"obs": buf.observations.copy(), "actions": buf.actions.copy(),
+            "rewards": buf.rewards.copy()}
+    params = [p.detach().clone().numpy() for p in result.model.policy.parameters()]
+    return data, params
+
+
+def test_one_seed_gives_the_same_run_and_another_seed_differs(tmp_path: Path):
+    a, pa = _first_update(tmp_path, 3, "a")
+    b, pb = _first_update(tmp_path, 3, "b")
+    c, pc = _first_update(tmp_path, 4, "c")
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    for x, y in zip(pa, pb, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a["obs"][0], c["obs"][0])  # other start positions
+    assert not np.array_equal(a["actions"], c["actions"])
+    assert any(not np.array_equal(x, y) for x, y in zip(pa, pc, strict=True))
+    # copy i of the vec env starts from env seed + i: the two copies start differently
+    assert not np.array_equal(a["obs"][0, 0], a["obs"][0, 2])
+
+
+def test_vec_env_seed_applies_at_reset_per_copy():
+    config = SwarmConfig().with_overrides(**SMALL_ENV)
+    vec = make_vec_env(lambda: make_env(config), n_envs=2)
+    vec.seed(5)
+    first = vec.reset()
+    env = make_env(config)
+    for copy in (0, 1):
+        obs, _ = env.reset(seed=5 + copy)
+        expected = np.stack([obs[a] for a in env.possible_agents])
+        np.testing.assert_array_equal(first[2 * copy: 2 * copy + 2], expected)
+    assert not np.array_equal(vec.reset(), first)  # unseeded: the generators continue
+    vec.close()
+
+
+def test_vec_env_time_limit_is_a_truncation_sb3_bootstraps():
+    config = SwarmConfig().with_overrides(n_robots=2, max_steps=3, dynamics="ideal")
+    vec = make_vec_env(lambda: make_env(config), n_envs=2)
+    vec.seed(0)
+    vec.reset()
+    for step in range(3):
+        obs, _, dones, infos = vec.step(np.zeros((4, 2), dtype=np.float32))
+        assert dones.tolist() == [step == 2] * 4
+    for info in infos:  # what SB3 needs to bootstrap the value at the time limit
+        assert info["TimeLimit.truncated"] is True and info["terminal_observation"].shape == (37,)
+        assert info["episode"]["l"] == 3
+    assert not np.array_equal(obs, np.stack([i["terminal_observation"] for i in infos]))
+    vec.close()
+
+
+def test_black_death_zero_slot_ignored_action_and_episode_end():
+    config = SwarmConfig().with_overrides(n_robots=3, max_steps=4, dynamics="ideal")
+    env = BlackDeath(make_env(config, "none"))
+    start = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.8]])
+    env.reset(seed=0, options={"positions": start})
+    # robots 0 and 1 drive into each other and are disabled on the first step
+    obs, rew, terms, truncs, infos = env.step(
+        {"robot_0": np.array([3.0, 0.0]), "robot_1": np.array([-3.0, 0.0]),
+         "robot_2": np.zeros(2)})
+    assert infos["robot_0"]["collided"] and infos["robot_1"]["collided"]
+    assert rew["robot_0"] < 0 and np.any(obs["robot_0"] != 0)  # real obs, penalty
+    assert env.unwrapped.agents == ["robot_2"] and env.agents == env.possible_agents
+    assert not any(terms.values()) and not any(truncs.values())
+    for step in range(3):  # NaN actions of dead slots never reach the env
+        nan = np.full(2, np.nan)
+        obs, rew, terms, truncs, infos = env.step(
+            {"robot_0": nan, "robot_1": nan, "robot_2": np.zeros(2)})
+        for dead in ("robot_0", "robot_1"):
+            assert np.all(obs[dead] == 0) and rew[dead] == 0.0 and infos[dead] == {}
+        last = step == 2
+        assert terms == {"robot_0": last, "robot_1": last, "robot_2": False}
+        assert truncs == {"robot_0": False, "robot_1": False, "robot_2": last}
+    assert infos["robot_2"]["TimeLimit.truncated"] is True
+    assert env.agents == []
+
+
+def test_sac_trains_briefly_and_loads_as_a_case(tmp_path: Path):
+    result = train(
+        "sac", 200, 0, 1, "pso", tmp_path / "sac", dict(SMALL_ENV),
+        hyperparameters={"learning_starts": 50, "batch_size": 32, "buffer_size": 1000,
+                         "net_arch": [16, 16]},
+        progress_bar=False, verbose=0,
+    )
+    assert result.model_path.is_file() and result.config["timesteps_done"] >= 200
+    assert load_config(tmp_path / "sac")["algo"] == "sac"
+    env, policy = load_model_case(result.model_path, {"max_steps": 5}, "auto")
+    assert policy.name == "sac"
+    obs, _ = env.reset(seed=0)
+    commands = policy(np.stack([obs[a] for a in env.agents]))
+    assert commands.shape == (2, 2) and np.all(np.abs(commands) <= 1.0)
+
+
+def test_wrapper_mismatch_and_bad_hyperparameters_fail_clearly(trained: Path):
+    with pytest.raises(ValueError, match="wrapper"):
+        load_model_case(trained / "model.zip", {}, "clip")
+    with pytest.raises(ValueError, match="observations"):
+        load_model_case(trained, {"n_sectors": 4}, "auto")
+    with pytest.raises(ValueError, match="does not apply"):
+        resolve_hyperparameters("ppo", {"buffer_size": 10})
+    proc = subprocess.run(
+        [sys.executable, "-m", "agents.train", "--algo", "ppo", "--buffer-size", "10", "--out",
+         "unused"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "do not apply" in proc.stderr
