@@ -154,7 +154,7 @@ class VelocityBounds(BaseParallelWrapper):
         self.tuning: Tuning = tuning
 
         self._omega = tuning.omega
-        self._c_hat = tuning.c_hat * 1.0001
+        self._c_hat = tuning.c_hat
         self._u_j = tuning.U_j
         if mode == "pso":
             self._action_space = spaces.Box(-1.0, 1.0, shape=(_DIMS,), dtype=np.float32)
