@@ -5,12 +5,25 @@ rebuilds the env the model was trained in (the env config saved in ``config.json
 model, updated by the evaluation's env options, which win) behind the same action wrapper, and
 returns it with a :class:`ModelPolicy`. The policy acts deterministically (the mean action), so
 the evaluation's per-episode seed only drives the env.
+
+**Observation normalization.** A model trained with ``--normalize`` (the default) saw its
+observations through SB3's ``VecNormalize``; the statistics are saved beside it
+(``vecnormalize.pkl``, or ``<prefix>_vecnormalize_<n>_steps.pkl`` beside a checkpoint
+``<prefix>_<n>_steps.zip``). :func:`load_model_case` loads them into an
+:class:`ObsNormalizer` — the saved ``obs_rms`` mean and variance, ``clip_obs`` and ``epsilon``,
+frozen as with ``VecNormalize(training=False)`` — which :class:`ModelPolicy` applies before
+``model.predict``, so no vector env is needed. A model without the file (older runs, or
+``--no-normalize``) takes raw observations; one whose ``config.json`` says ``"normalize": true``
+but whose statistics are missing is an error rather than a silently wrong policy.
 """
 
 from __future__ import annotations
 
 import json
+import pickle
+import re
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,17 +76,79 @@ def model_algo(path: str | Path, config: dict[str, Any] | None = None) -> str:
     return algo
 
 
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+_CHECKPOINT = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
+
+
+def vecnormalize_file(path: str | Path) -> Path | None:
+    """The ``VecNormalize`` statistics saved with the model at ``path`` (None if there are none).
+
+    A checkpoint ``<prefix>_<n>_steps.zip`` has its own ``<prefix>_vecnormalize_<n>_steps.pkl``
+    (SB3's ``CheckpointCallback`` naming); any other model uses ``vecnormalize.pkl`` in its
+    folder. A checkpoint never falls back to another file: the statistics change during training.
+    """
+    file = model_file(path)
+    match = _CHECKPOINT.match(file.stem)
+    if match:
+        candidate = file.with_name(f"{match['prefix']}_vecnormalize_{match['steps']}_steps.pkl")
+    else:
+        candidate = file.with_name(VECNORMALIZE_FILE)
+    return candidate if candidate.is_file() else None
+
+
+@dataclass(frozen=True)
+class ObsNormalizer:
+    """Frozen ``VecNormalize`` observation normalization: ``clip((obs − μ) / √(σ² + ε), ±c)``.
+
+    Computes what ``VecNormalize.normalize_obs`` does (float64 arithmetic, float32 result)
+    from the saved ``obs_rms`` without a vector env, and never updates the statistics.
+    """
+
+    mean: np.ndarray
+    var: np.ndarray
+    clip_obs: float = 10.0
+    epsilon: float = 1e-8
+
+    @classmethod
+    def from_vec_normalize(cls, vec_normalize: Any) -> ObsNormalizer | None:
+        """The observation part of a ``VecNormalize`` (None if it does not normalize them)."""
+        if not getattr(vec_normalize, "norm_obs", False):
+            return None
+        rms = vec_normalize.obs_rms
+        if isinstance(rms, dict):
+            raise ValueError("dict observation statistics are not supported (Box obs only)")
+        return cls(mean=np.array(rms.mean, dtype=np.float64),
+                   var=np.array(rms.var, dtype=np.float64),
+                   clip_obs=float(vec_normalize.clip_obs), epsilon=float(vec_normalize.epsilon))
+
+    @classmethod
+    def load(cls, path: str | Path) -> ObsNormalizer | None:
+        """Read a file written by ``VecNormalize.save`` (a pickle: load only files you trust)."""
+        import stable_baselines3.common.vec_env  # noqa: F401  (the pickled class)
+
+        with open(path, "rb") as fh:
+            return cls.from_vec_normalize(pickle.load(fh))
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observations)
+        normalized = (obs - self.mean) / np.sqrt(self.var + self.epsilon)
+        return np.clip(normalized, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+
 class ModelPolicy:
     """An SB3 model behind the swarm policy interface (deterministic actions).
 
     ``__call__`` maps (n, obs_dim) observations of the live robots to (n, 2) actions in the
     model's action space, which is the action space of the env it was trained in (normalized
-    terms for VelocityBounds "pso", velocities for "clip" and "none").
+    terms for VelocityBounds "pso", velocities for "clip" and "none"). With a ``normalizer``
+    (the training run's frozen :class:`ObsNormalizer`) the observations are normalized first.
     """
 
-    def __init__(self, model: Any, name: str = "model") -> None:
+    def __init__(self, model: Any, name: str = "model",
+                 normalizer: ObsNormalizer | None = None) -> None:
         self.model = model
         self.name = name
+        self.normalizer = normalizer
         self.seed: int | None = None
         shape = getattr(model.observation_space, "shape", None)
         self.obs_dim = int(shape[0]) if shape else None
@@ -90,8 +165,13 @@ class ModelPolicy:
             )
         if obs.shape[0] == 0:
             return np.zeros((0, 2))
-        actions, _ = self.model.predict(obs, deterministic=True)
+        actions, _ = self.model.predict(self.model_input(obs), deterministic=True)
         return np.asarray(actions, dtype=np.float64).reshape(obs.shape[0], -1)
+
+    def model_input(self, observations: np.ndarray) -> np.ndarray:
+        """What the network is fed for ``observations``: normalized if the run normalized."""
+        obs = np.asarray(observations, dtype=np.float32)
+        return obs if self.normalizer is None else self.normalizer(obs)
 
 
 def _check_spaces(model: Any, env: ParallelEnv, path: Path, wrapper: str,
@@ -138,6 +218,10 @@ def load_model_case(
             wrappers do not mix (ValueError).
         name: the policy's name; default the case key of ``baselines.evaluate`` (the
             algorithm, lowercased, or the file stem without a ``config.json``).
+
+    The observation statistics saved beside the model (:func:`vecnormalize_file`) are applied
+    by the policy; FileNotFoundError if ``config.json`` records ``"normalize": true`` and they
+    are missing.
     """
     from agents.envs import WRAPPERS, make_env
 
@@ -159,5 +243,17 @@ def load_model_case(
     cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
     model = cls.load(file, device="cpu")
     _check_spaces(model, env, file, wrapper, trained)
+    recorded_normalize = (config or {}).get("normalize")
+    stats = None if recorded_normalize is False else vecnormalize_file(file)
+    if stats is None and recorded_normalize:
+        raise FileNotFoundError(
+            f"model {file} was trained with observation normalization but its statistics are "
+            f"missing (expected {VECNORMALIZE_FILE} or <prefix>_vecnormalize_<n>_steps.pkl "
+            "beside it)"
+        )
+    normalizer = ObsNormalizer.load(stats) if stats is not None else None
+    if normalizer is not None and normalizer.mean.shape != model.observation_space.shape:
+        raise ValueError(f"normalization statistics {stats} have shape {normalizer.mean.shape}, "
+                         f"the model takes {model.observation_space.shape}")
     key = name or (algo if config else file.stem)
-    return env, ModelPolicy(model, key)
+    return env, ModelPolicy(model, key, normalizer)

@@ -7,12 +7,15 @@ trains PPO (or SAC, TD3) on the swarm course and writes to ``--out``:
 file                        contents
 ==========================  ==================================================================
 ``model.zip``               the SB3 model (evaluate: ``baselines.evaluate --model PATH``)
+``vecnormalize.pkl``        the ``VecNormalize`` statistics (``VecNormalize.save``), with
+                            ``--normalize`` (the default); the evaluation applies them
 ``config.json``             algo, timesteps, seed, n_envs, wrapper (mode, U, β, derived tuning),
                             the full env config (``SwarmConfig.to_dict()``), hyperparameters,
                             wall time, steps/s, versions; written at the start (``status``
                             ``"running"``) and completed at the end (``"done"``)
 ``checkpoints/``            ``ALGO_<timesteps>_steps.zip`` every ``--checkpoint-every`` steps
-                            (with a copy of ``config.json`` so a checkpoint evaluates as is)
+                            (and ``ALGO_vecnormalize_<timesteps>_steps.pkl`` when normalizing,
+                            with a copy of ``config.json`` so a checkpoint evaluates as is)
 ``tb/``                     TensorBoard logs, only if ``tensorboard`` is installed
 ==========================  ==================================================================
 
@@ -31,6 +34,21 @@ to the env). The collision step itself carries the robot's real observation and 
 u[k+1] = ω u[k] + ĉ a, which obeys the paper's speed and acceleration bounds by construction);
 ``--wrapper clip`` has it output velocities projected into the reachable set, ``--wrapper
 none`` trains on raw velocity commands. The wrapper is applied before black death.
+
+**Normalization.** ``--normalize`` (default, every algorithm) wraps the vector env, after
+``VecMonitor`` (so the logged episode returns stay raw), in SB3's ``VecNormalize``: running
+mean/variance of the observations, clipped at ±``clip_obs`` = 10. The raw observations mix
+scales (positions and costs up to ~60 m, sector distances ≤ 3 m, unit directions, 0/1 flags).
+The statistics include the all-zero observations of dead slots, consistently in training and
+evaluation. ``--normalize-reward`` additionally scales rewards by the running standard
+deviation of the discounted return (no shift: the sign of the collision penalty and its ratio
+to progress are kept). It defaults to on for PPO and off for SAC/TD3: with Δt = 1 s a robot
+gains up to ~2.7 m of progress a step, so discounted returns reach tens, and PPO's value loss
+at that scale dominates the gradient norm SB3 clips jointly with the policy loss
+(``max_grad_norm`` = 0.5), shrinking policy steps; SAC/TD3 keep SB3's raw-reward default.
+``config.json`` records ``normalize``, ``normalize_reward`` and the statistics file, and
+``baselines.evaluate --model`` applies the frozen observation statistics (see
+:mod:`agents.policy`); the evaluation's fitness never uses rewards.
 
 **Seeding.** SuperSuit's SB3 vector env cannot be seeded through SB3 (``PPO(seed=...)`` raises
 ``AttributeError``), so the run seeds itself: ``set_random_seed(seed)`` (random, numpy, torch)
@@ -52,6 +70,7 @@ import platform
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,6 +188,9 @@ def train(
     progress_bar: bool = True,
     verbose: int = 1,
     threads: int = 1,
+    normalize: bool = True,
+    normalize_reward: bool | None = None,
+    clip_obs: float = 10.0,
 ) -> TrainResult:
     """Train ``algo`` with parameter sharing and save ``model.zip`` + ``config.json`` in ``out``.
 
@@ -187,6 +209,11 @@ def train(
         progress_bar: SB3's tqdm/rich progress bar.
         verbose: SB3 verbosity (0: silent, 1: training stats).
         threads: torch CPU threads.
+        normalize: wrap the vec env in ``VecNormalize`` (observations) and save its statistics
+            as ``vecnormalize.pkl``.
+        normalize_reward: also scale rewards by the discounted return's running std; default
+            (None) on for PPO with ``normalize``, off otherwise.
+        clip_obs: ``VecNormalize``'s clip of normalized observations.
     """
     from agents.envs import make_env, make_vec_env, wrapper_record
 
@@ -196,6 +223,11 @@ def train(
         raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
     if checkpoint_every < 0:
         raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every!r}")
+    if normalize_reward is None:
+        normalize_reward = bool(normalize) and algo == "ppo"
+    normalize, normalize_reward = bool(normalize), bool(normalize_reward)
+    if not clip_obs > 0:
+        raise ValueError(f"clip_obs must be > 0, got {clip_obs!r}")
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
     probe = make_env(config, wrapper, wrapper_max_speed, beta)  # validates the wrapper now
@@ -207,7 +239,19 @@ def train(
     torch.set_num_threads(threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    from agents.policy import VECNORMALIZE_FILE
+
+    (out / VECNORMALIZE_FILE).unlink(missing_ok=True)  # never pair stale statistics with model.zip
     vec_env = make_vec_env(lambda: make_env(config, wrapper, wrapper_max_speed, beta), n_envs)
+    stats_file = None
+    if normalize or normalize_reward:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        stats_file = VECNORMALIZE_FILE
+        with warnings.catch_warnings():  # SB3 probes render_mode again, SuperSuit lacks it
+            warnings.filterwarnings("ignore", message="The `render_mode` attribute is not defined")
+            vec_env = VecNormalize(vec_env, norm_obs=normalize, norm_reward=normalize_reward,
+                                   clip_obs=clip_obs, gamma=params["gamma"])
 
     kwargs = {k: v for k, v in params.items() if k != "net_arch"}
     kwargs["policy_kwargs"] = {"net_arch": list(params["net_arch"])}
@@ -236,6 +280,10 @@ def train(
         "env_overrides": {k: list(v) if isinstance(v, tuple) else v
                           for k, v in env_overrides.items()},
         "hyperparameters": params,
+        "normalize": normalize,
+        "normalize_reward": normalize_reward,
+        "clip_obs": clip_obs if normalize else None,
+        "vecnormalize": stats_file,
         "checkpoint_every": checkpoint_every,
         "tensorboard": tensorboard,
         "model": "model.zip",
@@ -247,7 +295,8 @@ def train(
     callbacks = []
     if checkpoint_every:
         save_freq = max(1, checkpoint_every // vec_env.num_envs)
-        callbacks.append(CheckpointCallback(save_freq, str(out / "checkpoints"), name_prefix=algo))
+        callbacks.append(CheckpointCallback(save_freq, str(out / "checkpoints"), name_prefix=algo,
+                                            save_vecnormalize=stats_file is not None))
         _write_json(out / "checkpoints" / "config.json", record)
 
     start = time.perf_counter()
@@ -256,6 +305,8 @@ def train(
     wall = time.perf_counter() - start
     model_path = out / "model.zip"
     model.save(model_path)
+    if stats_file is not None:
+        vec_env.save(str(out / stats_file))
     vec_env.close()
 
     done = int(model.num_timesteps)
@@ -294,6 +345,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress-bar", action="store_true", help="no tqdm/rich progress bar")
     p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--normalize", action=argparse.BooleanOptionalAction, default=True,
+                   help="VecNormalize observations; statistics saved as vecnormalize.pkl")
+    p.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=None,
+                   help="also scale rewards by the discounted return's std "
+                        "(None: on for ppo with --normalize, off for sac/td3)")
+    p.add_argument("--clip-obs", type=float, default=10.0,
+                   help="VecNormalize's clip of normalized observations")
     hp = p.add_argument_group(
         "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS)")
     for name, kind, text in (
@@ -331,6 +389,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             env_overrides(args), wrapper_max_speed=args.wrapper_max_speed, beta=args.beta,
             hyperparameters=given, checkpoint_every=args.checkpoint_every,
             progress_bar=not args.no_progress_bar, verbose=args.verbose, threads=args.threads,
+            normalize=args.normalize, normalize_reward=args.normalize_reward,
+            clip_obs=args.clip_obs,
         )
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)

@@ -1,4 +1,5 @@
-"""SB3 comparators: training CLI, evaluation through baselines.evaluate, spaces, bounds, seeding.
+"""SB3 comparators: training CLI, evaluation through baselines.evaluate, spaces, bounds, seeding,
+observation normalization.
 
 Real (tiny) SB3 runs on 2 robots and short episodes, so the file stays fast.
 """
@@ -7,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,7 +22,13 @@ pytest.importorskip("supersuit")
 from gymnasium import spaces  # noqa: E402
 
 from agents.envs import BlackDeath, make_env, make_vec_env  # noqa: E402
-from agents.policy import ModelPolicy, load_config, load_model_case  # noqa: E402
+from agents.policy import (  # noqa: E402
+    ModelPolicy,
+    ObsNormalizer,
+    load_config,
+    load_model_case,
+    vecnormalize_file,
+)
 from agents.train import resolve_hyperparameters, train  # noqa: E402
 from swarm_env.config import SwarmConfig  # noqa: E402
 from swarm_env.policy import act  # noqa: E402
@@ -40,7 +48,10 @@ def _run(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A PPO model trained for ~2,000 steps by the CLI (2 robots, 50-step episodes)."""
+    """A PPO model trained for ~2,000 steps by the CLI (2 robots, 50-step episodes).
+
+    Normalization is the CLI's default (observations, and rewards for PPO).
+    """
     out = tmp_path_factory.mktemp("ppo")
     _run(["-m", "agents.train", "--algo", "ppo", "--timesteps", "2000", "--seed", "0",
           "--n-envs", "2", "--n-robots", "2", "--max-steps", "50", "--n-steps", "64",
@@ -58,8 +69,11 @@ def test_cli_trains_saves_and_evaluates_next_to_a_baseline(trained: Path, tmp_pa
     assert cfg["wrapper"]["mode"] == "pso" and cfg["wrapper"]["tuning"]["U"] == pytest.approx(2.7)
     assert cfg["hyperparameters"]["n_steps"] == 64 and cfg["wall_time_s"] > 0
     assert cfg["versions"]["stable_baselines3"]
+    assert cfg["normalize"] is True and cfg["normalize_reward"] is True
+    assert cfg["vecnormalize"] == "vecnormalize.pkl" and (trained / "vecnormalize.pkl").is_file()
     checkpoints = sorted(p.name for p in (trained / "checkpoints").iterdir())
-    assert checkpoints == ["config.json", "ppo_1000_steps.zip", "ppo_2000_steps.zip"]
+    assert checkpoints == ["config.json", "ppo_1000_steps.zip", "ppo_2000_steps.zip",
+                           "ppo_vecnormalize_1000_steps.pkl", "ppo_vecnormalize_2000_steps.pkl"]
 
     out = tmp_path / "eval"
     _run(["-m", "baselines.evaluate", "--out", str(out), "--repeats", "2", "--max-steps", "30",
@@ -127,6 +141,76 @@ def test_trained_policy_obeys_the_velocity_bounds(trained: Path):
         assert steps >= 1
 
 
+def _vec_normalize(path: Path, venv):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    vec_normalize = VecNormalize.load(str(path), venv)
+    vec_normalize.training = False
+    return vec_normalize
+
+
+def test_policy_normalizes_its_input_as_vec_normalize_does(trained: Path):
+    config = SwarmConfig().with_overrides(**SMALL_ENV)
+    venv = make_vec_env(lambda: make_env(config), n_envs=1)
+    reference = _vec_normalize(trained / "vecnormalize.pkl", venv)
+    env, policy = load_model_case(trained, {}, "auto")
+    assert isinstance(policy.normalizer, ObsNormalizer)
+    np.testing.assert_array_equal(policy.normalizer.mean, reference.obs_rms.mean)
+    assert policy.normalizer.clip_obs == reference.clip_obs == 10.0
+    assert policy.normalizer.epsilon == reference.epsilon
+    assert np.any(reference.obs_rms.var != 1.0) and reference.obs_rms.count > 2000  # trained
+    rows = []
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(5):
+            rows.extend(obs[a] for a in env.agents)
+            obs, *_ = env.step({a: np.full(2, 0.5) for a in env.agents})
+    rows.append(np.zeros(37, np.float32))  # a dead slot's observation
+    rows.append(np.full(37, 1e4, np.float32))  # clipped at +clip_obs
+    batch = np.stack(rows).astype(np.float32)
+    expected = reference.normalize_obs(batch)
+    got = policy.model_input(batch)
+    assert got.dtype == expected.dtype == np.float32
+    np.testing.assert_array_equal(got, expected)
+    assert np.all(got[-1] == 10.0)
+    predicted, _ = policy.model.predict(expected, deterministic=True)
+    np.testing.assert_array_equal(policy(batch), predicted.astype(np.float64))
+    # a checkpoint gets its own (earlier) statistics, not the final ones
+    checkpoint = trained / "checkpoints" / "ppo_1000_steps.zip"
+    assert vecnormalize_file(checkpoint).name == "ppo_vecnormalize_1000_steps.pkl"
+    _, early = load_model_case(checkpoint, {}, "auto")
+    early_ref = _vec_normalize(vecnormalize_file(checkpoint), venv)
+    np.testing.assert_array_equal(early.model_input(batch), early_ref.normalize_obs(batch))
+    assert not np.array_equal(early.normalizer.mean, policy.normalizer.mean)
+    venv.close()
+
+
+def test_models_without_statistics_take_raw_observations(trained: Path, tmp_path: Path):
+    old = tmp_path / "old"  # a model from before normalization: no file, no config entry
+    old.mkdir()
+    shutil.copy(trained / "model.zip", old / "model.zip")
+    cfg = json.loads((trained / "config.json").read_text())
+    for key in ("normalize", "normalize_reward", "clip_obs", "vecnormalize"):
+        cfg.pop(key)
+    (old / "config.json").write_text(json.dumps(cfg))
+    env, policy = load_model_case(old / "model.zip", {}, "auto")
+    assert policy.normalizer is None
+    obs, _ = env.reset(seed=0)
+    batch = np.stack([obs[a] for a in env.agents])
+    np.testing.assert_array_equal(policy.model_input(batch), batch)
+    assert policy(batch).shape == (2, 2)
+    cfg["normalize"] = True  # recorded as normalized, statistics lost: an error, not raw obs
+    (old / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(FileNotFoundError, match="normalization"):
+        load_model_case(old / "model.zip", {}, "auto")
+
+    raw = train("ppo", 64, 0, 1, "pso", tmp_path / "raw", dict(SMALL_ENV), normalize=False,
+                hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
+    assert raw.config["normalize"] is False and raw.config["normalize_reward"] is False
+    assert raw.config["vecnormalize"] is None and vecnormalize_file(raw.model_path) is None
+    assert load_model_case(raw.model_path, {}, "auto")[1].normalizer is None
+
+
 def _first_update(tmp_path: Path, seed: int, name: str) -> tuple[dict, list]:
     result = train("ppo", 64, seed, 2, "pso", tmp_path / name, dict(SMALL_ENV),
                    hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
@@ -150,6 +234,7 @@ def test_one_seed_gives_the_same_run_and_another_seed_differs(tmp_path: Path):
     assert any(not np.array_equal(x, y) for x, y in zip(pa, pc, strict=True))
     # copy i of the vec env starts from env seed + i: the two copies start differently
     assert not np.array_equal(a["obs"][0, 0], a["obs"][0, 2])
+    assert np.all(np.abs(a["obs"]) <= 10.0)  # the learner sees normalized, clipped observations
 
 
 def test_vec_env_seed_applies_at_reset_per_copy():
@@ -216,8 +301,9 @@ def test_sac_trains_briefly_and_loads_as_a_case(tmp_path: Path):
     )
     assert result.model_path.is_file() and result.config["timesteps_done"] >= 200
     assert load_config(tmp_path / "sac")["algo"] == "sac"
+    assert result.config["normalize"] is True and result.config["normalize_reward"] is False
     env, policy = load_model_case(result.model_path, {"max_steps": 5}, "auto")
-    assert policy.name == "sac"
+    assert policy.name == "sac" and policy.normalizer is not None
     obs, _ = env.reset(seed=0)
     commands = policy(np.stack([obs[a] for a in env.agents]))
     assert commands.shape == (2, 2) and np.all(np.abs(commands) <= 1.0)
