@@ -223,14 +223,24 @@ def sample_start(
     tries = 50 * n
     for _ in range(attempts):
         # One attempt draws its candidates in one call (the same numbers as one draw per
-        # try) and checks them with plain floats: N is small and this runs at every reset.
-        candidates = (lo + rng.uniform(0.0, size, (tries, 2))).tolist()
-        placed: list[list[float]] = []
-        for cx, cy in candidates:
-            if all(math.hypot(px - cx, py - cy) >= min_separation for px, py in placed):
-                placed.append([cx, cy])
-                if len(placed) == n:
-                    return np.array(placed)
+        # try); each accepted point then strikes out, at once, every later candidate too
+        # close to it, and the next acceptance is the first candidate left.
+        candidates = lo + rng.uniform(0.0, size, (tries, 2))
+        allowed = np.ones(tries, dtype=bool)
+        chosen: list[int] = []
+        start = 0
+        while True:
+            left = np.flatnonzero(allowed[start:])
+            if len(left) == 0:
+                break
+            i = start + int(left[0])
+            chosen.append(i)
+            if len(chosen) == n:
+                return candidates[chosen]
+            rest = candidates[i + 1:]
+            allowed[i + 1:] &= np.hypot(rest[:, 0] - candidates[i, 0],
+                                        rest[:, 1] - candidates[i, 1]) >= min_separation
+            start = i + 1
     per_side = math.floor(size / min_separation + 1e-9) + 1 if min_separation > 0 else n
     pitch = size / (per_side - 1) if per_side > 1 else 0.0
     cells = rng.choice(per_side * per_side, size=n, replace=False)
