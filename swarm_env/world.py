@@ -144,6 +144,7 @@ class World:
         self._state_writer.set_float_buf(self._state_out.reshape(-1))
         self._reader = pbatch.Buffer()
         self.space: pymunk.Space | None = None
+        self._robot_shapes: list[pymunk.Shape] = []
 
     # --- body keys: robots 0..N-1, obstacles N..N+M-1, walls after ---------------------------
     def _key_kind(self, key: int) -> int:
@@ -152,19 +153,33 @@ class World:
         return OBSTACLE if key < self.n + len(self._obstacles) else WALL
 
     def reset(self, positions: np.ndarray) -> None:
-        """Build a fresh space with the robots at ``positions`` (at rest, all active).
+        """Start an episode with the robots at ``positions`` (at rest, all active).
 
-        A fresh space per episode keeps pymunk's contact caches out of the next episode, so an
-        episode depends on its seed only.
+        The space and its static shapes are built once; each episode gets new robot shapes,
+        so no contact pymunk remembers from the last episode reaches this one (removing a
+        shape drops its arbiters), and an episode depends on its start only.
         """
         self.positions[:] = positions
         self.velocities[:] = 0.0
         self.active[:] = True
         self._n_active = self.n
-        # Fresh sets per space: a discarded space calls `separate` on its old pairs when freed.
-        self._near = set()
-        self._touched = set()
+        if self.space is None:
+            self._build_space()
+        space = self.space
+        if self._robot_shapes:
+            space.remove(*self._robot_shapes)  # fires `separate` for their pairs
+        self._near.clear()
+        self._touched.clear()
         self._newly_frozen.clear()
+        self._write_state(self.positions, self.velocities)
+        self._robot_shapes = [
+            self._shape(pymunk.Circle(body, self.radius + self.pad), ROBOT, key)
+            for key, body in enumerate(self._bodies)
+        ]
+        space.add(*self._robot_shapes)
+
+    def _build_space(self) -> None:
+        """The pymunk space: static obstacles and walls, N robot bodies, the handlers."""
         space = pymunk.Space()
         space.iterations = 1
         # Static shapes hang on the space's own static body (so batch reads and writes see the
@@ -179,8 +194,8 @@ class World:
         self._bodies = []
         for key in range(self.n):
             body = pymunk.Body(1.0, math.inf)
-            body.position = (float(positions[key, 0]), float(positions[key, 1]))
-            space.add(body, self._shape(pymunk.Circle(body, self.radius + self.pad), ROBOT, key))
+            body.position = (float(self.positions[key, 0]), float(self.positions[key, 1]))
+            space.add(body)
             self._bodies.append(body)
         near, touched = self._near, self._touched
 
@@ -197,10 +212,11 @@ class World:
         for other in (ROBOT, OBSTACLE, WALL):
             space.on_collision(ROBOT, other, begin=begin, separate=separate)
         self.space = space
+        self._robot_shapes: list[pymunk.Shape] = []
         self._reader.clear()
-        pbatch.get_space_bodies(self.space, self._pos_fields, self._reader)
+        pbatch.get_space_bodies(space, self._pos_fields, self._reader)
         records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
-        if len(records) != self.n + 1 or not np.array_equal(records[: self.n], positions):
+        if len(records) != self.n + 1 or not np.array_equal(records[: self.n], self.positions):
             raise RuntimeError("pymunk's batch records are not the robots in index order")
 
     @staticmethod

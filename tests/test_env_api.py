@@ -169,6 +169,32 @@ def test_same_seed_same_episode_bit_for_bit(dynamics):
     assert not np.array_equal(pa, pc)
 
 
+@pytest.mark.parametrize("dynamics", ["ideal", "physics"])
+def test_an_episode_does_not_depend_on_the_episodes_before_it(dynamics):
+    # a reused env (robots collided and froze in earlier episodes) plays seed 7 exactly as a
+    # fresh env does
+    used = swarm_env.parallel_env(dynamics=dynamics, max_steps=60)
+    rng = np.random.default_rng(0)
+    for seed in (3, 4):
+        used.reset(seed=seed)
+        while used.agents:
+            used.step({a: rng.uniform(-1.0, 3.0, 2) for a in used.agents})
+    assert used.swarm_metrics().n_collided > 0
+    traces = []
+    for env in (used, swarm_env.parallel_env(dynamics=dynamics, max_steps=60)):
+        obs, _ = env.reset(seed=7)
+        actions_rng = np.random.default_rng(7)
+        trace = [np.stack(list(obs.values()))]
+        while env.agents:
+            obs, rew, *_ = env.step({a: actions_rng.uniform(-1.0, 3.0, 2) for a in env.agents})
+            trace.append(np.concatenate([np.stack(list(obs.values())).ravel(),
+                                         np.array(list(rew.values()))]))
+        traces.append((trace, env.world.positions.copy()))
+    (a, pa), (b, pb) = traces
+    assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert np.array_equal(pa, pb)
+
+
 def test_reset_again_reproduces_the_episode_and_course_seed_changes_course():
     env = swarm_env.parallel_env(dynamics="physics", max_steps=30)
     first = env.reset(seed=11)[0]

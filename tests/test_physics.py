@@ -169,11 +169,13 @@ def test_saturate_keeps_slow_commands():
     np.testing.assert_allclose(out[2], [1.8, -2.4])
 
 
-def test_world_batch_order_check_and_fresh_space_per_reset():
+def test_reset_reuses_the_space_with_new_robot_shapes():
     cfg = SwarmConfig(n_robots=2)
     world = World(cfg, Course.from_circles([], base=cfg.course))
     world.reset(np.array([[0.0, 0.0], [0.0, 3.0]]))
-    first = world.space
-    world.reset(np.array([[0.0, 0.0], [0.0, 3.0]]))
-    assert world.space is not first
-    np.testing.assert_array_equal(world.body_positions(), [[0.0, 0.0], [0.0, 3.0]])
+    space, shapes = world.space, list(world._robot_shapes)
+    world.reset(np.array([[1.0, 0.0], [0.0, -3.0]]))
+    assert world.space is space  # the static course is built once
+    assert all(a is not b for a, b in zip(shapes, world._robot_shapes, strict=True))
+    assert len(space.shapes) == 2 + 4  # two robots and four walls, no stale robot shapes
+    np.testing.assert_array_equal(world.body_positions(), [[1.0, 0.0], [0.0, -3.0]])
