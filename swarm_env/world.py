@@ -145,6 +145,7 @@ class World:
         self._reader = pbatch.Buffer()
         self.space: pymunk.Space | None = None
         self._robot_shapes: list[pymunk.Shape] = []
+        self._stepped = False
 
     # --- body keys: robots 0..N-1, obstacles N..N+M-1, walls after ---------------------------
     def _key_kind(self, key: int) -> int:
@@ -155,9 +156,9 @@ class World:
     def reset(self, positions: np.ndarray) -> None:
         """Start an episode with the robots at ``positions`` (at rest, all active).
 
-        The space and its static shapes are built once; each episode gets new robot shapes,
-        so no contact pymunk remembers from the last episode reaches this one (removing a
-        shape drops its arbiters), and an episode depends on its start only.
+        The space is built once; at each new episode the robot shapes leave the space and come
+        back, so no contact pymunk remembers from the last episode reaches this one (removing
+        a shape drops its arbiters), and an episode depends on its start only.
         """
         self.positions[:] = positions
         self.velocities[:] = 0.0
@@ -166,17 +167,16 @@ class World:
         if self.space is None:
             self._build_space()
         space = self.space
-        if self._robot_shapes:
+        # Taking the robot shapes out and back in drops every contact pymunk remembers for
+        # them (their arbiters), as in a new space; shapes that never stepped remember none.
+        if self._stepped:
             space.remove(*self._robot_shapes)  # fires `separate` for their pairs
+            space.add(*self._robot_shapes)
         self._near.clear()
         self._touched.clear()
         self._newly_frozen.clear()
         self._write_state(self.positions, self.velocities)
-        self._robot_shapes = [
-            self._shape(pymunk.Circle(body, self.radius + self.pad), ROBOT, key)
-            for key, body in enumerate(self._bodies)
-        ]
-        space.add(*self._robot_shapes)
+        self._stepped = False
 
     def _build_space(self) -> None:
         """The pymunk space: static obstacles and walls, N robot bodies, the handlers."""
@@ -192,11 +192,14 @@ class World:
             seg = pymunk.Segment(ground, (float(x1), float(y1)), (float(x2), float(y2)), 0.0)
             space.add(self._shape(seg, WALL, key))
         self._bodies = []
+        self._robot_shapes = []
         for key in range(self.n):
             body = pymunk.Body(1.0, math.inf)
             body.position = (float(self.positions[key, 0]), float(self.positions[key, 1]))
-            space.add(body)
+            shape = self._shape(pymunk.Circle(body, self.radius + self.pad), ROBOT, key)
+            space.add(body, shape)
             self._bodies.append(body)
+            self._robot_shapes.append(shape)
         near, touched = self._near, self._touched
 
         def begin(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
@@ -212,7 +215,7 @@ class World:
         for other in (ROBOT, OBSTACLE, WALL):
             space.on_collision(ROBOT, other, begin=begin, separate=separate)
         self.space = space
-        self._robot_shapes: list[pymunk.Shape] = []
+        self._stepped = False
         self._reader.clear()
         pbatch.get_space_bodies(space, self._pos_fields, self._reader)
         records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
@@ -236,6 +239,7 @@ class World:
         all_active = self._n_active == self.n
         u = commands if all_active else np.where(self.active[:, None], commands, 0.0)
         start = self.positions
+        self._stepped = True
         self._touched.clear()
         self._touched.update(self._near)
         step = self.space.step

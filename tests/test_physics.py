@@ -169,13 +169,15 @@ def test_saturate_keeps_slow_commands():
     np.testing.assert_allclose(out[2], [1.8, -2.4])
 
 
-def test_reset_reuses_the_space_with_new_robot_shapes():
-    cfg = SwarmConfig(n_robots=2)
-    world = World(cfg, Course.from_circles([], base=cfg.course))
+def test_reset_reuses_the_space_and_forgets_old_contacts():
+    cfg = SwarmConfig(n_robots=2).with_overrides(dynamics="ideal")
+    world = World(cfg, Course.from_circles([[3.0, 0.0, 0.5]], base=cfg.course))
     world.reset(np.array([[0.0, 0.0], [0.0, 3.0]]))
-    space, shapes = world.space, list(world._robot_shapes)
+    space = world.space
+    world.advance(np.array([[3.0, 0.0], [0.0, 0.0]]))  # robot 0 hits the obstacle
+    assert not world.active[0] and world._near  # pymunk still has robot 0's contact
     world.reset(np.array([[1.0, 0.0], [0.0, -3.0]]))
     assert world.space is space  # the static course is built once
-    assert all(a is not b for a, b in zip(shapes, world._robot_shapes, strict=True))
-    assert len(space.shapes) == 2 + 4  # two robots and four walls, no stale robot shapes
+    assert world.active.all() and not world._near and not world._touched
+    assert len(space.shapes) == 2 + 1 + 4  # two robots, one obstacle, four walls
     np.testing.assert_array_equal(world.body_positions(), [[1.0, 0.0], [0.0, -3.0]])
