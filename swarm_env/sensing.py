@@ -25,9 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env import _kernels
+
 _EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors
 _DENSE_ROBOTS = 48  # up to this many robots every robot pair is a candidate; beyond, a grid
 _DENSE_PAIRS = 2000  # robots × (robots + obstacles) up to which the dense pass is used
+_KERNEL_ROBOTS = 512  # with numba, the compiled dense pass up to this many robots
 
 
 @dataclass(frozen=True)
@@ -67,8 +70,8 @@ class Sensor:
         self.radius = float(robot_radius)
         self.range = float(sensor_range)
         self.n_sectors = int(n_sectors)
-        self._wall_a = self.walls[:, :2]
-        self._wall_d = self.walls[:, 2:] - self.walls[:, :2]
+        self._wall_a = np.ascontiguousarray(self.walls[:, :2])
+        self._wall_d = np.ascontiguousarray(self.walls[:, 2:] - self.walls[:, :2])
         self._wall_len2 = np.maximum((self._wall_d**2).sum(axis=1), 1e-300)
         self._wall_keys = np.arange(len(self.walls))[None, :]
         self._build_obstacle_grid(bounds)
@@ -117,7 +120,7 @@ class Sensor:
             bounds = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
         x0, x1, y0, y1 = bounds
         self._cell = reach
-        self._origin = np.array([x0, y0])
+        self._origin = np.array([x0, y0], dtype=np.float64)
         self._nx = max(1, int(np.ceil((x1 - x0) / reach)))
         self._ny = max(1, int(np.ceil((y1 - y0) / reach)))
         ix, iy = np.meshgrid(np.arange(self._nx), np.arange(self._ny), indexing="ij")
@@ -246,9 +249,28 @@ class Sensor:
         closest body within range, ties to the lowest body index, and give identical readings.
         """
         positions = np.asarray(positions, dtype=np.float64)
-        if len(positions) * (len(positions) + len(self.obstacles)) <= _DENSE_PAIRS:
+        n = len(positions)
+        if _kernels.AVAILABLE and n <= _KERNEL_ROBOTS:
+            return self._sense_kernel(positions)
+        if n * (n + len(self.obstacles)) <= _DENSE_PAIRS:
             return self._sense_dense(positions)
         return self._sense_sparse(positions)
+
+    def _sense_kernel(self, positions: np.ndarray) -> SectorReadings:
+        """The dense pass compiled (:mod:`swarm_env._kernels`); the same readings."""
+        n, s = len(positions), self.n_sectors
+        distance = np.empty((n, s))
+        direction = np.empty((n, s, 2))
+        present = np.empty((n, s), dtype=bool)
+        body = np.empty((n, s), dtype=np.intp)
+        _kernels.sense_dense_kernel(
+            np.ascontiguousarray(positions), self._cand_table, self._obstacles_padded,
+            self._wall_a, self._wall_d, self._wall_len2, self._origin, self._cell,
+            int(self._cell_max[0]), int(self._cell_max[1]), self._ny, len(self.obstacles),
+            self.radius, self.range, s, _EDGE_EPS, distance, direction, present, body,
+        )
+        return SectorReadings(distance=distance, direction=direction, present=present,
+                              body=body)
 
     def _sense_dense(self, positions: np.ndarray) -> SectorReadings:
         n, s = len(positions), self.n_sectors

@@ -118,3 +118,24 @@ def test_dense_and_sparse_passes_agree_exactly():
         a, b = s._sense_dense(positions), s._sense_sparse(positions)
         for field in ("distance", "direction", "present", "body"):
             assert np.array_equal(getattr(a, field), getattr(b, field)), (n, field)
+
+
+@pytest.mark.skipif(not __import__("swarm_env._kernels").
+                    _kernels.AVAILABLE, reason="numba not installed")
+def test_compiled_kernel_matches_the_numpy_pass_bit_for_bit():
+    rng = np.random.default_rng(11)
+    obstacles = np.column_stack(
+        [rng.uniform(-5, 60, 90), rng.uniform(-10, 10, 90), rng.uniform(0.2, 0.9, 90)]
+    )
+    s = sensor(obstacles)
+    for n in (1, 2, 6, 40, 120):
+        for _ in range(5):
+            positions = np.column_stack([rng.uniform(-5.5, 65, n), rng.uniform(-11, 11, n)])
+            a, b = s._sense_kernel(positions), s._sense_dense(positions)
+            for field in ("distance", "direction", "present", "body"):
+                assert np.array_equal(getattr(a, field), getattr(b, field)), (n, field)
+    # exact sector edges and contact
+    edge = sensor([[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [-1.0, 0.0, 0.5]])
+    p = np.array([[0.0, 0.0]])
+    a, b = edge._sense_kernel(p), edge._sense_dense(p)
+    assert np.array_equal(a.body, b.body) and np.array_equal(a.distance, b.distance)
