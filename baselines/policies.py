@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import _kernels
 from swarm_env.tuning import from_guideline, rpso_tuning
 
 __all__ = [
@@ -703,6 +704,13 @@ class AdaptedRPSODVC(_ScriptedPolicy):
             None if sensor_range is None else _positive("sensor_range", sensor_range)
         )
         self.last_coefficients: dict[str, np.ndarray] = {}
+        lay = self.layout
+        self._kernel_index = np.array([lay[k].start for k in (
+            "position", "last_command", "personal_best", "global_best", "sector_distance",
+            "sector_direction", "sector_present")] + [self.n_sectors], dtype=np.int64)
+        self._kernel_params = np.array([
+            self.alpha, self.beta, self.dt, self.desired_speed, math.sqrt(2), self.gamma,
+            self.epsilon, -1.0 if self.sensor_range is None else self.sensor_range])
 
     @classmethod
     def from_env(
@@ -718,6 +726,29 @@ class AdaptedRPSODVC(_ScriptedPolicy):
         }
         kw.update(params)
         return cls(info.layout, **kw)
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        """(n, obs_dim) observations → (n, 2) commands; compiled when numba is installed
+        (:mod:`swarm_env._kernels`, the same numbers as :meth:`_update`)."""
+        if _kernels.dvc_kernel is None or self.squash != "sign":
+            return super().__call__(observations)
+        obs = np.ascontiguousarray(observations, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(
+                f"observations must have shape (n, {self.obs_dim}) for this layout, "
+                f"got {obs.shape}"
+            )
+        if not np.isfinite(obs).all():
+            raise ValueError("observations must be finite")
+        n = obs.shape[0]
+        r = np.ascontiguousarray(self.rng.random((3, n, 2)), dtype=np.float64)  # r1, r2, r3
+        if r.shape != (3, n, 2):
+            raise ValueError(f"rng.random((3, {n}, 2)) returned shape {r.shape}")
+        out = np.empty((n, 6))
+        _kernels.dvc_kernel(obs, self._kernel_index, self._kernel_params, r, out)
+        omega, c1, c2, c3 = out[:, 2].copy(), out[:, 3].copy(), out[:, 4].copy(), out[:, 5].copy()
+        self.last_coefficients = {"omega": omega, "c1": c1, "c2": c2, "c3": c3}
+        return out[:, :2].copy()
 
     def coefficients(self, obs: SwarmObservation) -> tuple[np.ndarray, ...]:
         """Per-robot ``(omega, c1, c2, c3)`` for a parsed batch (Section 4.1, Steps 1-3)."""

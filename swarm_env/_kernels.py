@@ -94,3 +94,73 @@ if AVAILABLE:
     sense_dense_kernel = numba.njit(cache=True, nogil=True)(_sense_dense_kernel)
 else:  # pragma: no cover
     sense_dense_kernel = None
+
+
+def _sign(z):  # noqa: ANN001, ANN202 - np.sign on a float: 1, -1, or +0.0
+    if z > 0.0:
+        return 1.0
+    if z < 0.0:
+        return -1.0
+    return 0.0
+
+
+def _dvc_kernel(obs, index, params, r, out):  # noqa: ANN001
+    """Adapted RPSO + DVC (eq. 38, Section 4.1) for a batch, as the NumPy policy computes it:
+    the same operations in the same order (the repulsion sum starts from 0.0 and runs over the
+    sectors in order, as NumPy's reduction does).
+
+    ``index``: the layout's starts (position, last_command, personal_best, global_best,
+    sector_distance, sector_direction, sector_present) and the sector count; ``params``:
+    alpha, beta, dt, desired speed, √d, gamma, epsilon, sensor range (< 0: none); ``out``
+    (n, 6): the command (x, y), then omega, c1, c2, c3.
+    """
+    i_pos, i_u, i_y, i_yg, i_s, i_dir, i_present, n_sectors = (
+        index[0], index[1], index[2], index[3], index[4], index[5], index[6], index[7])
+    alpha, beta, dt, speed, root_d, gamma, eps, sensor_range = (
+        params[0], params[1], params[2], params[3], params[4], params[5], params[6], params[7])
+    n = obs.shape[0]
+    for i in range(n):
+        s1 = np.inf
+        s2 = np.inf
+        fx = 0.0
+        fy = 0.0
+        for j in range(n_sectors):
+            s = obs[i, i_s + j]
+            present = obs[i, i_present + j] > 0.5
+            v = s if (present or sensor_range < 0.0) else sensor_range
+            if v < s1:
+                s2 = s1
+                s1 = v
+            elif v < s2:
+                s2 = v
+            weight = gamma / max(s, eps) if present else 0.0
+            fx += weight * obs[i, i_dir + 2 * j]
+            fy += weight * obs[i, i_dir + 2 * j + 1]
+        if n_sectors == 1:
+            s2 = s1
+        u1 = min(alpha * max(s1, 0.0) / dt, speed)
+        u2 = min(alpha * max(s2, 0.0) / dt, speed)
+        c_hat1 = beta * u1 / dt * dt / root_d
+        c_hat2 = beta * u2 / dt * dt / root_d
+        c1 = c_hat1 / 2.0
+        c2 = c1
+        c3 = max(c_hat2 - c1 - c2, 0.0)
+        omega = 1.0 - beta
+        out[i, 2] = omega
+        out[i, 3] = c1
+        out[i, 4] = c2
+        out[i, 5] = c3
+        for k in range(2):
+            x = obs[i, i_pos + k]
+            f = -fx if k == 0 else -fy
+            out[i, k] = (omega * obs[i, i_u + k]
+                         + c1 * r[0, i, k] * _sign(obs[i, i_y + k] - x)
+                         + c2 * r[1, i, k] * _sign(obs[i, i_yg + k] - x)
+                         + c3 * r[2, i, k] * _sign(f))
+
+
+if AVAILABLE:
+    _sign = numba.njit(cache=True, inline="always")(_sign)
+    dvc_kernel = numba.njit(cache=True, nogil=True)(_dvc_kernel)
+else:  # pragma: no cover
+    dvc_kernel = None

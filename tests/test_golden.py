@@ -13,3 +13,21 @@ from tests.golden import GOLDEN, RUNS, fingerprint
 def test_episode_matches_golden_fingerprint(dynamics, policy, seed):
     expected = json.loads(GOLDEN.read_text())[f"{dynamics}/{policy}/{seed}"]
     assert fingerprint(dynamics, policy, seed) == expected
+
+
+def test_numpy_only_paths_give_the_same_episodes():
+    """With numba disabled (SWARM_ENV_NO_NUMBA=1) the NumPy sensing and DVC give the same
+    fingerprints as the compiled kernels."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json; from tests.golden import fingerprint; print(json.dumps("
+            "[fingerprint('ideal', 'dvc', 0), fingerprint('physics', 'random', 1)]))")
+    env = {**os.environ, "SWARM_ENV_NO_NUMBA": "1"}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=300, cwd=GOLDEN.parents[2])
+    assert done.returncode == 0, done.stderr
+    expected = json.loads(GOLDEN.read_text())
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == [
+        expected["ideal/dvc/0"], expected["physics/random/1"]]

@@ -513,3 +513,28 @@ def test_layout_and_observation_validation() -> None:
 def test_policy_params_validation(kwargs: dict, word: str) -> None:
     with pytest.raises(ValueError, match=word):
         PolicyParams(**kwargs)
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.dvc_kernel is None,
+                    reason="numba not installed")
+def test_compiled_dvc_matches_the_numpy_update_bit_for_bit():
+    from baselines.policies import AdaptedRPSODVC, _parse
+    from swarm_env import observation_layout
+
+    lay = observation_layout(6)
+    rng = np.random.default_rng(5)
+    for sensor_range in (None, 3.0):
+        policy = AdaptedRPSODVC(lay, sensor_range=sensor_range, seed=1)
+        for n in (1, 6, 25):
+            obs = rng.uniform(-20, 20, (n, 37)).astype(np.float32)
+            obs[:, lay["sector_distance"]] = rng.choice([0.0, 0.3, 1.7, 3.0], (n, 6))
+            obs[:, lay["sector_present"]] = rng.integers(0, 2, (n, 6))
+            obs[:, lay["sector_direction"]] = rng.choice([-1.0, -0.0, 0.0, 0.6, 1.0], (n, 12))
+            obs[: n // 2, lay["personal_best"]] = obs[: n // 2, lay["position"]]  # sgn(0)
+            policy.reset(seed=n)
+            compiled = policy(obs)
+            policy.reset(seed=n)
+            r = policy.rng.random((3, n, 2))
+            reference = policy._update(_parse(obs, policy.layout, 6, 37), r)
+            assert np.array_equal(compiled, reference)
+            assert np.array_equal(np.signbit(compiled), np.signbit(reference))
