@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import csv
 import gzip
+import io
 import json
 import multiprocessing as mp
 import os
@@ -228,7 +229,8 @@ def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeRes
             for e in episodes:
                 w.writerow([case, e.seed, f"{e.final_fitness:.6f}", e.final_collided,
                             f"{e.final_collided / n:.6f}", e.layers_passed, e.steps])
-    with gzip.open(written[2], "wt", newline="") as fh:
+    # mtime=0: the same results give the same bytes
+    with gzip.GzipFile(written[2], "wb", mtime=0) as raw, io.TextIOWrapper(raw, newline="") as fh:
         w = csv.writer(fh)
         steps = len(next(iter(results.values()))[0].fitness)
         w.writerow(["case", "seed"] + [f"k{k}" for k in range(steps)])
