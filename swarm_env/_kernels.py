@@ -164,3 +164,55 @@ if AVAILABLE:
     dvc_kernel = numba.njit(cache=True, nogil=True)(_dvc_kernel)
 else:  # pragma: no cover
     dvc_kernel = None
+
+
+def _controller_kernel(u, v, start, max_dv, h, velocity, path, changed):  # noqa: ANN001
+    """The physics mode's sub-step velocities and positions, as ``World`` computes them with
+    NumPy: each sub-step the velocity walks toward the command u by at most ``max_dv``, and the
+    body moves with its new velocity (same operations, same order)."""
+    n_sub = velocity.shape[0]
+    n = u.shape[0]
+    for i in range(n):
+        gx = u[i, 0] - v[i, 0]
+        gy = u[i, 1] - v[i, 1]
+        distance = math.hypot(gx, gy)
+        scale = max(distance, 1e-300)
+        dx = gx / scale
+        dy = gy / scale
+        px = 0.0
+        py = 0.0
+        path[0, i, 0] = start[i, 0]
+        path[0, i, 1] = start[i, 1]
+        for s in range(n_sub):
+            reach = (s + 1) * max_dv
+            if reach >= distance:
+                vx = u[i, 0]
+                vy = u[i, 1]
+            else:
+                step = min(reach, distance)
+                vx = v[i, 0] + step * dx
+                vy = v[i, 1] + step * dy
+            velocity[s, i, 0] = vx
+            velocity[s, i, 1] = vy
+            if s == 0:
+                px = vx
+                py = vy
+            else:
+                px = px + vx
+                py = py + vy
+            path[s + 1, i, 0] = start[i, 0] + h * px
+            path[s + 1, i, 1] = start[i, 1] + h * py
+    for s in range(n_sub - 1):
+        differs = False
+        for i in range(n):
+            if (velocity[s + 1, i, 0] != velocity[s, i, 0]
+                    or velocity[s + 1, i, 1] != velocity[s, i, 1]):
+                differs = True
+                break
+        changed[s] = differs
+
+
+if AVAILABLE:
+    controller_kernel = numba.njit(cache=True, nogil=True)(_controller_kernel)
+else:  # pragma: no cover
+    controller_kernel = None

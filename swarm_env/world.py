@@ -33,6 +33,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pbatch
 
+from swarm_env import _kernels
 from swarm_env.config import SwarmConfig
 from swarm_env.course import Course
 
@@ -253,12 +254,21 @@ class World:
                 step(self.h)
             final_velocity = u
         else:
-            velocity = self._controller_profile(u)
-            path = np.concatenate([start[None], start + self.h * np.cumsum(velocity, axis=0)])
+            if _kernels.controller_kernel is not None:
+                velocity = np.empty((self.substeps, self.n, 2))
+                path = np.empty((self.substeps + 1, self.n, 2))
+                flags = np.empty(self.substeps - 1, dtype=np.bool_)
+                _kernels.controller_kernel(np.ascontiguousarray(u), self.velocities, start,
+                                           self.max_dv, self.h, velocity, path, flags)
+                changed = flags.tolist()
+            else:
+                velocity = self._controller_profile(u)
+                path = np.concatenate([start[None],
+                                       start + self.h * np.cumsum(velocity, axis=0)])
+                changed = (velocity[1:] != velocity[:-1]).any(axis=(1, 2)).tolist()
             # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15).
             self._write_state(start, velocity[0])
             step(self.h)
-            changed = (velocity[1:] != velocity[:-1]).any(axis=(1, 2)).tolist()
             for s in range(1, self.substeps):
                 if changed[s - 1]:
                     self._write_velocities(velocity[s])

@@ -181,3 +181,26 @@ def test_reset_reuses_the_space_and_forgets_old_contacts():
     assert world.active.all() and not world._near and not world._touched
     assert len(space.shapes) == 2 + 1 + 4  # two robots, one obstacle, four walls
     np.testing.assert_array_equal(world.body_positions(), [[1.0, 0.0], [0.0, -3.0]])
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.controller_kernel is None,
+                    reason="numba not installed")
+def test_compiled_controller_profile_matches_numpy_bit_for_bit():
+    from swarm_env import _kernels
+
+    cfg = SwarmConfig(n_robots=5)
+    world = World(cfg, Course.from_circles([], base=cfg.course))
+    world.reset(np.array([[0.0, 0.0], [0.0, 3.0], [0.0, -3.0], [3.0, 0.0], [-3.0, 0.0]]))
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        world.velocities[:] = rng.choice([0.0, -0.0, 1.3, -2.9, 3.0], (5, 2))
+        u = rng.choice([0.0, 0.5, -3.0, 2.99, 1e-9], (5, 2))
+        reference = world._controller_profile(u)
+        ref_path = np.concatenate([world.positions[None],
+                                   world.positions + world.h * np.cumsum(reference, axis=0)])
+        velocity, path = np.empty_like(reference), np.empty_like(ref_path)
+        flags = np.empty(world.substeps - 1, dtype=bool)
+        _kernels.controller_kernel(u, world.velocities, world.positions, world.max_dv, world.h,
+                                   velocity, path, flags)
+        assert np.array_equal(velocity, reference) and np.array_equal(path, ref_path)
+        assert flags.tolist() == (reference[1:] != reference[:-1]).any(axis=(1, 2)).tolist()
