@@ -38,6 +38,12 @@ from swarm_env.config import SwarmConfig
 from swarm_env.course import Course
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3
+try:  # Chipmunk's step, behind pymunk's Space.step (see World._fast_step)
+    from pymunk._chipmunk import lib as _cp_lib
+
+    _CP_STEP = _cp_lib.cpSpaceStep if hasattr(pymunk.Space(), "_space") else None
+except ImportError:  # pragma: no cover - another pymunk layout
+    _CP_STEP = None
 _CONTACT_EPS = 1e-9  # numerical slack of the exact contact test (m)
 
 
@@ -243,16 +249,13 @@ class World:
         self._stepped = True
         self._touched.clear()
         self._touched.update(self._near)
-        step = self.space.step
         if self.ideal:
             # One straight segment per step: x[k+1] = x[k] + Δt·u[k+1] (eq. 12), exactly.
             path = np.empty((2, self.n, 2))
             path[0] = start
             np.add(start, self.dt * u, out=path[1])
-            self._write_state(start, u)
-            for _ in range(self.substeps):
-                step(self.h)
-            final_velocity = u
+            velocity = None
+            first = u
         else:
             if _kernels.controller_kernel is not None:
                 velocity = np.empty((self.substeps, self.n, 2))
@@ -266,14 +269,17 @@ class World:
                 path = np.concatenate([start[None],
                                        start + self.h * np.cumsum(velocity, axis=0)])
                 changed = (velocity[1:] != velocity[:-1]).any(axis=(1, 2)).tolist()
-            # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15).
-            self._write_state(start, velocity[0])
+            first = velocity[0]
+        # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15); the
+        # first sub-step goes through pymunk's own bookkeeping, the rest straight to Chipmunk.
+        self._write_state(start, first)
+        self.space.step(self.h)
+        step = self._fast_step
+        for s in range(1, self.substeps):
+            if velocity is not None and changed[s - 1]:
+                self._write_velocities(velocity[s])
             step(self.h)
-            for s in range(1, self.substeps):
-                if changed[s - 1]:
-                    self._write_velocities(velocity[s])
-                step(self.h)
-            final_velocity = velocity[-1]
+        final_velocity = u if velocity is None else velocity[-1]
         end = path[-1].copy()
         newly: list[int] = []
         if self._touched:
@@ -302,6 +308,20 @@ class World:
         arrived = reach >= distance[None, :]
         partial = self.velocities[None] + np.minimum(reach, distance[None])[..., None] * direction
         return np.where(arrived[..., None], u[None], partial)
+
+    def _fast_step(self, h: float) -> None:
+        """One pymunk sub-step without ``Space.step``'s Python bookkeeping (deferred adds and
+        removes, post-step callbacks: this world has none), where the pymunk build exposes
+        its Chipmunk handle; otherwise ``Space.step``."""
+        if _CP_STEP is None:
+            self.space.step(h)
+            return
+        space = self.space
+        space._locked = True
+        try:
+            _CP_STEP(space._space, h)
+        finally:
+            space._locked = False
 
     def _write_velocities(self, velocities: np.ndarray) -> None:
         self._vel_out[: self.n] = velocities
