@@ -9,6 +9,7 @@ one course), given explicitly by :meth:`Course.from_circles`, or read from JSON 
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from collections.abc import Sequence
@@ -182,6 +183,8 @@ class Course:
 
     def layers_passed(self, x: float | np.ndarray) -> int | np.ndarray:
         """How many layers lie strictly behind x (SPEC section 5)."""
+        if isinstance(x, float):
+            return bisect.bisect_left(self.layer_x, x)  # the per-step path: a plain float
         passed = np.searchsorted(self._layer_array, x, side="left")
         return int(passed) if np.ndim(passed) == 0 else passed
 

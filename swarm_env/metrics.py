@@ -47,12 +47,12 @@ def fitness(positions: np.ndarray) -> float:
 def swarm_metrics(positions: np.ndarray, active: np.ndarray, course: Course) -> SwarmMetrics:
     """Compute :class:`SwarmMetrics` from the robots' positions and operational mask."""
     n = len(active)
-    n_collided = int(n - np.count_nonzero(active))
+    n_collided = n - int(active.sum())
     com_x = fitness(positions)
     return SwarmMetrics(
         fitness=com_x,
         n_collided=n_collided,
         n_operational=n - n_collided,
         collided_fraction=n_collided / n,
-        layers_passed=int(course.layers_passed(com_x)),
+        layers_passed=course.layers_passed(com_x),
     )
