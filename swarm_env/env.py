@@ -265,8 +265,9 @@ class SwarmEnv(ParallelEnv):
         obs = self.observation_array()
         metrics = self.swarm_metrics().to_dict()
         names = self.possible_agents
-        reward_list, terminated_list, cost_list = reward.tolist(), terminated.tolist(), \
-            self.cost.tolist()
+        reward_list = reward.tolist()
+        terminated_list = terminated.tolist()
+        cost_list = self.cost.tolist()
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for i in live_index:
             a = names[i]
