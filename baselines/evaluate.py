@@ -44,6 +44,7 @@ import numpy as np
 
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
+from swarm_env.course import Course
 from swarm_env.policy import EpisodeResult, rollout
 
 # env keywords exposed as options: flat SwarmConfig keywords and every CourseConfig field
@@ -115,10 +116,9 @@ def make_case(case: str, cfg: EvalConfig) -> tuple[Any, Any]:
 
 def _run_one(task: tuple[str, int, EvalConfig]) -> tuple[str, EpisodeResult]:
     case, seed, cfg = task
-    key = case
-    if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = make_case(case, cfg)
-    env, policy = _WORKER_CACHE[key]
+    if case not in _WORKER_CACHE:
+        _WORKER_CACHE[case] = make_case(case, cfg)
+    env, policy = _WORKER_CACHE[case]
     return case, rollout(env, policy, seed)
 
 
@@ -202,16 +202,10 @@ def summarize(cfg: EvalConfig, results: dict[str, list[EpisodeResult]],
         "config": cfg.to_dict(),
         "seeds": cfg.seeds,
         "n_robots": n,
-        "layer_x": list(cfg_course(cfg).layer_x),
+        "layer_x": list(Course.generate(cfg.swarm_config().course).layer_x),
         "wall_time_s": round(wall_time, 3),
         "cases": cases,
     }
-
-
-def cfg_course(cfg: EvalConfig) -> Any:
-    import swarm_env
-
-    return swarm_env.parallel_env(**cfg.env).course
 
 
 def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeResult]],

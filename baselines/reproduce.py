@@ -76,7 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if {"ideal", "physics"} <= set(summaries):
         pages.append("## Ideal vs physics dynamics\n")
         pages.append(physics_claim_markdown(summaries["ideal"], summaries["physics"]))
-    gif = record_dvc_episode(args.out)
+    gif = args.out / "dvc_episode.gif"
+    if not (args.report_only and gif.exists() and (args.out / "course.png").exists()):
+        gif = record_dvc_episode(args.out)
     pages.append(f"One DVC episode (ideal dynamics, seed 0): ![DVC episode]({gif.name})\n")
     (args.out / "summary.md").write_text("\n".join(pages))
     print((args.out / "summary.md").read_text())
