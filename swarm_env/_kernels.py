@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import types
 
 import numpy as np
 
@@ -216,3 +217,138 @@ if AVAILABLE:
     controller_kernel = numba.njit(cache=True, nogil=True)(_controller_kernel)
 else:  # pragma: no cover
     controller_kernel = None
+
+
+# --- exact swept-circle contacts (swarm_env.world) -------------------------------------------
+# One source for both paths: without numba these run as plain Python on nested lists (what
+# World passes then), with numba compiled on arrays; the arithmetic is the same either way.
+CONTACT_EPS = 1e-9  # numerical slack of the exact contact test (m)
+
+
+def first_contact_circle(ax, ay, wx, wy, reach):  # noqa: ANN001, ANN201
+    """First t in [0, 1] with |a + t·w| <= reach (a: start offset, w: relative motion), else
+    inf: the smaller root of a quadratic, 0 if the circles already touch."""
+    c = ax * ax + ay * ay - reach * reach
+    if c <= CONTACT_EPS:
+        return 0.0
+    ww = wx * wx + wy * wy
+    if ww == 0.0:
+        return math.inf
+    b = ax * wx + ay * wy
+    if b >= 0.0:
+        return math.inf  # moving apart
+    disc = b * b - ww * c
+    if disc < 0.0:
+        return math.inf
+    t = (-b - math.sqrt(disc)) / ww
+    return t if t <= 1.0 else math.inf
+
+
+def first_contact_segment(px, py, wx, wy, x0, y0, x1, y1, reach):  # noqa: ANN001, ANN201
+    """First t in [0, 1] at which a circle of radius ``reach`` moving p → p + w touches the
+    segment (x0, y0)–(x1, y1): its interior (a line test) or either end (a circle test)."""
+    dx = x1 - x0
+    dy = y1 - y0
+    length2 = dx * dx + dy * dy
+    best = math.inf
+    if length2 > 0.0:
+        length = math.sqrt(length2)
+        nx = -dy / length
+        ny = dx / length
+        h0 = (px - x0) * nx + (py - y0) * ny
+        hw = wx * nx + wy * ny
+        if h0 < 0.0:
+            h0 = -h0
+            hw = -hw
+        if h0 <= reach + CONTACT_EPS:
+            t = 0.0
+        elif hw < 0.0:
+            t = (reach - h0) / hw
+        else:
+            t = math.inf
+        if t <= 1.0:
+            u = ((px + t * wx - x0) * dx + (py + t * wy - y0) * dy) / length2
+            if 0.0 <= u <= 1.0:
+                best = t
+    best = min(best, first_contact_circle(px - x0, py - y0, wx, wy, reach))
+    return min(best, first_contact_circle(px - x1, py - y1, wx, wy, reach))
+
+
+def contact_times(path, pairs, fx, fy, obstacles, walls, n, radius, out):  # noqa: ANN001
+    """First contact time τ ∈ [0, segments] of robot i with body k, per pair (i, k) of
+    ``pairs``.
+
+    ``path``: the (segments + 1, N, 2) positions at the sub-step boundaries; motion within a
+    segment is straight. Bodies: robots 0..n−1, then ``obstacles`` (x, y, r), then ``walls``
+    (x1, y1, x2, y2). (fx, fy): where the robot bodies k stand still, or NaN: they follow
+    ``path``. τ = s + t means segment s at fraction t; ``out[p]`` is inf without contact.
+    """
+    segments = len(path) - 1
+    m = len(obstacles)
+    follows = fx != fx  # NaN: a robot body k moves along the path too
+    for p in range(len(pairs)):
+        i = pairs[p][0]
+        k = pairs[p][1]
+        tau = math.inf
+        if k >= n + m:
+            w = walls[k - n - m]
+            for s in range(segments):
+                x0 = path[s][i][0]
+                y0 = path[s][i][1]
+                t = first_contact_segment(x0, y0, path[s + 1][i][0] - x0,
+                                          path[s + 1][i][1] - y0, w[0], w[1], w[2], w[3],
+                                          radius)
+                if t <= 1.0:
+                    tau = s + t
+                    break
+        else:
+            if k < n:
+                reach = 2.0 * radius
+                moves = follows
+                qx = fx
+                qy = fy
+            else:
+                reach = radius + obstacles[k - n][2]
+                moves = False
+                qx = obstacles[k - n][0]
+                qy = obstacles[k - n][1]
+            for s in range(segments):
+                x0 = path[s][i][0]
+                y0 = path[s][i][1]
+                if moves:
+                    q0x = path[s][k][0]
+                    q0y = path[s][k][1]
+                    q1x = path[s + 1][k][0]
+                    q1y = path[s + 1][k][1]
+                else:
+                    q0x = qx
+                    q0y = qy
+                    q1x = qx
+                    q1y = qy
+                ax = x0 - q0x
+                ay = y0 - q0y
+                t = first_contact_circle(ax, ay, (path[s + 1][i][0] - q1x) - ax,
+                                         (path[s + 1][i][1] - q1y) - ay, reach)
+                if t <= 1.0:
+                    tau = s + t
+                    break
+        out[p] = tau
+
+
+def _compile_with(fn, **callees):  # noqa: ANN001, ANN202
+    """``fn`` compiled with ``callees`` (compiled functions) in place of the plain globals of
+    those names, so that the plain-Python functions stay plain (and testable against it)."""
+    namespace = {**fn.__globals__, **callees}
+    copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
+    copy.__qualname__ = fn.__qualname__
+    return numba.njit(cache=True, nogil=True)(copy)
+
+
+if AVAILABLE:
+    _circle_compiled = _compile_with(first_contact_circle)
+    _segment_compiled = _compile_with(first_contact_segment,
+                                      first_contact_circle=_circle_compiled)
+    contact_times_kernel = _compile_with(contact_times, first_contact_circle=_circle_compiled,
+                                         first_contact_segment=_segment_compiled)
+else:  # pragma: no cover
+    contact_times_kernel = None

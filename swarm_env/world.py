@@ -39,12 +39,12 @@ from swarm_env.course import Course
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3
 try:  # Chipmunk's step, behind pymunk's Space.step (see World._fast_step)
+    from pymunk._chipmunk import ffi as _cp_ffi
     from pymunk._chipmunk import lib as _cp_lib
 
     _CP_STEP = _cp_lib.cpSpaceStep if hasattr(pymunk.Space(), "_space") else None
 except ImportError:  # pragma: no cover - another pymunk layout
     _CP_STEP = None
-_CONTACT_EPS = 1e-9  # numerical slack of the exact contact test (m)
 
 
 def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
@@ -54,54 +54,40 @@ def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
     return commands * scale[:, None]
 
 
-def _first_contact_circle(ax: float, ay: float, wx: float, wy: float, reach: float) -> float:
-    """First t in [0, 1] with |a + t·w| <= reach (a: start offset, w: relative motion), else inf.
+class _BatchWriter:
+    """Writes a fixed record array into every body of a space (``pymunk.batch``).
 
-    Plain floats: this runs for every near pair of a step, on 2-vectors.
+    ``pymunk.batch.set_space_bodies`` allocates a C struct and reads an enum on every call;
+    the physics mode writes up to ten times a step, so where the pymunk build exposes its
+    Chipmunk handles the struct is built once and Chipmunk's body iterator called directly
+    (what ``set_space_bodies`` does), else ``set_space_bodies`` itself.
     """
-    c = ax * ax + ay * ay - reach * reach
-    if c <= _CONTACT_EPS:
-        return 0.0
-    ww = wx * wx + wy * wy
-    if ww == 0.0:
-        return math.inf
-    b = ax * wx + ay * wy
-    if b >= 0.0:
-        return math.inf  # moving apart
-    disc = b * b - ww * c
-    if disc < 0.0:
-        return math.inf
-    t = (-b - math.sqrt(disc)) / ww
-    return t if t <= 1.0 else math.inf
 
+    def __init__(self, space: pymunk.Space, fields: pbatch.BodyFields,
+                 records: np.ndarray) -> None:
+        self.space, self.fields = space, fields
+        self.buffer = pbatch.Buffer()
+        self.buffer.set_float_buf(records.reshape(-1))  # a view: records stay the storage
+        self._direct = None
+        if _CP_STEP is not None:
+            try:
+                data = _cp_ffi.new("pmBatchedData *")
+                data.fields = fields.value
+                data.floatArray = self.buffer._float_arr
+                data.intArray = self.buffer._int_arr
+                iterator = _cp_ffi.addressof(_cp_lib, "pmSpaceBodySetIteratorFuncBatched")
+                self._direct = (_cp_lib.cpSpaceEachBody, space._space, iterator, data,
+                                self.buffer._float_arr)
+            except (AttributeError, TypeError):  # pragma: no cover - another pymunk layout
+                self._direct = None
 
-def _first_contact_segment(px: float, py: float, wx: float, wy: float,
-                           seg: tuple[float, float, float, float], reach: float) -> float:
-    """First t in [0, 1] a circle of radius ``reach`` moving p → p + w touches segment ``seg``."""
-    x0, y0, x1, y1 = seg
-    dx, dy = x1 - x0, y1 - y0
-    length2 = dx * dx + dy * dy
-    best = math.inf
-    if length2 > 0.0:
-        length = math.sqrt(length2)
-        nx, ny = -dy / length, dx / length
-        h0 = (px - x0) * nx + (py - y0) * ny
-        hw = wx * nx + wy * ny
-        if h0 < 0.0:
-            h0, hw = -h0, -hw
-        if h0 <= reach + _CONTACT_EPS:
-            t = 0.0
-        elif hw < 0.0:
-            t = (reach - h0) / hw
-        else:
-            t = math.inf
-        if t <= 1.0:
-            u = ((px + t * wx - x0) * dx + (py + t * wy - y0) * dy) / length2
-            if 0.0 <= u <= 1.0:
-                best = t
-    for ex, ey in ((x0, y0), (x1, y1)):
-        best = min(best, _first_contact_circle(px - ex, py - ey, wx, wy, reach))
-    return best
+    def __call__(self) -> None:
+        if self._direct is None:
+            pbatch.set_space_bodies(self.space, self.fields, self.buffer)
+            return
+        each, handle, iterator, data, floats = self._direct
+        floats.num = 0  # the iterator reads the records from the start
+        each(handle, iterator, data)
 
 
 class World:
@@ -139,26 +125,18 @@ class World:
         # pymunk batch buffers: writers export preallocated arrays (filled in place, never
         # resized); the reader owns its own storage. A buffer is never used both ways. Batch
         # records run over the robots in insertion order, then the space's static body (its
-        # row stays at rest at the origin, where it is).
-        self._vel_fields = pbatch.BodyFields.VELOCITY
+        # row stays at rest at the origin, where it is). The physics controller fills one
+        # velocity record array per sub-step; the writers are made with the space.
         self._pos_fields = pbatch.BodyFields.POSITION
-        self._state_fields = pbatch.BodyFields.POSITION | pbatch.BodyFields.VELOCITY
-        self._vel_out = np.zeros((self.n + 1, 2))
         self._state_out = np.zeros((self.n + 1, 4))
-        self._vel_writer = pbatch.Buffer()
-        self._vel_writer.set_float_buf(self._vel_out.reshape(-1))
-        self._state_writer = pbatch.Buffer()
-        self._state_writer.set_float_buf(self._state_out.reshape(-1))
+        self._sub_velocity = np.zeros((self.substeps, self.n + 1, 2))
+        self._flags = np.empty(max(self.substeps - 1, 0), dtype=np.bool_)
+        self._state_writer: _BatchWriter | None = None
+        self._vel_writers: list[_BatchWriter] = []
         self._reader = pbatch.Buffer()
         self.space: pymunk.Space | None = None
         self._robot_shapes: list[pymunk.Shape] = []
         self._stepped = False
-
-    # --- body keys: robots 0..N-1, obstacles N..N+M-1, walls after ---------------------------
-    def _key_kind(self, key: int) -> int:
-        if key < self.n:
-            return ROBOT
-        return OBSTACLE if key < self.n + len(self._obstacles) else WALL
 
     def reset(self, positions: np.ndarray) -> None:
         """Start an episode with the robots at ``positions`` (at rest, all active).
@@ -223,6 +201,10 @@ class World:
             space.on_collision(ROBOT, other, begin=begin, separate=separate)
         self.space = space
         self._stepped = False
+        self._state_writer = _BatchWriter(
+            space, pbatch.BodyFields.POSITION | pbatch.BodyFields.VELOCITY, self._state_out)
+        self._vel_writers = [_BatchWriter(space, pbatch.BodyFields.VELOCITY, records)
+                             for records in self._sub_velocity]
         self._reader.clear()
         pbatch.get_space_bodies(space, self._pos_fields, self._reader)
         records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
@@ -243,43 +225,38 @@ class World:
         Frozen robots ignore their command. Returns the indices of the robots that collided
         during this step.
         """
-        all_active = self._n_active == self.n
-        u = commands if all_active else np.where(self.active[:, None], commands, 0.0)
+        n = self.n
+        u = commands if self._n_active == n else np.where(self.active[:, None], commands, 0.0)
         start = self.positions
         self._stepped = True
         self._touched.clear()
         self._touched.update(self._near)
         if self.ideal:
             # One straight segment per step: x[k+1] = x[k] + Δt·u[k+1] (eq. 12), exactly.
-            path = np.empty((2, self.n, 2))
+            path = np.empty((2, n, 2))
             path[0] = start
             np.add(start, self.dt * u, out=path[1])
-            velocity = None
-            first = u
+            first = final_velocity = u
+            changed: list[bool] = []
         else:
+            velocity = self._sub_velocity  # (substeps, N + 1, 2): the batch records
             if _kernels.controller_kernel is not None:
-                velocity = np.empty((self.substeps, self.n, 2))
-                path = np.empty((self.substeps + 1, self.n, 2))
-                flags = np.empty(self.substeps - 1, dtype=np.bool_)
+                path = np.empty((self.substeps + 1, n, 2))
                 _kernels.controller_kernel(np.ascontiguousarray(u), self.velocities, start,
-                                           self.max_dv, self.h, velocity, path, flags)
-                changed = flags.tolist()
+                                           self.max_dv, self.h, velocity, path, self._flags)
+                changed = self._flags.tolist()
             else:
-                velocity = self._controller_profile(u)
-                path = np.concatenate([start[None],
-                                       start + self.h * np.cumsum(velocity, axis=0)])
-                changed = (velocity[1:] != velocity[:-1]).any(axis=(1, 2)).tolist()
-            first = velocity[0]
+                profile = self._controller_profile(u)
+                velocity[:, :n] = profile
+                path = np.concatenate([start[None], start + self.h * np.cumsum(profile, axis=0)])
+                changed = (profile[1:] != profile[:-1]).any(axis=(1, 2)).tolist()
+            first, final_velocity = velocity[0, :n], velocity[-1, :n]
         # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15); the
-        # first sub-step goes through pymunk's own bookkeeping, the rest straight to Chipmunk.
+        # first sub-step goes through pymunk's own bookkeeping, the rest straight to Chipmunk,
+        # each after writing its velocities where the controller changed them.
         self._write_state(start, first)
         self.space.step(self.h)
-        step = self._fast_step
-        for s in range(1, self.substeps):
-            if velocity is not None and changed[s - 1]:
-                self._write_velocities(velocity[s])
-            step(self.h)
-        final_velocity = u if velocity is None else velocity[-1]
+        self._run_substeps(changed)
         end = path[-1].copy()
         newly: list[int] = []
         if self._touched:
@@ -293,6 +270,29 @@ class World:
             self.velocities[:] = final_velocity
         self._sync_frozen()
         return np.array(sorted(newly), dtype=np.intp)
+
+    def _run_substeps(self, changed: list[bool]) -> None:
+        """Sub-steps 2..n: write sub-step s's velocities if ``changed[s − 1]``, then step.
+
+        Without ``Space.step``'s Python bookkeeping (deferred adds and removes, post-step
+        callbacks: this world has none) where the pymunk build exposes Chipmunk's step."""
+        h, writers = self.h, self._vel_writers
+        if _CP_STEP is None:
+            for s in range(1, self.substeps):
+                if changed and changed[s - 1]:
+                    writers[s]()
+                self.space.step(h)
+            return
+        space = self.space
+        handle = space._space
+        space._locked = True
+        try:
+            for s in range(1, self.substeps):
+                if changed and changed[s - 1]:
+                    writers[s]()
+                _CP_STEP(handle, h)
+        finally:
+            space._locked = False
 
     def _controller_profile(self, u: np.ndarray) -> np.ndarray:
         """(n, N, 2) sub-step velocities of the bounded-acceleration velocity controller.
@@ -309,28 +309,10 @@ class World:
         partial = self.velocities[None] + np.minimum(reach, distance[None])[..., None] * direction
         return np.where(arrived[..., None], u[None], partial)
 
-    def _fast_step(self, h: float) -> None:
-        """One pymunk sub-step without ``Space.step``'s Python bookkeeping (deferred adds and
-        removes, post-step callbacks: this world has none), where the pymunk build exposes
-        its Chipmunk handle; otherwise ``Space.step``."""
-        if _CP_STEP is None:
-            self.space.step(h)
-            return
-        space = self.space
-        space._locked = True
-        try:
-            _CP_STEP(space._space, h)
-        finally:
-            space._locked = False
-
-    def _write_velocities(self, velocities: np.ndarray) -> None:
-        self._vel_out[: self.n] = velocities
-        pbatch.set_space_bodies(self.space, self._vel_fields, self._vel_writer)
-
     def _write_state(self, positions: np.ndarray, velocities: np.ndarray) -> None:
         self._state_out[: self.n, :2] = positions
         self._state_out[: self.n, 2:] = velocities
-        pbatch.set_space_bodies(self.space, self._state_fields, self._state_writer)
+        self._state_writer()
 
     def body_positions(self) -> np.ndarray:
         """The robots' positions as pymunk holds them (for tests and debugging)."""
@@ -340,46 +322,26 @@ class World:
         return records[: self.n].copy()
 
     # --- contacts ------------------------------------------------------------------------------
-    def _contact_time(self, i: int, key: int, path: list,
-                      frozen_at: dict[int, tuple[float, float]]) -> float:
-        """First contact time τ ∈ [0, segments] of robot i with body ``key`` along ``path``.
-
-        ``path`` is the (segments + 1, N, 2) positions at the sub-step boundaries as nested
-        lists; motion within a segment is straight. τ = s + t means segment s at fraction t;
-        inf if no contact.
-        """
-        kind = self._key_kind(key)
-        segments = len(path) - 1
-        if kind == WALL:
-            seg = self._wall_list[key - self.n - len(self._obstacles)]
-            for s in range(segments):
-                (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
-                t = _first_contact_segment(x0, y0, x1 - x0, y1 - y0, seg, self.radius)
-                if t <= 1.0:
-                    return s + t
-            return math.inf
-        if kind == ROBOT:
-            reach = 2.0 * self.radius
-            fixed = frozen_at.get(key)
-        else:
-            ox, oy, r = self._obstacle_list[key - self.n]
-            reach = self.radius + r
-            fixed = (ox, oy)
-        for s in range(segments):
-            (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
-            if fixed is None:
-                (q0x, q0y), (q1x, q1y) = path[s][key], path[s + 1][key]
-            else:
-                (q0x, q0y), (q1x, q1y) = fixed, fixed
-            ax, ay = x0 - q0x, y0 - q0y
-            t = _first_contact_circle(ax, ay, (x1 - q1x) - ax, (y1 - q1y) - ay, reach)
-            if t <= 1.0:
-                return s + t
-        return math.inf
+    def _contact_times(self, path: np.ndarray | list, pairs: list[tuple[int, int]],
+                       fixed: tuple[float, float] = (math.nan, math.nan)) -> list[float]:
+        """First contact time τ of robot i with body k along ``path`` for each pair (i, k)
+        (:func:`swarm_env._kernels.contact_times`): compiled on the (segments + 1, N, 2) array
+        when numba is there, else plain Python on its nested lists. ``fixed``: where the robot
+        bodies k stand still; NaN: they follow the path."""
+        if _kernels.contact_times_kernel is not None:
+            out = np.empty(len(pairs))
+            _kernels.contact_times_kernel(path, np.array(pairs, dtype=np.intp), fixed[0],
+                                          fixed[1], self._obstacles, self._walls, self.n,
+                                          self.radius, out)
+            return out.tolist()
+        out = [math.inf] * len(pairs)
+        _kernels.contact_times(path, pairs, fixed[0], fixed[1], self._obstacle_list,
+                               self._wall_list, self.n, self.radius, out)
+        return out
 
     @staticmethod
     def _at(path: list, i: int, tau: float) -> tuple[float, float]:
-        """Robot i's position at path time τ."""
+        """Robot i's position at path time τ (``path`` as nested lists)."""
         s = min(int(tau), len(path) - 2)
         t = tau - s
         (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
@@ -392,19 +354,25 @@ class World:
         (time, robot, body key, against_frozen): events with a robot computed while that robot
         was still moving go stale once it freezes, and are recomputed against where it stopped.
         """
-        moving = self.active.copy()
-        path = path.tolist()
-        events: list[tuple[float, int, int, bool]] = []
+        moving = self.active.tolist()
+        pairs = []
         for a, b in sorted(self._touched):
             if moving[a]:
-                i, key = a, b
+                pairs.append((a, b))
             elif b < self.n and moving[b]:
-                i, key = b, a
-            else:
-                continue  # a frozen robot and a body that does not move
-            tau = self._contact_time(i, key, path, {})
-            if tau < math.inf:
-                events.append((tau, i, key, key < self.n and not moving[key]))
+                pairs.append((b, a))
+            # else: a frozen robot and a body that does not move
+        if not pairs:
+            return
+        use_kernel = _kernels.contact_times_kernel is not None
+        path_list = None if use_kernel else path.tolist()
+        taus = self._contact_times(path if use_kernel else path_list, pairs)
+        events = [(tau, i, key, key < self.n and not moving[key])
+                  for tau, (i, key) in zip(taus, pairs, strict=True) if tau < math.inf]
+        if not events:
+            return
+        if path_list is None:
+            path_list = path.tolist()
         heapq.heapify(events)
         frozen_at: dict[int, tuple[float, float]] = {}
         while events:
@@ -413,16 +381,20 @@ class World:
                 continue
             hit = [i, key] if key < self.n and self.active[key] else [i]
             for j in hit:
-                frozen_at[j] = self._at(path, j, tau)
+                frozen_at[j] = self._at(path_list, j, tau)
                 end[j] = frozen_at[j]
                 self.active[j] = False
                 self._newly_frozen.append(j)
             # Robots still moving may run into a robot that stopped mid-step.
             for j in hit:
-                for m in np.flatnonzero(self.active).tolist():
-                    tm = self._contact_time(m, j, path, frozen_at)
+                others = np.flatnonzero(self.active).tolist()
+                if not others:
+                    continue
+                times = self._contact_times(path if use_kernel else path_list,
+                                            [(m, j) for m in others], frozen_at[j])
+                for m, tm in zip(others, times, strict=True):
                     if tm < tau:  # the path crossed j's final place before j got there
-                        (mx, my), (jx, jy) = self._at(path, m, tau), frozen_at[j]
+                        (mx, my), (jx, jy) = self._at(path_list, m, tau), frozen_at[j]
                         close = (mx - jx) ** 2 + (my - jy) ** 2 <= (2 * self.radius) ** 2
                         tm = tau if close else math.inf
                     if tm < math.inf:

@@ -204,3 +204,32 @@ def test_compiled_controller_profile_matches_numpy_bit_for_bit():
                                    velocity, path, flags)
         assert np.array_equal(velocity, reference) and np.array_equal(path, ref_path)
         assert flags.tolist() == (reference[1:] != reference[:-1]).any(axis=(1, 2)).tolist()
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.contact_times_kernel is None,
+                    reason="numba not installed")
+@pytest.mark.parametrize("fixed", [None, (1.25, -0.5)])
+def test_compiled_contact_times_match_plain_python_bit_for_bit(fixed):
+    """The compiled swept-circle pass gives the plain-Python times, hits and misses alike."""
+    import math
+
+    from swarm_env import _kernels
+
+    rng = np.random.default_rng(7)
+    n, segments = 5, 10
+    obstacles = np.column_stack([rng.uniform(-4, 4, (12, 2)), rng.uniform(0.2, 1.0, 12)])
+    walls = np.array([[-5.0, -5.0, 5.0, -5.0], [-5.0, 5.0, 5.0, 5.0], [0.0, 0.0, 0.0, 0.0]])
+    pairs = [(i, k) for i in range(n) for k in range(n + len(obstacles) + len(walls)) if k != i]
+    fx, fy = fixed or (math.nan, math.nan)
+    for _ in range(20):
+        start = rng.uniform(-4, 4, (n, 2))
+        path = start + np.cumsum(rng.uniform(-0.3, 0.3, (segments + 1, n, 2)), axis=0)
+        path[0] = start
+        compiled = np.empty(len(pairs))
+        _kernels.contact_times_kernel(path, np.array(pairs), fx, fy, obstacles, walls, n,
+                                      0.5, compiled)
+        plain = [math.inf] * len(pairs)
+        _kernels.contact_times(path.tolist(), pairs, fx, fy, obstacles.tolist(),
+                               walls.tolist(), n, 0.5, plain)
+        assert compiled.tolist() == plain
+        assert 0 < np.isfinite(compiled).sum() < len(pairs)  # hits and misses both tested
