@@ -352,3 +352,72 @@ if AVAILABLE:
                                          first_contact_segment=_segment_compiled)
 else:  # pragma: no cover
     contact_times_kernel = None
+
+
+# --- the env's per-step bookkeeping (swarm_env.env, swarm_env.memory) ------------------------
+def _saturate_kernel(commands, max_speed, out):  # noqa: ANN001
+    """:func:`swarm_env.world.saturate` row by row: each command scaled to at most
+    ``max_speed`` in magnitude, the same operations as the NumPy version."""
+    for i in range(commands.shape[0]):
+        x = commands[i, 0]
+        y = commands[i, 1]
+        scale = min(1.0, max_speed / max(math.hypot(x, y), 1e-300))
+        out[i, 0] = x * scale
+        out[i, 1] = y * scale
+
+
+def _memory_kernel(positions, costs, operational, best, best_cost):  # noqa: ANN001, ANN202
+    """:meth:`swarm_env.memory.SwarmMemory.update`: a strictly lower cost of an operational
+    robot replaces its personal best (eq. 4); returns the index of the lowest personal best,
+    the first on ties (eq. 5, NumPy's argmin)."""
+    n = positions.shape[0]
+    for i in range(n):
+        if operational[i] and costs[i] < best_cost[i]:
+            best[i, 0] = positions[i, 0]
+            best[i, 1] = positions[i, 1]
+            best_cost[i] = costs[i]
+    g = 0
+    for i in range(1, n):
+        if best_cost[i] < best_cost[g]:
+            g = i
+    return g
+
+
+def _observation_kernel(position, velocity, last_command, cost, best, best_cost, global_best,
+                        global_best_cost, distance, direction, present, out):  # noqa: ANN001
+    """:meth:`swarm_env.env.SwarmEnv.observation_array`: the (N, obs_dim) float32 rows in the
+    layout's order (position, velocity, last_command, cost, personal_best, personal_best_cost,
+    global_best, global_best_cost, sector distance, direction, present)."""
+    n_sectors = distance.shape[1]
+    for i in range(out.shape[0]):
+        out[i, 0] = position[i, 0]
+        out[i, 1] = position[i, 1]
+        out[i, 2] = velocity[i, 0]
+        out[i, 3] = velocity[i, 1]
+        out[i, 4] = last_command[i, 0]
+        out[i, 5] = last_command[i, 1]
+        out[i, 6] = cost[i]
+        out[i, 7] = best[i, 0]
+        out[i, 8] = best[i, 1]
+        out[i, 9] = best_cost[i]
+        out[i, 10] = global_best[0]
+        out[i, 11] = global_best[1]
+        out[i, 12] = global_best_cost
+        c = 13
+        for s in range(n_sectors):
+            out[i, c + s] = distance[i, s]
+        c += n_sectors
+        for s in range(n_sectors):
+            out[i, c + 2 * s] = direction[i, s, 0]
+            out[i, c + 2 * s + 1] = direction[i, s, 1]
+        c += 2 * n_sectors
+        for s in range(n_sectors):
+            out[i, c + s] = 1.0 if present[i, s] else 0.0
+
+
+if AVAILABLE:
+    saturate_kernel = numba.njit(cache=True, nogil=True)(_saturate_kernel)
+    memory_kernel = numba.njit(cache=True, nogil=True)(_memory_kernel)
+    observation_kernel = numba.njit(cache=True, nogil=True)(_observation_kernel)
+else:  # pragma: no cover
+    saturate_kernel = memory_kernel = observation_kernel = None

@@ -54,6 +54,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from swarm_env import _kernels
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course, sample_start
 from swarm_env.memory import SwarmMemory
@@ -363,6 +364,12 @@ class SwarmEnv(ParallelEnv):
         """(N, obs_dim) float32 observations of every robot, live or not (a fresh array)."""
         lay, rd, m = self.obs_layout, self.readings, self.memory
         obs = np.empty((self.n_robots, self.obs_dim), dtype=np.float32)
+        if _kernels.observation_kernel is not None:  # the same values, one compiled pass
+            _kernels.observation_kernel(
+                self.world.positions, self.world.velocities, self.last_command, self.cost,
+                m.personal_best, m.personal_best_cost, m.global_best, m.global_best_cost,
+                rd.distance, rd.direction, rd.present, obs)
+            return obs
         obs[:, lay["position"]] = self.world.positions
         obs[:, lay["velocity"]] = self.world.velocities
         obs[:, lay["last_command"]] = self.last_command

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env import _kernels
+
 
 class SwarmMemory:
     """Personal and global bests of N robots in d dimensions."""
@@ -30,13 +32,20 @@ class SwarmMemory:
 
     def update(self, positions: np.ndarray, costs: np.ndarray, operational: np.ndarray) -> None:
         """Record the new measurements of the operational robots (eq. 4), then eq. 5."""
+        if _kernels.memory_kernel is not None:  # the same updates, compiled
+            i = _kernels.memory_kernel(positions, costs, operational, self.personal_best,
+                                       self.personal_best_cost)
+            self._set_global(i)
+            return
         better = operational & (costs < self.personal_best_cost)
         self.personal_best[better] = positions[better]
         self.personal_best_cost[better] = costs[better]
         self._update_global()
 
     def _update_global(self) -> None:
-        i = int(np.argmin(self.personal_best_cost))
+        self._set_global(int(np.argmin(self.personal_best_cost)))
+
+    def _set_global(self, i: int) -> None:
         self.global_best_index = i
         self.global_best = self.personal_best[i].copy()
         self.global_best_cost = float(self.personal_best_cost[i])

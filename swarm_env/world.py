@@ -49,6 +49,10 @@ except ImportError:  # pragma: no cover - another pymunk layout
 
 def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
     """Scale each row of ``commands`` down to at most ``max_speed`` in magnitude (not per axis)."""
+    if _kernels.saturate_kernel is not None and commands.dtype == np.float64:
+        out = np.empty_like(commands)
+        _kernels.saturate_kernel(commands, max_speed, out)  # the same numbers, compiled
+        return out
     speed = np.hypot(commands[:, 0], commands[:, 1])
     scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
     return commands * scale[:, None]
