@@ -153,6 +153,7 @@ class SwarmEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
+        self._live_index: list[int] = []
         self.obs_layout = observation_layout(cfg.sensor.n_sectors)
         self.obs_dim = self.obs_layout["sectors"].stop
         speed = np.float32(cfg.robot.max_speed)
@@ -216,7 +217,7 @@ class SwarmEnv(ParallelEnv):
             )
         self.world.reset(positions)
         self._metrics = None
-        self.agents = list(self.possible_agents)
+        self._set_agents(list(range(self.n_robots)))
         self._live[:] = True
         self.step_count = 0
         self.last_command[:] = 0.0
@@ -245,8 +246,9 @@ class SwarmEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         commands = self._parse_actions(actions)
         live = self._live.copy()
+        names = self.agents  # the live agents, in index order
         commands = saturate(commands, self.config.robot.max_speed)
-        self.last_command[live] = commands[live]
+        np.copyto(self.last_command, commands, where=live[:, None])
         previous_cost = self.cost
         collided_now = self.world.advance(commands)
         self._metrics = None
@@ -258,53 +260,65 @@ class SwarmEnv(ParallelEnv):
 
         r = self.config.reward
         reward = r.progress_weight * (previous_cost - self.cost)
-        reward[collided_now] -= r.collision_penalty
-        terminated = ~self.world.active
+        if len(collided_now):
+            reward[collided_now] -= r.collision_penalty
         truncated = self.step_count >= self.max_steps
 
-        live_index = [i for i, alive in enumerate(live.tolist()) if alive]
         obs = self.observation_array()
         metrics = self.swarm_metrics().to_dict()
-        names = self.possible_agents
-        reward_list = reward.tolist()
-        terminated_list = terminated.tolist()
-        cost_list = self.cost.tolist()
+        active = self.world.active
+        index = range(self.n_robots) if len(names) == self.n_robots else self._live_index
+        reward_list, cost_list = reward.tolist(), self.cost.tolist()
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
-        for i in live_index:
-            a = names[i]
+        for a, i in zip(names, index):  # noqa: B905 - both are the live agents
+            done = not active[i]
             observations[a] = obs[i]
             rewards[a] = reward_list[i]
-            terminations[a] = terminated_list[i]
-            truncations[a] = truncated and not terminated_list[i]
-            infos[a] = {"collided": terminated_list[i], "cost": cost_list[i], "swarm": metrics}
+            terminations[a] = done
+            truncations[a] = truncated and not done
+            infos[a] = {"collided": done, "cost": cost_list[i], "swarm": metrics}
         if truncated:
             self._live[:] = False
-            self.agents = []
-        else:
+            self._set_agents([])
+        elif len(collided_now):
             self._live[:] = self.world.active
-            self.agents = [names[i] for i in live_index if not terminated_list[i]]
+            self._set_agents(np.flatnonzero(self._live).tolist())
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def _set_agents(self, index: list[int]) -> None:
+        """The live agents: ``agents`` and their indices (kept together)."""
+        self._live_index = index
+        self.agents = [self.possible_agents[i] for i in index]
 
     def _parse_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         """Validate the action dict into an (N, 2) float64 array (zeros for robots not live)."""
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        commands = np.zeros((self.n_robots, 2))
         # Fast path: exactly the live agents, each a finite (2,) command.
-        if len(actions) == len(self.agents):
+        agents = self.agents
+        if len(actions) == len(agents):
             try:
-                index = [self.agent_name_mapping[a] for a in actions]
-                values = np.asarray(list(actions.values()), dtype=np.float64)
-            except (KeyError, TypeError, ValueError):
-                index = None
-            if (index is not None and values.shape == (len(index), 2)
-                    and self._live[index].all() and np.isfinite(values).all()):
-                commands[index] = values
-                return commands
+                values = np.array(list(actions.values()), dtype=np.float64)
+            except (TypeError, ValueError):
+                values = None
+            if values is not None and values.shape == (len(agents), 2) and np.isfinite(
+                    values).all():
+                if list(actions) == agents:  # the usual case: env.agents' order
+                    if len(agents) == self.n_robots:
+                        return values
+                    index = self._live_index
+                elif set(actions) == set(agents):
+                    index = [self.agent_name_mapping[a] for a in actions]
+                else:
+                    index = None
+                if index is not None:
+                    commands = np.zeros((self.n_robots, 2))
+                    commands[index] = values
+                    return commands
         self._explain_bad_actions(actions)
-        return commands  # unreachable: _explain_bad_actions raises
+        raise AssertionError("unreachable: _explain_bad_actions raises")
 
     def _explain_bad_actions(self, actions: Mapping[str, Any]) -> None:
         """Raise the error that names the first bad agent or value."""
