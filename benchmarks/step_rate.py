@@ -325,6 +325,22 @@ class FloorLoop(Variant):
         return {"seconds": total, "steps": steps}
 
 
+def _calibrate(v: Variant, settings: Settings) -> float:
+    """Seconds per step of a warmed-up variant.
+
+    A first short run takes the first-call costs (compiled kernels loading from numba's cache,
+    the first episode's space); then runs of growing length until one lasts a tenth of a chunk,
+    so a slow first step cannot shrink the chunk to a handful of steps.
+    """
+    steps = max(2, settings.min_chunk)
+    v.run(steps)
+    while True:
+        warm = v.run(steps)
+        if warm["seconds"] >= settings.chunk_seconds / 10 or steps >= settings.max_chunk:
+            return warm["seconds"] / warm["steps"]
+        steps = min(steps * 4, settings.max_chunk)
+
+
 def run_interleaved(variants: Sequence[Variant], settings: Settings,
                     log: Callable[[str], None] = print) -> None:
     """Set up and calibrate every variant, then run ``settings.repeats`` round-robin rounds.
@@ -335,8 +351,7 @@ def run_interleaved(variants: Sequence[Variant], settings: Settings,
     for v in variants:
         try:
             v.setup()
-            warm = v.run(max(2, settings.min_chunk))
-            per_step = warm["seconds"] / warm["steps"]
+            per_step = _calibrate(v, settings)
             v.chunk = int(min(max(settings.chunk_seconds / max(per_step, 1e-9),
                                   settings.min_chunk), settings.max_chunk))
             live.append(v)
