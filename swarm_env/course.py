@@ -61,6 +61,7 @@ class Course:
         object.__setattr__(self, "layer_x", tuple(sorted(float(x) for x in self.layer_x)))
         object.__setattr__(self, "_layer_array", np.array(self.layer_x, dtype=np.float64))
         object.__setattr__(self, "source", (float(self.source[0]), float(self.source[1])))
+        object.__setattr__(self, "_source_array", np.array(self.source, dtype=np.float64))
         object.__setattr__(
             self, "start_center", (float(self.start_center[0]), float(self.start_center[1]))
         )
@@ -178,7 +179,7 @@ class Course:
 
     def cost(self, positions: np.ndarray) -> np.ndarray:
         """The cost of each position: its distance to the source (Section 5.1)."""
-        d = np.asarray(positions, dtype=np.float64) - np.asarray(self.source)
+        d = np.asarray(positions, dtype=np.float64) - self._source_array
         return np.hypot(d[..., 0], d[..., 1])
 
     def layers_passed(self, x: float | np.ndarray) -> int | np.ndarray:

@@ -47,7 +47,7 @@ def fitness(positions: np.ndarray) -> float:
 def swarm_metrics(positions: np.ndarray, active: np.ndarray, course: Course) -> SwarmMetrics:
     """Compute :class:`SwarmMetrics` from the robots' positions and operational mask."""
     n = len(active)
-    n_collided = n - int(active.sum())
+    n_collided = n - int(np.count_nonzero(active))
     com_x = fitness(positions)
     return SwarmMetrics(
         fitness=com_x,

@@ -232,6 +232,7 @@ class World:
         n = self.n
         u = commands if self._n_active == n else np.where(self.active[:, None], commands, 0.0)
         start = self.positions
+        first_of_episode = not self._stepped
         self._stepped = True
         self._touched.clear()
         self._touched.update(self._near)
@@ -255,12 +256,14 @@ class World:
                 path = np.concatenate([start[None], start + self.h * np.cumsum(profile, axis=0)])
                 changed = (profile[1:] != profile[:-1]).any(axis=(1, 2)).tolist()
             first, final_velocity = velocity[0, :n], velocity[-1, :n]
-        # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15); the
-        # first sub-step goes through pymunk's own bookkeeping, the rest straight to Chipmunk,
-        # each after writing its velocities where the controller changed them.
+        # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15). The
+        # episode's first sub-step goes through pymunk's own bookkeeping (the robot shapes came
+        # back in reset), the others straight to Chipmunk, each after writing its velocities
+        # where the controller changed them.
         self._write_state(start, first)
-        self.space.step(self.h)
-        self._run_substeps(changed)
+        if first_of_episode:
+            self.space.step(self.h)
+        self._run_substeps(changed, 1 if first_of_episode else 0)
         end = path[-1].copy()
         newly: list[int] = []
         if self._touched:
@@ -275,15 +278,16 @@ class World:
         self._sync_frozen()
         return np.array(sorted(newly), dtype=np.intp)
 
-    def _run_substeps(self, changed: list[bool]) -> None:
-        """Sub-steps 2..n: write sub-step s's velocities if ``changed[s − 1]``, then step.
+    def _run_substeps(self, changed: list[bool], begin: int) -> None:
+        """Sub-steps ``begin``..n−1: from the second on, write sub-step s's velocities if
+        ``changed[s − 1]``; then step.
 
         Without ``Space.step``'s Python bookkeeping (deferred adds and removes, post-step
         callbacks: this world has none) where the pymunk build exposes Chipmunk's step."""
         h, writers = self.h, self._vel_writers
         if _CP_STEP is None:
-            for s in range(1, self.substeps):
-                if changed and changed[s - 1]:
+            for s in range(begin, self.substeps):
+                if s and changed and changed[s - 1]:
                     writers[s]()
                 self.space.step(h)
             return
@@ -291,8 +295,8 @@ class World:
         handle = space._space
         space._locked = True
         try:
-            for s in range(1, self.substeps):
-                if changed and changed[s - 1]:
+            for s in range(begin, self.substeps):
+                if s and changed and changed[s - 1]:
                     writers[s]()
                 _CP_STEP(handle, h)
         finally:
