@@ -9,6 +9,7 @@ overhead on arrays of a few dozen elements. Set ``SWARM_ENV_NO_NUMBA=1`` to use 
 
 from __future__ import annotations
 
+import heapq
 import math
 import os
 import types
@@ -335,6 +336,78 @@ def contact_times(path, pairs, fx, fy, obstacles, walls, n, radius, out):  # noq
         out[p] = tau
 
 
+def _position_at(path, j, tau):  # noqa: ANN001, ANN202
+    """Robot j's position at path time τ (segment s = ⌊τ⌋ at fraction τ − s)."""
+    s = min(int(tau), len(path) - 2)
+    t = tau - s
+    x0 = path[s][j][0]
+    y0 = path[s][j][1]
+    return x0 + t * (path[s + 1][j][0] - x0), y0 + t * (path[s + 1][j][1] - y0)
+
+
+def resolve_contacts(path, pairs, active, frozen, end, obstacles, walls, n, radius,
+                     order):  # noqa: ANN001, ANN201
+    """Freeze every robot that touches a body along ``path``, in time order.
+
+    ``pairs``: the (robot i, body k) pairs that came near in the step, i moving; ``active``
+    (robots still moving, updated), ``frozen`` (robots frozen here, all False on entry) and
+    ``end`` (end positions: a frozen robot's becomes its contact point) are updated in place;
+    ``order`` receives the robots frozen, in order; returns how many.
+
+    An event is (τ, robot, body, against_frozen), as floats so that events order as the
+    tuples of their values: the first contact freezes its robot, and the body too if it is a
+    moving robot. Events of a robot computed while it still moved go stale once it freezes;
+    every robot still moving is then tested against where the frozen one stopped (a path that
+    crossed that place before it got there touches it at the freezing time, if close).
+    """
+    taus = [math.inf] * len(pairs)
+    contact_times(path, pairs, math.nan, math.nan, obstacles, walls, n, radius, taus)
+    events = [(taus[p], float(pairs[p][0]), float(pairs[p][1]),
+               1.0 if pairs[p][1] < n and not active[pairs[p][1]] else 0.0)
+              for p in range(len(pairs)) if taus[p] < math.inf]
+    if len(events) == 0:
+        return 0
+    heapq.heapify(events)
+    reach2 = (2.0 * radius) * (2.0 * radius)
+    count = 0
+    while len(events) > 0:
+        tau, fi, fk, against = heapq.heappop(events)
+        i = int(fi)
+        key = int(fk)
+        if frozen[i] or (key < n and frozen[key] and against == 0.0):
+            continue
+        n_hit = 2 if key < n and active[key] else 1
+        for h in range(n_hit):
+            j = i if h == 0 else key
+            x, y = _position_at(path, j, tau)
+            end[j][0] = x
+            end[j][1] = y
+            frozen[j] = True
+            active[j] = False
+            order[count] = j
+            count += 1
+        for h in range(n_hit):
+            j = i if h == 0 else key
+            others = [m for m in range(n) if active[m]]
+            if len(others) == 0:
+                continue
+            jx = end[j][0]
+            jy = end[j][1]
+            times = [math.inf] * len(others)
+            contact_times(path, [(m, j) for m in others], jx, jy, obstacles, walls, n, radius,
+                          times)
+            for q in range(len(others)):
+                m = others[q]
+                tm = times[q]
+                if tm < tau:  # the path crossed j's final place before j got there
+                    mx, my = _position_at(path, m, tau)
+                    close = (mx - jx) * (mx - jx) + (my - jy) * (my - jy) <= reach2
+                    tm = tau if close else math.inf
+                if tm < math.inf:
+                    heapq.heappush(events, (tm, float(m), float(j), 1.0))
+    return count
+
+
 def _compile_with(fn, **callees):  # noqa: ANN001, ANN202
     """``fn`` compiled with ``callees`` (compiled functions) in place of the plain globals of
     those names, so that the plain-Python functions stay plain (and testable against it)."""
@@ -350,8 +423,10 @@ if AVAILABLE:
                                       first_contact_circle=_circle_compiled)
     contact_times_kernel = _compile_with(contact_times, first_contact_circle=_circle_compiled,
                                          first_contact_segment=_segment_compiled)
+    resolve_kernel = _compile_with(resolve_contacts, contact_times=contact_times_kernel,
+                                   _position_at=_compile_with(_position_at))
 else:  # pragma: no cover
-    contact_times_kernel = None
+    contact_times_kernel = resolve_kernel = None
 
 
 # --- the env's per-step bookkeeping (swarm_env.env, swarm_env.memory) ------------------------

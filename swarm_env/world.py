@@ -26,7 +26,6 @@ distance in one sub-step, and the swept test is exact for straight motion.
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -330,37 +329,15 @@ class World:
         return records[: self.n].copy()
 
     # --- contacts ------------------------------------------------------------------------------
-    def _contact_times(self, path: np.ndarray | list, pairs: list[tuple[int, int]],
-                       fixed: tuple[float, float] = (math.nan, math.nan)) -> list[float]:
-        """First contact time τ of robot i with body k along ``path`` for each pair (i, k)
-        (:func:`swarm_env._kernels.contact_times`): compiled on the (segments + 1, N, 2) array
-        when numba is there, else plain Python on its nested lists. ``fixed``: where the robot
-        bodies k stand still; NaN: they follow the path."""
-        if _kernels.contact_times_kernel is not None:
-            out = np.empty(len(pairs))
-            _kernels.contact_times_kernel(path, np.array(pairs, dtype=np.intp), fixed[0],
-                                          fixed[1], self._obstacles, self._walls, self.n,
-                                          self.radius, out)
-            return out.tolist()
-        out = [math.inf] * len(pairs)
-        _kernels.contact_times(path, pairs, fixed[0], fixed[1], self._obstacle_list,
-                               self._wall_list, self.n, self.radius, out)
-        return out
-
-    @staticmethod
-    def _at(path: list, i: int, tau: float) -> tuple[float, float]:
-        """Robot i's position at path time τ (``path`` as nested lists)."""
-        s = min(int(tau), len(path) - 2)
-        t = tau - s
-        (x0, y0), (x1, y1) = path[s][i], path[s + 1][i]
-        return (x0 + t * (x1 - x0), y0 + t * (y1 - y0))
-
     def _resolve(self, path: np.ndarray, end: np.ndarray) -> None:
-        """Freeze every robot that touches a body during the step, in time order.
+        """Freeze every robot that touches a body during the step, in time order
+        (:func:`swarm_env._kernels.resolve_contacts`: compiled on arrays when numba is there,
+        else plain Python on lists).
 
-        ``end`` is overwritten with the contact point of each newly frozen robot. An event is
-        (time, robot, body key, against_frozen): events with a robot computed while that robot
-        was still moving go stale once it freezes, and are recomputed against where it stopped.
+        ``path``: the (segments + 1, N, 2) positions at the sub-step boundaries; ``end`` is
+        overwritten with the contact point of each newly frozen robot. The candidates are the
+        pairs that came near during the step with a moving robot (a frozen robot and a body
+        that does not move cannot meet).
         """
         moving = self.active.tolist()
         pairs = []
@@ -369,44 +346,24 @@ class World:
                 pairs.append((a, b))
             elif b < self.n and moving[b]:
                 pairs.append((b, a))
-            # else: a frozen robot and a body that does not move
         if not pairs:
             return
-        use_kernel = _kernels.contact_times_kernel is not None
-        path_list = None if use_kernel else path.tolist()
-        taus = self._contact_times(path if use_kernel else path_list, pairs)
-        events = [(tau, i, key, key < self.n and not moving[key])
-                  for tau, (i, key) in zip(taus, pairs, strict=True) if tau < math.inf]
-        if not events:
+        n = self.n
+        if _kernels.resolve_kernel is not None:
+            order = np.empty(n, dtype=np.intp)
+            count = _kernels.resolve_kernel(
+                path, np.array(pairs, dtype=np.intp), self.active, np.zeros(n, dtype=np.bool_),
+                end, self._obstacles, self._walls, n, self.radius, order)
+            self._newly_frozen.extend(order[:count].tolist())
             return
-        if path_list is None:
-            path_list = path.tolist()
-        heapq.heapify(events)
-        frozen_at: dict[int, tuple[float, float]] = {}
-        while events:
-            tau, i, key, against_frozen = heapq.heappop(events)
-            if i in frozen_at or (key in frozen_at and not against_frozen):
-                continue
-            hit = [i, key] if key < self.n and self.active[key] else [i]
-            for j in hit:
-                frozen_at[j] = self._at(path_list, j, tau)
-                end[j] = frozen_at[j]
-                self.active[j] = False
-                self._newly_frozen.append(j)
-            # Robots still moving may run into a robot that stopped mid-step.
-            for j in hit:
-                others = np.flatnonzero(self.active).tolist()
-                if not others:
-                    continue
-                times = self._contact_times(path if use_kernel else path_list,
-                                            [(m, j) for m in others], frozen_at[j])
-                for m, tm in zip(others, times, strict=True):
-                    if tm < tau:  # the path crossed j's final place before j got there
-                        (mx, my), (jx, jy) = self._at(path_list, m, tau), frozen_at[j]
-                        close = (mx - jx) ** 2 + (my - jy) ** 2 <= (2 * self.radius) ** 2
-                        tm = tau if close else math.inf
-                    if tm < math.inf:
-                        heapq.heappush(events, (tm, m, j, True))
+        order, points = [0] * n, end.tolist()
+        count = _kernels.resolve_contacts(path.tolist(), pairs, moving, [False] * n, points,
+                                          self._obstacle_list, self._wall_list, n,
+                                          self.radius, order)
+        if count:
+            self.active[:] = moving
+            end[:] = points
+            self._newly_frozen.extend(order[:count])
 
     def _sync_frozen(self) -> None:
         """Put newly frozen robots' pymunk bodies at their contact points, at rest."""

@@ -233,3 +233,37 @@ def test_compiled_contact_times_match_plain_python_bit_for_bit(fixed):
                                walls.tolist(), n, 0.5, plain)
         assert compiled.tolist() == plain
         assert 0 < np.isfinite(compiled).sum() < len(pairs)  # hits and misses both tested
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.resolve_kernel is None,
+                    reason="numba not installed")
+def test_compiled_contact_resolution_matches_plain_python():
+    """Crowded random steps: the compiled pass freezes the same robots, in the same order, at
+    the same points as the plain-Python pass (robot–robot chains included)."""
+    from swarm_env import _kernels
+
+    rng = np.random.default_rng(11)
+    n, segments, radius = 8, 10, 0.5
+    obstacles = np.column_stack([rng.uniform(-3, 3, (6, 2)), rng.uniform(0.2, 0.6, 6)])
+    walls = np.array([[-4.0, -4.0, 4.0, -4.0], [-4.0, 4.0, 4.0, 4.0]])
+    chains = 0
+    for _ in range(40):
+        start = rng.uniform(-3, 3, (n, 2))
+        path = start + np.cumsum(rng.uniform(-0.25, 0.25, (segments + 1, n, 2)), axis=0)
+        path[0] = start
+        active = rng.uniform(size=n) < 0.8
+        path[:, ~active] = start[~active]
+        pairs = [(i, k) for i in range(n) if active[i]
+                 for k in range(n + len(obstacles) + len(walls)) if k != i]
+        end = path[-1].copy()
+        got_active, order = active.copy(), np.empty(n, dtype=np.intp)
+        count = _kernels.resolve_kernel(path, np.array(pairs), got_active, np.zeros(n, bool),
+                                        end, obstacles, walls, n, radius, order)
+        ref_end, ref_active, ref_order = path[-1].tolist(), active.tolist(), [0] * n
+        ref_count = _kernels.resolve_contacts(path.tolist(), pairs, ref_active, [False] * n,
+                                              ref_end, obstacles.tolist(), walls.tolist(), n,
+                                              radius, ref_order)
+        assert count == ref_count and order[:count].tolist() == ref_order[:count]
+        assert end.tolist() == ref_end and got_active.tolist() == ref_active
+        chains += count >= 3
+    assert chains > 5  # many steps freeze several robots
