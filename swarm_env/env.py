@@ -348,6 +348,15 @@ class SwarmEnv(ParallelEnv):
             raise ValueError(
                 f"options['positions'] must be a finite ({self.n_robots}, 2) array, got {p.shape}"
             )
+        c, r = self.course, self.config.robot.radius
+        outside = ((p[:, 0] - r < c.x_min) | (p[:, 0] + r > c.x_max)
+                   | (np.abs(p[:, 1]) + r > c.half_height))
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise ValueError(
+                f"options['positions']: robot {i} at {p[i].tolist()} is not inside the walls "
+                f"(x in [{c.x_min}, {c.x_max}], |y| <= {c.half_height}, radius {r})"
+            )
         free = self.sensor.free_distances(p)
         if (free < 0).any():
             i = int(np.argwhere(free < 0)[0, 0])

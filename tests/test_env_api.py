@@ -287,6 +287,12 @@ def test_bad_reset_positions():
         e.reset(options={"positions": [[0.0, 0.0]]})
     with pytest.raises(ValueError, match="robot 1.*overlaps"):
         e.reset(options={"positions": [[0.0, 0.0], [3.2, 0.0]]})
+    c = e.course
+    for outside in ([c.x_min - 5.0, 0.0], [c.x_max + 5.0, 0.0], [10.0, c.half_height + 2.0],
+                    [10.0, -c.half_height - 0.2], [c.x_min + 0.2, 0.0]):
+        with pytest.raises(ValueError, match=r"robot 1 at .* not inside the walls"):
+            e.reset(options={"positions": [[0.0, 0.0], outside]})
+    e.reset(options={"positions": [[0.0, 0.0], [c.x_min + 0.5, 0.0]]})  # touching is allowed
 
 
 @pytest.mark.parametrize(
