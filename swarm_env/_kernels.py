@@ -1,10 +1,26 @@
-"""Optional compiled kernel of the dense sensing pass (numba, when installed).
+"""Optional compiled kernels of the hot path (numba, when installed).
 
-The kernel computes exactly what :meth:`swarm_env.sensing.Sensor._sense_dense` computes with
-NumPy — the same operations in the same order on the same columns (robots, the grid's
-candidate obstacles, walls), ties to the first column — so readings are bit for bit the same
-(``tests/test_sensing.py`` checks it). It exists because the NumPy pass is bound by per-call
-overhead on arrays of a few dozen elements. Set ``SWARM_ENV_NO_NUMBA=1`` to use NumPy only.
+Each kernel computes exactly what its NumPy or plain-Python counterpart computes — the same
+operations in the same order — so episodes are bit for bit the same with and without numba
+(``tests/test_golden.py`` runs whole episodes both ways; each kernel has its own test). They
+exist because the step works on arrays of a few dozen elements, where NumPy is bound by
+per-call overhead. Set ``SWARM_ENV_NO_NUMBA=1`` to use NumPy only.
+
+=====================  ===========================================================  =========
+kernel                 computes                                                     for
+=====================  ===========================================================  =========
+sense_dense_kernel     the sector readings (a robot grid beyond 48 robots)           sensing
+dvc_kernel             adapted RPSO + DVC commands (eq. 38)                          baselines
+controller_kernel      the physics mode's sub-step velocities and positions          world
+contact_times_kernel   first contact times along the sub-step path (swept circles)   world
+resolve_kernel         the step's contacts in time order (which robots freeze where) world
+saturate_kernel        commands scaled to max_speed by magnitude                     world
+memory_kernel          personal and global bests (eqs. 4–5)                          memory
+observation_kernel     the observation rows                                          env
+=====================  ===========================================================  =========
+
+The contact functions are one source for both paths: plain Python (on nested lists) without
+numba, compiled (on arrays) with it.
 """
 
 from __future__ import annotations
@@ -26,14 +42,69 @@ except ImportError:  # pragma: no cover - exercised when numba is absent
 AVAILABLE = numba is not None
 
 
+def _offer(i, dx, dy, free, key, sensor_range, scale, n_sectors, edge_eps, distance, body,
+           best_dx, best_dy):  # noqa: ANN001, ANN202
+    """Body ``key`` at offset (dx, dy), free distance ``free``, for robot i: it takes its
+    sector if in range and closer than the sector's body so far (on a tie, the lower key:
+    the first column of the NumPy pass, whatever order the candidates come in)."""
+    if not free <= sensor_range:
+        return
+    angle = math.atan2(dy, dx) % (2.0 * np.pi)
+    sector = int(angle * scale + edge_eps) % n_sectors
+    if free < distance[i, sector] or (free == distance[i, sector] and key < body[i, sector]):
+        distance[i, sector] = free
+        body[i, sector] = key
+        best_dx[sector] = dx
+        best_dy[sector] = dy
+
+
+def _robot_grid(positions, cell):  # noqa: ANN001, ANN202
+    """Robots bucketed in square cells of side ``cell`` over their bounding box (a counting
+    sort): (nx, ny, start, order, cx, cy) — the robots of cell c = x·ny + y are
+    ``order[start[c]:start[c + 1]]``; ny = 0 when the box would need too many cells."""
+    n = positions.shape[0]
+    x0 = positions[:, 0].min()
+    y0 = positions[:, 1].min()
+    nx = int((positions[:, 0].max() - x0) / cell) + 1
+    ny = int((positions[:, 1].max() - y0) / cell) + 1
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    if nx * ny > 16 * n + 64:  # robots spread far apart: all pairs instead
+        return nx, 0, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), cx, cy
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for j in range(n):
+        cx[j] = int((positions[j, 0] - x0) / cell)
+        cy[j] = int((positions[j, 1] - y0) / cell)
+        start[cx[j] * ny + cy[j] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        c = cx[j] * ny + cy[j]
+        order[fill[c]] = j
+        fill[c] += 1
+    return nx, ny, start, order, cx, cy
+
+
 def _sense_dense_kernel(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, origin,
                         cell, cell_max_x, cell_max_y, ny, n_obstacles, radius, sensor_range,
-                        n_sectors, edge_eps, distance, direction, present, body):  # noqa: ANN001
+                        n_sectors, edge_eps, robot_cell, distance, direction, present,
+                        body):  # noqa: ANN001
+    """The dense pass: every other robot, the obstacles the static grid lists for the robot's
+    cell, every wall. With ``robot_cell`` > 0 (large swarms) the other robots come from a grid
+    of that side (≥ the farthest sensed centre distance, range + 2·radius) instead of all."""
     n = positions.shape[0]
     k = cand_table.shape[1]
     w = wall_a.shape[0]
-    two_pi = 2.0 * np.pi
-    scale = n_sectors / two_pi
+    scale = n_sectors / (2.0 * np.pi)
+    if robot_cell > 0.0 and n > 1:
+        grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
+    else:
+        grid_nx, grid_ny = 0, 0
+        start = order = gcx = gcy = np.zeros(1, dtype=np.int64)
+    best_dx = np.zeros(n_sectors)
+    best_dy = np.zeros(n_sectors)
     for i in range(n):
         px = positions[i, 0]
         py = positions[i, 1]
@@ -42,45 +113,45 @@ def _sense_dense_kernel(positions, cand_table, obstacles, wall_a, wall_d, wall_l
             body[i, s] = -1
             direction[i, s, 0] = 0.0
             direction[i, s, 1] = 0.0
+            best_dx[s] = 0.0
+            best_dy[s] = 0.0
+        if grid_ny > 0:
+            for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
+                for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
+                    c = gx * grid_ny + gy
+                    for q in range(start[c], start[c + 1]):
+                        j = order[q]
+                        if j == i:
+                            continue
+                        dx = positions[j, 0] - px
+                        dy = positions[j, 1] - py
+                        _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range,
+                               scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        else:
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = positions[j, 0] - px
+                dy = positions[j, 1] - py
+                _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range, scale,
+                       n_sectors, edge_eps, distance, body, best_dx, best_dy)
         cx = int(math.floor((px - origin[0]) / cell))
         cy = int(math.floor((py - origin[1]) / cell))
-        cx = min(max(cx, 0), cell_max_x)
-        cy = min(max(cy, 0), cell_max_y)
-        row = cx * ny + cy
-        best_dx = np.zeros(n_sectors)
-        best_dy = np.zeros(n_sectors)
-        for col in range(n + k + w):
-            if col < n:
-                if col == i:
-                    continue
-                dx = positions[col, 0] - px
-                dy = positions[col, 1] - py
-                free = math.hypot(dx, dy) - 2.0 * radius
-                key = col
-            elif col < n + k:
-                o = cand_table[row, col - n]
-                dx = obstacles[o, 0] - px
-                dy = obstacles[o, 1] - py
-                free = math.hypot(dx, dy) - radius - obstacles[o, 2]
-                key = n + o
-            else:
-                j = col - n - k
-                t = ((px - wall_a[j, 0]) * wall_d[j, 0]
-                     + (py - wall_a[j, 1]) * wall_d[j, 1]) / wall_len2[j]
-                t = min(max(t, 0.0), 1.0)
-                dx = (wall_a[j, 0] + t * wall_d[j, 0]) - px
-                dy = (wall_a[j, 1] + t * wall_d[j, 1]) - py
-                free = math.hypot(dx, dy) - radius
-                key = n + n_obstacles + j
-            if not free <= sensor_range:
-                continue
-            angle = math.atan2(dy, dx) % two_pi
-            sector = int(angle * scale + edge_eps) % n_sectors
-            if free < distance[i, sector]:
-                distance[i, sector] = free
-                body[i, sector] = key
-                best_dx[sector] = dx
-                best_dy[sector] = dy
+        row = min(max(cx, 0), cell_max_x) * ny + min(max(cy, 0), cell_max_y)
+        for col in range(k):
+            o = cand_table[row, col]
+            dx = obstacles[o, 0] - px
+            dy = obstacles[o, 1] - py
+            _offer(i, dx, dy, math.hypot(dx, dy) - radius - obstacles[o, 2], n + o,
+                   sensor_range, scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        for j in range(w):
+            t = ((px - wall_a[j, 0]) * wall_d[j, 0]
+                 + (py - wall_a[j, 1]) * wall_d[j, 1]) / wall_len2[j]
+            t = min(max(t, 0.0), 1.0)
+            dx = (wall_a[j, 0] + t * wall_d[j, 0]) - px
+            dy = (wall_a[j, 1] + t * wall_d[j, 1]) - py
+            _offer(i, dx, dy, math.hypot(dx, dy) - radius, n + n_obstacles + j, sensor_range,
+                   scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
         for s in range(n_sectors):
             if distance[i, s] < np.inf:
                 present[i, s] = True
@@ -93,6 +164,8 @@ def _sense_dense_kernel(positions, cand_table, obstacles, wall_a, wall_d, wall_l
 
 
 if AVAILABLE:
+    _offer = numba.njit(cache=True, inline="always")(_offer)
+    _robot_grid = numba.njit(cache=True)(_robot_grid)
     sense_dense_kernel = numba.njit(cache=True, nogil=True)(_sense_dense_kernel)
 else:  # pragma: no cover
     sense_dense_kernel = None

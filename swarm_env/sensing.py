@@ -75,6 +75,9 @@ class Sensor:
         self._wall_len2 = np.maximum((self._wall_d**2).sum(axis=1), 1e-300)
         self._wall_keys = np.arange(len(self.walls))[None, :]
         self._build_obstacle_grid(bounds)
+        # Robot grid of the compiled pass for large swarms: a side of at least the farthest
+        # centre distance sensed (range + 2·radius), with slack for the cells' rounding.
+        self._robot_cell = (self.range + 2.0 * self.radius) * (1.0 + 1e-9) + 1e-9
 
     def _offsets(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Offsets robot → nearest point of each body (N, B, 2), free distances (N, B) and the
@@ -267,7 +270,8 @@ class Sensor:
             np.ascontiguousarray(positions), self._cand_table, self._obstacles_padded,
             self._wall_a, self._wall_d, self._wall_len2, self._origin, self._cell,
             int(self._cell_max[0]), int(self._cell_max[1]), self._ny, len(self.obstacles),
-            self.radius, self.range, s, _EDGE_EPS, distance, direction, present, body,
+            self.radius, self.range, s, _EDGE_EPS,
+            self._robot_cell if n > _DENSE_ROBOTS else 0.0, distance, direction, present, body,
         )
         return SectorReadings(distance=distance, direction=direction, present=present,
                               body=body)

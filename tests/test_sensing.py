@@ -128,12 +128,20 @@ def test_compiled_kernel_matches_the_numpy_pass_bit_for_bit():
         [rng.uniform(-5, 60, 90), rng.uniform(-10, 10, 90), rng.uniform(0.2, 0.9, 90)]
     )
     s = sensor(obstacles)
-    for n in (1, 2, 6, 40, 120):
-        for _ in range(5):
-            positions = np.column_stack([rng.uniform(-5.5, 65, n), rng.uniform(-11, 11, n)])
-            a, b = s._sense_kernel(positions), s._sense_dense(positions)
-            for field in ("distance", "direction", "present", "body"):
-                assert np.array_equal(getattr(a, field), getattr(b, field)), (n, field)
+    # beyond 48 robots the kernel takes the other robots from a grid; ties between robots at
+    # one distance (a lattice) still go to the lowest index, as in the NumPy pass
+    lattice = np.stack(np.meshgrid(np.arange(10.0) * 1.5, np.arange(6.0) * 1.5 - 4), -1)
+    spread = np.column_stack([np.linspace(-5000, 5000, 60), np.zeros(60)])  # all pairs again
+    cases = [np.column_stack([rng.uniform(-5.5, 65, n), rng.uniform(-11, 11, n)])
+             for n in (1, 2, 6, 40, 49, 120, 300) for _ in range(5)]
+    # robots 1 and 2 at one distance in robot 0's sector 0, robot 2 in an earlier grid cell
+    tie = np.vstack([[[0.0, 0.0], [3.0, 2.5], [2.5, 3.0], [-1.2, -8.0]],
+                     np.column_stack([np.linspace(30, 58, 50), np.full(50, 8.0)])])
+    for positions in [*cases, lattice.reshape(-1, 2), spread, tie]:
+        a, b = s._sense_kernel(positions), s._sense_dense(positions)
+        for field in ("distance", "direction", "present", "body"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), (len(positions), field)
+    assert s._sense_kernel(tie).body[0, 0] == 1
     # exact sector edges and contact
     edge = sensor([[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [-1.0, 0.0, 0.5]])
     p = np.array([[0.0, 0.0]])
