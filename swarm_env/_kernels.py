@@ -6,18 +6,18 @@ operations in the same order — so episodes are bit for bit the same with and w
 exist because the step works on arrays of a few dozen elements, where NumPy is bound by
 per-call overhead. Set ``SWARM_ENV_NO_NUMBA=1`` to use NumPy only.
 
-=====================  ===========================================================  =========
-kernel                 computes                                                     for
-=====================  ===========================================================  =========
-sense_dense_kernel     the sector readings (a robot grid beyond 48 robots)           sensing
-dvc_kernel             adapted RPSO + DVC commands (eq. 38)                          baselines
-controller_kernel      the physics mode's sub-step velocities and positions          world
-contact_times_kernel   first contact times along the sub-step path (swept circles)   world
-resolve_kernel         the step's contacts in time order (which robots freeze where) world
-saturate_kernel        commands scaled to max_speed by magnitude                     world
-memory_kernel          personal and global bests (eqs. 4–5)                          memory
-observation_kernel     the observation rows                                          env
-=====================  ===========================================================  =========
+====================  ===========================================================  =========
+kernel                computes                                                     for
+====================  ===========================================================  =========
+sense_dense_kernel    the sector readings (a robot grid beyond 48 robots)          sensing
+dvc_kernel            adapted RPSO + DVC commands (eq. 38)                         baselines
+controller_kernel     the physics mode's sub-step velocities and positions         world
+contact_times_kernel  first contact times along the sub-step path (swept circles)  world
+resolve_kernel        the step's contacts in time order: who freezes, and where    world
+saturate_kernel       commands scaled to max_speed by magnitude                    world
+memory_kernel         personal and global bests (eqs. 4–5)                         memory
+observation_kernel    the observation rows                                         env
+====================  ===========================================================  =========
 
 The contact functions are one source for both paths: plain Python (on nested lists) without
 numba, compiled (on arrays) with it.
