@@ -385,7 +385,7 @@ class SwarmEnv(ParallelEnv):
     # --- observations -----------------------------------------------------------------------
     def observation_array(self) -> np.ndarray:
         """(N, obs_dim) float32 observations of every robot, live or not (a fresh array)."""
-        lay, rd, m = self.obs_layout, self.readings, self.memory
+        rd, m = self.readings, self.memory
         obs = np.empty((self.n_robots, self.obs_dim), dtype=np.float32)
         if _kernels.observation_kernel is not None:  # the same values, one compiled pass
             _kernels.observation_kernel(
@@ -393,6 +393,10 @@ class SwarmEnv(ParallelEnv):
                 m.personal_best, m.personal_best_cost, m.global_best, m.global_best_cost,
                 rd.distance, rd.direction, rd.present, obs)
             return obs
+        return self._observation_array_numpy(obs)
+
+    def _observation_array_numpy(self, obs: np.ndarray) -> np.ndarray:
+        lay, rd, m = self.obs_layout, self.readings, self.memory
         obs[:, lay["position"]] = self.world.positions
         obs[:, lay["velocity"]] = self.world.velocities
         obs[:, lay["last_command"]] = self.last_command

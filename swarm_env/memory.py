@@ -37,6 +37,10 @@ class SwarmMemory:
                                        self.personal_best_cost)
             self._set_global(i)
             return
+        self._update_numpy(positions, costs, operational)
+
+    def _update_numpy(self, positions: np.ndarray, costs: np.ndarray,
+                      operational: np.ndarray) -> None:
         better = operational & (costs < self.personal_best_cost)
         self.personal_best[better] = positions[better]
         self.personal_best_cost[better] = costs[better]

@@ -52,6 +52,10 @@ def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
         out = np.empty_like(commands)
         _kernels.saturate_kernel(commands, max_speed, out)  # the same numbers, compiled
         return out
+    return _saturate_numpy(commands, max_speed)
+
+
+def _saturate_numpy(commands: np.ndarray, max_speed: float) -> np.ndarray:
     speed = np.hypot(commands[:, 0], commands[:, 1])
     scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
     return commands * scale[:, None]

@@ -353,3 +353,17 @@ def test_course_file_roundtrip(tmp_path):
     env = swarm_env.parallel_env(course=path)
     np.testing.assert_array_equal(env.course.obstacles, course.obstacles)
     assert env.course.layer_x == course.layer_x
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.observation_kernel is None,
+                    reason="numba not installed")
+@pytest.mark.parametrize("n_sectors", [1, 6, 8])
+def test_compiled_observation_rows_match_the_numpy_fill(n_sectors):
+    env = swarm_env.parallel_env(n_sectors=n_sectors, max_steps=30)
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    while env.agents:
+        compiled = env.observation_array()
+        plain = env._observation_array_numpy(np.empty_like(compiled))
+        assert np.array_equal(compiled, plain)
+        env.step({a: rng.uniform(-1, 3, 2) for a in env.agents})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import swarm_env
 from swarm_env.memory import SwarmMemory
@@ -55,3 +56,25 @@ def test_env_memory_is_monotone_and_matches_brute_force():
             np.testing.assert_allclose(o[lay["personal_best"]], best_pos[i], rtol=1e-6)
             np.testing.assert_allclose(o[lay["global_best"]], best_pos[g], rtol=1e-6)
     assert n == 6
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.memory_kernel is None,
+                    reason="numba not installed")
+def test_compiled_memory_update_matches_numpy():
+    """Bests, costs and the global index (ties to the lowest robot) as the NumPy update."""
+    rng = np.random.default_rng(4)
+    compiled, plain = SwarmMemory(7), SwarmMemory(7)
+    start = rng.uniform(0, 5, (7, 2))
+    for m in (compiled, plain):
+        m.reset(start, np.full(7, 9.0))
+    for _ in range(200):
+        positions = rng.uniform(0, 5, (7, 2))
+        costs = rng.choice([1.0, 2.0, 3.0, 8.5, 9.0], 7)  # ties, repeats, no improvement
+        operational = rng.uniform(size=7) < 0.7
+        compiled.update(positions, costs, operational)
+        plain._update_numpy(positions, costs, operational)
+        assert np.array_equal(compiled.personal_best, plain.personal_best)
+        assert np.array_equal(compiled.personal_best_cost, plain.personal_best_cost)
+        assert compiled.global_best_index == plain.global_best_index
+        assert np.array_equal(compiled.global_best, plain.global_best)
+        assert compiled.global_best_cost == plain.global_best_cost

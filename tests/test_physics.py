@@ -267,3 +267,15 @@ def test_compiled_contact_resolution_matches_plain_python():
         assert end.tolist() == ref_end and got_active.tolist() == ref_active
         chains += count >= 3
     assert chains > 5  # many steps freeze several robots
+
+
+@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.saturate_kernel is None,
+                    reason="numba not installed")
+def test_compiled_saturate_matches_numpy():
+    from swarm_env.world import _saturate_numpy
+
+    rng = np.random.default_rng(5)
+    commands = np.vstack([rng.normal(0, 4, (200, 2)), [[0.0, 0.0], [-0.0, 3.0], [3.0, 0.0],
+                          [1e300, -1e300], [1e-320, 0.0], [2.9999999, 0.0]]])
+    for speed in (3.0, 0.5, 1e-6):
+        assert np.array_equal(saturate(commands, speed), _saturate_numpy(commands, speed))
