@@ -218,7 +218,6 @@ class SwarmEnv(ParallelEnv):
         self.world.reset(positions)
         self._metrics = None
         self._set_agents(list(range(self.n_robots)))
-        self._live[:] = True
         self.step_count = 0
         self.last_command[:] = 0.0
         self.cost = self.course.cost(self.world.positions)
@@ -245,10 +244,9 @@ class SwarmEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         commands = self._parse_actions(actions)
-        live = self._live.copy()
-        names = self.agents  # the live agents, in index order
+        names, index = self.agents, self._live_index  # the live agents, in index order
         commands = saturate(commands, self.config.robot.max_speed)
-        np.copyto(self.last_command, commands, where=live[:, None])
+        np.copyto(self.last_command, commands, where=self._live[:, None])
         previous_cost = self.cost
         collided_now = self.world.advance(commands)
         self._metrics = None
@@ -267,7 +265,6 @@ class SwarmEnv(ParallelEnv):
         obs = self.observation_array()
         metrics = self.swarm_metrics().to_dict()
         active = self.world.active
-        index = range(self.n_robots) if len(names) == self.n_robots else self._live_index
         reward_list, cost_list = reward.tolist(), self.cost.tolist()
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for a, i in zip(names, index):  # noqa: B905 - both are the live agents
@@ -278,18 +275,18 @@ class SwarmEnv(ParallelEnv):
             truncations[a] = truncated and not done
             infos[a] = {"collided": done, "cost": cost_list[i], "swarm": metrics}
         if truncated:
-            self._live[:] = False
             self._set_agents([])
         elif len(collided_now):
-            self._live[:] = self.world.active
-            self._set_agents(np.flatnonzero(self._live).tolist())
+            self._set_agents(np.flatnonzero(active).tolist())
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
 
     def _set_agents(self, index: list[int]) -> None:
-        """The live agents: ``agents`` and their indices (kept together)."""
+        """The live agents, kept together as ``agents``, their indices and the mask."""
         self._live_index = index
+        self._live[:] = False
+        self._live[index] = True
         self.agents = [self.possible_agents[i] for i in index]
 
     def _parse_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
