@@ -61,20 +61,25 @@ def _offer(i, dx, dy, free, key, sensor_range, scale, n_sectors, edge_eps, dista
 def _robot_grid(positions, cell):  # noqa: ANN001, ANN202
     """Robots bucketed in square cells of side ``cell`` over their bounding box (a counting
     sort): (nx, ny, start, order, cx, cy) — the robots of cell c = x·ny + y are
-    ``order[start[c]:start[c + 1]]``; ny = 0 when the box would need too many cells."""
+    ``order[start[c]:start[c + 1]]``, in index order. One cell holds them all when ``cell``
+    is not positive (all pairs) or the box would need too many cells."""
     n = positions.shape[0]
-    x0 = positions[:, 0].min()
-    y0 = positions[:, 1].min()
-    nx = int((positions[:, 0].max() - x0) / cell) + 1
-    ny = int((positions[:, 1].max() - y0) / cell) + 1
-    cx = np.empty(n, dtype=np.int64)
-    cy = np.empty(n, dtype=np.int64)
-    if nx * ny > 16 * n + 64:  # robots spread far apart: all pairs instead
-        return nx, 0, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), cx, cy
+    cx = np.zeros(n, dtype=np.int64)
+    cy = np.zeros(n, dtype=np.int64)
+    nx = ny = 1
+    if cell > 0.0 and n > 1:
+        x0 = positions[:, 0].min()
+        y0 = positions[:, 1].min()
+        nx = int((positions[:, 0].max() - x0) / cell) + 1
+        ny = int((positions[:, 1].max() - y0) / cell) + 1
+        if nx * ny > 16 * n + 64:  # robots spread far apart: all pairs instead
+            nx = ny = 1
+        else:
+            for j in range(n):
+                cx[j] = int((positions[j, 0] - x0) / cell)
+                cy[j] = int((positions[j, 1] - y0) / cell)
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     for j in range(n):
-        cx[j] = int((positions[j, 0] - x0) / cell)
-        cy[j] = int((positions[j, 1] - y0) / cell)
         start[cx[j] * ny + cy[j] + 1] += 1
     for c in range(nx * ny):
         start[c + 1] += start[c]
@@ -98,11 +103,7 @@ def _sense_dense_kernel(positions, cand_table, obstacles, wall_a, wall_d, wall_l
     k = cand_table.shape[1]
     w = wall_a.shape[0]
     scale = n_sectors / (2.0 * np.pi)
-    if robot_cell > 0.0 and n > 1:
-        grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
-    else:
-        grid_nx, grid_ny = 0, 0
-        start = order = gcx = gcy = np.zeros(1, dtype=np.int64)
+    grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
     best_dx = np.zeros(n_sectors)
     best_dy = np.zeros(n_sectors)
     for i in range(n):
@@ -115,26 +116,17 @@ def _sense_dense_kernel(positions, cand_table, obstacles, wall_a, wall_d, wall_l
             direction[i, s, 1] = 0.0
             best_dx[s] = 0.0
             best_dy[s] = 0.0
-        if grid_ny > 0:
-            for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
-                for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
-                    c = gx * grid_ny + gy
-                    for q in range(start[c], start[c + 1]):
-                        j = order[q]
-                        if j == i:
-                            continue
-                        dx = positions[j, 0] - px
-                        dy = positions[j, 1] - py
-                        _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range,
-                               scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
-        else:
-            for j in range(n):
-                if j == i:
-                    continue
-                dx = positions[j, 0] - px
-                dy = positions[j, 1] - py
-                _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range, scale,
-                       n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
+            for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
+                c = gx * grid_ny + gy
+                for q in range(start[c], start[c + 1]):
+                    j = order[q]
+                    if j == i:
+                        continue
+                    dx = positions[j, 0] - px
+                    dy = positions[j, 1] - py
+                    _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range,
+                           scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
         cx = int(math.floor((px - origin[0]) / cell))
         cy = int(math.floor((py - origin[1]) / cell))
         row = min(max(cx, 0), cell_max_x) * ny + min(max(cy, 0), cell_max_y)
