@@ -287,21 +287,18 @@ class World:
 
         Without ``Space.step``'s Python bookkeeping (deferred adds and removes, post-step
         callbacks: this world has none) where the pymunk build exposes Chipmunk's step."""
-        h, writers = self.h, self._vel_writers
-        if _CP_STEP is None:
-            for s in range(begin, self.substeps):
-                if s and changed and changed[s - 1]:
-                    writers[s]()
-                self.space.step(h)
-            return
-        space = self.space
-        handle = space._space
-        space._locked = True
+        h, writers, space = self.h, self._vel_writers, self.space
+        direct = _CP_STEP is not None
+        handle = space._space if direct else None
+        space._locked = direct  # what Space.step sets around Chipmunk's step
         try:
             for s in range(begin, self.substeps):
                 if s and changed and changed[s - 1]:
                     writers[s]()
-                _CP_STEP(handle, h)
+                if direct:
+                    _CP_STEP(handle, h)
+                else:
+                    space.step(h)
         finally:
             space._locked = False
 

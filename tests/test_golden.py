@@ -31,3 +31,14 @@ def test_numpy_only_paths_give_the_same_episodes():
     expected = json.loads(GOLDEN.read_text())
     assert json.loads(done.stdout.strip().splitlines()[-1]) == [
         expected["ideal/dvc/0"], expected["physics/random/1"]]
+
+
+def test_pymunk_public_api_fallback_gives_the_same_episodes(monkeypatch):
+    """Without Chipmunk's handles (another pymunk layout) the world steps through Space.step
+    and writes through pymunk.batch.set_space_bodies: the same episodes."""
+    import swarm_env.world as world
+
+    monkeypatch.setattr(world, "_CP_STEP", None)
+    expected = json.loads(GOLDEN.read_text())
+    assert fingerprint("physics", "random", 1) == expected["physics/random/1"]
+    assert fingerprint("physics", "dvc", 0) == expected["physics/dvc/0"]
