@@ -325,7 +325,7 @@ def train(
 
 # --- command line --------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    from baselines.evaluate import add_env_options
+    from swarm_env.cli import add_env_options
 
     p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split(
         "\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -375,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from baselines.evaluate import env_overrides
+    from swarm_env.cli import env_overrides
 
     args = build_parser().parse_args(argv)
     names = set(HYPERPARAMETERS[args.algo])

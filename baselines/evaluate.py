@@ -36,20 +36,17 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
-from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
+from swarm_env.cli import add_env_options, env_overrides
+from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.policy import EpisodeResult, rollout
-
-# env keywords exposed as options: flat SwarmConfig keywords and every CourseConfig field
-_FLAT = [k for k in SwarmConfig.FLAT_FIELDS]
-_COURSE = [f.name for f in fields(CourseConfig) if f.name != "seed"]
 
 
 @dataclass(frozen=True)
@@ -255,47 +252,6 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
 
 
 # --- command line --------------------------------------------------------------------------
-def _option(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def add_env_options(parser: argparse.ArgumentParser) -> None:
-    """One option per env keyword (defaults: the env's own)."""
-    group = parser.add_argument_group("environment (defaults: the env's)")
-    defaults = SwarmConfig()
-    for name in _FLAT:
-        if name == "dynamics":
-            group.add_argument("--dynamics", choices=["physics", "ideal"], default=None)
-            continue
-        target = SwarmConfig.FLAT_FIELDS[name]
-        if target is None:
-            value = getattr(defaults, name)
-        elif isinstance(target, tuple):
-            value = getattr(getattr(defaults, target[0]), target[1])
-        else:
-            value = getattr(getattr(defaults, target), name)
-        kind = int if isinstance(value, int) and not isinstance(value, bool) else float
-        group.add_argument(_option(name), type=kind, default=None, help=f"default {value}")
-    for name in _COURSE:
-        value = getattr(defaults.course, name)
-        if isinstance(value, tuple):
-            kind = int if value and isinstance(value[0], int) else float
-            group.add_argument(_option(name), type=kind, nargs="+", default=None,
-                               help=f"default {' '.join(map(str, value))}")
-        else:
-            group.add_argument(_option(name), type=float, default=None, help=f"default {value}")
-
-
-def env_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The env keywords given on the command line."""
-    out: dict[str, Any] = {}
-    for name in _FLAT + _COURSE:
-        value = getattr(args, name, None)
-        if value is not None:
-            out[name] = tuple(value) if isinstance(value, list) else value
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split(
         "\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -322,6 +322,8 @@ class SwarmConfig:
         "progress_weight": "reward",
         "collision_penalty": "reward",
     }
+    # flat keywords that take one of a few names: name -> a function listing them
+    FLAT_CHOICES = {"dynamics": lambda: DYNAMICS_MODES}
 
     def with_overrides(self, **overrides: Any) -> SwarmConfig:
         """A copy with flat keywords (``dt=0.5``, ``n_robots=10``, ...) applied.

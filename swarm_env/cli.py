@@ -1,0 +1,78 @@
+"""The env's command-line options, shared by every script that builds an env.
+
+Every flat keyword of :class:`~swarm_env.config.SwarmConfig` (``SwarmConfig.FLAT_FIELDS``) and
+every :class:`~swarm_env.config.CourseConfig` field is one option, spelled like the keyword
+with dashes (``--n-robots``, ``--dt``, ``--dynamics``, ``--course-seed``, ``--layer-x`` …). An
+option left out keeps the env's default: :func:`env_overrides` returns only what was given, so
+a script records exactly what its user changed.
+
+>>> parser = argparse.ArgumentParser()
+>>> add_env_options(parser)
+>>> env_overrides(parser.parse_args(["--n-robots", "12", "--dynamics", "ideal"]))
+{'n_robots': 12, 'dynamics': 'ideal'}
+
+``baselines.evaluate``, ``agents.train`` and the benchmarks take their env options from here,
+so the learned agents never import the experiment harness.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import fields
+from typing import Any
+
+from swarm_env.config import CourseConfig, SwarmConfig
+
+__all__ = ["ENV_OPTIONS", "add_env_options", "env_overrides", "option_name"]
+
+_COURSE = [f.name for f in fields(CourseConfig) if f.name != "seed"]  # seed is --course-seed
+ENV_OPTIONS: tuple[str, ...] = tuple(SwarmConfig.FLAT_FIELDS) + tuple(_COURSE)
+
+
+def option_name(keyword: str) -> str:
+    """``n_robots`` → ``--n-robots``."""
+    return "--" + keyword.replace("_", "-")
+
+
+def _default(name: str) -> Any:
+    defaults = SwarmConfig()
+    target = SwarmConfig.FLAT_FIELDS[name]
+    if target is None:
+        return getattr(defaults, name)
+    if isinstance(target, tuple):
+        return getattr(getattr(defaults, target[0]), target[1])
+    return getattr(getattr(defaults, target), name)
+
+
+def add_env_options(parser: argparse.ArgumentParser) -> None:
+    """Add one option per env keyword to ``parser`` (default None: the env's own value)."""
+    group = parser.add_argument_group("environment (defaults: the env's)")
+    for name in SwarmConfig.FLAT_FIELDS:
+        value = _default(name)
+        choices = SwarmConfig.FLAT_CHOICES.get(name)
+        if choices is not None:
+            group.add_argument(option_name(name), choices=list(choices()), default=None,
+                               help=f"default {value}")
+            continue
+        kind = int if isinstance(value, int) and not isinstance(value, bool) else float
+        group.add_argument(option_name(name), type=kind, default=None, help=f"default {value}")
+    defaults = CourseConfig()
+    for name in _COURSE:
+        value = getattr(defaults, name)
+        if isinstance(value, tuple):
+            kind = int if value and isinstance(value[0], int) else float
+            group.add_argument(option_name(name), type=kind, nargs="+", default=None,
+                               help=f"default {' '.join(map(str, value))}")
+        else:
+            group.add_argument(option_name(name), type=float, default=None,
+                               help=f"default {value}")
+
+
+def env_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The env keywords given on the command line (lists become tuples)."""
+    out: dict[str, Any] = {}
+    for name in ENV_OPTIONS:
+        value = getattr(args, name, None)
+        if value is not None:
+            out[name] = tuple(value) if isinstance(value, list) else value
+    return out
