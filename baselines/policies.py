@@ -36,7 +36,9 @@ controllers; it matters for :class:`OriginalRPSO` and for ``squash="tanh"``.
 
 Random numbers: every call draws ``rng.random((3, n, 2))`` once — r1, r2 and r3 in that order,
 fresh per component, robot and step (eq. 3), even for the controllers that use only two of
-them. ``reset(seed)`` re-creates the generator; ``reset(None)`` gives an unseeded one.
+them. ``reset(seed)`` re-creates the generator as the policy stream of the episode seed
+(:func:`swarm_env.streams.policy_generator`), so an env and a policy reset with the same seed
+draw independent numbers; ``reset(None)`` gives an unseeded one.
 
 The commands are not saturated here: the env limits every command to the robot's physical
 speed by magnitude and feeds the saturated value back as next step's ``last_command`` (which
@@ -58,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env import _kernels
+from swarm_env import _jit
 from swarm_env.tuning import from_guideline, rpso_tuning
 
 __all__ = [
@@ -705,9 +707,9 @@ class AdaptedRPSODVC(_ScriptedPolicy):
         )
         self.last_coefficients: dict[str, np.ndarray] = {}
         lay = self.layout
-        self._kernel_index = np.array([lay[k].start for k in (
-            "position", "last_command", "personal_best", "global_best", "sector_distance",
-            "sector_direction", "sector_present")] + [self.n_sectors], dtype=np.int64)
+        # the compiled step reads the layout's starts in _REQUIRED's order, then S
+        self._kernel_index = np.array([lay[k].start for k in _REQUIRED] + [self.n_sectors],
+                                      dtype=np.int64)
         self._kernel_params = np.array([
             self.alpha, self.beta, self.dt, self.desired_speed, math.sqrt(2), self.gamma,
             self.epsilon, -1.0 if self.sensor_range is None else self.sensor_range])
@@ -729,8 +731,8 @@ class AdaptedRPSODVC(_ScriptedPolicy):
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """(n, obs_dim) observations → (n, 2) commands; compiled when numba is installed
-        (:mod:`swarm_env._kernels`, the same numbers as :meth:`_update`)."""
-        if _kernels.dvc_kernel is None or self.squash != "sign":
+        (:func:`_dvc`, the same numbers as :meth:`_update`)."""
+        if _dvc_kernel is None or self.squash != "sign":
             return super().__call__(observations)
         obs = np.ascontiguousarray(observations, dtype=np.float64)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
@@ -745,7 +747,7 @@ class AdaptedRPSODVC(_ScriptedPolicy):
         if r.shape != (3, n, 2):
             raise ValueError(f"rng.random((3, {n}, 2)) returned shape {r.shape}")
         out = np.empty((n, 6))
-        _kernels.dvc_kernel(obs, self._kernel_index, self._kernel_params, r, out)
+        _dvc_kernel(obs, self._kernel_index, self._kernel_params, r, out)
         omega, c1, c2, c3 = out[:, 2].copy(), out[:, 3].copy(), out[:, 4].copy(), out[:, 5].copy()
         self.last_coefficients = {"omega": omega, "c1": c1, "c2": c2, "c3": c3}
         return out[:, :2].copy()
@@ -771,3 +773,71 @@ class AdaptedRPSODVC(_ScriptedPolicy):
             + c2[:, None] * r[1] * f(obs.y_g - obs.x)
             + c3[:, None] * r[2] * f(force)
         )
+
+
+# --- the compiled DVC step (numba, when installed) ------------------------------------------
+def _sign(z):  # noqa: ANN001, ANN202 - np.sign on a float: 1, -1, or +0.0
+    if z > 0.0:
+        return 1.0
+    if z < 0.0:
+        return -1.0
+    return 0.0
+
+
+def _dvc(obs, index, params, r, out):  # noqa: ANN001
+    """Adapted RPSO + DVC (eq. 38, Section 4.1) for a batch, as the NumPy policy computes it:
+    the same operations in the same order (the repulsion sum starts from 0.0 and runs over the
+    sectors in order, as NumPy's reduction does).
+
+    ``index``: the layout's starts (position, last_command, personal_best, global_best,
+    sector_distance, sector_direction, sector_present) and the sector count; ``params``:
+    alpha, beta, dt, desired speed, √d, gamma, epsilon, sensor range (< 0: none); ``out``
+    (n, 6): the command (x, y), then omega, c1, c2, c3.
+    """
+    i_pos, i_u, i_y, i_yg, i_s, i_dir, i_present, n_sectors = (
+        index[0], index[1], index[2], index[3], index[4], index[5], index[6], index[7])
+    alpha, beta, dt, speed, root_d, gamma, eps, sensor_range = (
+        params[0], params[1], params[2], params[3], params[4], params[5], params[6], params[7])
+    n = obs.shape[0]
+    for i in range(n):
+        s1 = np.inf
+        s2 = np.inf
+        fx = 0.0
+        fy = 0.0
+        for j in range(n_sectors):
+            s = obs[i, i_s + j]
+            present = obs[i, i_present + j] > 0.5
+            v = s if (present or sensor_range < 0.0) else sensor_range
+            if v < s1:
+                s2 = s1
+                s1 = v
+            elif v < s2:
+                s2 = v
+            weight = gamma / max(s, eps) if present else 0.0
+            fx += weight * obs[i, i_dir + 2 * j]
+            fy += weight * obs[i, i_dir + 2 * j + 1]
+        if n_sectors == 1:
+            s2 = s1
+        u1 = min(alpha * max(s1, 0.0) / dt, speed)
+        u2 = min(alpha * max(s2, 0.0) / dt, speed)
+        c_hat1 = beta * u1 / dt * dt / root_d
+        c_hat2 = beta * u2 / dt * dt / root_d
+        c1 = c_hat1 / 2.0
+        c2 = c1
+        c3 = max(c_hat2 - c1 - c2, 0.0)
+        omega = 1.0 - beta
+        out[i, 2] = omega
+        out[i, 3] = c1
+        out[i, 4] = c2
+        out[i, 5] = c3
+        for k in range(2):
+            x = obs[i, i_pos + k]
+            f = -fx if k == 0 else -fy
+            out[i, k] = (omega * obs[i, i_u + k]
+                         + c1 * r[0, i, k] * _sign(obs[i, i_y + k] - x)
+                         + c2 * r[1, i, k] * _sign(obs[i, i_yg + k] - x)
+                         + c3 * r[2, i, k] * _sign(f))
+
+
+_sign = _jit.jit(_sign, inline=True) or _sign
+_dvc_kernel = _jit.jit(_dvc)

@@ -7,7 +7,7 @@ solver iteration) — and each controller step sets the N velocities through ``p
 calls ``space.step(h)`` ``substeps`` times. With ``sensing=True`` it also reads the positions
 back and runs :class:`FloorSensor`: a minimal all-pairs six-sector pass in plain NumPy
 (robots × (robots + obstacles + walls), nearest body per sector), written independently of
-``swarm_env.sensing`` with the same conventions (free distance surface to surface, sector k
+``swarm_env.sensors.sectors`` with the same conventions (free distance surface to surface, sector k
 covers [k·2π/S, (k+1)·2π/S), a body on an edge belongs to the sector starting there).
 
 What the env does on top of this — action parsing, saturation, contact resolution, memory,
@@ -24,7 +24,7 @@ import pymunk.batch as pbatch
 
 from swarm_env.course import Course
 
-_EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors (as swarm_env.sensing)
+_EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors (as swarm_env.sensors.sectors)
 
 
 class FloorSensor:

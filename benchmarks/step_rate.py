@@ -24,7 +24,7 @@ Sections:
                random actions, and the swarm_env ÷ peer env-steps/s ratio (skipped with a note
                when the ``bench`` extra is missing)
 ``scaling``    N = 6, 30, 100, 300 robots on a course widened to keep the default obstacle density
-               (``scaled_course_config``), swarm_env ideal + small command vs floor + sensing
+               (the obstacle course family), swarm_env ideal + small command vs floor + sensing
 ``memory``     a fresh process: peak RSS after one default episode, RSS before/after 10,000 resets
 ``reset``      the cost of ``env.reset`` with the env's own start sampler and with given positions
 =============  ==================================================================================
@@ -391,36 +391,6 @@ def default_start_positions(k: int) -> list[np.ndarray]:
     return out
 
 
-def scaled_course_config(n_robots: int) -> Any:
-    """A valid CourseConfig for ``n_robots``: the default course widened around a bigger start.
-
-    The start square has side ≥ 2·(ceil(√N) − 1) (a 2 m grid fits), at least the default 4 m;
-    the height scales by f = side/4 with every layer's obstacle count (so the obstacle density
-    per area stays the default's, capped where a layer's gaps would drop below ``min_gap``),
-    and the layers and walls shift right by the growth of the start square's half side (same
-    clearance to the first layer). N = 6 gives the default course.
-    """
-    from swarm_env.config import CourseConfig
-
-    base = CourseConfig()
-    side = max(base.start_size, base.start_min_separation * (math.ceil(math.sqrt(n_robots)) - 1))
-    f = side / base.start_size
-    shift = (side - base.start_size) / 2.0
-    half_height = base.half_height * f
-    per_layer = math.floor((2 * half_height - base.min_gap)
-                           / (2 * base.obstacle_radius + base.min_gap))
-    return replace(
-        base,
-        start_size=side,
-        half_height=half_height,
-        layer_x=tuple(x + shift for x in base.layer_x),
-        layer_counts=tuple(min(round(c * f), per_layer) for c in base.layer_counts),
-        x_min=base.x_min - shift,
-        x_max=base.x_max + shift,
-        source=(base.source[0] + shift, base.source[1]),
-    )
-
-
 def grid_start(n_robots: int, spacing: float = 2.0) -> np.ndarray:
     """``n_robots`` centres on a square grid of ``spacing``, centred on the origin."""
     k = math.ceil(math.sqrt(n_robots))
@@ -499,19 +469,17 @@ def main_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]
 
 def scaling_variants(settings: Settings) -> list[Variant]:
     """swarm_env (ideal, small command) and floor + sensing at every N of the scaling block."""
-    from swarm_env.course import Course
+    import swarm_env
 
     out: list[Variant] = []
     for n in settings.scaling_n:
-        cfg = scaled_course_config(n)
         start = grid_start(n)
-        course = Course.generate(cfg)
-        kw = {f: getattr(cfg, f) for f in ("start_size", "half_height", "layer_x",
-                                           "layer_counts", "x_min", "x_max", "source")}
-        meta = {"n_robots": n, "obstacles": len(course.obstacles), "start_size": cfg.start_size,
-                "half_height": cfg.half_height, "x_range": [cfg.x_min, cfg.x_max]}
+        course = swarm_env.parallel_env(n_robots=n).course  # the course family grows with N
+        meta = {"n_robots": n, "obstacles": len(course.obstacles),
+                "start_size": course.start_size, "half_height": course.half_height,
+                "x_range": [course.x_min, course.x_max]}
         env = ParallelLoop(f"swarm_n{n}", "scaling", _swarm_factory(
-            n_robots=n, dynamics="ideal", **kw), actions=np.asarray(SMALL_COMMAND),
+            n_robots=n, dynamics="ideal"), actions=np.asarray(SMALL_COMMAND),
             start_positions=[start], label=f"swarm_env N={n}")
         floor = FloorLoop(f"floor_sensing_n{n}", "scaling", course, start, sensing=True,
                           label=f"floor + sensing N={n}")

@@ -3,8 +3,10 @@
 ``swarm_env.parallel_env(**cfg)`` gives the PettingZoo ParallelEnv, ``swarm_env.env(**cfg)``
 its AEC form. Where PettingZoo has a registry (1.27 and later) importing this package also
 registers both forms as ``swarm_env/Swarm-v0``:
-``pettingzoo.make("parallel", "swarm_env/Swarm-v0", n_robots=6)``. (Gymnasium's registry
-holds single-agent ``gymnasium.Env`` classes only, so the env is not registered there.)
+``pettingzoo.make("parallel", "swarm_env/Swarm-v0", n_robots=6)``. ``swarm_env.scenarios()``
+lists the scenarios (``parallel_env(scenario=NAME)``), ``swarm_env.robot_models()`` the robot
+models (``parallel_env(robot_model=NAME)``). (Gymnasium's registry holds single-agent
+``gymnasium.Env`` classes only, so the env is not registered there.)
 """
 
 import pettingzoo as _pettingzoo
@@ -20,10 +22,23 @@ from swarm_env.config import (
 )
 from swarm_env.course import Course
 from swarm_env.env import ENV_NAME, SwarmEnv, observation_layout
+from swarm_env.layout import Field, ObservationLayout
 from swarm_env.metrics import SwarmMetrics
+from swarm_env.robots import RobotModel, register_robot_model, robot_models
+from swarm_env.scenario import Scenario, register_scenario
+from swarm_env.sensors import Sensor
 from swarm_env.swarm_v0 import env, parallel_env, raw_env
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+
+def scenarios() -> tuple[str, ...]:
+    """The registered scenario names (``parallel_env(scenario=NAME)``)."""
+    from swarm_env.scenario import registered
+
+    return registered()
+
+
 REGISTRY_ID = "swarm_env/Swarm-v0"
 
 if hasattr(_pettingzoo, "register"):
@@ -38,8 +53,13 @@ __all__ = [
     "Course",
     "CourseConfig",
     "EpisodeConfig",
+    "Field",
+    "ObservationLayout",
     "RewardConfig",
     "RobotConfig",
+    "RobotModel",
+    "Scenario",
+    "Sensor",
     "SensorConfig",
     "SwarmConfig",
     "SwarmEnv",
@@ -48,4 +68,8 @@ __all__ = [
     "observation_layout",
     "parallel_env",
     "raw_env",
+    "register_robot_model",
+    "register_scenario",
+    "robot_models",
+    "scenarios",
 ]

@@ -73,15 +73,21 @@ class RobotConfig:
             velocity controller. The paper only says "very high"; 5 m/s² is the smallest round
             value that admits Table 1's tuning (A+ = 2.43 m/s², |A−| = 2A+ = 4.86 m/s², eq. 30),
             as Section 3.5's guideline (step 3) requires.
+        model: the robot model of ``dynamics="physics"`` (:mod:`swarm_env.robots`):
+            ``"holonomic"``, bounded acceleration toward the command. ``dynamics="ideal"``
+            is the kinematic model whatever this says, and may not be combined with another.
     """
 
     radius: float = 0.5
     max_speed: float = 3.0
     max_accel: float = 5.0
+    model: str = "holonomic"
 
     def __post_init__(self) -> None:
         for name in ("radius", "max_speed", "max_accel"):
             _positive("RobotConfig", name, getattr(self, name))
+        if not isinstance(self.model, str) or not self.model:
+            raise ConfigError(f"RobotConfig.model must be a robot model name, got {self.model!r}")
 
 
 @dataclass(frozen=True)
@@ -245,7 +251,20 @@ class RewardConfig:
         _non_negative("RewardConfig", "collision_penalty", self.collision_penalty)
 
 
-def _square_grid_capacity(size: float, separation: float) -> int:
+def _scenario_names() -> tuple[str, ...]:
+    from swarm_env.scenario import registered  # the registry imports this module
+
+    return registered()
+
+
+def _physical_models() -> tuple[str, ...]:
+    """The robot models ``robot.model`` may name (the kinematic one is ``dynamics="ideal"``)."""
+    from swarm_env.robots import robot_models
+
+    return tuple(m for m in robot_models() if m != "ideal")
+
+
+def square_grid_capacity(size: float, separation: float) -> int:
     """Robots a square of side ``size`` holds on a square grid of pitch ≥ ``separation``."""
     if separation <= 0:
         return 10**9
@@ -258,11 +277,14 @@ class SwarmConfig:
     """Everything that defines a swarm episode.
 
     Attributes:
-        n_robots: swarm size N (the paper: 6).
+        n_robots: swarm size N (the paper: 6); any N ≥ 1 (the course grows with it).
+        scenario: the task, by name (:mod:`swarm_env.scenario`); default the paper's
+            ``"obstacle_course"``.
         robot, sensor, course, episode, reward: the parts above.
     """
 
     n_robots: int = 6
+    scenario: str = "obstacle_course"
     robot: RobotConfig = field(default_factory=RobotConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     course: CourseConfig = field(default_factory=CourseConfig)
@@ -288,13 +310,6 @@ class SwarmConfig:
                 f"CourseConfig.start_min_separation={c.start_min_separation} must be at least "
                 f"a robot diameter ({2 * r}) so that robots never start overlapping"
             )
-        capacity = _square_grid_capacity(c.start_size, c.start_min_separation)
-        if self.n_robots > capacity:
-            raise ConfigError(
-                f"SwarmConfig.n_robots={self.n_robots} robots cannot fit the "
-                f"{c.start_size} m start square {c.start_min_separation} m apart "
-                f"(at most {capacity}); enlarge course.start_size"
-            )
         # No tunnelling: in one sub-step two robots close at most 2·max_speed·physics_dt, which
         # must stay below the smallest sum of radii, so every contact is seen (see world.py).
         closing = 2.0 * self.robot.max_speed * self.episode.physics_dt
@@ -306,13 +321,35 @@ class SwarmConfig:
                 f"not less than the smallest contact distance {smallest:.3f} m"
             )
 
+        if not isinstance(self.scenario, str) or not self.scenario:
+            raise ConfigError(
+                f"SwarmConfig.scenario must be a scenario name, got {self.scenario!r}")
+        if self.scenario not in _scenario_names():
+            raise ConfigError(f"SwarmConfig.scenario must be one of {_scenario_names()}, "
+                              f"got {self.scenario!r}")
+        if self.robot.model not in _physical_models():
+            raise ConfigError(f"RobotConfig.model must be one of {_physical_models()}, "
+                              f"got {self.robot.model!r}")
+        if self.episode.dynamics == "ideal" and self.robot.model != RobotConfig.model:
+            raise ConfigError(
+                f"RobotConfig.model={self.robot.model!r} needs dynamics='physics': "
+                "dynamics='ideal' is the kinematic model"
+            )
+
+    @property
+    def robot_model(self) -> str:
+        """The robot model this config runs: ``"ideal"`` or ``robot.model``."""
+        return "ideal" if self.episode.dynamics == "ideal" else self.robot.model
+
     # --- flat keywords -----------------------------------------------------------------
     FLAT_FIELDS = {
         "n_robots": None,
+        "scenario": None,
         "dt": "episode",
         "max_steps": "episode",
         "physics_dt": "episode",
         "dynamics": "episode",
+        "robot_model": ("robot", "model"),
         "radius": "robot",
         "max_speed": "robot",
         "max_accel": "robot",
@@ -323,7 +360,11 @@ class SwarmConfig:
         "collision_penalty": "reward",
     }
     # flat keywords that take one of a few names: name -> a function listing them
-    FLAT_CHOICES = {"dynamics": lambda: DYNAMICS_MODES}
+    FLAT_CHOICES = {
+        "dynamics": lambda: DYNAMICS_MODES,
+        "scenario": lambda: _scenario_names(),
+        "robot_model": lambda: _physical_models(),
+    }
 
     def with_overrides(self, **overrides: Any) -> SwarmConfig:
         """A copy with flat keywords (``dt=0.5``, ``n_robots=10``, ...) applied.
@@ -355,7 +396,7 @@ class SwarmConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready nested dict of every field."""
-        out: dict[str, Any] = {"n_robots": self.n_robots}
+        out: dict[str, Any] = {"n_robots": self.n_robots, "scenario": self.scenario}
         for name in ("robot", "sensor", "course", "episode", "reward"):
             part = getattr(self, name)
             out[name] = {

@@ -220,7 +220,8 @@ def sample_start(
 
     Sequential rejection sampling, restarted up to ``attempts`` times; if that fails (a swarm
     packed near the square's capacity), N distinct random cells of the densest square grid of
-    pitch ≥ ``min_separation`` are used instead, which always fits when the config validated.
+    pitch ≥ ``min_separation`` are used instead (jittered within the grid's slack), which
+    always fits when the swarm is no larger than the grid.
     """
     half = size / 2.0
     lo = np.asarray(center, dtype=np.float64) - half
@@ -248,4 +249,10 @@ def sample_start(
     per_side = math.floor(size / min_separation + 1e-9) + 1 if min_separation > 0 else n
     pitch = size / (per_side - 1) if per_side > 1 else 0.0
     cells = rng.choice(per_side * per_side, size=n, replace=False)
-    return lo + np.column_stack([cells % per_side, cells // per_side]) * pitch
+    points = lo + np.column_stack([cells % per_side, cells // per_side]) * pitch
+    # A grid looser than the separation leaves room to jitter each point by up to half the
+    # slack (neighbours stay ≥ min_separation apart), clipped to the square.
+    jitter = (pitch - min_separation) / 2.0 if per_side > 1 else 0.0
+    if jitter > 0.0:
+        points = np.clip(points + rng.uniform(-jitter, jitter, (n, 2)), lo, lo + size)
+    return points

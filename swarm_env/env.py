@@ -16,7 +16,8 @@ Observation (per robot)       one flat ``float32`` vector; ``env.obs_layout`` ma
 Reward (per robot)            ``progress_weight`` · (cost[k] − cost[k+1]) − ``collision_penalty``
                               on the step the robot collides; cost = distance to the source
 Starting state                robots at rest, uniform in the start square, centres
-                              ≥ ``start_min_separation`` apart (seeded by ``reset(seed=...)``)
+                              ≥ ``start_min_separation`` apart (seeded by ``reset(seed=...)``);
+                              the square (and the course) grow with N beyond 9 robots
 Termination                   a robot is terminated on the step it collides and leaves ``agents``
 Truncation                    every remaining robot at ``max_steps`` controller steps
 Infos (per robot)             ``collided``, ``cost``, and ``swarm``: the swarm metrics (eq. 42)
@@ -40,6 +41,30 @@ sector_direction      2S     unit vector toward that body per sector (x, y); 0 i
 sector_present        S      1 if the sector holds a body within range, else 0
 sectors               4S     the three sector blocks together
 ====================  =====  ==================================================================
+
+The layout is built once, from the parts that observe (see :mod:`swarm_env.sensors`): the
+odometry sensor, the robot model's state, the cost sensor, the swarm memory, then the
+exteroceptive sensors; ``env.obs_layout`` is the one place every fill and policy reads.
+
+What the env composes, and where each part lives (the extension points):
+
+=================  =========================================  ==============================
+part               default                                    seam
+=================  =========================================  ==============================
+scenario           ``obstacle_course``: course, start, cost,  :mod:`swarm_env.scenario`,
+                   reward, metrics, episode end               ``scenario=NAME``
+robot model        ``holonomic`` (``dynamics="physics"``) or  :mod:`swarm_env.robots`,
+                   ``ideal``                                  ``robot_model=NAME``
+sensors            odometry, cost, six-sector range sensor    :mod:`swarm_env.sensors`,
+                                                              ``sensors=[...]``
+memory             personal/global bests, unlimited range     :mod:`swarm_env.memory`
+random streams     env, each policy, each noise source        :mod:`swarm_env.streams`
+=================  =========================================  ==============================
+
+Version history: v0 — the paper's course, six robots; the seams above (any ``n_robots``, a
+scenario and robot-model registry, sensors declaring their fields, independent random streams)
+came without changing a ``Swarm-v0`` episode except the policies' random draws, which no
+longer replay the env's stream.
 """
 
 from __future__ import annotations
@@ -51,49 +76,43 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from swarm_env import _kernels
+from swarm_env import streams
 from swarm_env.config import ConfigError, SwarmConfig
-from swarm_env.course import Course, sample_start
+from swarm_env.course import Course
+from swarm_env.layout import ObservationLayout
 from swarm_env.memory import SwarmMemory
-from swarm_env.metrics import SwarmMetrics, swarm_metrics
-from swarm_env.sensing import SectorReadings, Sensor
-from swarm_env.world import World, saturate
+from swarm_env.metrics import SwarmMetrics
+from swarm_env.robots import RobotModel, make_robot_model
+from swarm_env.scenario import Scenario, make_scenario
+from swarm_env.sensors import CostSensor, Odometry, SectorRangeSensor, SectorScanner, Sensor
+from swarm_env.sensors.sectors import SectorReadings
+from swarm_env.world import World
 
 ENV_NAME = "swarm_v0"
 
 
-def observation_layout(n_sectors: int = 6) -> dict[str, slice]:
-    """Name → slice of the flat observation vector (see the module docstring)."""
-    sizes = [
-        ("position", 2),
-        ("velocity", 2),
-        ("last_command", 2),
-        ("cost", 1),
-        ("personal_best", 2),
-        ("personal_best_cost", 1),
-        ("global_best", 2),
-        ("global_best_cost", 1),
-        ("sector_distance", n_sectors),
-        ("sector_direction", 2 * n_sectors),
-        ("sector_present", n_sectors),
-    ]
-    layout: dict[str, slice] = {}
-    start = 0
-    for name, size in sizes:
-        layout[name] = slice(start, start + size)
-        start += size
-    layout["sectors"] = slice(layout["sector_distance"].start, start)
-    return layout
+def compose_layout(odometry: Sensor, model_fields: Sequence[Any], cost: Sensor,
+                   memory_fields: Sequence[Any], sensors: Sequence[Sensor]) -> ObservationLayout:
+    """The observation layout of these parts, in the env's order (module docstring)."""
+    fields = [*odometry.fields, *model_fields, *cost.fields, *memory_fields]
+    groups: dict[str, tuple[str, ...]] = {}
+    for sensor in sensors:
+        fields.extend(sensor.fields)
+        groups.update(sensor.groups)
+    return ObservationLayout(fields, groups)
+
+
+def observation_layout(n_sectors: int = 6) -> ObservationLayout:
+    """The default env's observation layout for ``n_sectors`` sectors (module docstring)."""
+    return compose_layout(Odometry(), RobotModel.fields, CostSensor(), SwarmMemory.fields,
+                          [SectorRangeSensor(n_sectors=n_sectors)])
 
 
 def _as_course(course: Course | str | Path | Sequence[Sequence[float]] | None,
-               config: SwarmConfig) -> Course:
-    if course is None:
-        return Course.generate(config.course)
-    if isinstance(course, Course):
+               config: SwarmConfig) -> Course | None:
+    if course is None or isinstance(course, Course):
         return course
     if isinstance(course, str | Path):
         return Course.load(course)
@@ -106,14 +125,17 @@ class SwarmEnv(ParallelEnv):
     Args:
         config: the full :class:`~swarm_env.config.SwarmConfig` (defaults: the paper's 6
             robots on our default course).
-        course: override the generated course: a :class:`~swarm_env.course.Course`, a JSON
+        course: override the scenario's course: a :class:`~swarm_env.course.Course`, a JSON
             file written by ``Course.save``, or a list of ``(x, y, radius)`` circles.
+        sensors: the exteroceptive sensors, in layout order (default: one
+            :class:`~swarm_env.sensors.SectorRangeSensor` with the config's range and sectors).
         render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
         show_sectors: draw each robot's sector readings when rendering.
-        **overrides: flat config keywords applied on top of ``config``: ``n_robots``, ``dt``,
-            ``dynamics``, ``max_steps``, ``physics_dt``, ``course_seed``, ``radius``,
-            ``max_speed``, ``max_accel``, ``sensor_range``, ``n_sectors``, ``progress_weight``,
-            ``collision_penalty`` and every :class:`~swarm_env.config.CourseConfig` field.
+        **overrides: flat config keywords applied on top of ``config``: ``n_robots``,
+            ``scenario``, ``dt``, ``dynamics``, ``robot_model``, ``max_steps``, ``physics_dt``,
+            ``course_seed``, ``radius``, ``max_speed``, ``max_accel``, ``sensor_range``,
+            ``n_sectors``, ``progress_weight``, ``collision_penalty`` and every
+            :class:`~swarm_env.config.CourseConfig` field.
     """
 
     metadata = {
@@ -128,6 +150,7 @@ class SwarmEnv(ParallelEnv):
         config: SwarmConfig | None = None,
         *,
         course: Course | str | Path | Sequence[Sequence[float]] | None = None,
+        sensors: Sequence[Sensor] | None = None,
         render_mode: str | None = None,
         show_sectors: bool = False,
         **overrides: Any,
@@ -143,10 +166,9 @@ class SwarmEnv(ParallelEnv):
             )
         self.render_mode = render_mode
         self.show_sectors = bool(show_sectors)
-        self.course = _as_course(course, self.config)
-        self._check_start_square()
-
         cfg = self.config
+        self.scenario: Scenario = make_scenario(cfg, _as_course(course, cfg))
+        self.course = self.scenario.course
         self.n_robots = cfg.n_robots
         self.dt = cfg.episode.dt
         self.max_steps = cfg.episode.max_steps
@@ -154,29 +176,53 @@ class SwarmEnv(ParallelEnv):
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._live_index: list[int] = []
-        self.obs_layout = observation_layout(cfg.sensor.n_sectors)
-        self.obs_dim = self.obs_layout["sectors"].stop
-        speed = np.float32(cfg.robot.max_speed)
-        self._action_space = spaces.Box(-speed, speed, shape=(2,), dtype=np.float32)
+
+        self.model: RobotModel = make_robot_model(cfg)
+        self.world = World(cfg, self.course, self.model)
+        self.memory = SwarmMemory(self.n_robots)
+        self.odometry: Sensor = Odometry()
+        self.cost_sensor: Sensor = CostSensor()
+        if sensors is None:
+            sensors = [SectorRangeSensor(cfg.sensor.range, cfg.sensor.n_sectors)]
+        self.sensors: tuple[Sensor, ...] = tuple(sensors)
+        self._all_sensors = (self.odometry, self.cost_sensor, *self.sensors)
+        names = [s.name for s in self._all_sensors]
+        for sensor in self._all_sensors:
+            if not isinstance(sensor, Sensor):
+                raise ConfigError(f"sensors must be Sensor objects, got {sensor!r}")
+            if names.count(sensor.name) > 1:
+                raise ConfigError(f"two sensors are named {sensor.name!r}: a sensor's name is "
+                                  "its random stream and must be unique")
+            sensor.attach(self)
+        self.obs_layout = compose_layout(self.odometry, self.model.fields, self.cost_sensor,
+                                         self.memory.fields, self.sensors)
+        self.obs_dim = self.obs_layout.dim
         self._observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
 
-        self.world = World(cfg, self.course)
-        self.sensor = Sensor(
-            self.course.obstacles,
-            self.course.walls,
-            cfg.robot.radius,
-            cfg.sensor.range,
-            cfg.sensor.n_sectors,
-        )
-        self.memory = SwarmMemory(self.n_robots)
-        self.last_command = np.zeros((self.n_robots, 2))
         self.cost = np.zeros(self.n_robots)
-        self.readings: SectorReadings | None = None
         self.step_count = 0
         self._live = np.zeros(self.n_robots, dtype=bool)
+        self._seed_sequence: np.random.SeedSequence | None = None
         self._np_random: np.random.Generator | None = None
+        self._sensor_rngs: list[np.random.Generator] = []
+        self._blocks: list[np.ndarray] = []
+        self._geometry: SectorScanner | None = None
         self._renderer: Any = None
         self._metrics: SwarmMetrics | None = None
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """(N, 2) u[k]: every robot's last command as executed (the robot model's record)."""
+        return self.model.last_command
+
+    @property
+    def readings(self) -> SectorReadings | None:
+        """The last sector readings of the first sector range sensor (None before a reset
+        or without one)."""
+        for sensor in self.sensors:
+            if isinstance(sensor, SectorRangeSensor):
+                return sensor.readings
+        return None
 
     # --- spaces -----------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -187,7 +233,7 @@ class SwarmEnv(ParallelEnv):
     def action_space(self, agent: str) -> spaces.Box:
         """The action space (one shared object for every agent)."""
         self._check_agent_name(agent)
-        return self._action_space
+        return self.model.action_space
 
     def _check_agent_name(self, agent: str) -> None:
         if agent not in self.agent_name_mapping:
@@ -197,32 +243,31 @@ class SwarmEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        """Start an episode. ``options={"positions": (N, 2) array}`` places the robots."""
-        if seed is not None or self._np_random is None:
-            self._np_random, _ = seeding.np_random(seed)
+        """Start an episode. ``options={"positions": (N, 2) array}`` places the robots.
+
+        ``seed`` seeds every stream of the env (:mod:`swarm_env.streams`): the start sampling
+        and each sensor's noise; without a seed they continue where they were.
+        """
+        if seed is not None or self._seed_sequence is None:
+            self._seed_sequence = streams.root(seed)
+            self._np_random = streams.generator(self._seed_sequence)
+            self._sensor_rngs = [streams.source_generator(self._seed_sequence, s.name)
+                                 for s in self._all_sensors]
         options = options or {}
         unknown = set(options) - {"positions"}
         if unknown:  # PettingZoo's API test passes arbitrary options: warn, do not fail
             gymnasium.logger.warn(f"reset ignores unknown options {sorted(unknown)}")
-        c = self.config.course
+        self.scenario.reset(self._np_random)
         if "positions" in options:
             positions = self._check_positions(options["positions"])
         else:
-            positions = sample_start(
-                self._np_random,
-                self.n_robots,
-                self.course.start_center,
-                self.course.start_size,
-                c.start_min_separation,
-            )
+            positions = self.scenario.sample_start(self._np_random)
         self.world.reset(positions)
+        self.model.reset()
         self._metrics = None
         self._set_agents(list(range(self.n_robots)))
         self.step_count = 0
-        self.last_command[:] = 0.0
-        self.cost = self.course.cost(self.world.positions)
-        self.memory.reset(self.world.positions, self.cost)
-        self.readings = self.sensor.sense(self.world.positions)
+        self._measure(first=True)
         observations = self._observations(self._live)
         metrics = self.swarm_metrics().to_dict()
         infos = {
@@ -245,22 +290,14 @@ class SwarmEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         commands = self._parse_actions(actions)
         names, index = self.agents, self._live_index  # the live agents, in index order
-        commands = saturate(commands, self.config.robot.max_speed)
-        np.copyto(self.last_command, commands, where=self._live[:, None])
+        commands = self.model.command(commands, self._live)
         previous_cost = self.cost
         collided_now = self.world.advance(commands)
         self._metrics = None
         self.step_count += 1
-        positions = self.world.positions
-        self.cost = self.course.cost(positions)
-        self.memory.update(positions, self.cost, self.world.active)
-        self.readings = self.sensor.sense(positions)
-
-        r = self.config.reward
-        reward = r.progress_weight * (previous_cost - self.cost)
-        if len(collided_now):
-            reward[collided_now] -= r.collision_penalty
-        truncated = self.step_count >= self.max_steps
+        self._measure()
+        reward = self.scenario.reward(previous_cost, self.cost, collided_now)
+        truncated = self.scenario.done(self.step_count)
 
         obs = self.observation_array()
         metrics = self.swarm_metrics().to_dict()
@@ -281,6 +318,27 @@ class SwarmEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def _measure(self, first: bool = False) -> None:
+        """The cost field at the robots (true: reward and infos), every sensor's blocks, and
+        the memory fed by the odometry and cost readings (eqs. 4–5)."""
+        self.cost = self.scenario.cost(self.world.positions, self.step_count * self.dt)
+        rngs = self._sensor_rngs
+        position, velocity = self.odometry.measure(self, rngs[0])
+        (cost,) = self.cost_sensor.measure(self, rngs[1])
+        if first:
+            self.memory.reset(position, cost)
+        else:
+            self.memory.update(position, cost, self.world.active)
+        blocks = [position, velocity]
+        blocks.extend(self.model.observe())
+        blocks.append(cost)
+        blocks.extend(self.memory.observe())
+        for sensor, rng in zip(self.sensors, rngs[2:], strict=True):
+            blocks.extend(sensor.measure(self, rng))
+        n = self.n_robots
+        self._blocks = [np.ascontiguousarray(b, dtype=np.float64).reshape(n, f.size)
+                        for b, f in zip(blocks, self.obs_layout.fields, strict=True)]
 
     def _set_agents(self, index: list[int]) -> None:
         """The live agents, kept together as ``agents``, their indices and the mask."""
@@ -354,58 +412,19 @@ class SwarmEnv(ParallelEnv):
                 f"options['positions']: robot {i} at {p[i].tolist()} is not inside the walls "
                 f"(x in [{c.x_min}, {c.x_max}], |y| <= {c.half_height}, radius {r})"
             )
-        free = self.sensor.free_distances(p)
+        if self._geometry is None:
+            self._geometry = SectorScanner(c.obstacles, c.walls, r, 1.0, 1)
+        free = self._geometry.free_distances(p)
         if (free < 0).any():
             i = int(np.argwhere(free < 0)[0, 0])
             raise ValueError(f"options['positions']: robot {i} at {p[i].tolist()} overlaps a body")
         return p
 
-    def _check_start_square(self) -> None:
-        """Fail at construction if an obstacle or wall reaches into the start square."""
-        half = self.course.start_size / 2.0
-        r = self.config.robot.radius
-        cx, cy = self.course.start_center
-        o = self.course.obstacles
-        dx = np.maximum(np.abs(o[:, 0] - cx) - half, 0.0)
-        dy = np.maximum(np.abs(o[:, 1] - cy) - half, 0.0)
-        inside = np.hypot(dx, dy) < o[:, 2] + r
-        if inside.any():
-            raise ConfigError(
-                f"obstacle {o[inside][0].tolist()} reaches into the start square "
-                f"(centre {(cx, cy)}, size {2 * half}); robots could start in contact"
-            )
-        c = self.course
-        if (cx - half - r <= c.x_min or cx + half + r >= c.x_max
-                or abs(cy) + half + r >= c.half_height):
-            raise ConfigError("the start square (plus a robot radius) must lie inside the walls")
-
     # --- observations -----------------------------------------------------------------------
     def observation_array(self) -> np.ndarray:
         """(N, obs_dim) float32 observations of every robot, live or not (a fresh array)."""
-        rd, m = self.readings, self.memory
         obs = np.empty((self.n_robots, self.obs_dim), dtype=np.float32)
-        if _kernels.observation_kernel is not None:  # the same values, one compiled pass
-            _kernels.observation_kernel(
-                self.world.positions, self.world.velocities, self.last_command, self.cost,
-                m.personal_best, m.personal_best_cost, m.global_best, m.global_best_cost,
-                rd.distance, rd.direction, rd.present, obs)
-            return obs
-        return self._observation_array_numpy(obs)
-
-    def _observation_array_numpy(self, obs: np.ndarray) -> np.ndarray:
-        lay, rd, m = self.obs_layout, self.readings, self.memory
-        obs[:, lay["position"]] = self.world.positions
-        obs[:, lay["velocity"]] = self.world.velocities
-        obs[:, lay["last_command"]] = self.last_command
-        obs[:, lay["cost"]] = self.cost[:, None]
-        obs[:, lay["personal_best"]] = m.personal_best
-        obs[:, lay["personal_best_cost"]] = m.personal_best_cost[:, None]
-        obs[:, lay["global_best"]] = m.global_best
-        obs[:, lay["global_best_cost"]] = m.global_best_cost
-        obs[:, lay["sector_distance"]] = rd.distance
-        obs[:, lay["sector_direction"]] = rd.direction.reshape(self.n_robots, -1)
-        obs[:, lay["sector_present"]] = rd.present
-        return obs
+        return self.obs_layout.fill(obs, self._blocks)
 
     def _observations(self, mask: np.ndarray) -> dict[str, np.ndarray]:
         obs = self.observation_array()
@@ -414,7 +433,7 @@ class SwarmEnv(ParallelEnv):
     def swarm_metrics(self) -> SwarmMetrics:
         """Fitness (eq. 42), collided count and layers passed of the swarm now."""
         if self._metrics is None:
-            self._metrics = swarm_metrics(self.world.positions, self.world.active, self.course)
+            self._metrics = self.scenario.metrics(self.world.positions, self.world.active)
         return self._metrics
 
     # --- rendering --------------------------------------------------------------------------

@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
 from swarm_env.course import Course
-from swarm_env.sensing import SectorReadings
+from swarm_env.sensors.sectors import SectorReadings
 
 Color = tuple[int, int, int]
 

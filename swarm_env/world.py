@@ -6,18 +6,19 @@ a *sensor*: the world detects contacts and never resolves them, because a contac
 robot (SPEC section 2) and a disabled robot stays where it touched. One controller step of Δt
 runs ``n = Δt / physics_dt`` sub-steps of h:
 
-1. **drive** the bodies with the (already saturated) commands u — ``"ideal"``: every body's
-   velocity is u, so x[k+1] = x[k] + Δt·u[k+1] exactly (eq. 12); ``"physics"``: a low-level
-   velocity controller changes each velocity by at most max_accel·h per sub-step toward u
-   (the impulse of a bounded force: inertia), then the body moves with its new velocity;
+1. **drive** the bodies with the (already saturated) commands u as the robot model says
+   (:mod:`swarm_env.robots`): its :class:`~swarm_env.robots.Motion` is the path of straight
+   segments and the velocity of every sub-step — ``"ideal"``: every body's velocity is u, so
+   x[k+1] = x[k] + Δt·u[k+1] exactly (eq. 12); ``"holonomic"``: a low-level velocity
+   controller changes each velocity by at most max_accel·h per sub-step toward u;
 2. **step** the pymunk space; its collision handlers (``begin``/``separate`` for robot–robot,
    robot–obstacle and robot–wall) keep the set of *near* pairs — robot shapes are padded by
    the farthest a robot moves in one sub-step, so a pair that touches during a sub-step
    overlaps padded at its end;
-3. **resolve contacts exactly** for the near pairs: a swept-circle test gives the first time of
-   contact within the step (ideal: one straight segment per step; physics: per sub-step); the
-   robot is put back at that contact point and frozen. A moving pair freezes both robots; a
-   robot that hits a frozen one freezes itself only.
+3. **resolve contacts exactly** for the near pairs (:mod:`swarm_env.contacts`, the one
+   contact implementation): a swept-circle test gives the first time of contact along the
+   path; the robot is put back at that contact point and frozen. A moving pair freezes both
+   robots; a robot that hits a frozen one freezes itself only.
 
 Nothing tunnels at any commanded speed: commands are saturated to max_speed, the pads cover
 the largest sub-step displacement, config validation keeps two robots from closing a contact
@@ -32,9 +33,10 @@ import numpy as np
 import pymunk
 import pymunk.batch as pbatch
 
-from swarm_env import _kernels
+from swarm_env import contacts
 from swarm_env.config import SwarmConfig
 from swarm_env.course import Course
+from swarm_env.robots import RobotModel
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3
 try:  # Chipmunk's step, behind pymunk's Space.step (see World._fast_step)
@@ -44,21 +46,6 @@ try:  # Chipmunk's step, behind pymunk's Space.step (see World._fast_step)
     _CP_STEP = _cp_lib.cpSpaceStep if hasattr(pymunk.Space(), "_space") else None
 except ImportError:  # pragma: no cover - another pymunk layout
     _CP_STEP = None
-
-
-def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
-    """Scale each row of ``commands`` down to at most ``max_speed`` in magnitude (not per axis)."""
-    if _kernels.saturate_kernel is not None and commands.dtype == np.float64:
-        out = np.empty_like(commands)
-        _kernels.saturate_kernel(commands, max_speed, out)  # the same numbers, compiled
-        return out
-    return _saturate_numpy(commands, max_speed)
-
-
-def _saturate_numpy(commands: np.ndarray, max_speed: float) -> np.ndarray:
-    speed = np.hypot(commands[:, 0], commands[:, 1])
-    scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
-    return commands * scale[:, None]
 
 
 class _BatchWriter:
@@ -106,19 +93,17 @@ class World:
         active: (N,) False once a robot has collided.
     """
 
-    def __init__(self, config: SwarmConfig, course: Course) -> None:
+    def __init__(self, config: SwarmConfig, course: Course, model: RobotModel) -> None:
         self.config = config
         self.course = course
+        self.model = model
         self.n = config.n_robots
         self.radius = config.robot.radius
-        self.ideal = config.episode.dynamics == "ideal"
         self.substeps = config.episode.substeps
         self.h = config.episode.dt / self.substeps
-        self.max_speed = config.robot.max_speed
         self.dt = config.episode.dt
         self._n_active = self.n
-        self.max_dv = config.robot.max_accel * self.h
-        self.pad = self.max_speed * self.h + 1e-6
+        self.pad = model.max_displacement() + 1e-6
         self.positions = np.zeros((self.n, 2))
         self.velocities = np.zeros((self.n, 2))
         self.active = np.ones(self.n, dtype=bool)
@@ -132,12 +117,11 @@ class World:
         # pymunk batch buffers: writers export preallocated arrays (filled in place, never
         # resized); the reader owns its own storage. A buffer is never used both ways. Batch
         # records run over the robots in insertion order, then the space's static body (its
-        # row stays at rest at the origin, where it is). The physics controller fills one
-        # velocity record array per sub-step; the writers are made with the space.
+        # row stays at rest at the origin, where it is). The robot model fills one velocity
+        # record array per sub-step; the writers are made with the space.
         self._pos_fields = pbatch.BodyFields.POSITION
         self._state_out = np.zeros((self.n + 1, 4))
         self._sub_velocity = np.zeros((self.substeps, self.n + 1, 2))
-        self._flags = np.empty(max(self.substeps - 1, 0), dtype=np.bool_)
         self._state_writer: _BatchWriter | None = None
         self._vel_writers: list[_BatchWriter] = []
         self._reader = pbatch.Buffer()
@@ -239,26 +223,8 @@ class World:
         self._stepped = True
         self._touched.clear()
         self._touched.update(self._near)
-        if self.ideal:
-            # One straight segment per step: x[k+1] = x[k] + Δt·u[k+1] (eq. 12), exactly.
-            path = np.empty((2, n, 2))
-            path[0] = start
-            np.add(start, self.dt * u, out=path[1])
-            first = final_velocity = u
-            changed: list[bool] = []
-        else:
-            velocity = self._sub_velocity  # (substeps, N + 1, 2): the batch records
-            if _kernels.controller_kernel is not None:
-                path = np.empty((self.substeps + 1, n, 2))
-                _kernels.controller_kernel(np.ascontiguousarray(u), self.velocities, start,
-                                           self.max_dv, self.h, velocity, path, self._flags)
-                changed = self._flags.tolist()
-            else:
-                profile = self._controller_profile(u)
-                velocity[:, :n] = profile
-                path = np.concatenate([start[None], start + self.h * np.cumsum(profile, axis=0)])
-                changed = (profile[1:] != profile[:-1]).any(axis=(1, 2)).tolist()
-            first, final_velocity = velocity[0, :n], velocity[-1, :n]
+        motion = self.model.motion(u, self.velocities, start, self._sub_velocity)
+        path, first, final_velocity, changed = motion
         # Re-anchor the bodies on the exact positions (pymunk's sums drift by ~1e-15). The
         # episode's first sub-step goes through pymunk's own bookkeeping (the robot shapes came
         # back in reset), the others straight to Chipmunk, each after writing its velocities
@@ -302,21 +268,6 @@ class World:
         finally:
             space._locked = False
 
-    def _controller_profile(self, u: np.ndarray) -> np.ndarray:
-        """(n, N, 2) sub-step velocities of the bounded-acceleration velocity controller.
-
-        Each sub-step the velocity moves toward the command by at most max_accel·h; the step
-        keeps the direction u − v, so v walks the straight segment from v[k] to u at that rate
-        and stays there (never overshooting, hence |v| ≤ max(|v[k]|, |u|) ≤ max_speed).
-        """
-        gap = u - self.velocities
-        distance = np.hypot(gap[:, 0], gap[:, 1])
-        direction = gap / np.maximum(distance, 1e-300)[:, None]
-        reach = np.arange(1, self.substeps + 1)[:, None] * self.max_dv  # (n, 1)
-        arrived = reach >= distance[None, :]
-        partial = self.velocities[None] + np.minimum(reach, distance[None])[..., None] * direction
-        return np.where(arrived[..., None], u[None], partial)
-
     def _write_state(self, positions: np.ndarray, velocities: np.ndarray) -> None:
         self._state_out[: self.n, :2] = positions
         self._state_out[: self.n, 2:] = velocities
@@ -332,7 +283,7 @@ class World:
     # --- contacts ------------------------------------------------------------------------------
     def _resolve(self, path: np.ndarray, end: np.ndarray) -> None:
         """Freeze every robot that touches a body during the step, in time order
-        (:func:`swarm_env._kernels.resolve_contacts`: compiled on arrays when numba is there,
+        (:func:`swarm_env.contacts.resolve_contacts`: compiled on arrays when numba is there,
         else plain Python on lists).
 
         ``path``: the (segments + 1, N, 2) positions at the sub-step boundaries; ``end`` is
@@ -350,15 +301,15 @@ class World:
         if not pairs:
             return
         n = self.n
-        if _kernels.resolve_kernel is not None:
+        if contacts.resolve_kernel is not None:
             order = np.empty(n, dtype=np.intp)
-            count = _kernels.resolve_kernel(
+            count = contacts.resolve_kernel(
                 path, np.array(pairs, dtype=np.intp), self.active, np.zeros(n, dtype=np.bool_),
                 end, self._obstacles, self._walls, n, self.radius, order)
             self._newly_frozen.extend(order[:count].tolist())
             return
         order, points = [0] * n, end.tolist()
-        count = _kernels.resolve_contacts(path.tolist(), pairs, moving, [False] * n, points,
+        count = contacts.resolve_contacts(path.tolist(), pairs, moving, [False] * n, points,
                                           self._obstacle_list, self._wall_list, n,
                                           self.radius, order)
         if count:

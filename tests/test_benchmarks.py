@@ -15,11 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import swarm_env
 from benchmarks.floor import FloorSensor, FloorWorld
-from benchmarks.step_rate import grid_start, scaled_course_config, summarize
+from benchmarks.step_rate import grid_start, summarize
 from swarm_env.course import Course
-from swarm_env.sensing import Sensor
+from swarm_env.sensors import SectorScanner as Sensor
 
 ROOT = Path(__file__).parent.parent
 
@@ -127,20 +126,6 @@ def test_floor_world_moves_the_robots_and_senses() -> None:
         world.step(np.tile([0.5, 0.0], (6, 1)))
     np.testing.assert_allclose(world.positions, start + [1.5, 0.0], atol=1e-9)
     assert world.readings is not None and world.readings[0].shape == (6, 6)
-
-
-@pytest.mark.parametrize("n", [6, 30, 300])
-def test_scaled_course_fits_the_swarm(n: int) -> None:
-    cfg = scaled_course_config(n)
-    env = swarm_env.parallel_env(n_robots=n, dynamics="ideal", **{
-        f: getattr(cfg, f) for f in ("start_size", "half_height", "layer_x", "layer_counts",
-                                     "x_min", "x_max", "source")})
-    env.reset(seed=0, options={"positions": grid_start(n)})
-    assert len(env.agents) == n
-    density = len(env.course.obstacles) / (2 * cfg.half_height)
-    assert density == pytest.approx(66 / 23.2, rel=0.05)  # obstacles per metre of height
-    if n == 6:
-        np.testing.assert_array_equal(env.course.obstacles, Course.generate().obstacles)
 
 
 def test_summarize() -> None:

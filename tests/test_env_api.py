@@ -306,7 +306,10 @@ def test_bad_reset_positions():
         ({"max_steps": 0}, "max_steps"),
         ({"max_steps": 2.5}, "max_steps"),
         ({"n_robots": 0}, "n_robots"),
-        ({"n_robots": 10}, "n_robots"),  # 10 robots 2 m apart do not fit a 4 m square
+        ({"n_robots": 10, "course": [[30.0, 0.0, 0.5]]}, "n_robots"),  # a given course: no growth
+        ({"scenario": "no_such_scenario"}, "scenario"),
+        ({"robot_model": "ideal"}, "model"),  # the kinematic model is dynamics="ideal"
+        ({"robot_model": "warp"}, "model"),
         ({"dynamics": "magic"}, "dynamics"),
         ({"physics_dt": 0.3}, "physics_dt"),  # does not divide Δt = 1
         ({"physics_dt": 0.25, "max_speed": 3.0}, "physics_dt"),  # 2·3·0.25 ≥ 1: could tunnel
@@ -355,7 +358,7 @@ def test_course_file_roundtrip(tmp_path):
     assert env.course.layer_x == course.layer_x
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.observation_kernel is None,
+@pytest.mark.skipif(__import__("swarm_env.layout").layout._fill_kernel is None,
                     reason="numba not installed")
 @pytest.mark.parametrize("n_sectors", [1, 6, 8])
 def test_compiled_observation_rows_match_the_numpy_fill(n_sectors):
@@ -364,6 +367,6 @@ def test_compiled_observation_rows_match_the_numpy_fill(n_sectors):
     rng = np.random.default_rng(3)
     while env.agents:
         compiled = env.observation_array()
-        plain = env._observation_array_numpy(np.empty_like(compiled))
+        plain = env.obs_layout._fill_numpy(np.empty_like(compiled), env._blocks)
         assert np.array_equal(compiled, plain)
         env.step({a: rng.uniform(-1, 3, 2) for a in env.agents})

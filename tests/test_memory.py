@@ -58,7 +58,7 @@ def test_env_memory_is_monotone_and_matches_brute_force():
     assert n == 6
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.memory_kernel is None,
+@pytest.mark.skipif(__import__("swarm_env.memory").memory._update_kernel is None,
                     reason="numba not installed")
 def test_compiled_memory_update_matches_numpy():
     """Bests, costs and the global index (ties to the lowest robot) as the NumPy update."""

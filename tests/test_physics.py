@@ -8,7 +8,8 @@ import pytest
 import swarm_env
 from swarm_env.config import SwarmConfig
 from swarm_env.course import Course
-from swarm_env.world import World, saturate
+from swarm_env.robots import HolonomicModel, make_robot_model, saturate
+from swarm_env.world import World
 
 MODES = ("ideal", "physics")
 
@@ -151,8 +152,8 @@ def test_speed_limit_saturates_magnitude(dynamics):
 def test_physics_mode_has_bounded_acceleration():
     cfg_accel = 5.0
     env = one_robot_env("physics", [], [[0.0, 0.0]], max_steps=20)
-    sub = env.world
-    profile = sub._controller_profile(np.array([[3.0, 0.0]]))
+    sub = env.model
+    profile = sub.profile(np.array([[3.0, 0.0]]), env.world.velocities)
     steps = np.diff(np.concatenate([np.zeros((1, 1, 2)), profile]), axis=0)
     assert np.all(np.hypot(steps[..., 0], steps[..., 1]) <= cfg_accel * sub.h + 1e-12)
     np.testing.assert_array_equal(profile[-1, 0], [3.0, 0.0])  # arrives, never overshoots
@@ -171,7 +172,8 @@ def test_saturate_keeps_slow_commands():
 
 def test_reset_reuses_the_space_and_forgets_old_contacts():
     cfg = SwarmConfig(n_robots=2).with_overrides(dynamics="ideal")
-    world = World(cfg, Course.from_circles([[3.0, 0.0, 0.5]], base=cfg.course))
+    world = World(cfg, Course.from_circles([[3.0, 0.0, 0.5]], base=cfg.course),
+                  make_robot_model(cfg))
     world.reset(np.array([[0.0, 0.0], [0.0, 3.0]]))
     space = world.space
     world.advance(np.array([[3.0, 0.0], [0.0, 0.0]]))  # robot 0 hits the obstacle
@@ -183,37 +185,38 @@ def test_reset_reuses_the_space_and_forgets_old_contacts():
     np.testing.assert_array_equal(world.body_positions(), [[1.0, 0.0], [0.0, -3.0]])
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.controller_kernel is None,
-                    reason="numba not installed")
+@pytest.mark.skipif(__import__("swarm_env.robots.holonomic").robots.holonomic.
+                    _controller_kernel is None, reason="numba not installed")
 def test_compiled_controller_profile_matches_numpy_bit_for_bit():
-    from swarm_env import _kernels
+    from swarm_env.robots import holonomic
 
     cfg = SwarmConfig(n_robots=5)
-    world = World(cfg, Course.from_circles([], base=cfg.course))
+    model = HolonomicModel(cfg)
+    world = World(cfg, Course.from_circles([], base=cfg.course), model)
     world.reset(np.array([[0.0, 0.0], [0.0, 3.0], [0.0, -3.0], [3.0, 0.0], [-3.0, 0.0]]))
     rng = np.random.default_rng(2)
     for _ in range(50):
         world.velocities[:] = rng.choice([0.0, -0.0, 1.3, -2.9, 3.0], (5, 2))
         u = rng.choice([0.0, 0.5, -3.0, 2.99, 1e-9], (5, 2))
-        reference = world._controller_profile(u)
+        reference = model.profile(u, world.velocities)
         ref_path = np.concatenate([world.positions[None],
                                    world.positions + world.h * np.cumsum(reference, axis=0)])
         velocity, path = np.empty_like(reference), np.empty_like(ref_path)
         flags = np.empty(world.substeps - 1, dtype=bool)
-        _kernels.controller_kernel(u, world.velocities, world.positions, world.max_dv, world.h,
-                                   velocity, path, flags)
+        holonomic._controller_kernel(u, world.velocities, world.positions, model.max_dv,
+                                     world.h, velocity, path, flags)
         assert np.array_equal(velocity, reference) and np.array_equal(path, ref_path)
         assert flags.tolist() == (reference[1:] != reference[:-1]).any(axis=(1, 2)).tolist()
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.contact_times_kernel is None,
+@pytest.mark.skipif(__import__("swarm_env.contacts").contacts.contact_times_kernel is None,
                     reason="numba not installed")
 @pytest.mark.parametrize("fixed", [None, (1.25, -0.5)])
 def test_compiled_contact_times_match_plain_python_bit_for_bit(fixed):
     """The compiled swept-circle pass gives the plain-Python times, hits and misses alike."""
     import math
 
-    from swarm_env import _kernels
+    from swarm_env import contacts as _kernels
 
     rng = np.random.default_rng(7)
     n, segments = 5, 10
@@ -235,12 +238,12 @@ def test_compiled_contact_times_match_plain_python_bit_for_bit(fixed):
         assert 0 < np.isfinite(compiled).sum() < len(pairs)  # hits and misses both tested
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.resolve_kernel is None,
+@pytest.mark.skipif(__import__("swarm_env.contacts").contacts.resolve_kernel is None,
                     reason="numba not installed")
 def test_compiled_contact_resolution_matches_plain_python():
     """Crowded random steps: the compiled pass freezes the same robots, in the same order, at
     the same points as the plain-Python pass (robot–robot chains included)."""
-    from swarm_env import _kernels
+    from swarm_env import contacts as _kernels
 
     rng = np.random.default_rng(11)
     n, segments, radius = 8, 10, 0.5
@@ -269,10 +272,10 @@ def test_compiled_contact_resolution_matches_plain_python():
     assert chains > 5  # many steps freeze several robots
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.saturate_kernel is None,
+@pytest.mark.skipif(__import__("swarm_env.robots.base").robots.base._saturate_kernel is None,
                     reason="numba not installed")
 def test_compiled_saturate_matches_numpy():
-    from swarm_env.world import _saturate_numpy
+    from swarm_env.robots.base import _saturate_numpy
 
     rng = np.random.default_rng(5)
     commands = np.vstack([rng.normal(0, 4, (200, 2)), [[0.0, 0.0], [-0.0, 3.0], [3.0, 0.0],

@@ -515,7 +515,7 @@ def test_policy_params_validation(kwargs: dict, word: str) -> None:
         PolicyParams(**kwargs)
 
 
-@pytest.mark.skipif(__import__("swarm_env._kernels")._kernels.dvc_kernel is None,
+@pytest.mark.skipif(__import__("baselines.policies").policies._dvc_kernel is None,
                     reason="numba not installed")
 def test_compiled_dvc_matches_the_numpy_update_bit_for_bit():
     from baselines.policies import AdaptedRPSODVC, _parse

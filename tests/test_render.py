@@ -12,7 +12,7 @@ import pytest
 
 from swarm_env.course import Course
 from swarm_env.render import HEADER_HEIGHT, Renderer, RenderState, save_gif
-from swarm_env.sensing import Sensor
+from swarm_env.sensors import SectorScanner as Sensor
 
 # Headless: pygame is imported lazily by swarm_env.render, so this still precedes it.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")

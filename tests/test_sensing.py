@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm_env.course import Course
-from swarm_env.sensing import Sensor
+from swarm_env.sensors import SectorScanner as Sensor
 
 WALLS = Course.from_circles([]).walls  # x in [-6, 66], y in [-11.6, 11.6]
 
@@ -120,8 +120,8 @@ def test_dense_and_sparse_passes_agree_exactly():
             assert np.array_equal(getattr(a, field), getattr(b, field)), (n, field)
 
 
-@pytest.mark.skipif(not __import__("swarm_env._kernels").
-                    _kernels.AVAILABLE, reason="numba not installed")
+@pytest.mark.skipif(not __import__("swarm_env._jit")._jit.AVAILABLE,
+                    reason="numba not installed")
 def test_compiled_kernel_matches_the_numpy_pass_bit_for_bit():
     rng = np.random.default_rng(11)
     obstacles = np.column_stack(

@@ -1,4 +1,4 @@
-"""Six-sector range sensing, vectorized over robots (Section 5.1, SPEC section 7).
+"""The range sensor: six world-frame sectors, closest body each (Section 5.1, SPEC section 7).
 
 Each robot splits its surroundings into ``n_sectors`` equal world-frame sectors, sector k
 covering directions [k·2π/S, (k+1)·2π/S) counter-clockwise from +x. Every body — obstacle,
@@ -21,11 +21,18 @@ body        (N, S)        which body: robots 0..N−1, obstacles N.., walls afte
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from swarm_env import _kernels
+from swarm_env import _jit
+from swarm_env.layout import Field
+from swarm_env.sensors.base import Sensor
+
+if TYPE_CHECKING:
+    from swarm_env.env import SwarmEnv
 
 _EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors
 _DENSE_ROBOTS = 48  # up to this many robots every robot pair is a candidate; beyond, a grid
@@ -43,7 +50,7 @@ class SectorReadings:
     body: np.ndarray
 
 
-class Sensor:
+class SectorScanner:
     """Computes :class:`SectorReadings` for a fixed course; positions change every call.
 
     Args:
@@ -253,20 +260,20 @@ class Sensor:
         """
         positions = np.asarray(positions, dtype=np.float64)
         n = len(positions)
-        if _kernels.AVAILABLE and n <= _KERNEL_ROBOTS:
+        if _sense_kernel is not None and n <= _KERNEL_ROBOTS:
             return self._sense_kernel(positions)
         if n * (n + len(self.obstacles)) <= _DENSE_PAIRS:
             return self._sense_dense(positions)
         return self._sense_sparse(positions)
 
     def _sense_kernel(self, positions: np.ndarray) -> SectorReadings:
-        """The dense pass compiled (:mod:`swarm_env._kernels`); the same readings."""
+        """The dense pass compiled (:func:`_sense_dense`); the same readings."""
         n, s = len(positions), self.n_sectors
         distance = np.empty((n, s))
         direction = np.empty((n, s, 2))
         present = np.empty((n, s), dtype=bool)
         body = np.empty((n, s), dtype=np.intp)
-        _kernels.sense_dense_kernel(
+        _sense_kernel(
             np.ascontiguousarray(positions), self._cand_table, self._obstacles_padded,
             self._wall_a, self._wall_d, self._wall_len2, self._origin, self._cell,
             int(self._cell_max[0]), int(self._cell_max[1]), self._ny, len(self.obstacles),
@@ -359,3 +366,178 @@ class Sensor:
             present=present.reshape(n, s),
             body=closest.reshape(n, s),
         )
+
+
+def _offer(i, dx, dy, free, key, sensor_range, scale, n_sectors, edge_eps, distance, body,
+           best_dx, best_dy):  # noqa: ANN001, ANN202
+    """Body ``key`` at offset (dx, dy), free distance ``free``, for robot i: it takes its
+    sector if in range and closer than the sector's body so far (on a tie, the lower key:
+    the first column of the NumPy pass, whatever order the candidates come in)."""
+    if not free <= sensor_range:
+        return
+    angle = math.atan2(dy, dx) % (2.0 * np.pi)
+    sector = int(angle * scale + edge_eps) % n_sectors
+    if free < distance[i, sector] or (free == distance[i, sector] and key < body[i, sector]):
+        distance[i, sector] = free
+        body[i, sector] = key
+        best_dx[sector] = dx
+        best_dy[sector] = dy
+
+
+def _robot_grid(positions, cell):  # noqa: ANN001, ANN202
+    """Robots bucketed in square cells of side ``cell`` over their bounding box (a counting
+    sort): (nx, ny, start, order, cx, cy) — the robots of cell c = x·ny + y are
+    ``order[start[c]:start[c + 1]]``, in index order. One cell holds them all when ``cell``
+    is not positive (all pairs) or the box would need too many cells."""
+    n = positions.shape[0]
+    cx = np.zeros(n, dtype=np.int64)
+    cy = np.zeros(n, dtype=np.int64)
+    nx = ny = 1
+    if cell > 0.0 and n > 1:
+        x0 = positions[:, 0].min()
+        y0 = positions[:, 1].min()
+        nx = int((positions[:, 0].max() - x0) / cell) + 1
+        ny = int((positions[:, 1].max() - y0) / cell) + 1
+        if nx * ny > 16 * n + 64:  # robots spread far apart: all pairs instead
+            nx = ny = 1
+        else:
+            for j in range(n):
+                cx[j] = int((positions[j, 0] - x0) / cell)
+                cy[j] = int((positions[j, 1] - y0) / cell)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for j in range(n):
+        start[cx[j] * ny + cy[j] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        c = cx[j] * ny + cy[j]
+        order[fill[c]] = j
+        fill[c] += 1
+    return nx, ny, start, order, cx, cy
+
+
+def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, origin,
+                        cell, cell_max_x, cell_max_y, ny, n_obstacles, radius, sensor_range,
+                        n_sectors, edge_eps, robot_cell, distance, direction, present,
+                        body):  # noqa: ANN001
+    """The dense pass: every other robot, the obstacles the static grid lists for the robot's
+    cell, every wall. With ``robot_cell`` > 0 (large swarms) the other robots come from a grid
+    of that side (≥ the farthest sensed centre distance, range + 2·radius) instead of all."""
+    n = positions.shape[0]
+    k = cand_table.shape[1]
+    w = wall_a.shape[0]
+    scale = n_sectors / (2.0 * np.pi)
+    grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
+    best_dx = np.zeros(n_sectors)
+    best_dy = np.zeros(n_sectors)
+    for i in range(n):
+        px = positions[i, 0]
+        py = positions[i, 1]
+        for s in range(n_sectors):
+            distance[i, s] = np.inf
+            body[i, s] = -1
+            direction[i, s, 0] = 0.0
+            direction[i, s, 1] = 0.0
+            best_dx[s] = 0.0
+            best_dy[s] = 0.0
+        for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
+            for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
+                c = gx * grid_ny + gy
+                for q in range(start[c], start[c + 1]):
+                    j = order[q]
+                    if j == i:
+                        continue
+                    dx = positions[j, 0] - px
+                    dy = positions[j, 1] - py
+                    _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range,
+                           scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        cx = int(math.floor((px - origin[0]) / cell))
+        cy = int(math.floor((py - origin[1]) / cell))
+        row = min(max(cx, 0), cell_max_x) * ny + min(max(cy, 0), cell_max_y)
+        for col in range(k):
+            o = cand_table[row, col]
+            dx = obstacles[o, 0] - px
+            dy = obstacles[o, 1] - py
+            _offer(i, dx, dy, math.hypot(dx, dy) - radius - obstacles[o, 2], n + o,
+                   sensor_range, scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        for j in range(w):
+            t = ((px - wall_a[j, 0]) * wall_d[j, 0]
+                 + (py - wall_a[j, 1]) * wall_d[j, 1]) / wall_len2[j]
+            t = min(max(t, 0.0), 1.0)
+            dx = (wall_a[j, 0] + t * wall_d[j, 0]) - px
+            dy = (wall_a[j, 1] + t * wall_d[j, 1]) - py
+            _offer(i, dx, dy, math.hypot(dx, dy) - radius, n + n_obstacles + j, sensor_range,
+                   scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        for s in range(n_sectors):
+            if distance[i, s] < np.inf:
+                present[i, s] = True
+                norm = max(math.hypot(best_dx[s], best_dy[s]), 1e-12)
+                direction[i, s, 0] = best_dx[s] / norm
+                direction[i, s, 1] = best_dy[s] / norm
+            else:
+                present[i, s] = False
+                distance[i, s] = sensor_range
+
+
+_offer = _jit.jit(_offer, inline=True) or _offer
+_robot_grid = _jit.jit(_robot_grid) or _robot_grid
+_sense_kernel = _jit.jit(_sense_dense)
+
+
+class SectorRangeSensor(Sensor):
+    """The paper's range sensor as observation fields (S = ``n_sectors``):
+
+    ====================  =====  ==============================================================
+    field                 size   meaning
+    ====================  =====  ==============================================================
+    sector_distance       S      free distance to the closest body per sector; the range if empty
+    sector_direction      2S     unit vector toward that body per sector (x, y); 0 if empty
+    sector_present        S      1 if the sector holds a body within range, else 0
+    ====================  =====  ==============================================================
+
+    and the group ``sectors`` (the three blocks). The last readings are kept as
+    :attr:`readings` (with the body each sector saw).
+
+    Args:
+        range: detection range on the free distance, m (default 3).
+        n_sectors: equal world-frame sectors (default 6).
+    """
+
+    name = "sectors"
+    groups = {"sectors": ("sector_distance", "sector_direction", "sector_present")}
+
+    def __init__(self, range: float = 3.0, n_sectors: int = 6) -> None:  # noqa: A002
+        if not (isinstance(range, int | float) and math.isfinite(range) and range > 0):
+            raise ValueError(f"SectorRangeSensor.range must be a number > 0, got {range!r}")
+        if isinstance(n_sectors, bool) or not isinstance(n_sectors, int) or n_sectors < 1:
+            raise ValueError(f"SectorRangeSensor.n_sectors must be an integer >= 1, "
+                             f"got {n_sectors!r}")
+        self.range = float(range)
+        self.n_sectors = n_sectors
+        s = n_sectors
+        self._fields = (
+            Field("sector_distance", s, "free distance to the closest body per sector, m"),
+            Field("sector_direction", 2 * s, "unit vector toward that body per sector"),
+            Field("sector_present", s, "1 if the sector holds a body within range"),
+        )
+        self.scanner: SectorScanner | None = None
+        self.readings: SectorReadings | None = None
+
+    @property
+    def fields(self) -> tuple[Field, ...]:
+        return self._fields
+
+    def describe(self) -> dict[str, Any]:
+        return {"range": self.range, "n_sectors": self.n_sectors}
+
+    def attach(self, env: SwarmEnv) -> None:
+        self.scanner = SectorScanner(env.course.obstacles, env.course.walls,
+                                     env.config.robot.radius, self.range, self.n_sectors)
+
+    def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        rd = self.scanner.sense(env.world.positions)
+        self.readings = rd
+        n = len(rd.distance)
+        return rd.distance, rd.direction.reshape(n, -1), rd.present.astype(np.float64)

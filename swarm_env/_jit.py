@@ -1,0 +1,51 @@
+"""The optional numba compiler every kernel of the project goes through.
+
+A kernel is written once as plain Python next to the code it accelerates (its *owner*: the
+sector sensor, the holonomic robot model, the contact pass, the swarm memory, the observation
+layout, a baseline policy) and compiled here when numba is installed (the ``fast`` extra).
+Each compiled kernel computes exactly what its owner's plain path computes — the same
+operations in the same order — so episodes are bit for bit the same with and without numba
+(``tests/test_golden.py`` runs whole episodes both ways; each kernel has its own equality
+test). They exist because a step works on arrays of a few dozen elements, where NumPy is bound
+by per-call overhead. Set ``SWARM_ENV_NO_NUMBA=1`` to run the plain paths only.
+"""
+
+from __future__ import annotations
+
+import os
+import types
+from collections.abc import Callable
+from typing import Any
+
+try:
+    if os.environ.get("SWARM_ENV_NO_NUMBA"):
+        raise ImportError("disabled by SWARM_ENV_NO_NUMBA")
+    import numba
+except ImportError:  # pragma: no cover - exercised when numba is absent
+    numba = None
+
+AVAILABLE = numba is not None
+
+__all__ = ["AVAILABLE", "compile_with", "jit", "numba"]
+
+
+def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] | None:
+    """``fn`` compiled (cached, without the GIL), or None without numba."""
+    if not AVAILABLE:
+        return None
+    if inline:
+        return numba.njit(cache=True, inline="always")(fn)
+    return numba.njit(cache=True, nogil=True)(fn)
+
+
+def compile_with(fn: Callable[..., Any],
+                 **callees: Callable[..., Any]) -> Callable[..., Any] | None:
+    """``fn`` compiled with ``callees`` (compiled functions) in place of the plain globals of
+    those names, so the plain functions stay plain (and testable against the compiled one);
+    None without numba."""
+    if not AVAILABLE:
+        return None
+    namespace = {**fn.__globals__, **callees}
+    copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
+    copy.__qualname__ = fn.__qualname__
+    return numba.njit(cache=True, nogil=True)(copy)

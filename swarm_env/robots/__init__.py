@@ -1,0 +1,49 @@
+"""Robot models: what an action means and how it moves a robot (see :mod:`.base`).
+
+=============  ==============================================  =========================
+name           model                                           selected by
+=============  ==============================================  =========================
+``ideal``      :class:`~.kinematic.IdealModel`: x += Δt·u       ``dynamics="ideal"``
+``holonomic``  :class:`~.holonomic.HolonomicModel`: bounded     ``dynamics="physics"``
+               acceleration toward the command                  (``robot_model`` default)
+=============  ==============================================  =========================
+
+:func:`register_robot_model` adds a model under a new name; ``robot_model=NAME`` selects it.
+"""
+
+from __future__ import annotations
+
+from swarm_env.config import ConfigError, SwarmConfig
+from swarm_env.robots.base import Motion, RobotModel, saturate
+from swarm_env.robots.holonomic import HolonomicModel
+from swarm_env.robots.kinematic import IdealModel
+
+__all__ = ["HolonomicModel", "IdealModel", "Motion", "RobotModel", "make_robot_model",
+           "register_robot_model", "robot_models", "saturate"]
+
+_REGISTRY: dict[str, type[RobotModel]] = {}
+
+
+def register_robot_model(cls: type[RobotModel]) -> type[RobotModel]:
+    """Register a :class:`RobotModel` subclass under its ``name`` (usable as a decorator)."""
+    if not (isinstance(cls, type) and issubclass(cls, RobotModel)):
+        raise TypeError(f"a robot model must be a RobotModel subclass, got {cls!r}")
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def robot_models() -> tuple[str, ...]:
+    """The registered robot model names."""
+    return tuple(_REGISTRY)
+
+
+def make_robot_model(config: SwarmConfig) -> RobotModel:
+    """The robot model ``config`` selects (``config.robot_model``)."""
+    name = config.robot_model
+    if name not in _REGISTRY:
+        raise ConfigError(f"RobotConfig.model must be one of {robot_models()}, got {name!r}")
+    return _REGISTRY[name](config)
+
+
+register_robot_model(IdealModel)
+register_robot_model(HolonomicModel)

@@ -1,0 +1,133 @@
+"""The robot-model seam: what an action means and how a command becomes motion.
+
+A :class:`RobotModel` owns, for the whole swarm:
+
+- the **action space** and the meaning of an action: :meth:`RobotModel.command` turns the
+  policies' actions into the commands the robots execute (saturated to the physical limits),
+  recorded as the next step's ``last_command`` u[k] (the PSO inertia term);
+- the **state it adds to the observation** (:attr:`RobotModel.fields`, read through the layout);
+- the **motion** of one controller step: :meth:`RobotModel.motion` gives the robots' path as
+  straight segments between sub-step boundaries and the velocity of every sub-step, which the
+  world writes into the pymunk bodies and checks for contacts exactly.
+
+Two models exist today: ``"ideal"`` (:class:`~swarm_env.robots.kinematic.IdealModel`, the
+paper's MATLAB runs) and ``"holonomic"`` (:class:`~swarm_env.robots.holonomic.HolonomicModel`,
+bounded acceleration: the paper's Gazebo robots without their wheels).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+from gymnasium import spaces
+
+from swarm_env import _jit
+from swarm_env.config import SwarmConfig
+from swarm_env.layout import Field
+
+__all__ = ["Motion", "RobotModel", "saturate"]
+
+
+class Motion(NamedTuple):
+    """One controller step of motion, as :class:`~swarm_env.world.World` executes it.
+
+    Attributes:
+        path: (segments + 1, N, 2) positions at the segment boundaries; motion is straight
+            within a segment (one segment for the whole step, or one per sub-step).
+        first: (N, 2) the velocity of the first sub-step.
+        final: (N, 2) the velocity at the end of the step (what odometry measures).
+        changed: per sub-step s ≥ 1, whether its velocities differ from sub-step s − 1's;
+            the model has written sub-step s's velocities into the world's ``records[s]``.
+    """
+
+    path: np.ndarray
+    first: np.ndarray
+    final: np.ndarray
+    changed: list[bool]
+
+
+class RobotModel(ABC):
+    """The robots' actuation for one swarm (see the module docstring).
+
+    Args:
+        config: the env config (robot limits, Δt, sub-steps, N).
+    """
+
+    name: ClassVar[str] = "robot"
+    fields: ClassVar[tuple[Field, ...]] = (
+        Field("last_command", 2, "u[k]: the previous command as executed (the PSO inertia term)"),
+    )
+
+    def __init__(self, config: SwarmConfig) -> None:
+        self.n = config.n_robots
+        self.max_speed = config.robot.max_speed
+        self.dt = config.episode.dt
+        self.substeps = config.episode.substeps
+        self.h = self.dt / self.substeps
+        self.last_command = np.zeros((self.n, 2))
+        speed = np.float32(self.max_speed)
+        self._action_space = spaces.Box(-speed, speed, shape=(2,), dtype=np.float32)
+
+    @property
+    def action_space(self) -> spaces.Box:
+        """One robot's action space: the world-frame velocity command in m/s."""
+        return self._action_space
+
+    def reset(self) -> None:
+        """Start an episode at rest: u[0] = 0."""
+        self.last_command[:] = 0.0
+
+    def command(self, actions: np.ndarray, live: np.ndarray) -> np.ndarray:
+        """(N, 2) actions → the (N, 2) commands executed, saturated by magnitude to the
+        physical max speed; the live robots' become ``last_command``."""
+        commands = saturate(actions, self.max_speed)
+        np.copyto(self.last_command, commands, where=live[:, None])
+        return commands
+
+    def observe(self) -> tuple[np.ndarray, ...]:
+        """The blocks of :attr:`fields`, (N, size) float64 each."""
+        return (self.last_command,)
+
+    @abstractmethod
+    def motion(self, u: np.ndarray, velocity: np.ndarray, position: np.ndarray,
+               records: np.ndarray) -> Motion:
+        """The step's :class:`Motion` under commands ``u`` (N, 2; 0 for frozen robots) from
+        ``velocity`` and ``position`` (N, 2). ``records`` is the world's (substeps, N + 1, 2)
+        array of per-sub-step body velocities: the model writes sub-step s's robot velocities
+        into ``records[s, :N]`` wherever it reports ``changed[s − 1]``."""
+
+    def max_displacement(self) -> float:
+        """The farthest a robot moves in one sub-step (m): the pad of its pymunk shape."""
+        return self.max_speed * self.h
+
+
+def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
+    """Scale each row of ``commands`` down to at most ``max_speed`` in magnitude (not per axis)."""
+    if _saturate_kernel is not None and commands.dtype == np.float64:
+        out = np.empty_like(commands)
+        _saturate_kernel(commands, max_speed, out)  # the same numbers, compiled
+        return out
+    return _saturate_numpy(commands, max_speed)
+
+
+def _saturate_numpy(commands: np.ndarray, max_speed: float) -> np.ndarray:
+    speed = np.hypot(commands[:, 0], commands[:, 1])
+    scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
+    return commands * scale[:, None]
+
+
+def _saturate(commands, max_speed, out):  # noqa: ANN001
+    """:func:`saturate` row by row: each command scaled to at most
+    ``max_speed`` in magnitude, the same operations as the NumPy version."""
+    for i in range(commands.shape[0]):
+        x = commands[i, 0]
+        y = commands[i, 1]
+        scale = min(1.0, max_speed / max(math.hypot(x, y), 1e-300))
+        out[i, 0] = x * scale
+        out[i, 1] = y * scale
+
+
+_saturate_kernel = _jit.jit(_saturate)

@@ -1,0 +1,49 @@
+"""Scenarios: the tasks a swarm faces (see :mod:`.base`), by name.
+
+===================  ============================================================  =========
+name                 scenario                                                      since
+===================  ============================================================  =========
+``obstacle_course``  :class:`~.obstacle_course.ObstacleCourse`: the paper's course  v0
+                     (Figure 4 reconstructed), growing with N
+===================  ============================================================  =========
+
+``parallel_env(scenario=NAME)`` selects one; ``swarm_env.scenarios()`` lists the names;
+:func:`register_scenario` adds a :class:`Scenario` subclass under its ``name``.
+"""
+
+from __future__ import annotations
+
+from swarm_env.config import ConfigError, SwarmConfig
+from swarm_env.course import Course
+from swarm_env.scenario.base import Scenario
+from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
+
+__all__ = ["ObstacleCourse", "Scenario", "course_for", "make_scenario", "register_scenario",
+           "registered"]
+
+_REGISTRY: dict[str, type[Scenario]] = {}
+
+
+def register_scenario(cls: type[Scenario]) -> type[Scenario]:
+    """Register a :class:`Scenario` subclass under its ``name`` (usable as a decorator)."""
+    if not (isinstance(cls, type) and issubclass(cls, Scenario)):
+        raise TypeError(f"a scenario must be a Scenario subclass, got {cls!r}")
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def registered() -> tuple[str, ...]:
+    """The registered scenario names (``swarm_env.scenarios()``)."""
+    return tuple(_REGISTRY)
+
+
+def make_scenario(config: SwarmConfig, course: Course | None = None) -> Scenario:
+    """The scenario ``config.scenario`` names, built for ``config`` (and ``course``)."""
+    cls = _REGISTRY.get(config.scenario)
+    if cls is None:
+        raise ConfigError(f"SwarmConfig.scenario must be one of {registered()}, "
+                          f"got {config.scenario!r}")
+    return cls(config, course)
+
+
+register_scenario(ObstacleCourse)

@@ -1,0 +1,24 @@
+"""Sensors: what each robot measures, declared as observation fields (see :mod:`.base`).
+
+====================  ==================================================  ==================
+sensor                fields                                              role
+====================  ==================================================  ==================
+:class:`Odometry`     ``position``, ``velocity``                          the robot's own state
+:class:`CostSensor`   ``cost``                                            the cost field here
+:class:`SectorRange   ``sector_distance``, ``sector_direction``,          obstacles, robots,
+Sensor`               ``sector_present`` (group ``sectors``)              walls in range
+====================  ==================================================  ==================
+
+A robot's observation is, in order: its odometry, its robot model's state (``last_command``
+…), its cost reading, the swarm memory (personal and global bests), then its exteroceptive
+sensors (the sector range sensor, then any sensor passed as ``parallel_env(sensors=...)``).
+Odometry and the cost reading feed the memory (eqs. 4–5).
+"""
+
+from swarm_env.sensors.base import Sensor
+from swarm_env.sensors.cost import CostSensor
+from swarm_env.sensors.odometry import Odometry
+from swarm_env.sensors.sectors import SectorRangeSensor, SectorReadings, SectorScanner
+
+__all__ = ["CostSensor", "Odometry", "SectorRangeSensor", "SectorReadings", "SectorScanner",
+           "Sensor"]

@@ -1,0 +1,93 @@
+"""The scenario seam and the obstacle course family: any swarm size constructs and runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import swarm_env
+from swarm_env.config import ConfigError, CourseConfig
+from swarm_env.course import Course
+from swarm_env.scenario import ObstacleCourse, Scenario, course_for, register_scenario
+
+
+def test_the_paper_course_is_the_default_scenario():
+    assert "obstacle_course" in swarm_env.scenarios()
+    env = swarm_env.parallel_env()
+    assert isinstance(env.scenario, ObstacleCourse) and env.config.scenario == "obstacle_course"
+    np.testing.assert_array_equal(env.course.obstacles, Course.generate().obstacles)
+
+
+@pytest.mark.parametrize("n", [1, 7, 11, 30, 100, 300])
+def test_every_swarm_size_constructs_and_steps_with_defaults(n):
+    env = swarm_env.parallel_env(n_robots=n, max_steps=3)
+    obs, _ = env.reset(seed=0)
+    assert len(obs) == n
+    p = env.world.positions
+    gap = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() >= env.config.course.start_min_separation - 1e-12
+    half = env.course.start_size / 2
+    assert (np.abs(p - env.course.start_center) <= half + 1e-12).all()
+    env._check_positions(p)  # raises if a robot is outside the walls or overlaps a body
+    while env.agents:
+        env.step({a: np.array([0.5, 0.0]) for a in env.agents})
+    assert env.step_count == 3
+
+
+def test_parallel_api_on_a_large_swarm():
+    parallel_api_test(swarm_env.parallel_env(n_robots=100, max_steps=30), num_cycles=40)
+
+
+@pytest.mark.parametrize("n", [1, 6])
+def test_small_swarms_get_the_configured_course(n):
+    assert course_for(CourseConfig(), n) == CourseConfig()
+
+
+@pytest.mark.parametrize("n", [7, 30, 300])
+def test_the_course_grows_at_the_default_density(n):
+    base, grown = CourseConfig(), course_for(CourseConfig(), n)
+    assert grown.start_size > base.start_size
+    shift = (grown.start_size - base.start_size) / 2
+    # every layer keeps its clearance to the start square, walls and source move with it
+    np.testing.assert_allclose(np.array(grown.layer_x) - shift, base.layer_x)
+    assert grown.source[0] - shift == pytest.approx(base.source[0])
+    course = Course.generate(grown)
+    density = len(course.obstacles) / (2 * grown.half_height)
+    assert density == pytest.approx(66 / 23.2, rel=0.1)  # obstacles per metre of height
+    assert course.min_gap() >= base.min_gap - 1e-9
+
+
+def test_a_given_course_never_grows():
+    with pytest.raises(ConfigError, match=r"n_robots=12 .* start square"):
+        swarm_env.parallel_env(n_robots=12, course=[[30.0, 0.0, 0.5]])
+
+
+def test_a_registered_scenario_is_selected_by_name():
+    class Downhill(ObstacleCourse):
+        """The obstacle course with the cost field of a slope: cost = −x."""
+
+        name = "test_downhill"
+
+        def cost(self, positions: np.ndarray, time: float) -> np.ndarray:
+            return -positions[:, 0].copy()
+
+    register_scenario(Downhill)
+    try:
+        assert "test_downhill" in swarm_env.scenarios()
+        env = swarm_env.parallel_env(scenario="test_downhill", max_steps=5)
+        obs, _ = env.reset(seed=0)
+        np.testing.assert_allclose([o[env.obs_layout["cost"]][0] for o in obs.values()],
+                                   -env.world.positions[:, 0], rtol=1e-6)
+        _, rewards, *_ = env.step({a: np.array([1.0, 0.0]) for a in env.agents})
+        assert all(r > 0.5 for r in rewards.values())  # moving +x lowers −x
+    finally:
+        from swarm_env.scenario import _REGISTRY
+
+        _REGISTRY.pop("test_downhill")
+
+
+def test_scenario_is_abstract():
+    with pytest.raises(TypeError):
+        Scenario(swarm_env.SwarmConfig())  # type: ignore[abstract]

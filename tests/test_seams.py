@@ -1,0 +1,162 @@
+"""The robot-model and sensor seams, each used by two implementations, and the layout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarm_env
+from baselines.cases import make_policy
+from swarm_env import streams
+from swarm_env.layout import Field, ObservationLayout
+from swarm_env.policy import rollout
+from swarm_env.robots import (
+    HolonomicModel,
+    IdealModel,
+    Motion,
+    RobotModel,
+    register_robot_model,
+    robot_models,
+)
+from swarm_env.sensors import SectorRangeSensor, Sensor
+
+
+# --- robot models ---------------------------------------------------------------------------
+@pytest.mark.parametrize(("dynamics", "cls"), [("ideal", IdealModel), ("physics", HolonomicModel)])
+def test_dynamics_selects_a_robot_model(dynamics, cls):
+    env = swarm_env.parallel_env(dynamics=dynamics)
+    assert type(env.model) is cls and env.world.model is env.model
+    assert env.config.robot_model == cls.name
+    assert set(robot_models()) >= {"ideal", "holonomic"}
+
+
+def test_both_models_give_a_motion_through_one_interface():
+    cfg = swarm_env.SwarmConfig(n_robots=2)
+    u = np.array([[3.0, 0.0], [0.0, -1.5]])
+    start = np.array([[0.0, 0.0], [5.0, 5.0]])
+    for model in (IdealModel(cfg), HolonomicModel(cfg)):
+        records = np.zeros((model.substeps, 3, 2))
+        motion = model.motion(u, np.zeros((2, 2)), start, records)
+        assert isinstance(motion, Motion)
+        np.testing.assert_array_equal(motion.path[0], start)
+        assert len(motion.path) in (2, model.substeps + 1)
+        np.testing.assert_array_equal(motion.final, u)  # both arrive at the command
+        if isinstance(model, IdealModel):
+            np.testing.assert_array_equal(motion.path[-1], start + model.dt * u)  # eq. 12
+        else:  # inertia: less than Δt·u from rest, acceleration within the bound
+            assert 0 < motion.path[-1, 0, 0] < 3.0
+            dv = np.diff(np.concatenate([np.zeros((1, 2, 2)), records[:, :2]]), axis=0)
+            assert np.hypot(dv[..., 0], dv[..., 1]).max() <= cfg.robot.max_accel * model.h + 1e-12
+
+
+class HalfSpeed(IdealModel):
+    """A test double: a kinematic robot whose motors deliver half the commanded velocity."""
+
+    name = "test_half_speed"
+
+    def motion(self, u, velocity, position, records):  # noqa: ANN001, ANN201
+        return super().motion(0.5 * u, velocity, position, records)
+
+
+def test_a_registered_robot_model_is_selected_by_name():
+    register_robot_model(HalfSpeed)
+    try:
+        env = swarm_env.parallel_env(robot_model="test_half_speed", max_steps=3)
+        env.reset(seed=0)
+        start = env.world.positions.copy()
+        env.step({a: np.array([2.0, 0.0]) for a in env.agents})
+        np.testing.assert_allclose(env.world.positions - start, np.tile([1.0, 0.0], (6, 1)))
+        np.testing.assert_array_equal(env.last_command, np.tile([2.0, 0.0], (6, 1)))
+    finally:
+        from swarm_env.robots import _REGISTRY
+
+        _REGISTRY.pop("test_half_speed")
+
+
+def test_robot_model_is_abstract():
+    with pytest.raises(TypeError):
+        RobotModel(swarm_env.SwarmConfig())  # type: ignore[abstract]
+
+
+# --- sensors --------------------------------------------------------------------------------
+class Beacon(Sensor):
+    """A test double: a noisy reading of the robot's distance to the origin, and a draw."""
+
+    name = "beacon"
+
+    @property
+    def fields(self) -> tuple[Field, ...]:
+        return (Field("beacon_range", 1), Field("beacon_draw", 2))
+
+    def measure(self, env, rng):  # noqa: ANN001, ANN201
+        p = env.world.positions
+        return np.hypot(p[:, 0], p[:, 1]), rng.random((env.n_robots, 2))
+
+
+def _episode(env, seed, steps=10):  # noqa: ANN001, ANN202
+    obs, _ = env.reset(seed=seed)
+    out = [np.stack(list(obs.values()))]
+    for _ in range(steps):
+        obs, *_ = env.step({a: np.array([0.3, 0.05]) for a in env.agents})
+        out.append(np.stack([obs[a] for a in env.possible_agents if a in obs]))
+    return out
+
+
+def test_a_sensor_declares_its_fields_and_measures_with_its_own_stream():
+    default = swarm_env.parallel_env(max_steps=50)
+    extra = swarm_env.parallel_env(sensors=[SectorRangeSensor(), Beacon()], max_steps=50)
+    lay = extra.obs_layout
+    names = [f.name for f in lay.fields]
+    assert names[:11] == [f.name for f in default.obs_layout.fields]
+    assert names[11:] == ["beacon_range", "beacon_draw"]
+    assert lay["beacon_range"] == slice(37, 38) and lay["beacon_draw"] == slice(38, 40)
+    a, b = _episode(default, 3), _episode(extra, 3)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y[:, :37])  # the rest of the episode is unchanged
+    for obs in b:  # the beacon's reading of each robot's own position
+        np.testing.assert_allclose(obs[:, 37], np.hypot(obs[:, 0], obs[:, 1]), rtol=1e-6)
+    # the draws are the beacon's stream for the episode seed, nothing else's
+    expected = streams.source_generator(3, "beacon")
+    for obs in b:
+        np.testing.assert_allclose(obs[:, 38:40], expected.random((6, 2)).astype(np.float32))
+
+
+def test_policies_read_the_layout_whatever_it_holds():
+    """DVC reads its fields by name: an extra sensor block changes none of its commands."""
+    default = swarm_env.parallel_env(max_steps=60)
+    extra = swarm_env.parallel_env(sensors=[Beacon(), SectorRangeSensor()], max_steps=60)
+    assert extra.obs_layout["sector_distance"].start == 16  # the sectors moved
+    one = rollout(default, make_policy("adapted_rpso_dvc", default), seed=1)
+    two = rollout(extra, make_policy("adapted_rpso_dvc", extra), seed=1)
+    assert one.fitness == two.fitness and one.collided == two.collided
+
+
+def test_sensor_names_must_be_unique():
+    with pytest.raises(swarm_env.ConfigError, match="beacon"):
+        swarm_env.parallel_env(sensors=[Beacon(), Beacon()])
+
+
+# --- the layout -----------------------------------------------------------------------------
+def test_the_layout_is_built_once_from_the_parts():
+    env = swarm_env.parallel_env()
+    layout = env.obs_layout
+    env.reset(seed=0)
+    env.reset(seed=1)
+    assert env.obs_layout is layout and dict(layout) == dict(swarm_env.observation_layout(6))
+    names = [f.name for f in layout.fields]
+    expected = ([f.name for f in env.odometry.fields] + [f.name for f in env.model.fields]
+                + [f.name for f in env.cost_sensor.fields] + [f.name for f in env.memory.fields]
+                + [f.name for s in env.sensors for f in s.fields])
+    assert names == expected and layout.dim == env.obs_dim == 37
+    assert layout["sectors"] == slice(13, 37)
+
+
+def test_layout_errors_name_the_field():
+    with pytest.raises(ValueError, match="'a' is declared twice"):
+        ObservationLayout([Field("a", 1), Field("a", 2)])
+    with pytest.raises(ValueError, match="not consecutive"):
+        ObservationLayout([Field("a", 1), Field("b", 1), Field("c", 1)], {"g": ("a", "c")})
+    with pytest.raises(KeyError, match="no field 'nope'"):
+        ObservationLayout([Field("a", 1)])["nope"]
+    with pytest.raises(ValueError, match="size"):
+        Field("a", 0)
