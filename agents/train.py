@@ -17,7 +17,79 @@ file                        contents
                             (and ``ALGO_vecnormalize_<timesteps>_steps.pkl`` when normalizing,
                             with a copy of ``config.json`` so a checkpoint evaluates as is)
 ``tb/``                     TensorBoard logs, only if ``tensorboard`` is installed
+``replay_buffer.pkl``       SAC/TD3 only, only when interrupted: the replay buffer
+                            (``save_replay_buffer``), loaded again by ``--resume``
 ==========================  ==================================================================
+
+Every file is written to a temporary name and renamed, so an interrupt never leaves a truncated
+model, statistics file or checkpoint; a checkpoint's statistics are written before its model,
+so a checkpoint zip always has its ``.pkl``.
+
+**Interrupts.** Ctrl-C (SIGINT) or SIGTERM during training stops ``learn`` and saves the run as
+it is, then ``python -m agents.train`` exits with 130 (SIGINT) or 143 (SIGTERM), no traceback:
+
+==========================  ==================================================================
+saved in ``--out``          on interrupt
+==========================  ==================================================================
+``model.zip``               the model at the interrupt (``num_timesteps`` = transitions
+                            collected so far, including those of PPO's unfinished rollout)
+``vecnormalize.pkl``        the statistics at the interrupt, when normalizing
+``replay_buffer.pkl``       SAC/TD3: the replay buffer
+``config.json``             completed with ``status`` ``"interrupted"``, ``timesteps_done``,
+                            ``wall_time_s``, the files saved (``saved``); the copy in
+                            ``checkpoints/`` too
+==========================  ==================================================================
+
+One line on stderr names the files and the command that resumes. A second signal during the
+save (a second or less) is ignored. The progress bar and the vector env are closed. In Python,
+:func:`train` saves the same way, then raises :class:`TrainingInterrupted` — a
+``KeyboardInterrupt`` whose ``result`` is the :class:`TrainResult` of what was saved — so a
+caller looping over runs stops too. SIGTERM reaches that path only under
+:func:`interrupt_signals` (``main`` installs it; Python's default SIGTERM kills the process).
+
+**Resuming.** ``--resume [PATH]`` (``train(..., resume=PATH)``) continues a run until
+``--timesteps`` in total:
+
+==========================  ==================================================================
+``PATH``                    resumes from
+==========================  ==================================================================
+(none)                      the newest (last written) of ``--out``'s ``model.zip`` and
+                            ``checkpoints/ALGO_<n>_steps.zip``
+a folder                    the newest of those in that folder (or in it, if it is
+                            a ``checkpoints/`` folder)
+``ALGO_<n>_steps.zip``      that checkpoint, with its ``ALGO_vecnormalize_<n>_steps.pkl``
+``model.zip``               an interrupted (or finished) run's model, with ``vecnormalize.pkl``
+                            and, for SAC/TD3, ``replay_buffer.pkl`` if it belongs to it
+==========================  ==================================================================
+
+The model is loaded onto the new vector env (``ALGO.load(path, env=vec_env)``: weights,
+optimizer state, ``num_timesteps``), the statistics into a ``VecNormalize`` in training mode
+(``VecNormalize.load``), and ``learn(timesteps − n, reset_num_timesteps=False)`` continues the
+count (checkpoints continue on the uninterrupted run's schedule). The run must be the recorded
+one: ``algo``, ``n_envs``, the wrapper, the full env config, the hyperparameters and the
+normalization options are compared with the ``config.json`` beside PATH (``checkpoints/`` has
+its copy), and a difference is an error naming the key (exit 2) — give the original command
+again with ``--resume``; ``--seed``, ``--checkpoint-every``, ``--threads``, ``--verbose`` and
+the progress bar may change. ``config.json`` records ``resumed_from`` (path, timesteps, the
+files loaded, the seed of the resumed part, and the previous ``resumed_from``). Nothing to
+resume, missing statistics, or a point already at ``--timesteps`` are errors (exit 2).
+
+*Replay buffer.* SAC/TD3's buffer (up to ``buffer_size`` × 2 × 37 floats, ~90 MB by default)
+is saved on interrupt only, never in checkpoints, and is deleted when a run finishes (it would
+no longer match ``model.zip``). Resuming from a checkpoint or a finished model starts with an
+empty buffer: since ``num_timesteps`` is already past ``learning_starts``, gradient steps
+resume at once on the few fresh transitions (sampled with replacement) — the policy keeps its
+weights, but the first updates overfit; ``resumed_from["replay_buffer"]`` says which case.
+
+*A resumed run is not bit-identical to an uninterrupted one*, but it is reproducible: two
+resumes of one point with one seed are identical (CPU). The differences: the env copies restart
+at a reset (SB3's ``load`` discards the last observation; the episodes in progress are lost,
+and the resumed part seeds the vector env, torch, numpy and the action space from
+``SeedSequence([seed, n])``, not from the generators' states at the interrupt, which are not
+saved); PPO loses the rollout in progress at the interrupt or checkpoint (its transitions are
+counted in ``num_timesteps`` but never trained on, as the rollout buffer is not saved);
+``VecNormalize``'s running discounted return (reward scaling) restarts at 0 while its
+statistics are kept; and SAC/TD3 resumed without their buffer learn from a new one.
 
 **Parameter sharing.** Every robot is one slot of one SB3 vector env (SuperSuit, see
 :mod:`agents.envs`): ``n_envs`` copies of the env × ``n_robots`` slots, all acting through the
@@ -63,16 +135,22 @@ Every env keyword is an option spelled with dashes (``--n-robots``, ``--dt``, ``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import os
 import platform
+import re
+import shlex
+import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Sequence
-from dataclasses import dataclass
+import zipfile
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -118,11 +196,252 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 
 @dataclass
 class TrainResult:
-    """What :func:`train` produced: the model, where it is saved, and its ``config.json``."""
+    """What :func:`train` produced: the model, where it is saved, and its ``config.json``.
+
+    ``saved`` lists every file written at the end (or at the interrupt) of the run.
+    """
 
     model: Any
     model_path: Path
     config: dict[str, Any]
+    saved: list[Path] = field(default_factory=list)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """A ``KeyboardInterrupt`` raised by :func:`train` after it saved the interrupted run."""
+
+    def __init__(self, result: TrainResult) -> None:
+        super().__init__(f"training interrupted at {result.config['timesteps_done']} timesteps")
+        self.result = result
+
+
+class ResumeError(ValueError):
+    """``--resume`` cannot continue: nothing to resume, missing files, or another run's config."""
+
+
+REPLAY_BUFFER_FILE = "replay_buffer.pkl"
+# What must match between a run and the run it resumes (config.json keys).
+RESUME_KEYS: tuple[str, ...] = ("algo", "n_envs", "wrapper", "env", "hyperparameters",
+                                "normalize", "normalize_reward", "clip_obs")
+_CHECKPOINT_ZIP = re.compile(r"^(?P<algo>ppo|sac|td3)_(?P<steps>\d+)_steps\.zip$")
+
+
+@dataclass(frozen=True)
+class ResumePoint:
+    """A model to resume from, the files that go with it, and the config of its run."""
+
+    model: Path
+    timesteps: int
+    config: dict[str, Any]
+    config_path: Path
+    vecnormalize: Path | None = None
+    replay_buffer: Path | None = None
+
+    @property
+    def is_checkpoint(self) -> bool:
+        """A ``checkpoints/ALGO_<n>_steps.zip`` (rather than a run's ``model.zip``)."""
+        return _CHECKPOINT_ZIP.match(self.model.name) is not None
+
+
+def _model_timesteps(path: Path) -> int:
+    """``num_timesteps`` of an SB3 zip, read from its ``data`` entry (no torch needed)."""
+    match = _CHECKPOINT_ZIP.match(path.name)
+    if match:
+        return int(match["steps"])
+    try:
+        with zipfile.ZipFile(path) as z:
+            return int(json.loads(z.read("data"))["num_timesteps"])
+    except (zipfile.BadZipFile, KeyError, ValueError) as err:
+        raise ResumeError(f"--resume: {path} is not an SB3 model zip ({err})") from None
+
+
+def _resume_candidates(folder: Path) -> list[Path]:
+    found = [folder / "model.zip"] if (folder / "model.zip").is_file() else []
+    for where in (folder, folder / "checkpoints"):
+        if where.is_dir():
+            found.extend(p for p in where.iterdir() if _CHECKPOINT_ZIP.match(p.name))
+    return found
+
+
+def find_resume_point(path: str | Path) -> ResumePoint:
+    """The point ``--resume`` continues from: ``path`` itself, or the newest model in a folder.
+
+    In a folder, the candidates are its ``model.zip`` and ``ALGO_<n>_steps.zip`` checkpoints (in
+    it or in its ``checkpoints/``); the newest is the last written (then the most timesteps).
+    The statistics and, for a ``model.zip``, the replay buffer are the files saved with it.
+    Raises :class:`ResumeError` when there is nothing to resume or a required file is missing.
+    """
+    from agents.policy import load_config, vecnormalize_file
+
+    target = Path(path)
+    if target.is_dir():
+        candidates = _resume_candidates(target)
+        if not candidates:
+            raise ResumeError(f"--resume: nothing to resume in {target} (no model.zip and no "
+                              "checkpoints/ALGO_<n>_steps.zip)")
+        target = max(candidates, key=lambda p: (p.stat().st_mtime_ns, _model_timesteps(p)))
+    elif not target.is_file():
+        raise ResumeError(f"--resume: {target} is neither a model zip nor a run folder")
+    timesteps = _model_timesteps(target)
+    is_checkpoint = _CHECKPOINT_ZIP.match(target.name) is not None
+    config_dirs = [target.parent] + ([target.parent.parent] if is_checkpoint else [])
+    config_path = next((d / "config.json" for d in config_dirs if (d / "config.json").is_file()),
+                       None)
+    if config_path is None:
+        raise ResumeError(f"--resume: no config.json beside {target}: cannot check that the "
+                          "run is the same")
+    config = load_config(config_path.parent) or {}
+    normalized = bool(config.get("normalize") or config.get("normalize_reward"))
+    stats = vecnormalize_file(target) if normalized else None
+    if normalized and stats is None:
+        raise ResumeError(f"--resume: {target} was trained with VecNormalize but its statistics "
+                          "are missing (ALGO_vecnormalize_<n>_steps.pkl or vecnormalize.pkl)")
+    buffer = None
+    if not is_checkpoint:
+        recorded = config.get("replay_buffer") or {}
+        candidate = target.parent / REPLAY_BUFFER_FILE
+        if candidate.is_file() and recorded.get("timesteps") == timesteps:
+            buffer = candidate
+    return ResumePoint(model=target, timesteps=timesteps, config=config, config_path=config_path,
+                       vecnormalize=stats, replay_buffer=buffer)
+
+
+def _flatten(value: Any, prefix: str) -> dict[str, Any]:
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for key, item in value.items():
+            out.update(_flatten(item, f"{prefix}.{key}" if prefix else str(key)))
+        return out or {prefix: {}}
+    return {prefix: value}
+
+
+def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],
+                        where: str | Path) -> None:
+    """ValueError naming the first :data:`RESUME_KEYS` entry where ``current`` differs.
+
+    Both are ``config.json`` records; nested entries are named by their dotted path
+    (``env.episode.max_steps``).
+    """
+    def flat(record: dict[str, Any]) -> dict[str, Any]:
+        plain = json.loads(json.dumps({k: record.get(k) for k in RESUME_KEYS}))
+        return _flatten(plain, "")
+
+    old, new = flat(recorded), flat(current)
+    missing = object()
+    differing = [k for k in dict.fromkeys([*old, *new])
+                 if old.get(k, missing) != new.get(k, missing)]
+    if differing:
+        key = differing[0]
+        more = f" (and {len(differing) - 1} more: {differing[1:]})" if len(differing) > 1 else ""
+        raise ResumeError(
+            f"--resume: {key} is {new.get(key, 'unset')!r} here but "
+            f"{old.get(key, 'unset')!r} in the run being resumed ({where}){more}; "
+            "give the same options as that run"
+        )
+
+
+def resume_seed(seed: int, timesteps: int) -> int:
+    """The seed of a run resumed at ``timesteps``: a function of both, unlike ``seed`` alone."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, timesteps]).generate_state(1)[0] >> 1)
+
+
+class _SignalState:
+    """Which signal :func:`interrupt_signals` caught first (None: none yet)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum else "SIGINT"
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number: 130 for SIGINT, 143 for SIGTERM."""
+        return 128 + (self.signum or signal.SIGINT)
+
+
+@contextlib.contextmanager
+def interrupt_signals() -> Iterator[_SignalState]:
+    """SIGINT and SIGTERM raise ``KeyboardInterrupt`` (the first one; later ones are ignored).
+
+    So SIGTERM takes the same save-and-stop path in :func:`train` as Ctrl-C. The previous
+    handlers are restored on exit. Only in the main thread (elsewhere a no-op).
+    """
+    state = _SignalState()
+    if threading.current_thread() is not threading.main_thread():
+        yield state
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if state.signum is None:
+            state.signum = signum
+            raise KeyboardInterrupt
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield state
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Ignore SIGINT/SIGTERM while saving, so a second Ctrl-C cannot cut a save in half."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, lambda *_: None) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+
+
+def _atomic(path: Path, write: Callable[[Any], None]) -> Path:
+    """Write ``path`` through ``write(binary file handle)`` to a temporary name, then rename it."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _save_vecnormalize(vec_normalize: Any, path: Path) -> Path:
+    import pickle
+
+    return _atomic(path, lambda fh: pickle.dump(vec_normalize, fh))  # = VecNormalize.save
+
+
+def _checkpoint_callback(save_freq: int, folder: Path, prefix: str, offset_calls: int,
+                         stats: bool) -> Any:
+    """SB3's ``CheckpointCallback`` naming, with atomic files and a schedule that survives resume.
+
+    A checkpoint is saved when ``offset_calls + n_calls`` is a multiple of ``save_freq``, so a
+    resumed run (``offset_calls`` = its start timesteps / slots) saves where the uninterrupted
+    run would. The statistics are written before the model.
+    """
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    class Checkpoints(CheckpointCallback):
+        def _on_step(self) -> bool:
+            if (offset_calls + self.n_calls) % self.save_freq:
+                return True
+            vec_normalize = self.model.get_vec_normalize_env()
+            if self.save_vecnormalize and vec_normalize is not None:
+                _save_vecnormalize(vec_normalize, Path(self._checkpoint_path("vecnormalize_",
+                                                                             extension="pkl")))
+            _atomic(Path(self._checkpoint_path(extension="zip")), self.model.save)
+            return True
+
+    folder.mkdir(parents=True, exist_ok=True)
+    return Checkpoints(save_freq, str(folder), name_prefix=prefix, save_vecnormalize=stats)
 
 
 def _algo_class(algo: str) -> Any:
@@ -191,12 +510,14 @@ def train(
     normalize: bool = True,
     normalize_reward: bool | None = None,
     clip_obs: float = 10.0,
+    resume: str | Path | bool | None = None,
 ) -> TrainResult:
     """Train ``algo`` with parameter sharing and save ``model.zip`` + ``config.json`` in ``out``.
 
     Args:
         algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
-        timesteps: SB3 timesteps, i.e. robot transitions summed over every slot.
+        timesteps: SB3 timesteps, i.e. robot transitions summed over every slot (in total,
+            counting those before the resume point).
         seed: seeds python/numpy/torch, the model's action space and the envs (copy i: seed + i).
         n_envs: env copies stepped in this process (each gives ``n_robots`` slots).
         wrapper: ``"pso"`` (default), ``"clip"`` or ``"none"`` (see :func:`agents.envs.make_env`).
@@ -214,6 +535,14 @@ def train(
         normalize_reward: also scale rewards by the discounted return's running std; default
             (None) on for PPO with ``normalize``, off otherwise.
         clip_obs: ``VecNormalize``'s clip of normalized observations.
+        resume: continue from a checkpoint or an interrupted run (:func:`find_resume_point`):
+            a model zip or a folder, or True for the newest in ``out``; the other arguments
+            must describe the same run (:func:`check_resume_config`).
+
+    Raises:
+        TrainingInterrupted: on KeyboardInterrupt during training, after saving the run
+            (``status`` ``"interrupted"``); its ``result`` is what was saved.
+        ResumeError: ``resume`` finds nothing, or a run that differs from these arguments.
     """
     from agents.envs import make_env, make_vec_env, wrapper_record
 
@@ -231,17 +560,36 @@ def train(
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
     probe = make_env(config, wrapper, wrapper_max_speed, beta)  # validates the wrapper now
+    out = Path(out)
+    point = None
+    if resume is not None and resume is not False:
+        point = find_resume_point(out if resume is True else resume)
+        n_slots = n_envs * config.n_robots
+        check_resume_config(point.config, {
+            "algo": algo, "n_envs": n_envs,
+            "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
+            "env": config.to_dict(), "hyperparameters": params, "normalize": normalize,
+            "normalize_reward": normalize_reward, "clip_obs": clip_obs if normalize else None,
+        }, point.config_path)
+        if point.timesteps >= timesteps:
+            raise ResumeError(f"--resume: {point.model} is already at {point.timesteps} "
+                              f"timesteps >= --timesteps {timesteps}; ask for a larger total")
+        if point.timesteps % n_slots:
+            raise ResumeError(f"--resume: {point.model} has {point.timesteps} timesteps, not a "
+                              f"multiple of the {n_slots} slots")
 
     import torch
-    from stable_baselines3.common.callbacks import CheckpointCallback
+    from stable_baselines3.common.callbacks import ProgressBarCallback
     from stable_baselines3.common.utils import set_random_seed
 
     torch.set_num_threads(threads)
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     from agents.policy import VECNORMALIZE_FILE
 
-    (out / VECNORMALIZE_FILE).unlink(missing_ok=True)  # never pair stale statistics with model.zip
+    keep = {p.resolve() for p in (point.vecnormalize, point.replay_buffer) if p} if point else set()
+    for stale in (VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):  # never pair stale files with model.zip
+        if (out / stale).resolve() not in keep:
+            (out / stale).unlink(missing_ok=True)
     vec_env = make_vec_env(lambda: make_env(config, wrapper, wrapper_max_speed, beta), n_envs)
     stats_file = None
     if normalize or normalize_reward:
@@ -250,24 +598,37 @@ def train(
         stats_file = VECNORMALIZE_FILE
         with warnings.catch_warnings():  # SB3 probes render_mode again, SuperSuit lacks it
             warnings.filterwarnings("ignore", message="The `render_mode` attribute is not defined")
-            vec_env = VecNormalize(vec_env, norm_obs=normalize, norm_reward=normalize_reward,
-                                   clip_obs=clip_obs, gamma=params["gamma"])
+            if point is not None:
+                vec_env = VecNormalize.load(str(point.vecnormalize), vec_env)
+                vec_env.training = True
+            else:
+                vec_env = VecNormalize(vec_env, norm_obs=normalize, norm_reward=normalize_reward,
+                                       clip_obs=clip_obs, gamma=params["gamma"])
 
-    kwargs = {k: v for k, v in params.items() if k != "net_arch"}
-    kwargs["policy_kwargs"] = {"net_arch": list(params["net_arch"])}
     tensorboard = importlib.util.find_spec("tensorboard") is not None
-    set_random_seed(seed)
-    model = _algo_class(algo)(
-        "MlpPolicy",
-        vec_env,
-        seed=None,  # SuperSuit's vec env cannot take SB3's seed; seeded below
-        device="cpu",
-        verbose=verbose,
-        tensorboard_log=str(out / "tb") if tensorboard else None,
-        **kwargs,
-    )
-    model.action_space.seed(seed)
-    vec_env.seed(seed)  # applied at learn()'s first reset
+    tb_dir = str(out / "tb") if tensorboard else None
+    start_steps = point.timesteps if point else 0
+    run_seed = resume_seed(seed, start_steps) if point else seed
+    set_random_seed(run_seed)
+    if point is None:
+        kwargs = {k: v for k, v in params.items() if k != "net_arch"}
+        kwargs["policy_kwargs"] = {"net_arch": list(params["net_arch"])}
+        model = _algo_class(algo)(
+            "MlpPolicy",
+            vec_env,
+            seed=None,  # SuperSuit's vec env cannot take SB3's seed; seeded below
+            device="cpu",
+            verbose=verbose,
+            tensorboard_log=tb_dir,
+            **kwargs,
+        )
+    else:  # weights, optimizer state and num_timesteps; load() forces an env reset
+        model = _algo_class(algo).load(point.model, env=vec_env, device="cpu", verbose=verbose,
+                                       tensorboard_log=tb_dir)
+        if point.replay_buffer is not None:
+            model.load_replay_buffer(point.replay_buffer)
+    model.action_space.seed(run_seed)
+    vec_env.seed(run_seed)  # applied at learn()'s first reset
 
     record: dict[str, Any] = {
         "algo": algo,
@@ -291,36 +652,92 @@ def train(
         "versions": _versions(),
         "command": list(sys.argv),
     }
+    if point is not None:
+        record["resumed_from"] = {
+            "path": str(point.model),
+            "timesteps": point.timesteps,
+            "status": point.config.get("status"),
+            "vecnormalize": str(point.vecnormalize) if point.vecnormalize else None,
+            "replay_buffer": str(point.replay_buffer) if point.replay_buffer else None,
+            "seed": run_seed,
+            "previous": point.config.get("resumed_from"),
+        }
     _write_json(out / "config.json", record)
     callbacks = []
     if checkpoint_every:
         save_freq = max(1, checkpoint_every // vec_env.num_envs)
-        callbacks.append(CheckpointCallback(save_freq, str(out / "checkpoints"), name_prefix=algo,
-                                            save_vecnormalize=stats_file is not None))
+        callbacks.append(_checkpoint_callback(save_freq, out / "checkpoints", algo,
+                                              start_steps // vec_env.num_envs,
+                                              stats_file is not None))
         _write_json(out / "checkpoints" / "config.json", record)
+    bar = ProgressBarCallback() if progress_bar else None  # ours, to close it on interrupt
+    if bar is not None:
+        callbacks.append(bar)
 
     start = time.perf_counter()
-    model.learn(timesteps, callback=callbacks or None, progress_bar=progress_bar,
-                tb_log_name=algo)
-    wall = time.perf_counter() - start
-    model_path = out / "model.zip"
-    model.save(model_path)
-    if stats_file is not None:
-        vec_env.save(str(out / stats_file))
-    vec_env.close()
+    interrupted = False
+    try:
+        try:
+            model.learn(timesteps - start_steps, callback=callbacks or None, tb_log_name=algo,
+                        reset_num_timesteps=point is None)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if bar is not None and hasattr(bar, "pbar"):
+                bar.pbar.close()
+        wall = time.perf_counter() - start
+        with _signals_deferred():
+            saved = _save_run(model, vec_env, out, stats_file, interrupted)
+    except Exception as err:
+        record.update(status="failed", error=f"{type(err).__name__}: {err}")
+        _write_json(out / "config.json", record)
+        raise
+    finally:
+        vec_env.close()
 
     done = int(model.num_timesteps)
+    session = max(done - start_steps, 0)
     record.update(
-        status="done",
+        status="interrupted" if interrupted else "done",
         timesteps_done=done,
         wall_time_s=round(wall, 3),
-        robot_steps_per_s=round(done / wall, 1),
-        env_steps_per_s=round(done / config.n_robots / wall, 1),
+        robot_steps_per_s=round(session / wall, 1) if wall > 0 else None,
+        env_steps_per_s=round(session / config.n_robots / wall, 1) if wall > 0 else None,
+        saved=[str(p.relative_to(out)) for p in saved],
     )
+    if point is not None:
+        record["timesteps_this_run"] = session
+    buffer = out / REPLAY_BUFFER_FILE
+    record["replay_buffer"] = ({"file": REPLAY_BUFFER_FILE, "timesteps": done}
+                               if buffer in saved else None)
     _write_json(out / "config.json", record)
     if checkpoint_every:
         _write_json(out / "checkpoints" / "config.json", record)
-    return TrainResult(model=model, model_path=model_path, config=record)
+    result = TrainResult(model=model, model_path=out / "model.zip", config=record, saved=saved)
+    if interrupted:
+        raise TrainingInterrupted(result)
+    return result
+
+
+def _save_run(model: Any, vec_env: Any, out: Path, stats_file: str | None,
+              interrupted: bool) -> list[Path]:
+    """Save the statistics, (if interrupted) the replay buffer, then ``model.zip``; atomically.
+
+    A finished run deletes the replay buffer an interrupted one left (it no longer matches).
+    """
+    saved = []
+    if stats_file is not None:
+        saved.append(_save_vecnormalize(vec_env, out / stats_file))
+    buffer = out / REPLAY_BUFFER_FILE
+    if interrupted and getattr(model, "replay_buffer", None) is not None:
+        saved.append(_atomic(buffer, model.save_replay_buffer))
+    elif not interrupted:
+        buffer.unlink(missing_ok=True)
+    saved.insert(0, _atomic(out / "model.zip", model.save))
+    if interrupted:
+        with contextlib.suppress(Exception):  # flush TensorBoard; learn() makes a new logger
+            model.logger.close()
+    return saved
 
 
 # --- command line --------------------------------------------------------------------------
@@ -342,6 +759,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                    help="save a checkpoint every STEPS timesteps (0: never)")
+    p.add_argument("--resume", nargs="?", const=True, default=None, metavar="PATH",
+                   help="continue until --timesteps from a checkpoint zip, an interrupted "
+                        "run's model.zip, or the newest of those in a folder (no PATH: --out); "
+                        "give the original run's options")
     p.add_argument("--no-progress-bar", action="store_true", help="no tqdm/rich progress bar")
     p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
@@ -373,31 +794,64 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def resume_command(argv: Sequence[str]) -> str:
+    """The command line that resumes a run started with ``argv``: ``argv`` + ``--resume``."""
+    args, skip = [], False
+    for i, token in enumerate(argv):
+        if skip:
+            skip = False
+            continue
+        if token == "--resume":  # drop an earlier --resume and its PATH, if one follows
+            skip = i + 1 < len(argv) and not argv[i + 1].startswith("-")
+            continue
+        if not token.startswith("--resume="):
+            args.append(token)
+    return shlex.join(["python", "-m", "agents.train", *args, "--resume"])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: exit 0 when done, 2 on a usage error, 130/143 when interrupted."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from swarm_env.cli import env_overrides
 
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     names = set(HYPERPARAMETERS[args.algo])
     given = {k: getattr(args, k) for k in {n for p in HYPERPARAMETERS.values() for n in p}}
     wrong = sorted(k for k, v in given.items() if v is not None and k not in names)
-    try:
-        if wrong:
-            raise ValueError(f"options {wrong} do not apply to --algo {args.algo}")
-        result = train(
-            args.algo, args.timesteps, args.seed, args.n_envs, args.wrapper, args.out,
-            env_overrides(args), wrapper_max_speed=args.wrapper_max_speed, beta=args.beta,
-            hyperparameters=given, checkpoint_every=args.checkpoint_every,
-            progress_bar=not args.no_progress_bar, verbose=args.verbose, threads=args.threads,
-            normalize=args.normalize, normalize_reward=args.normalize_reward,
-            clip_obs=args.clip_obs,
-        )
-    except (ConfigError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    with interrupt_signals() as caught:
+        try:
+            if wrong:
+                raise ValueError(f"options {wrong} do not apply to --algo {args.algo}")
+            result = train(
+                args.algo, args.timesteps, args.seed, args.n_envs, args.wrapper, args.out,
+                env_overrides(args), wrapper_max_speed=args.wrapper_max_speed, beta=args.beta,
+                hyperparameters=given, checkpoint_every=args.checkpoint_every,
+                progress_bar=not args.no_progress_bar, verbose=args.verbose,
+                threads=args.threads, normalize=args.normalize,
+                normalize_reward=args.normalize_reward, clip_obs=args.clip_obs,
+                resume=args.resume,
+            )
+        except TrainingInterrupted as stop:
+            c = stop.result.config
+            files = ", ".join(str(p) for p in stop.result.saved)
+            print(f"agents.train: {caught.name} at {c['timesteps_done']} of {c['timesteps']} "
+                  f"timesteps: saved {files} (config.json status interrupted); resume with: "
+                  f"{resume_command(argv)}", file=sys.stderr)
+            return caught.exit_code
+        except KeyboardInterrupt:
+            print(f"agents.train: {caught.name} before training started; nothing saved",
+                  file=sys.stderr)
+            return caught.exit_code
+        except (ConfigError, ValueError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     c = result.config
-    print(f"saved {result.model_path} ({c['timesteps_done']} timesteps in {c['wall_time_s']:.1f} s,"
-          f" {c['robot_steps_per_s']:.0f} robot steps/s, {c['env_steps_per_s']:.0f} env steps/s)")
+    resumed = (f", resumed from {c['resumed_from']['path']} at {c['resumed_from']['timesteps']}"
+               if "resumed_from" in c else "")
+    print(f"saved {result.model_path} ({c['timesteps_done']} timesteps{resumed}; "
+          f"{c['wall_time_s']:.1f} s, {c['robot_steps_per_s']:.0f} robot steps/s, "
+          f"{c['env_steps_per_s']:.0f} env steps/s)")
     return 0
 
 
