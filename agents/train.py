@@ -12,7 +12,8 @@ file                        contents
 ``config.json``             algo, timesteps, seed, n_envs, wrapper (mode, U, β, derived tuning),
                             the full env config (``SwarmConfig.to_dict()``), hyperparameters,
                             wall time, steps/s, versions; written at the start (``status``
-                            ``"running"``) and completed at the end (``"done"``)
+                            ``"running"``) and completed at the end (``"done"``, or
+                            ``"interrupted"``, or ``"failed"`` with the error)
 ``checkpoints/``            ``ALGO_<timesteps>_steps.zip`` every ``--checkpoint-every`` steps
                             (and ``ALGO_vecnormalize_<timesteps>_steps.pkl`` when normalizing,
                             with a copy of ``config.json`` so a checkpoint evaluates as is)
@@ -65,21 +66,22 @@ a folder                    the newest of those in that folder (or in it, if it 
 The model is loaded onto the new vector env (``ALGO.load(path, env=vec_env)``: weights,
 optimizer state, ``num_timesteps``), the statistics into a ``VecNormalize`` in training mode
 (``VecNormalize.load``), and ``learn(timesteps − n, reset_num_timesteps=False)`` continues the
-count (checkpoints continue on the uninterrupted run's schedule). The run must be the recorded
-one: ``algo``, ``n_envs``, the wrapper, the full env config, the hyperparameters and the
-normalization options are compared with the ``config.json`` beside PATH (``checkpoints/`` has
-its copy), and a difference is an error naming the key (exit 2) — give the original command
-again with ``--resume``; ``--seed``, ``--checkpoint-every``, ``--threads``, ``--verbose`` and
-the progress bar may change. ``config.json`` records ``resumed_from`` (path, timesteps, the
-files loaded, the seed of the resumed part, and the previous ``resumed_from``). Nothing to
-resume, missing statistics, or a point already at ``--timesteps`` are errors (exit 2).
+count (checkpoints continue on the uninterrupted run's schedule, replacing the resumed run's
+later ones). The run must be the recorded one: ``algo``, ``n_envs``, the wrapper, the full env
+config, the hyperparameters and the normalization options are compared with the
+``config.json`` beside PATH (``checkpoints/`` has its copy), and a difference is an error
+naming the key (exit 2) — give the original command again with ``--resume``; ``--seed``,
+``--checkpoint-every``, ``--threads``, ``--verbose`` and the progress bar may change.
+``config.json`` records ``resumed_from`` (path, timesteps, the files loaded, the seed of the
+resumed part, and the previous ``resumed_from``). Nothing to resume, missing statistics, or a
+point already at ``--timesteps`` are errors (exit 2).
 
 *Replay buffer.* SAC/TD3's buffer (up to ``buffer_size`` × 2 × 37 floats, ~90 MB by default)
 is saved on interrupt only, never in checkpoints, and is deleted when a run finishes (it would
 no longer match ``model.zip``). Resuming from a checkpoint or a finished model starts with an
 empty buffer: since ``num_timesteps`` is already past ``learning_starts``, gradient steps
-resume at once on the few fresh transitions (sampled with replacement) — the policy keeps its
-weights, but the first updates overfit; ``resumed_from["replay_buffer"]`` says which case.
+resume at once, sampling (with replacement) a buffer of only the few fresh transitions; the
+weights and optimizers are kept. ``resumed_from["replay_buffer"]`` says which case it was.
 
 *A resumed run is not bit-identical to an uninterrupted one*, but it is reproducible: two
 resumes of one point with one seed are identical (CPU). The differences: the env copies restart
@@ -87,9 +89,12 @@ at a reset (SB3's ``load`` discards the last observation; the episodes in progre
 and the resumed part seeds the vector env, torch, numpy and the action space from
 ``SeedSequence([seed, n])``, not from the generators' states at the interrupt, which are not
 saved); PPO loses the rollout in progress at the interrupt or checkpoint (its transitions are
-counted in ``num_timesteps`` but never trained on, as the rollout buffer is not saved);
-``VecNormalize``'s running discounted return (reward scaling) restarts at 0 while its
-statistics are kept; and SAC/TD3 resumed without their buffer learn from a new one.
+counted in ``num_timesteps`` but never trained on, as the rollout buffer is not saved — even a
+checkpoint on a rollout boundary is written during collection, before that rollout's update,
+so a run resumed from ``ppo_64_steps.zip`` of 32-transition rollouts makes one update fewer
+than the uninterrupted run by the same total); ``VecNormalize``'s running discounted return
+(reward scaling) restarts at 0 while its statistics are kept; and SAC/TD3 resumed without their
+buffer learn from a new one.
 
 **Parameter sharing.** Every robot is one slot of one SB3 vector env (SuperSuit, see
 :mod:`agents.envs`): ``n_envs`` copies of the env × ``n_robots`` slots, all acting through the
