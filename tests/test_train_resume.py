@@ -1,0 +1,253 @@
+"""agents.train: a real SIGINT/SIGTERM saves the run, and ``--resume`` continues it.
+
+Real SB3 runs in real subprocesses (signals sent by PID once the first checkpoint exists) and a
+few tiny in-process runs; no mocks.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("supersuit")
+
+from agents.policy import load_model_case  # noqa: E402
+from agents.train import ResumeError, TrainingInterrupted, train  # noqa: E402
+from swarm_env.policy import rollout  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+# The run of the issue: PPO, 1 copy of the default 6 robots (6 slots), rollouts of 32 × 6.
+PPO_ARGS = ["--algo", "ppo", "--timesteps", "200000", "--n-envs", "1", "--n-steps", "32",
+            "--batch-size", "64", "--max-steps", "50", "--no-progress-bar", "--verbose", "0",
+            "--checkpoint-every", "500"]
+PPO_ROLLOUT = 32 * 6
+FIRST_CHECKPOINT = (500 // 6) * 6  # SB3 saves every 500 // slots vector steps: 498
+SAC_ARGS = ["--algo", "sac", "--n-envs", "1", "--n-robots", "2", "--max-steps", "50",
+            "--learning-starts", "50", "--batch-size", "32", "--buffer-size", "5000",
+            "--net-arch", "16", "16", "--no-progress-bar", "--verbose", "0",
+            "--checkpoint-every", "100"]
+SMALL_ENV = {"n_robots": 2, "max_steps": 50}
+TINY_PPO = {"n_steps": 16, "batch_size": 32, "n_epochs": 1, "net_arch": [16, 16]}
+
+
+def _cli(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "agents.train", *args], cwd=ROOT, env=ENV,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _first_checkpoint(folder: Path, proc: subprocess.Popen, timeout: float = 90) -> Path:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = sorted(folder.glob("checkpoints/*_steps.zip"))
+        if found:
+            return found[0]
+        if proc.poll() is not None:
+            pytest.fail(f"training ended before a checkpoint: {proc.communicate()[1][-2000:]}")
+        time.sleep(0.1)
+    proc.kill()
+    pytest.fail("no checkpoint appeared")
+
+
+def _interrupt(args: list[str], out: Path, signum: int) -> dict:
+    """Start the CLI, send ``signum`` to its PID after the first checkpoint, wait for the exit."""
+    proc = subprocess.Popen([sys.executable, "-m", "agents.train", *args, "--out", str(out)],
+                            cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        checkpoint = _first_checkpoint(out, proc)
+        sent = time.monotonic()
+        proc.send_signal(signum)
+        stdout, stderr = proc.communicate(timeout=30)
+        return {"code": proc.returncode, "stderr": stderr, "stdout": stdout,
+                "seconds": time.monotonic() - sent, "checkpoint": checkpoint}
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _config(folder: Path) -> dict:
+    return json.loads((folder / "config.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def interrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """The issue's PPO run, sent a real SIGINT once its first checkpoint exists."""
+    out = tmp_path_factory.mktemp("interrupted") / "run"
+    return out, _interrupt(PPO_ARGS, out, signal.SIGINT)
+
+
+def test_sigint_saves_model_statistics_and_config_and_exits_130(interrupted):
+    out, run = interrupted
+    assert run["code"] == 130, run["stderr"]
+    assert run["seconds"] < 10
+    lines = run["stderr"].strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in run["stderr"], run["stderr"]
+    assert "SIGINT" in lines[0] and str(out / "model.zip") in lines[0]
+    assert str(out / "vecnormalize.pkl") in lines[0] and "--resume" in lines[0]
+    assert (out / "model.zip").is_file() and (out / "vecnormalize.pkl").is_file()
+    assert not list(out.rglob(".*.tmp"))  # no half-written file left
+    cfg = _config(out)
+    assert cfg["status"] == "interrupted" and cfg["wall_time_s"] > 0
+    assert cfg["timesteps_done"] >= FIRST_CHECKPOINT and cfg["timesteps_done"] % 6 == 0
+    assert cfg["saved"] == ["model.zip", "vecnormalize.pkl"] and cfg["replay_buffer"] is None
+    assert _config(out / "checkpoints")["status"] == "interrupted"
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "model.zip", device="cpu").num_timesteps == cfg["timesteps_done"]
+    # the saved model evaluates as a case: its statistics are applied, an episode runs
+    env, policy = load_model_case(out / "model.zip", {"max_steps": 10})
+    assert policy.normalizer is not None and policy.name == "ppo"
+    episode = rollout(env, policy, seed=0)
+    assert episode.steps >= 1 and len(episode.fitness) == 11
+    assert np.isfinite(episode.final_fitness)
+
+
+def test_resume_from_a_checkpoint_continues_its_count(interrupted, tmp_path: Path):
+    source, run = interrupted
+    out = tmp_path / "run"
+    shutil.copytree(source, out)
+    checkpoint = out / "checkpoints" / run["checkpoint"].name
+    steps = int(checkpoint.stem.split("_")[1])
+    assert steps == FIRST_CHECKPOINT
+    args = [a if a != "200000" else "1000" for a in PPO_ARGS]
+    proc = _cli([*args, "--out", str(out), "--resume", str(checkpoint)])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = _config(out)
+    # whole rollouts from the checkpoint's count, not from 0 (that would give 1152)
+    expected = steps + math.ceil((1000 - steps) / PPO_ROLLOUT) * PPO_ROLLOUT
+    assert cfg["status"] == "done" and cfg["timesteps_done"] == expected == 1074
+    assert cfg["timesteps_this_run"] == expected - steps
+    assert cfg["resumed_from"]["path"] == str(checkpoint)
+    assert cfg["resumed_from"]["timesteps"] == steps
+    assert cfg["resumed_from"]["status"] == "interrupted"
+    assert cfg["resumed_from"]["vecnormalize"].endswith(f"ppo_vecnormalize_{steps}_steps.pkl")
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "model.zip", device="cpu").num_timesteps == expected
+    # the checkpoints keep the uninterrupted run's schedule (every 498 timesteps), each with
+    # its statistics
+    written = sorted(int(p.stem.split("_")[1]) for p in out.glob("checkpoints/ppo_*_steps.zip"))
+    assert 996 in written and all(n % FIRST_CHECKPOINT == 0 for n in written)
+    assert all((out / "checkpoints" / f"ppo_vecnormalize_{n}_steps.pkl").is_file()
+               for n in written)
+    assert _config(out / "checkpoints")["resumed_from"]["timesteps"] == steps
+
+
+def test_resume_without_a_path_takes_the_interrupted_model(interrupted, tmp_path: Path):
+    source, _ = interrupted
+    out = tmp_path / "run"
+    shutil.copytree(source, out)
+    done = _config(out)["timesteps_done"]
+    result = train("ppo", done + 1, 0, 1, "pso", out, {"max_steps": 50},
+                   hyperparameters={"n_steps": 32, "batch_size": 64}, checkpoint_every=500,
+                   progress_bar=False, verbose=0, resume=True)
+    assert result.config["resumed_from"]["path"] == str(out / "model.zip")
+    assert result.config["resumed_from"]["timesteps"] == done
+    assert result.model.num_timesteps == done + PPO_ROLLOUT  # one more rollout
+    assert result.config["status"] == "done"
+
+
+def test_sigterm_saves_the_replay_buffer_exits_143_and_resumes_with_it(tmp_path: Path):
+    out = tmp_path / "sac"
+    run = _interrupt([*SAC_ARGS, "--timesteps", "100000"], out, signal.SIGTERM)
+    assert run["code"] == 143, run["stderr"]
+    lines = run["stderr"].strip().splitlines()
+    assert len(lines) == 1 and "SIGTERM" in lines[0] and "Traceback" not in run["stderr"]
+    cfg = _config(out)
+    done = cfg["timesteps_done"]
+    assert cfg["status"] == "interrupted"
+    assert cfg["saved"] == ["model.zip", "vecnormalize.pkl", "replay_buffer.pkl"]
+    assert cfg["replay_buffer"] == {"file": "replay_buffer.pkl", "timesteps": done}
+
+    result = train("sac", done + 40, 0, 1, "pso", out, dict(SMALL_ENV),
+                   hyperparameters={"learning_starts": 50, "batch_size": 32,
+                                    "buffer_size": 5000, "net_arch": [16, 16]},
+                   checkpoint_every=100, progress_bar=False, verbose=0, resume=out)
+    assert result.config["resumed_from"]["replay_buffer"] == str(out / "replay_buffer.pkl")
+    assert result.model.num_timesteps == done + 40
+    buffer = result.model.replay_buffer  # the old transitions plus the new ones, 2 slots a step
+    assert not buffer.full and buffer.pos * 2 == done + 40
+    assert not (out / "replay_buffer.pkl").exists()  # a finished run drops it
+    assert result.config["replay_buffer"] is None
+
+
+def test_train_saves_then_raises_training_interrupted(tmp_path: Path):
+    out = tmp_path / "api"
+    stop = threading.Event()
+
+    def interrupt_after_first_checkpoint() -> None:  # a real SIGINT to this process
+        while not stop.is_set():
+            if list(out.glob("checkpoints/*_steps.zip")):
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=interrupt_after_first_checkpoint, daemon=True)
+    thread.start()
+    try:
+        with pytest.raises(TrainingInterrupted) as caught:
+            train("ppo", 1_000_000, 0, 1, "pso", out, dict(SMALL_ENV), hyperparameters=TINY_PPO,
+                  checkpoint_every=64, progress_bar=False, verbose=0)
+    finally:
+        stop.set()
+        thread.join()
+    result = caught.value.result
+    assert isinstance(caught.value, KeyboardInterrupt)
+    assert result.config["status"] == "interrupted" == _config(out)["status"]
+    assert result.saved == [out / "model.zip", out / "vecnormalize.pkl"]
+    assert result.model.num_timesteps == result.config["timesteps_done"] >= 64
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_one_resume_point_gives_one_run_but_not_the_uninterrupted_one(tmp_path: Path):
+    kwargs = {"hyperparameters": TINY_PPO, "progress_bar": False, "verbose": 0,
+              "checkpoint_every": 64}
+    full = train("ppo", 192, 0, 1, "pso", tmp_path / "full", dict(SMALL_ENV), **kwargs)
+    runs = []
+    for name in ("a", "b"):
+        shutil.copytree(tmp_path / "full", tmp_path / name)
+        point = tmp_path / name / "checkpoints" / "ppo_64_steps.zip"
+        runs.append(train("ppo", 192, 0, 1, "pso", tmp_path / name, dict(SMALL_ENV),
+                          resume=point, **kwargs))
+    params = [[p.detach().numpy() for p in r.model.policy.parameters()] for r in (full, *runs)]
+    assert all(np.array_equal(x, y) for x, y in zip(params[1], params[2], strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(params[0], params[1], strict=True))
+    # the checkpoint was written while its rollout was collected: that rollout is lost
+    assert runs[0].model.num_timesteps == full.model.num_timesteps == 192
+    assert (full.model._n_updates, runs[0].model._n_updates) == (6, 5)
+
+
+def test_resume_errors_name_what_is_wrong(interrupted, tmp_path: Path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    proc = _cli([*PPO_ARGS, "--out", str(empty), "--resume"])
+    assert proc.returncode == 2 and "nothing to resume" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+    source, _ = interrupted
+    out = tmp_path / "run"
+    shutil.copytree(source, out)
+    args = [a if a != "50" else "60" for a in PPO_ARGS]  # --max-steps 60 instead of 50
+    proc = _cli([*args, "--out", str(out), "--resume"])
+    assert proc.returncode == 2, proc.stderr
+    assert "env.episode.max_steps" in proc.stderr and "60" in proc.stderr
+    assert _config(out)["status"] == "interrupted"  # nothing was touched
+    with pytest.raises(ResumeError, match="hyperparameters.n_steps"):
+        train("ppo", 10_000, 0, 1, "pso", out, {"max_steps": 50},
+              hyperparameters={"n_steps": 64, "batch_size": 64}, resume=True)
+    with pytest.raises(ResumeError, match="already at"):
+        train("ppo", 10, 0, 1, "pso", out, {"max_steps": 50},
+              hyperparameters={"n_steps": 32, "batch_size": 64}, resume=True)
