@@ -591,9 +591,8 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     from agents.policy import VECNORMALIZE_FILE
 
-    keep = {p.resolve() for p in (point.vecnormalize, point.replay_buffer) if p} if point else set()
-    for stale in (VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):  # never pair stale files with model.zip
-        if (out / stale).resolve() not in keep:
+    if point is None:  # never pair another run's files with model.zip; a resumed run's model.zip
+        for stale in (VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):  # and files are its own earlier state
             (out / stale).unlink(missing_ok=True)
     vec_env = make_vec_env(lambda: make_env(config, wrapper, wrapper_max_speed, beta), n_envs)
     stats_file = None

@@ -24,7 +24,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
 
 from agents.policy import load_model_case  # noqa: E402
-from agents.train import ResumeError, TrainingInterrupted, train  # noqa: E402
+from agents.train import ResumeError, TrainingInterrupted, resume_command, train  # noqa: E402
 from swarm_env.policy import rollout  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -251,3 +251,10 @@ def test_resume_errors_name_what_is_wrong(interrupted, tmp_path: Path):
     with pytest.raises(ResumeError, match="already at"):
         train("ppo", 10, 0, 1, "pso", out, {"max_steps": 50},
               hyperparameters={"n_steps": 32, "batch_size": 64}, resume=True)
+
+
+def test_the_resume_command_is_the_original_one_with_resume():
+    assert resume_command(["--out", "a b", "--resume", "x.zip", "--seed", "1"]) == \
+        "python -m agents.train --out 'a b' --seed 1 --resume"
+    assert resume_command(["--resume", "--out", "o"]) == "python -m agents.train --out o --resume"
+    assert resume_command(["--resume=x", "--out", "o"]).endswith("--out o --resume")
