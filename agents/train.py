@@ -242,11 +242,6 @@ class ResumePoint:
     vecnormalize: Path | None = None
     replay_buffer: Path | None = None
 
-    @property
-    def is_checkpoint(self) -> bool:
-        """A ``checkpoints/ALGO_<n>_steps.zip`` (rather than a run's ``model.zip``)."""
-        return _CHECKPOINT_ZIP.match(self.model.name) is not None
-
 
 def _model_timesteps(path: Path) -> int:
     """``num_timesteps`` of an SB3 zip, read from its ``data`` entry (no torch needed)."""
