@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env import _jit
+from swarm_env import _jit, streams
 from swarm_env.tuning import from_guideline, rpso_tuning
 
 __all__ = [
@@ -414,11 +414,12 @@ class _ScriptedPolicy:
             if not isinstance(name, str) or not name:
                 raise ValueError(f"name must be a non-empty string, got {name!r}")
             self.name = name  # an instance label replaces the class name
-        self.rng: np.random.Generator = np.random.default_rng(seed)
+        self.rng: np.random.Generator = streams.policy_generator(seed)
 
     def reset(self, seed: int | None = None) -> None:
-        """Re-create the random generator from ``seed`` (``None``: unseeded)."""
-        self.rng = np.random.default_rng(seed)
+        """Re-create the random generator for the episode ``seed`` (``None``: unseeded): the
+        policy stream of :mod:`swarm_env.streams`, independent of the env's for that seed."""
+        self.rng = streams.policy_generator(seed)
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """(n, obs_dim) observations → (n, 2) float64 commands."""

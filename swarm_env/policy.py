@@ -1,7 +1,8 @@
 """One policy interface for every controller, scripted or learned.
 
 A policy maps a batch of observations — one row per live robot, in ``env.agents`` order — to a
-batch of velocity commands, with its own seeded random generator:
+batch of velocity commands, with its own seeded random generator (the episode seed's policy
+stream, :func:`swarm_env.streams.policy_generator`, independent of the env's):
 
 >>> policy.reset(seed=3)
 >>> commands = policy(observations)        # (n, obs_dim) float32 -> (n, 2) float64
@@ -70,7 +71,8 @@ def rollout(env: Any, policy: Policy, seed: int, *, max_steps: int | None = None
     """Run one episode of ``policy`` on a :class:`~swarm_env.env.SwarmEnv` (or a wrapper of it).
 
     The env is reset with ``seed`` and the policy with ``seed`` too, so an episode is a pure
-    function of (env config, policy, seed). The fitness curve always has ``max_steps + 1``
+    function of (env config, policy, seed); the two draw from independent streams of that
+    seed (:mod:`swarm_env.streams`). The fitness curve always has ``max_steps + 1``
     points: once every robot is disabled the swarm no longer moves and the last value repeats.
     """
     observations, _ = env.reset(seed=seed)

@@ -160,3 +160,31 @@ def test_layout_errors_name_the_field():
         ObservationLayout([Field("a", 1)])["nope"]
     with pytest.raises(ValueError, match="size"):
         Field("a", 0)
+
+
+# --- random streams -------------------------------------------------------------------------
+def test_the_env_and_the_policy_draw_independent_streams():
+    """A policy reset with the env's seed no longer replays the env's start-sampling stream
+    (before the fix, the start coordinates reappeared as the policy's r in 19 of 20 seeds)."""
+    env = swarm_env.parallel_env()
+    policy = make_policy("adapted_rpso_dvc", env)
+    for seed in range(20):
+        env.reset(seed=seed)
+        policy.reset(seed=seed)
+        env_draws = streams.generator(streams.root(seed)).random(600)  # the start sampler's
+        r = policy.rng.random((3, 6, 2)).ravel()
+        assert not np.isin(r, env_draws).any()
+        assert not np.isin(env.world.positions.ravel() - env.course.start_center[0],
+                           r * env.course.start_size - env.course.start_size / 2).any()
+
+
+def test_named_streams_are_distinct_and_reproducible():
+    draws = {name: streams.source_generator(7, name).random(4).tolist()
+             for name in ("odometry", "cost", "sectors", "beacon")}
+    draws["policy"] = streams.policy_generator(7).random(4).tolist()
+    draws["policy 1"] = streams.policy_generator(7, 1).random(4).tolist()
+    draws["env"] = streams.generator(streams.root(7)).random(4).tolist()
+    assert len({tuple(v) for v in draws.values()}) == len(draws)
+    assert streams.source_generator(7, "beacon").random(4).tolist() == draws["beacon"]
+    with pytest.raises(ValueError, match="seed"):
+        streams.root(-1)
