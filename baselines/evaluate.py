@@ -21,7 +21,50 @@ file                     contents
 Every env config field is an option spelled like the env keyword with dashes (``--n-robots``,
 ``--dt``, ``--dynamics``, ``--max-steps``, ``--course-seed``, ``--layer-x`` …), and so are the
 controllers' α, β, γ (``--alpha``, ``--beta``, ``--gamma``). A trained model is one more case:
-``--model runs/ppo/model.zip`` adds case ``ppo`` (see ``agents``).
+``--model runs/ppo/model.zip`` adds case ``ppo`` (see ``agents``). ``--cases`` takes names
+separated by spaces, commas or both (``--cases a,b c``).
+
+While it runs, and only when writing to a folder, the evaluation keeps a journal, and an
+interrupted run can be finished later:
+
+=======================  ===========================================================================
+what                     behaviour
+=======================  ===========================================================================
+``episodes.jsonl``       the journal in ``--out``: one JSON object per line, appended and flushed
+                         as each episode finishes. Line 1 is the header ``{"kind": "header",
+                         "config": {...}}``: the summary's config without ``workers`` (the one
+                         option that cannot change a result). Then ``{"kind": "session"}`` at
+                         every start or resume, ``{"kind": "episode", "case", "seed",
+                         "fitness", "collided", "final_fitness", "final_collided",
+                         "layers_passed", "steps", "session", "elapsed_s"}`` per episode (every
+                         field of ``EpisodeResult``; JSON floats round-trip exactly) and
+                         ``{"kind": "stop", "signal"}`` on an interrupt. Deleted once the final
+                         outputs are written: they hold all of it
+Ctrl-C / SIGTERM         workers ignore SIGINT; the parent stops them (``terminate``), keeps the
+                         journal, prints one line (``interrupted: kept 312 of 700 episodes in
+                         OUT/episodes.jsonl; finish with --resume``) and exits 130 (SIGINT) or
+                         143 (SIGTERM), with or without ``--workers 1``. A second signal while
+                         stopping exits at once. No final outputs are written
+``--resume``             reads the journal, checks that its config equals this run's (else exit 2
+                         naming every differing key and both values), runs only the missing
+                         (case, seed) pairs and writes the final outputs: ``episodes.csv`` and
+                         ``fitness_curves.csv.gz`` byte-identical to an uninterrupted run's,
+                         ``summary.json`` identical but for ``wall_time_s``. A last line cut
+                         mid-write is dropped (that episode runs again). Without a journal: a
+                         ``summary.json`` of the same config means the run is complete (exit 0,
+                         nothing runs); with neither, the run starts from scratch (said on
+                         stderr). Without ``--resume``, a journal left in ``--out`` is an error
+                         (exit 2): resume it or delete it
+``wall_time_s``          seconds spent running episodes: after a resume, the sum over sessions of
+                         each one's time from its start to its last journal line (its last
+                         episode or its interrupt), plus the finishing session's
+=======================  ===========================================================================
+
+In Python, ``evaluate(cfg, out, resume=True)`` does the same; an interrupt raises
+:class:`Interrupted` (a ``KeyboardInterrupt``) carrying the counts. The episodes run through a
+*backend*, a function from the task list and a worker count to an iterator of finished
+results (:func:`local_backend`: one process, or a multiprocessing pool), so other executors can
+be plugged in without touching the journal or the summaries.
 """
 
 from __future__ import annotations
@@ -33,11 +76,14 @@ import io
 import json
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -111,7 +157,17 @@ def make_case(case: str, cfg: EvalConfig) -> tuple[Any, Any]:
     return env, make_policy(case, env, cfg.policy)
 
 
-def _run_one(task: tuple[str, int, EvalConfig]) -> tuple[str, EpisodeResult]:
+Task = tuple[str, int, EvalConfig]  # (case, seed, config)
+Finished = tuple[str, EpisodeResult]  # (case, result)
+Backend = Callable[[Sequence[Task], int], Iterator[Finished]]
+"""Runs tasks on ``workers`` workers and yields each result as it finishes, in any order.
+
+On an exception in the consumer the iterator is closed (``GeneratorExit``); on one inside it
+(an interrupt while waiting) it propagates. Either way the backend must release its workers
+before returning: the journal, the progress bar and the summaries are the caller's."""
+
+
+def _run_one(task: Task) -> Finished:
     case, seed, cfg = task
     if case not in _WORKER_CACHE:
         _WORKER_CACHE[case] = make_case(case, cfg)
@@ -129,41 +185,292 @@ def _init_worker() -> None:
         pass
 
 
-def run_episodes(cfg: EvalConfig, progress: bool = True) -> dict[str, list[EpisodeResult]]:
-    """Run every (case, seed) pair, in parallel; results in seed order per case."""
-    tasks = [(case, seed, cfg) for case in cfg.cases for seed in cfg.seeds]
+def _init_pool_worker() -> None:
+    """A pool worker: leave Ctrl-C to the parent, die on the parent's ``terminate``."""
+    # A terminal's Ctrl-C reaches the whole process group; a worker that raised
+    # KeyboardInterrupt would leave the pool waiting for it forever.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked copy of main's handler must go
+    _init_worker()
+
+
+def local_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
+    """The tasks in this process (``workers == 1``) or on a pool of ``workers`` processes."""
+    if not tasks:
+        return
+    if workers == 1:
+        _init_worker()
+        try:
+            for task in tasks:
+                yield _run_one(task)
+        finally:
+            _WORKER_CACHE.clear()
+        return
+    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    pool = ctx.Pool(min(workers, len(tasks)), initializer=_init_pool_worker)
+    try:
+        # chunksize 1: each episode comes back (and is journaled) as soon as it finishes
+        yield from pool.imap_unordered(_run_one, tasks, chunksize=1)
+    except BaseException:
+        pool.terminate()  # an interrupt or a failed episode: stop the rest now
+        pool.join()
+        raise
+    pool.close()
+    pool.join()
+
+
+BACKENDS: dict[str, Backend] = {"local": local_backend}
+
+
+class Interrupted(KeyboardInterrupt):
+    """An evaluation stopped by SIGINT or SIGTERM; what was kept, and where."""
+
+    def __init__(self, signum: int, kept: int, total: int, journal: Path | None) -> None:
+        super().__init__(signum, kept, total, journal)
+        self.signum, self.kept, self.total, self.journal = signum, kept, total, journal
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's code for death by this signal: 130 for SIGINT, 143 for SIGTERM."""
+        return 128 + self.signum
+
+    def __str__(self) -> str:
+        head = "interrupted" if self.signum == signal.SIGINT else (
+            f"interrupted ({signal.Signals(self.signum).name})")
+        if self.journal is None:
+            return f"{head}: {self.kept} of {self.total} episodes had finished; none kept " \
+                   "(no output folder)"
+        return (f"{head}: kept {self.kept} of {self.total} episodes in {self.journal}; "
+                "finish with --resume")
+
+
+class _Signal(KeyboardInterrupt):
+    """SIGINT or SIGTERM turned into an exception by :func:`_signals_interrupt`."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _signum(err: BaseException) -> int:
+    return int(getattr(err, "signum", signal.SIGINT))
+
+
+@contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`_Signal` in the main thread; a second one exits now."""
+    fired: list[int] = []
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if fired:  # stopping already (a worker pool being terminated): do not wait again
+            print(f"{signal.Signals(signum).name} again: exiting now", file=sys.stderr)
+            os._exit(128 + fired[0])
+        fired.append(signum)
+        raise _Signal(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def run_episodes(cfg: EvalConfig, progress: bool = True, *,
+                 done: dict[tuple[str, int], EpisodeResult] | None = None,
+                 journal: Journal | None = None,
+                 backend: Backend = local_backend) -> dict[str, list[EpisodeResult]]:
+    """Run every (case, seed) pair not in ``done``, in parallel; results in seed order per case.
+
+    Each finished episode is appended to ``journal`` (if given) before the next one is taken.
+    On SIGINT/SIGTERM the workers are stopped and :class:`Interrupted` is raised.
+    """
+    results: dict[tuple[str, int], EpisodeResult] = dict(done or {})
+    tasks = [(case, seed, cfg) for case in cfg.cases for seed in cfg.seeds
+             if (case, seed) not in results]
+    total = len(results) + len(tasks)
     workers = cfg.workers or os.cpu_count() or 1
-    results: dict[str, dict[int, EpisodeResult]] = {c: {} for c in cfg.cases}
     bar = None
     if progress:
         try:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+            bar = tqdm(total=total, initial=total - len(tasks), desc="episodes", unit="ep",
+                       file=sys.stderr)
         except ImportError:
             bar = None
-    if workers == 1:
-        _init_worker()
-        iterator = map(_run_one, tasks)
-        pool = None
-    else:
-        ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        pool = ctx.Pool(workers, initializer=_init_worker)
-        chunk = max(1, len(tasks) // (8 * workers))
-        iterator = pool.imap_unordered(_run_one, tasks, chunksize=chunk)
+    finished = backend(tasks, workers)
     try:
-        for case, result in iterator:
-            results[case][result.seed] = result
+        for case, result in finished:
+            record = episode_record(case, result)
+            if journal is not None:
+                journal.append(record)
+            # what the journal holds, so a resumed run computes from the very same values
+            results[case, result.seed] = episode_from_record(record)
             if bar is not None:
                 bar.update()
+    except KeyboardInterrupt as err:
+        if isinstance(err, Interrupted):
+            raise
+        raise Interrupted(_signum(err), len(results), total,
+                          journal.path if journal is not None else None) from None
     finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
+        close = getattr(finished, "close", None)
+        if close is not None:
+            close()  # a backend left mid-way releases its workers
         if bar is not None:
             bar.close()
-        _WORKER_CACHE.clear()
-    return {c: [results[c][s] for s in cfg.seeds] for c in cfg.cases}
+    return {c: [results[c, s] for s in cfg.seeds] for c in cfg.cases}
+
+
+# --- the journal ---------------------------------------------------------------------------
+JOURNAL_NAME = "episodes.jsonl"
+_NOT_RESULTS = ("workers",)  # config keys that cannot change a result
+
+
+class ResumeError(ConfigError):
+    """A journal or an output folder that cannot be resumed; the message says why and how."""
+
+
+def result_config(cfg: EvalConfig) -> dict[str, Any]:
+    """The config that decides the results (as JSON gives it back): what a resume must match."""
+    config = json.loads(json.dumps(cfg.to_dict()))
+    for key in _NOT_RESULTS:
+        config.pop(key, None)
+    return config
+
+
+def config_differences(old: dict[str, Any], new: dict[str, Any],
+                       prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """The (dotted key, old value, new value) of every leaf that differs."""
+    diffs: list[tuple[str, Any, Any]] = []
+    for key in sorted(set(old) | set(new), key=str):
+        a, b = old.get(key, "<absent>"), new.get(key, "<absent>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            diffs += config_differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            diffs.append((f"{prefix}{key}", a, b))
+    return diffs
+
+
+def _check_same_config(stored: dict[str, Any], cfg: EvalConfig, where: Path) -> None:
+    stored = {k: v for k, v in stored.items() if k not in _NOT_RESULTS}
+    diffs = config_differences(stored, result_config(cfg))
+    if diffs:
+        lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
+        raise ResumeError(f"cannot resume: {where} is of a different evaluation ({lines}); "
+                          "run with the same options, or delete it to start over")
+
+
+_EPISODE_FIELDS = tuple(f.name for f in fields(EpisodeResult))
+
+
+def episode_record(case: str, result: EpisodeResult) -> dict[str, Any]:
+    """One journal line's episode: the case and every field of the result, as plain JSON."""
+    return {"kind": "episode", "case": case, "seed": int(result.seed),
+            "fitness": [float(f) for f in result.fitness],
+            "collided": [int(c) for c in result.collided],
+            "final_fitness": float(result.final_fitness),
+            "final_collided": int(result.final_collided),
+            "layers_passed": int(result.layers_passed), "steps": int(result.steps)}
+
+
+def episode_from_record(record: dict[str, Any]) -> EpisodeResult:
+    """The :class:`EpisodeResult` of a journal record (KeyError naming a missing field)."""
+    return EpisodeResult(**{name: record[name] for name in _EPISODE_FIELDS})
+
+
+class Journal:
+    """``OUT/episodes.jsonl``, open for appending; one flushed line per finished episode."""
+
+    def __init__(self, path: Path, header: dict[str, Any] | None, session: int) -> None:
+        self.path = path
+        self.session = session
+        self.start = time.perf_counter()
+        self._fh = path.open("w" if header is not None else "a", encoding="utf-8")
+        if header is not None:
+            self._write(header)
+        self._write({"kind": "session", "session": session})
+
+    def _write(self, record: dict[str, Any]) -> None:
+        self._fh.write(json.dumps(record, separators=(",", ":")) + "\n")
+        self._fh.flush()  # a killed process loses at most the line being written
+
+    def append(self, record: dict[str, Any]) -> None:
+        """Journal one finished episode (a dict from :func:`episode_record`)."""
+        self._write({**record, "session": self.session,
+                     "elapsed_s": round(time.perf_counter() - self.start, 3)})
+
+    def stop(self, signum: int) -> None:
+        """Record an interrupt (and the session's time so far)."""
+        self._write({"kind": "stop", "session": self.session, "signal": int(signum),
+                     "elapsed_s": round(time.perf_counter() - self.start, 3)})
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+@dataclass
+class JournalState:
+    """What a journal on disk holds."""
+
+    config: dict[str, Any]
+    episodes: dict[tuple[str, int], EpisodeResult]
+    wall_time: float  # the sum of its sessions' times
+    sessions: int
+    valid_bytes: int  # the length without a partial last line
+    dropped_partial: bool
+
+
+def read_journal(path: Path) -> JournalState | None:
+    """Parse a journal; None if it holds no complete header line.
+
+    A last line without its newline was cut mid-write and is dropped; any other line that is
+    not a journal record is an error (:class:`ResumeError` naming the line).
+    """
+    data = path.read_bytes()
+    cut = data.rfind(b"\n") + 1
+    lines = data[:cut].decode("utf-8").splitlines()
+    if not lines:
+        return None
+    records = []
+    for number, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+            if not isinstance(record, dict) or "kind" not in record:
+                raise ValueError("not a journal record")
+        except ValueError as err:
+            raise ResumeError(f"{path} line {number} is not a journal record ({err}); "
+                              "delete the file to start over") from None
+        records.append(record)
+    if records[0]["kind"] != "header" or "config" not in records[0]:
+        raise ResumeError(f"{path} line 1 is not a journal header; delete the file to start "
+                          "over")
+    episodes: dict[tuple[str, int], EpisodeResult] = {}
+    times: dict[int, float] = {}
+    sessions = 0
+    for number, record in enumerate(records[1:], 2):
+        if record["kind"] == "session":
+            sessions += 1
+            continue
+        times[record["session"]] = max(times.get(record["session"], 0.0), record["elapsed_s"])
+        if record["kind"] != "episode":
+            continue
+        try:
+            result = episode_from_record(record)
+        except KeyError as err:
+            raise ResumeError(f"{path} line {number}: episode without field {err}") from None
+        key = (record["case"], result.seed)
+        if key in episodes and episodes[key] != result:
+            raise ResumeError(f"{path} line {number}: case {key[0]} seed {key[1]} is journaled "
+                              "twice with different results")
+        episodes[key] = result
+    return JournalState(records[0]["config"], episodes, sum(times.values()), sessions, cut,
+                        cut < len(data))
+
+
+def _note(message: str) -> None:
+    print(message, file=sys.stderr)
 
 
 # --- summaries -----------------------------------------------------------------------------
@@ -241,14 +548,83 @@ def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeRes
 
 
 def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
-             plots: bool = True) -> dict[str, Any]:
-    """Run the evaluation; write the outputs under ``out`` if given; return the summary."""
+             plots: bool = True, resume: bool = False,
+             backend: Backend = local_backend) -> dict[str, Any]:
+    """Run the evaluation; write the outputs under ``out`` if given; return the summary.
+
+    With ``out``, finished episodes go to ``out/episodes.jsonl`` as they come, and ``resume``
+    finishes the run that journal records (see the module docstring). Raises
+    :class:`ResumeError` for a journal that does not fit, :class:`Interrupted` on SIGINT or
+    SIGTERM (the journal kept).
+    """
     start = time.perf_counter()
-    results = run_episodes(cfg, progress=progress)
-    summary = summarize(cfg, results, time.perf_counter() - start)
-    if out is not None:
-        write_outputs(Path(out), cfg, results, summary, plots=plots)
-    return summary
+    done: dict[tuple[str, int], EpisodeResult] = {}
+    earlier = 0.0
+    journal: Journal | None = None
+    path: Path | None = None
+    total = len(cfg.cases) * cfg.repeats
+    try:
+        if out is not None:
+            out = Path(out)
+            path = out / JOURNAL_NAME
+            state = read_journal(path) if path.exists() else None
+            if state is not None and not resume:
+                raise ResumeError(
+                    f"{path} holds {len(state.episodes)} episodes of an unfinished evaluation: "
+                    "add --resume (resume=True) to finish it, or delete it to start over")
+            if state is None and resume:
+                stored = _complete_summary(out, cfg)
+                if stored is not None:
+                    return stored
+                _note(f"resume: no journal in {out}; running from scratch")
+            out.mkdir(parents=True, exist_ok=True)
+            if state is None:
+                journal = Journal(path, {"kind": "header", "format": "baselines.evaluate",
+                                         "version": 1, "config": result_config(cfg)}, 0)
+            else:
+                _check_same_config(state.config, cfg, path)
+                if state.dropped_partial:
+                    _note(f"resume: dropped a partial last line of {path} (cut mid-write)")
+                    with path.open("r+b") as fh:
+                        fh.truncate(state.valid_bytes)
+                done, earlier = state.episodes, state.wall_time
+                _note(f"resume: {len(done)} of {total} episodes done in {path}; running "
+                      f"{total - len(done)}")
+                journal = Journal(path, None, state.sessions)
+        try:
+            results = run_episodes(cfg, progress=progress, done=done, journal=journal,
+                                   backend=backend)
+        except Interrupted as err:
+            if journal is not None:
+                journal.stop(err.signum)
+            raise
+        finally:
+            if journal is not None:
+                journal.close()
+        summary = summarize(cfg, results, earlier + time.perf_counter() - start)
+        if out is not None and path is not None:
+            write_outputs(out, cfg, results, summary, plots=plots)
+            path.unlink()  # the final outputs hold every episode
+        return summary
+    except KeyboardInterrupt as err:
+        if isinstance(err, Interrupted):
+            raise
+        # before the episodes (reading the journal) or after them (writing the outputs)
+        kept = len(read_journal(path).episodes) if path is not None and path.exists() else 0
+        raise Interrupted(_signum(err), kept, total,
+                          path if path is not None and path.exists() else None) from None
+
+
+def _complete_summary(out: Path, cfg: EvalConfig) -> dict[str, Any] | None:
+    """The ``summary.json`` in ``out`` if it is of this config (ResumeError if of another)."""
+    file = out / "summary.json"
+    if not file.exists():
+        return None
+    stored = json.loads(file.read_text())
+    _check_same_config(stored.get("config", {}), cfg, file)
+    _note(f"resume: {out} is already complete ({file} of this config, no journal); "
+          "nothing to run")
+    return stored
 
 
 # --- command line --------------------------------------------------------------------------
@@ -256,8 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__.split(
         "\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--cases", nargs="+", default=list(TABLE1_CASES),
-                   help=f"cases to run, of {', '.join(ALL_CASES)} (and model cases)")
+    p.add_argument("--cases", nargs="+", default=list(TABLE1_CASES), metavar="CASE[,CASE]",
+                   help=f"cases to run, separated by spaces or commas, of "
+                        f"{', '.join(ALL_CASES)} (and model cases)")
     p.add_argument("--repeats", type=int, default=100, help="episodes per case")
     p.add_argument("--seed", type=int, default=0, help="base seed: repeat i uses seed + i")
     p.add_argument("--workers", type=int, default=0, help="processes (0: every core)")
@@ -267,6 +644,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="action wrapper of the model (default: as saved beside it, else pso)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true",
+                   help=f"finish the interrupted run journaled in OUT/{JOURNAL_NAME}")
     pol = p.add_argument_group("controllers")
     d = PolicyParams()
     pol.add_argument("--alpha", type=float, default=d.alpha, help="DVC α (eq. 40)")
@@ -302,9 +681,22 @@ def _model_key(path: str) -> str:
     return Path(path).stem
 
 
+def split_cases(values: Sequence[str]) -> list[str]:
+    """``["a,b", "c"]`` → ``["a", "b", "c"]`` (first occurrence kept); an empty name is an error."""
+    cases: list[str] = []
+    for value in values:
+        for name in value.split(","):
+            name = name.strip()
+            if not name:
+                raise ConfigError(f"--cases {value!r}: empty case name")
+            if name not in cases:
+                cases.append(name)
+    return cases
+
+
 def config_from_args(args: argparse.Namespace) -> EvalConfig:
     models = _parse_models(args.model)
-    cases = list(args.cases)
+    cases = split_cases(args.cases)
     for key in models:
         if key not in cases:
             cases.append(key)
@@ -324,16 +716,40 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: 0 done, 2 bad options or an unfit journal, 130/143 interrupted."""
+    import threading
+
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    summary = evaluate(cfg, args.out, progress=not args.quiet, plots=not args.no_plots)
-    print((Path(args.out) / "results.md").read_text())
+    signals = (_signals_interrupt() if threading.current_thread() is threading.main_thread()
+               else _no_signals())
+    try:
+        with signals:
+            summary = evaluate(cfg, args.out, progress=not args.quiet,
+                               plots=not args.no_plots, resume=args.resume)
+    except Interrupted as err:
+        print(err, file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt as err:  # a signal outside evaluate (nothing of it was lost)
+        print("interrupted", file=sys.stderr)
+        return 128 + _signum(err)
+    except ResumeError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    results = Path(args.out) / "results.md"
+    if results.exists():
+        print(results.read_text())
     print(f"wall time {summary['wall_time_s']:.1f} s; outputs in {args.out}")
     return 0
+
+
+@contextmanager
+def _no_signals() -> Iterator[None]:
+    yield
 
 
 if __name__ == "__main__":
