@@ -392,6 +392,20 @@ class Journal:
             self._write(header)
         self._write({"kind": "session", "session": session})
 
+    @classmethod
+    def new(cls, path: Path, cfg: EvalConfig) -> Journal:
+        """A fresh journal of ``cfg`` (replacing any file at ``path``)."""
+        return cls(path, {"kind": "header", "format": "baselines.evaluate", "version": 1,
+                          "config": result_config(cfg)}, 0)
+
+    @classmethod
+    def reopen(cls, path: Path, state: JournalState) -> Journal:
+        """Append the next session to the journal ``state`` was read from."""
+        if state.dropped_partial:
+            with path.open("r+b") as fh:
+                fh.truncate(state.valid_bytes)  # the next line must not extend the cut one
+        return cls(path, None, state.sessions)
+
     def _write(self, record: dict[str, Any]) -> None:
         self._fh.write(json.dumps(record, separators=(",", ":")) + "\n")
         self._fh.flush()  # a killed process loses at most the line being written
@@ -579,18 +593,20 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                 _note(f"resume: no journal in {out}; running from scratch")
             out.mkdir(parents=True, exist_ok=True)
             if state is None:
-                journal = Journal(path, {"kind": "header", "format": "baselines.evaluate",
-                                         "version": 1, "config": result_config(cfg)}, 0)
+                journal = Journal.new(path, cfg)
             else:
                 _check_same_config(state.config, cfg, path)
                 if state.dropped_partial:
-                    _note(f"resume: dropped a partial last line of {path} (cut mid-write)")
-                    with path.open("r+b") as fh:
-                        fh.truncate(state.valid_bytes)
+                    _note(f"resume: dropped a partial last line of {path} (cut mid-write; "
+                          "that episode runs again)")
                 done, earlier = state.episodes, state.wall_time
+                stray = sorted(set(done) - {(c, s) for c in cfg.cases for s in cfg.seeds})
+                if stray:
+                    raise ResumeError(f"{path} holds episodes outside this evaluation "
+                                      f"(case, seed): {stray[:5]}; delete it to start over")
                 _note(f"resume: {len(done)} of {total} episodes done in {path}; running "
                       f"{total - len(done)}")
-                journal = Journal(path, None, state.sessions)
+                journal = Journal.reopen(path, state)
         try:
             results = run_episodes(cfg, progress=progress, done=done, journal=journal,
                                    backend=backend)

@@ -1,0 +1,194 @@
+"""The evaluation's journal: interrupted by real signals, then finished with ``--resume``.
+
+A resumed run must give the outputs of an uninterrupted one: ``episodes.csv`` and
+``fitness_curves.csv.gz`` byte for byte, ``summary.json`` but for the wall time.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from baselines.evaluate import (
+    JOURNAL_NAME,
+    EvalConfig,
+    Interrupted,
+    Journal,
+    ResumeError,
+    build_parser,
+    config_from_args,
+    evaluate,
+    main,
+    run_episodes,
+)
+from swarm_env.config import ConfigError
+
+ROOT = Path(__file__).parents[1]
+OPTIONS = ["--cases", "adapted_rpso_dvc,adapted_rpso_rho2", "--repeats", "30",
+           "--max-steps", "300", "--no-plots", "--quiet"]
+TOTAL = 60
+MESSAGE = re.compile(r"^interrupted( \(SIGTERM\))?: kept (\d+) of 60 episodes in (\S+); "
+                     r"finish with --resume$")
+
+
+def _command(out: Path, *extra: str, workers: int = 2) -> list[str]:
+    return [sys.executable, "-m", "baselines.evaluate", "--out", str(out), *OPTIONS,
+            "--workers", str(workers), *extra]
+
+
+def _episodes(journal: Path) -> int:
+    if not journal.exists():
+        return 0
+    return journal.read_bytes().count(b'"kind":"episode"')
+
+
+def _same_outputs(a: Path, b: Path) -> None:
+    for name in ("episodes.csv", "fitness_curves.csv.gz"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for s in (sa, sb):
+        s.pop("wall_time_s")
+        s["config"].pop("workers")
+    assert sa == sb
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """An uninterrupted run of the same evaluation."""
+    out = tmp_path_factory.mktemp("reference")
+    done = subprocess.run(_command(out), cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert not (out / JOURNAL_NAME).exists()  # deleted once the final outputs are written
+    return out
+
+
+@pytest.mark.parametrize(("signum", "workers"), [(signal.SIGINT, 2), (signal.SIGTERM, 2),
+                                                 (signal.SIGINT, 1)],
+                         ids=["sigint", "sigterm", "sigint-1-worker"])
+def test_signal_keeps_the_journal_and_resume_equals_an_uninterrupted_run(
+        tmp_path, reference, signum, workers):
+    out = tmp_path / "ev"
+    journal = out / JOURNAL_NAME
+    proc = subprocess.Popen(_command(out, workers=workers), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while _episodes(journal) < 3 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proc.poll() is None, "the run ended before the signal"
+        proc.send_signal(signum)
+        sent = time.monotonic()
+        _, err = proc.communicate(timeout=15)
+        stopped = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + signum, err
+    assert stopped < 5, f"took {stopped:.1f} s to stop"
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    match = MESSAGE.match(lines[0])
+    assert match, lines[0]
+    assert (match.group(1) is not None) == (signum == signal.SIGTERM)
+    kept = int(match.group(2))
+    assert Path(match.group(3)) == journal
+    assert 3 <= kept < TOTAL and _episodes(journal) == kept
+    assert not (out / "summary.json").exists()
+
+    done = subprocess.run(_command(out, "--resume", workers=workers), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"resume: {kept} of {TOTAL} episodes done" in done.stderr
+    assert not journal.exists()
+    _same_outputs(out, reference)
+
+
+CFG = EvalConfig(cases=("adapted_rpso_dvc", "pso"), repeats=3, workers=1,
+                 env={"max_steps": 30, "dynamics": "ideal"})
+
+
+def _journal(out: Path, keep: int) -> Path:
+    """A journal of CFG holding its first ``keep`` episodes and half of the next line."""
+    out.mkdir()
+    path = out / JOURNAL_NAME
+    journal = Journal.new(path, CFG)
+    run_episodes(CFG, progress=False, journal=journal)
+    journal.close()
+    lines = path.read_bytes().splitlines(keepends=True)  # header, session, episodes
+    path.write_bytes(b"".join(lines[:2 + keep]) + lines[2 + keep][:200])
+    return path
+
+
+def test_a_line_cut_mid_write_is_dropped_and_its_episode_runs_again(tmp_path, capsys):
+    full = tmp_path / "full"
+    evaluate(CFG, full, progress=False, plots=False)
+    path = _journal(tmp_path / "cut", keep=4)
+    evaluate(CFG, tmp_path / "cut", progress=False, plots=False, resume=True)
+    err = capsys.readouterr().err
+    assert "dropped a partial last line" in err
+    assert "4 of 6 episodes done" in err
+    assert not path.exists()
+    _same_outputs(tmp_path / "cut", full)
+
+
+def test_resume_with_another_config_names_the_differing_keys(tmp_path, capsys):
+    path = _journal(tmp_path / "ev", keep=2)
+    other = EvalConfig(cases=CFG.cases, repeats=4, workers=1, env=CFG.env)
+    with pytest.raises(ResumeError, match=r"repeats: 3 there, 4 now"):
+        evaluate(other, tmp_path / "ev", progress=False, plots=False, resume=True)
+    argv = ["--out", str(tmp_path / "ev"), "--cases", "adapted_rpso_dvc,pso", "--repeats", "3",
+            "--max-steps", "30", "--dynamics", "ideal", "--alpha", "0.7", "--workers", "1",
+            "--quiet", "--no-plots", "--resume"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "policy.alpha: 0.9 there, 0.7 now" in err, err  # (and wrapper: the CLI says auto)
+    assert path.exists()  # nothing was touched
+
+
+def test_a_journal_is_not_overwritten_without_resume(tmp_path):
+    _journal(tmp_path / "ev", keep=2)
+    with pytest.raises(ResumeError, match="--resume"):
+        evaluate(CFG, tmp_path / "ev", progress=False, plots=False)
+
+
+def test_resume_without_a_journal(tmp_path, capsys):
+    out = tmp_path / "ev"
+    first = evaluate(CFG, out, progress=False, plots=False, resume=True)
+    assert "running from scratch" in capsys.readouterr().err
+    again = evaluate(CFG, out, progress=False, plots=False, resume=True)
+    assert "already complete" in capsys.readouterr().err
+    assert again == json.loads(json.dumps(first))
+    other = EvalConfig(cases=CFG.cases, repeats=CFG.repeats, seed=1, workers=1, env=CFG.env)
+    with pytest.raises(ResumeError, match="seed: 0 there, 1 now"):
+        evaluate(other, out, progress=False, plots=False, resume=True)
+
+
+def test_interrupted_message_names_the_counts():
+    err = Interrupted(signal.SIGTERM, 312, 700, Path("OUT") / JOURNAL_NAME)
+    assert str(err) == ("interrupted (SIGTERM): kept 312 of 700 episodes in OUT/episodes.jsonl;"
+                        " finish with --resume")
+    assert err.exit_code == 143 and isinstance(err, KeyboardInterrupt)
+
+
+def test_cases_by_commas_spaces_or_both():
+    def cases(*values: str) -> tuple[str, ...]:
+        args = build_parser().parse_args(["--out", "x", "--cases", *values])
+        return config_from_args(args).cases
+
+    assert cases("pso,adapted_pso") == ("pso", "adapted_pso")
+    assert cases("pso", "adapted_pso") == ("pso", "adapted_pso")
+    assert cases("pso,adapted_pso", "adapted_rpso_dvc") == ("pso", "adapted_pso",
+                                                             "adapted_rpso_dvc")
+    with pytest.raises(ConfigError, match="nope"):
+        cases("pso,nope")
+    with pytest.raises(ConfigError, match="empty case name"):
+        cases("pso,")
