@@ -263,7 +263,10 @@ def _signals_interrupt() -> Iterator[None]:
 
     def handler(signum: int, frame: FrameType | None) -> None:
         if fired:  # stopping already (a worker pool being terminated): do not wait again
-            print(f"{signal.Signals(signum).name} again: exiting now", file=sys.stderr)
+            for child in mp.active_children():
+                child.kill()  # else they die on a broken pipe, each with a traceback
+            print(f"{signal.Signals(signum).name} again: exiting now; the journal keeps "
+                  "what had finished", file=sys.stderr)
             os._exit(128 + fired[0])
         fired.append(signum)
         raise _Signal(signum)
@@ -467,14 +470,15 @@ def read_journal(path: Path) -> JournalState | None:
         if record["kind"] == "session":
             sessions += 1
             continue
-        times[record["session"]] = max(times.get(record["session"], 0.0), record["elapsed_s"])
+        session = record.get("session", 0)
+        times[session] = max(times.get(session, 0.0), float(record.get("elapsed_s", 0.0)))
         if record["kind"] != "episode":
             continue
         try:
-            result = episode_from_record(record)
+            key, result = (record["case"], int(record["seed"])), episode_from_record(record)
         except KeyError as err:
-            raise ResumeError(f"{path} line {number}: episode without field {err}") from None
-        key = (record["case"], result.seed)
+            raise ResumeError(f"{path} line {number}: episode without field {err}; delete "
+                              "the file to start over") from None
         if key in episodes and episodes[key] != result:
             raise ResumeError(f"{path} line {number}: case {key[0]} seed {key[1]} is journaled "
                               "twice with different results")
@@ -582,7 +586,7 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
             out = Path(out)
             path = out / JOURNAL_NAME
             state = read_journal(path) if path.exists() else None
-            if state is not None and not resume:
+            if state is not None and not resume and state.episodes:
                 raise ResumeError(
                     f"{path} holds {len(state.episodes)} episodes of an unfinished evaluation: "
                     "add --resume (resume=True) to finish it, or delete it to start over")
@@ -590,9 +594,9 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                 stored = _complete_summary(out, cfg)
                 if stored is not None:
                     return stored
-                _note(f"resume: no journal in {out}; running from scratch")
+                _note(f"resume: no journal in {out} ({JOURNAL_NAME}); running from scratch")
             out.mkdir(parents=True, exist_ok=True)
-            if state is None:
+            if state is None or not resume:  # (not resume: a journal without episodes)
                 journal = Journal.new(path, cfg)
             else:
                 _check_same_config(state.config, cfg, path)
@@ -626,9 +630,9 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
         if isinstance(err, Interrupted):
             raise
         # before the episodes (reading the journal) or after them (writing the outputs)
-        kept = len(read_journal(path).episodes) if path is not None and path.exists() else 0
-        raise Interrupted(_signum(err), kept, total,
-                          path if path is not None and path.exists() else None) from None
+        state = read_journal(path) if path is not None and path.exists() else None
+        raise Interrupted(_signum(err), len(state.episodes) if state else 0, total,
+                          path if state else None) from None
 
 
 def _complete_summary(out: Path, cfg: EvalConfig) -> dict[str, Any] | None:

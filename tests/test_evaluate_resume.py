@@ -142,6 +142,7 @@ def test_a_line_cut_mid_write_is_dropped_and_its_episode_runs_again(tmp_path, ca
 
 def test_resume_with_another_config_names_the_differing_keys(tmp_path, capsys):
     path = _journal(tmp_path / "ev", keep=2)
+    kept = path.read_bytes()
     other = EvalConfig(cases=CFG.cases, repeats=4, workers=1, env=CFG.env)
     with pytest.raises(ResumeError, match=r"repeats: 3 there, 4 now"):
         evaluate(other, tmp_path / "ev", progress=False, plots=False, resume=True)
@@ -151,7 +152,7 @@ def test_resume_with_another_config_names_the_differing_keys(tmp_path, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "policy.alpha: 0.9 there, 0.7 now" in err, err  # (and wrapper: the CLI says auto)
-    assert path.exists()  # nothing was touched
+    assert path.read_bytes() == kept  # nothing was touched, not even the cut line
 
 
 def test_a_journal_is_not_overwritten_without_resume(tmp_path):
