@@ -49,19 +49,21 @@ Ctrl-C / SIGTERM         workers ignore SIGINT; the parent stops them (``termina
                          naming every differing key and both values), runs only the missing
                          (case, seed) pairs and writes the final outputs: ``episodes.csv`` and
                          ``fitness_curves.csv.gz`` byte-identical to an uninterrupted run's,
-                         ``summary.json`` identical but for ``wall_time_s``. A last line cut
+                         ``summary.json`` identical but for ``wall_time_s`` (and ``workers``,
+                         the finishing session's, if changed). A last line cut
                          mid-write is dropped (that episode runs again). Without a journal: a
                          ``summary.json`` of the same config means the run is complete (exit 0,
                          nothing runs); with neither, the run starts from scratch (said on
-                         stderr). Without ``--resume``, a journal left in ``--out`` is an error
-                         (exit 2): resume it or delete it
+                         stderr). Without ``--resume``, a journal holding episodes is an error
+                         (exit 2), never overwritten: resume it or delete it
 ``wall_time_s``          seconds spent running episodes: after a resume, the sum over sessions of
                          each one's time from its start to its last journal line (its last
                          episode or its interrupt), plus the finishing session's
 =======================  ===========================================================================
 
-In Python, ``evaluate(cfg, out, resume=True)`` does the same; an interrupt raises
-:class:`Interrupted` (a ``KeyboardInterrupt``) carrying the counts. The episodes run through a
+In Python, ``evaluate(cfg, out, resume=True)`` does the same; Ctrl-C raises
+:class:`Interrupted` (a ``KeyboardInterrupt``) carrying the counts (only the command line turns
+SIGTERM into the same: a library does not take over a process's signals). The episodes run through a
 *backend*, a function from the task list and a worker count to an iterator of finished
 results (:func:`local_backend`: one process, or a multiprocessing pool), so other executors can
 be plugged in without touching the journal or the summaries.

@@ -61,10 +61,9 @@ def _same_outputs(a: Path, b: Path) -> None:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
-    """An uninterrupted run of the same evaluation."""
+    """An uninterrupted run of the same evaluation (in this process: one start-up less)."""
     out = tmp_path_factory.mktemp("reference")
-    done = subprocess.run(_command(out), cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    assert main(_command(out)[3:]) == 0
     assert not (out / JOURNAL_NAME).exists()  # deleted once the final outputs are written
     return out
 
