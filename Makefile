@@ -29,7 +29,7 @@ test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow"
 
 reproduce: install
-	$(BIN)/python -m baselines.reproduce --out results
+	$(BIN)/python -m baselines.reproduce --out results $(REPRODUCE_ARGS)
 
 lint: install
 	$(BIN)/python -m ruff check .

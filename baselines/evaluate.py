@@ -247,7 +247,7 @@ class Interrupted(KeyboardInterrupt):
 
 
 class _Signal(KeyboardInterrupt):
-    """SIGINT or SIGTERM turned into an exception by :func:`_signals_interrupt`."""
+    """SIGINT or SIGTERM turned into an exception by :func:`interrupt_signals`."""
 
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
@@ -259,7 +259,7 @@ def _signum(err: BaseException) -> int:
 
 
 @contextmanager
-def _signals_interrupt() -> Iterator[None]:
+def interrupt_signals() -> Iterator[None]:
     """SIGINT and SIGTERM raise :class:`_Signal` in the main thread; a second one exits now."""
     fired: list[int] = []
 
@@ -747,7 +747,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    signals = (_signals_interrupt() if threading.current_thread() is threading.main_thread()
+    signals = (interrupt_signals() if threading.current_thread() is threading.main_thread()
                else _no_signals())
     try:
         with signals:

@@ -4,6 +4,12 @@ The seven cases of Table 1 over 100 repeats in both dynamics modes (the paper's 
 ``ideal``, its Gazebo runs ``physics``), with Figures 5 and 6 and the claims table per mode
 under ``--out`` (default ``results/``), a combined ``results/summary.md``, a picture of the
 course and a GIF of one DVC episode.
+
+Each mode's evaluation journals its episodes as they finish (``<out>/<mode>/episodes.jsonl``,
+see :mod:`baselines.evaluate`): Ctrl-C or SIGTERM stops it with one line saying what was kept
+(exit 130/143), and ``--resume`` (``make reproduce REPRODUCE_ARGS=--resume``) finishes an
+interrupted run — a mode already complete is kept as it is — with the same results as an
+uninterrupted one.
 """
 
 from __future__ import annotations
@@ -16,7 +22,13 @@ from pathlib import Path
 
 from baselines.cases import TABLE1_CASES, PolicyParams, make_policy
 from baselines.claims import claims_markdown, physics_claim_markdown
-from baselines.evaluate import EvalConfig, evaluate
+from baselines.evaluate import (
+    EvalConfig,
+    Interrupted,
+    ResumeError,
+    evaluate,
+    interrupt_signals,
+)
 
 
 def record_dvc_episode(out: Path, seed: int = 0, every: int = 5) -> Path:
@@ -51,7 +63,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=None, help="default: the env's (750)")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild summary.md from the existing <out>/<mode>/summary.json")
+    p.add_argument("--resume", action="store_true",
+                   help="finish an interrupted reproduction (keep what each mode finished)")
     args = p.parse_args(argv)
+    try:
+        with interrupt_signals():
+            return _reproduce(args)
+    except Interrupted as err:
+        print(err, file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:  # between evaluations: nothing of a mode was lost
+        print("interrupted; finish with --resume", file=sys.stderr)
+        return 130
+    except ResumeError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def _reproduce(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     pages = ["# Paper reproduction: Table 1's seven cases\n",
              "Made by `make reproduce` (`python -m baselines.reproduce`). Cases are named by "
@@ -67,7 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             summary = json.loads((args.out / mode / "summary.json").read_text())
         else:
             print(f"== {mode}: {len(cfg.cases)} cases × {cfg.repeats} repeats", file=sys.stderr)
-            summary = evaluate(cfg, args.out / mode)
+            summary = evaluate(cfg, args.out / mode, resume=args.resume)
         summaries[mode] = summary
         pages.append(claims_markdown(summary))
         pages.append(f"![Figure 5, {mode}]({mode}/fitness.png)\n\n"

@@ -1,0 +1,51 @@
+"""``baselines.reproduce`` (what ``make reproduce`` runs) stops cleanly and resumes."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).parents[1]
+OPTIONS = ["--modes", "ideal", "physics", "--repeats", "6", "--max-steps", "150",
+           "--workers", "2"]
+
+
+def _run(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "baselines.reproduce", "--out", str(out),
+                           *OPTIONS, *extra], capture_output=True, text=True, cwd=ROOT,
+                          timeout=600)
+
+
+def test_an_interrupted_reproduction_keeps_its_episodes_and_resumes(tmp_path):
+    out = tmp_path / "results"
+    proc = subprocess.Popen([sys.executable, "-m", "baselines.reproduce", "--out", str(out),
+                             *OPTIONS], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    journal = out / "ideal" / "episodes.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.exists() and journal.read_bytes().count(b'"kind":"episode"') >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "finish with --resume" in err
+    assert journal.exists()
+
+    done = _run(out, "--resume")
+    assert done.returncode == 0, done.stderr
+    for mode in ("ideal", "physics"):
+        summary = json.loads((out / mode / "summary.json").read_text())
+        assert summary["seeds"] == list(range(6)) and not (out / mode / "episodes.jsonl").exists()
+    assert (out / "summary.md").exists() and (out / "dvc_episode.gif").exists()
+    # a second --resume keeps both complete modes as they are
+    before = (out / "ideal" / "episodes.csv").read_bytes()
+    again = _run(out, "--resume")
+    assert again.returncode == 0 and "already complete" in again.stderr
+    assert (out / "ideal" / "episodes.csv").read_bytes() == before
