@@ -206,6 +206,7 @@ class SwarmEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._sensor_rngs: list[np.random.Generator] = []
         self._blocks: list[np.ndarray] = []
+        self._block_shapes: list[tuple[int, tuple[int, int]]] = []
         self._geometry: SectorScanner | None = None
         self._renderer: Any = None
         self._metrics: SwarmMetrics | None = None
@@ -336,9 +337,32 @@ class SwarmEnv(ParallelEnv):
         blocks.extend(self.memory.observe())
         for sensor, rng in zip(self.sensors, rngs[2:], strict=True):
             blocks.extend(sensor.measure(self, rng))
-        n = self.n_robots
-        self._blocks = [np.ascontiguousarray(b, dtype=np.float64).reshape(n, f.size)
-                        for b, f in zip(blocks, self.obs_layout.fields, strict=True)]
+        if first:
+            self._block_shapes = self._check_blocks(blocks)
+        for i, shape in self._block_shapes:
+            blocks[i] = blocks[i].reshape(shape)
+        self._blocks = blocks
+
+    def _check_blocks(self, blocks: list[np.ndarray]) -> list[tuple[int, tuple[int, int]]]:
+        """Check once per episode that every part returned one C-contiguous float64 array per
+        field, reshapeable to (N, size); return the blocks that need a reshape, and to what."""
+        fields = self.obs_layout.fields
+        if len(blocks) != len(fields):
+            raise RuntimeError(f"the observation parts returned {len(blocks)} blocks for "
+                               f"{len(fields)} fields ({[f.name for f in fields]})")
+        shapes: list[tuple[int, tuple[int, int]]] = []
+        for i, (block, field) in enumerate(zip(blocks, fields, strict=True)):
+            shape = (self.n_robots, field.size)
+            if not (isinstance(block, np.ndarray) and block.dtype == np.float64
+                    and block.flags.c_contiguous and block.size == shape[0] * shape[1]):
+                raise RuntimeError(
+                    f"observation field {field.name!r}: its part must return a C-contiguous "
+                    f"float64 array of {shape[0]} x {shape[1]} values, got "
+                    f"{getattr(block, 'dtype', type(block).__name__)} "
+                    f"{getattr(block, 'shape', '')}")
+            if block.shape != shape:
+                shapes.append((i, shape))
+        return shapes
 
     def _set_agents(self, index: list[int]) -> None:
         """The live agents, kept together as ``agents``, their indices and the mask."""

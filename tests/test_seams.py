@@ -188,3 +188,15 @@ def test_named_streams_are_distinct_and_reproducible():
     assert streams.source_generator(7, "beacon").random(4).tolist() == draws["beacon"]
     with pytest.raises(ValueError, match="seed"):
         streams.root(-1)
+
+
+def test_a_sensor_returning_the_wrong_block_is_named():
+    class Broken(Beacon):
+        name = "broken"
+
+        def measure(self, env, rng):  # noqa: ANN001, ANN201
+            return np.zeros(env.n_robots), np.zeros((env.n_robots, 3))  # beacon_draw is 2 wide
+
+    env = swarm_env.parallel_env(sensors=[SectorRangeSensor(), Broken()])
+    with pytest.raises(RuntimeError, match="'beacon_draw'.* 6 x 2 values"):
+        env.reset(seed=0)

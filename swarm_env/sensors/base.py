@@ -45,8 +45,9 @@ class Sensor(ABC):
 
     @abstractmethod
     def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        """One float64 array per field, each reshapeable to (N, size), for the env's current
-        state; draw any noise from ``rng`` only."""
+        """One C-contiguous float64 array per field, each of N·size values ((N, size), or
+        (N,) for a size-1 field), for the env's current state; draw any noise from ``rng``
+        only. The env checks the arrays at every reset."""
 
     def describe(self) -> dict[str, Any]:
         """The sensor's parameters (for config records and reprs)."""
