@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,9 +18,10 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from swarm_env import _kernels
 from swarm_env.tuning import Tuning, from_guideline
 
-__all__ = ["VelocityBounds"]
+__all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "safe_scale", "sector_arcs"]
 
 # Relative slack when comparing a given tuning with the env (dt, physical limits).
 _RTOL = 1e-9
@@ -312,6 +314,468 @@ class VelocityBounds(BaseParallelWrapper):
                 "velocity_bounds": {
                     "clipped": clipped[agent],
                     "command": [float(command[0]), float(command[1])],
+                },
+            }
+        return observations, rewards, terminations, truncations, infos
+
+
+# =============================================================================================
+# Collision-free control: the safe approach bound and the SafetyShield (SPEC section 12)
+# =============================================================================================
+_TWO_PI = 2.0 * math.pi
+_ARC_SLACK = 1e-6  # radians each arc is widened by: the sensor's sector-edge tolerance is 1e-9
+
+
+@dataclass(frozen=True)
+class SafetyModel:
+    r"""What the safe bound needs to know about the env's motion model (one robot, one step).
+
+    The bound is the one of :class:`SafetyShield` (the proof is there). A command ``w`` (after
+    the env's saturation to ``max_speed``) from the measured velocity ``v`` moves the robot along
+    the *plan*: the step's path (``"ideal"``: the segment to Δt·w; ``"physics"``: the
+    ``substeps`` vertices of the env's velocity controller, which walks v toward w by at most
+    ``max_dv`` = max_accel·h per sub-step of h and moves with the new velocity) followed by the
+    braking path from the step's final velocity V (the controller's response to the command 0:
+    straight on, the speed falling by ``max_dv`` per sub-step, length
+    :meth:`brake_distance` (V) = h Σ_j max(V − j·max_dv, 0)). A *constraint* is an arc of
+    directions and a bound b: the plan's approach toward every direction n of the arc,
+    ``max(0, max_s p_s·n) + brake_factor · E``, must be at most b (E the braking length).
+
+    Attributes:
+        dt, ideal, substeps, h, max_dv, max_speed: the env's step (Δt, dynamics, sub-steps
+            n = Δt/physics_dt of h, max_accel·h, the saturation speed).
+        sensor_range: R; an empty sector bounds the approach by R's share.
+        margin: m > 0, the free distance always kept (m absorbs the float32 rounding of the
+            observations and the contact test's 1e-9 slack; it must be far above both).
+        brake_factor: c of the rule (2 when a full brake always ends within one step; see
+            :func:`brake_factor`).
+    """
+
+    dt: float
+    ideal: bool
+    substeps: int
+    h: float
+    max_dv: float
+    max_speed: float
+    sensor_range: float
+    margin: float
+    brake_factor: float
+
+    @classmethod
+    def from_env(cls, env: Any, margin: float = 1e-3) -> SafetyModel:
+        """The model of a SwarmEnv (or a wrapper of it); ValueError if the bound cannot hold."""
+        base = getattr(env, "unwrapped", env)
+        cfg = base.config
+        margin = float(margin)
+        if not math.isfinite(margin) or margin <= 0.0:
+            raise ValueError(f"margin must be a finite distance > 0 (m), got {margin!r}")
+        ideal = cfg.episode.dynamics == "ideal"
+        substeps = int(cfg.episode.substeps)
+        dt = float(cfg.episode.dt)
+        h = dt / substeps
+        max_dv = float(cfg.robot.max_accel) * h
+        speed = float(cfg.robot.max_speed)
+        sensor_range = float(cfg.sensor.range)
+        factor = 0.0 if ideal else brake_factor(speed, max_dv, h, substeps)
+        model = cls(dt, ideal, substeps, h, max_dv, speed, sensor_range, margin, factor)
+        # the brake's rule value from max speed at the next step (proof, step 3)
+        rho = 0.0 if ideal else (factor - 2.0) / (2.0 * factor - 2.0)
+        worst = model.brake_distance(speed) * (1.0 + (factor - 1.0) * rho)
+        if margin >= sensor_range or worst > (sensor_range - margin) / 2.0:
+            raise ValueError(
+                f"the safe bound needs margin < range and the braking reserve from max speed "
+                f"({worst:.3g} m) within half the range less the margin "
+                f"({(sensor_range - margin) / 2:.3g} m): range too short for this speed/accel"
+            )
+        return model
+
+    def brake_distance(self, speed: float) -> float:
+        """Length of the braking path from ``speed`` under the command 0 (0 in ``"ideal"``)."""
+        return 0.0 if self.ideal else _brake_distance(speed, self.max_dv, self.h)
+
+    def params(self) -> NDArray[np.float64]:
+        """The kernel's parameter vector."""
+        return np.array([self.dt, 1.0 if self.ideal else 0.0, self.substeps, self.h,
+                         self.max_dv, self.brake_factor, self.max_speed], dtype=np.float64)
+
+
+def _brake_distance(speed, max_dv, h):  # noqa: ANN001, ANN202 - compiled when numba is there
+    """h Σ_{j≥1} max(speed − j·max_dv, 0): the controller's braking path length."""
+    total = 0.0
+    j = 1
+    while True:
+        v = speed - j * max_dv
+        if v <= 0.0:
+            return total
+        total += h * v
+        j += 1
+
+
+def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> float:
+    """c of the rule ``approach + c·E ≤ b`` (see :class:`SafetyShield`, step 3 of the proof).
+
+    ρ is the largest fraction of a braking length E(V) still left after one controller step of
+    full braking, over V in (0, max_speed] (E is convex, so ρ grows with V; the grid guards
+    it); then c = 2(1 − ρ)/(1 − 2ρ), which is 2 when a full brake always ends within a step
+    (Δt ≥ max_speed/max_accel: the default 1 s ≥ 0.6 s). ValueError if ρ ≥ 1/2.
+    """
+    rho = 0.0
+    for speed in np.linspace(max_speed / 1000.0, max_speed, 1000).tolist():
+        full = _brake_distance(speed, max_dv, h)
+        if full > 0.0:
+            rest = _brake_distance(max(speed - substeps * max_dv, 0.0), max_dv, h)
+            rho = max(rho, rest / full)
+    if rho >= 0.5:
+        raise ValueError(f"braking leaves {rho:.2f} of its length after a step (≥ 1/2): the "
+                         "safe bound needs a stronger brake or a longer Δt")
+    return 2.0 * (1.0 - rho) / (1.0 - 2.0 * rho)
+
+
+def _sup_arc(px, py, c):  # noqa: ANN001, ANN202
+    """max over directions n of the arc c of p·n; c = (e0x, e0y, e1x, e1y, width, bound)."""
+    width = c[4]
+    if width >= math.pi:  # an arc of half a turn or more: every direction is near enough
+        return math.hypot(px, py)
+    if width > 0.0 and c[0] * py - c[1] * px >= 0.0 and px * c[3] - py * c[2] >= 0.0:
+        return math.hypot(px, py)  # p points into the arc
+    return max(px * c[0] + py * c[1], px * c[2] + py * c[3])
+
+
+def _plan_feasible(wx, wy, vx, vy, cons, k, params, worst):  # noqa: ANN001, ANN202
+    """Whether the plan of command w from velocity v meets the first k constraints."""
+    dt, ideal, n_sub, h, max_dv, factor = (params[0], params[1] > 0.5, int(params[2]),
+                                           params[3], params[4], params[5])
+    for c in range(k):
+        worst[c] = 0.0  # the start of the step
+    if ideal:
+        for c in range(k):
+            worst[c] = max(worst[c], _sup_arc(dt * wx, dt * wy, cons[c]))
+        brake = 0.0
+    else:
+        gx = wx - vx
+        gy = wy - vy
+        distance = math.hypot(gx, gy)
+        scale = max(distance, 1e-300)
+        dx = gx / scale
+        dy = gy / scale
+        sx = 0.0
+        sy = 0.0
+        ux = vx
+        uy = vy
+        for s in range(n_sub):  # the controller of swarm_env.world, sub-step by sub-step
+            reach = (s + 1) * max_dv
+            if reach >= distance:
+                ux = wx
+                uy = wy
+            else:
+                ux = vx + reach * dx
+                uy = vy + reach * dy
+            sx += ux
+            sy += uy
+            for c in range(k):
+                worst[c] = max(worst[c], _sup_arc(h * sx, h * sy, cons[c]))
+        brake = factor * _brake_distance(math.hypot(ux, uy), max_dv, h)
+    for c in range(k):
+        if worst[c] + brake > cons[c, 5]:
+            return False
+    return True
+
+
+def _safe_scale_kernel(commands, velocities, cons, n_cons, params, scale, flag):  # noqa: ANN001
+    """Per robot: the largest λ in [0, 1] whose command λ·w is feasible (flag 0: λ = 1,
+    unchanged; 1: scaled; 2: not even λ = 0 is feasible, the robot brakes with λ = 0)."""
+    n = commands.shape[0]
+    worst = np.zeros(cons.shape[1])
+    max_speed = params[6]
+    ideal = params[1] > 0.5
+    for i in range(n):
+        wx = commands[i, 0]
+        wy = commands[i, 1]
+        speed = math.hypot(wx, wy)
+        if speed > max_speed:  # the env's saturation, by magnitude
+            wx = wx * (max_speed / speed)
+            wy = wy * (max_speed / speed)
+        vx = velocities[i, 0]
+        vy = velocities[i, 1]
+        k = n_cons[i]
+        ci = cons[i]
+        if ideal:  # the approach is λ·sup: the largest λ in closed form
+            lam = 1.0
+            infeasible = False
+            for c in range(k):
+                a = _sup_arc(params[0] * wx, params[0] * wy, ci[c])
+                b = ci[c, 5]
+                if b < 0.0:
+                    infeasible = True
+                elif a > b:
+                    lam = min(lam, b / a)
+            if infeasible:
+                scale[i] = 0.0
+                flag[i] = 2
+            else:
+                scale[i] = lam
+                flag[i] = 0 if lam >= 1.0 else 1
+            continue
+        if _plan_feasible(wx, wy, vx, vy, ci, k, params, worst):
+            scale[i] = 1.0
+            flag[i] = 0
+            continue
+        if not _plan_feasible(0.0, 0.0, vx, vy, ci, k, params, worst):
+            scale[i] = 0.0
+            flag[i] = 2
+            continue
+        lo = 0.0
+        hi = 1.0
+        for _ in range(24):  # bisection, keeping a feasible lower end
+            mid = 0.5 * (lo + hi)
+            if _plan_feasible(mid * wx, mid * wy, vx, vy, ci, k, params, worst):
+                lo = mid
+            else:
+                hi = mid
+        scale[i] = lo
+        flag[i] = 1
+
+
+if _kernels.AVAILABLE:
+    import numba as _numba
+
+    _brake_distance = _numba.njit(cache=True)(_brake_distance)
+    _sup_arc = _numba.njit(cache=True, inline="always")(_sup_arc)
+    _plan_feasible = _numba.njit(cache=True)(_plan_feasible)
+    _safe_scale_kernel = _numba.njit(cache=True, nogil=True)(_safe_scale_kernel)
+
+
+def sector_arcs(n_sectors: int) -> NDArray[np.float64]:
+    """(S, 5) arcs ``e0x, e0y, e1x, e1y, width`` of the sensor's world-frame sectors, widened
+    by a hair beyond the sensor's edge tolerance (a body on an edge belongs to either side)."""
+    width = _TWO_PI / n_sectors
+    start = np.arange(n_sectors) * width - _ARC_SLACK
+    end = start + width + 2.0 * _ARC_SLACK
+    return np.stack([np.cos(start), np.sin(start), np.cos(end), np.sin(end),
+                     np.full(n_sectors, width + 2.0 * _ARC_SLACK)], axis=1)
+
+
+def safe_scale(
+    model: SafetyModel,
+    commands: NDArray[np.float64],
+    velocities: NDArray[np.float64],
+    constraints: NDArray[np.float64],
+    n_constraints: NDArray[np.int64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The largest scale λ_i in [0, 1] that makes each robot's command safe, and a flag.
+
+    Args:
+        model: the env's :class:`SafetyModel`.
+        commands: (n, 2) commands as the policy gave them (saturated here as the env would).
+        velocities: (n, 2) the robots' measured velocities (used by ``"physics"`` only).
+        constraints: (n, K, 6) rows ``e0x, e0y, e1x, e1y, width, bound`` (an arc from e0
+            counter-clockwise over ``width`` to e1; width 0 for one direction).
+        n_constraints: (n,) how many rows of each robot are used (default all K).
+
+    Returns ``(scale, flag)``: flag 0 the command is safe as it is (λ = 1), 1 scaled, 2 no
+    scale is feasible (not expected under the proof's assumptions; λ = 0, full braking).
+    """
+    commands = np.ascontiguousarray(commands, dtype=np.float64)
+    n = commands.shape[0]
+    cons = np.ascontiguousarray(constraints, dtype=np.float64)
+    counts = (np.full(n, cons.shape[1], dtype=np.int64) if n_constraints is None
+              else np.ascontiguousarray(n_constraints, dtype=np.int64))
+    scale = np.empty(n)
+    flag = np.empty(n, dtype=np.int64)
+    _safe_scale_kernel(commands, np.ascontiguousarray(velocities, dtype=np.float64), cons,
+                       counts, model.params(), scale, flag)
+    return scale, flag
+
+
+def _shield_constraints(pos, dist, arcs, radius, margin, reach, cons, counts):  # noqa: ANN001
+    """Fill the shield's constraints: per sector the whole gap to static bodies
+    (s_k − m), per other live robot half the gap along the exact direction to it."""
+    n = pos.shape[0]
+    n_sectors = arcs.shape[0]
+    for i in range(n):
+        for k in range(n_sectors):
+            for q in range(5):
+                cons[i, k, q] = arcs[k, q]
+            cons[i, k, 5] = dist[i, k] - margin
+        k = n_sectors
+        for j in range(n):
+            if j == i:
+                continue
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            centre = math.hypot(dx, dy)
+            bound = 0.5 * (centre - 2.0 * radius - margin)
+            if bound >= reach:  # no plan can approach that far: the constraint never binds
+                continue
+            ex = dx / centre
+            ey = dy / centre
+            cons[i, k, 0] = ex
+            cons[i, k, 1] = ey
+            cons[i, k, 2] = ex
+            cons[i, k, 3] = ey
+            cons[i, k, 4] = 0.0
+            cons[i, k, 5] = bound
+            k += 1
+        counts[i] = k
+
+
+if _kernels.AVAILABLE:
+    _shield_constraints = _numba.njit(cache=True, nogil=True)(_shield_constraints)
+
+
+class SafetyShield(BaseParallelWrapper):
+    r"""Make every robot's velocity command collision-free under the env's own motion model.
+
+    Whatever the policy (scripted, learned, random), each live robot's command w is replaced by
+    λ·w with the largest λ in [0, 1] that keeps the robot's *plan* inside its share of the free
+    space (:func:`safe_scale`): the smallest change along the command's own direction (λ = 1
+    leaves the command untouched, bit for bit). This is the safe variant of DVC (SPEC section
+    12) as a wrapper; ``baselines.safe.AdaptedRPSODVCSafe`` is the same bound computed from a
+    robot's own observation row.
+
+    **The rule.** The plan of a command is the path the env's controller will drive during the
+    next step followed by the path of braking to rest afterwards (:class:`SafetyModel`; in
+    ``"ideal"`` mode just the step's segment, x[k+1] = x[k] + Δt·u, eq. 12). Let a(n) be the
+    plan's largest approach toward a direction n (max over its vertices of p·n, at least 0) and
+    E its braking length. For every constraint (an arc of directions A and a bound b) the
+    shield requires  sup_{n∈A} a(n) + c·E ≤ b,  with the constraints
+
+    * per sensor sector k (6 world-frame 60° arcs, SPEC section 7): b = s_k − m, the whole
+      free gap to the closest body of the sector (the range R if empty), for static bodies
+      (obstacles, walls, disabled robots);
+    * per other live robot j: the exact direction n_ij and b = (f_ij − m)/2, half the free gap.
+
+    m is ``margin``; c = :func:`brake_factor` (2 at the default Δt = 1 s; 0 in ``"ideal"``).
+
+    **Why no contact (the proof, from the env's rules in ``swarm_env.world``).**
+
+    1. *Convexity.* For a convex body K, a point p with nearest point q on K and unit
+       n = (q − p)/|q − p|, and any displacement d: dist(p + d, K) ≥ |q − p| − d·n (K lies
+       beyond the supporting line at q). A disc of radius r against an obstacle disc, a wall
+       segment or another disc is such a pair (Minkowski sums), so a free distance shrinks at
+       most by the approach toward the body's nearest-point direction; for two moving robots
+       by the sum of the two approaches along ±n_ij. The env's paths are piecewise straight
+       between sub-step vertices (its contact test sweeps exactly these segments), and the
+       approach along a segment is at most that of its ends, so vertices suffice.
+    2. *Sectors hide nothing that matters.* The sensor files a body under the sector holding
+       the direction to its nearest point, and every body of sector k is at least s_k away
+       (the closest one is reported; a body beyond range is more than R away). So every static
+       body B has its direction in some arc k with f_B ≥ s_k: its gap shrinks by at most
+       a(n_B) ≤ s_k − m − c·E < f_B. A pair of live robots shrinks by at most
+       a_i(n_ij) + a_j(n_ji) ≤ f_ij − m. Contact needs a free distance ≤ ~1e-9 m (the exact
+       test's slack), and m is far above it: **no contact during the step**.
+    3. *The rule stays feasible (inertia).* Braking (the command 0) must always satisfy the
+       rule, or the robot could find no safe command. After a step that met the rule, every
+       body's gap is f' ≥ m + c·E (step 2 with the c·E term kept), and the brake's plan is the
+       rest of the old braking path: length E, of which a fraction ρ ≤ (brake_factor's ρ) is
+       left after one more step, so its rule value is at most E + (c − 1)ρE ≤ c·E/2 ≤
+       (f' − m)/2 for c = 2(1 − ρ)/(1 − 2ρ): braking is feasible for robots and for static
+       bodies; for an empty sector because (1 + (c − 1)ρ)·E(max speed) ≤ (R − m)/2 (checked
+       at construction). Every episode starts at rest with gaps ≥ m, so by induction every step
+       has a feasible λ and no step has a contact. In ``"ideal"`` mode E = 0 and λ = 0
+       (standing still) is always feasible.
+
+    **Assumptions** (each is needed; tests cover the first four): every live robot is behind
+    the rule (the shield applies it to all of them); the sensor reports the true closest body
+    of each sector within range (exact, as ``swarm_env.sensing`` computes it; no noise); the
+    robots move by the env's own controller (saturation at max speed, acceleration bound
+    max_accel per sub-step, no slip or disturbance) — the shield predicts the path with the
+    same arithmetic; static bodies do not move; the margin exceeds the numerical slack
+    (float32 observations, 1e-9 contact slack). Sensor noise larger than m, a robot model
+    other than the env's (a weaker brake than assumed), or a robot that ignores the rule
+    breaks the proof (``python -m baselines.safety`` measures how much).
+
+    **With VelocityBounds** the order is ``VelocityBounds(SafetyShield(env))``: the shield must
+    see the final velocity command (VelocityBounds turns a policy's normalized action into it),
+    and it can only shrink it, so VelocityBounds' speed bound still holds; VelocityBounds'
+    own u[k] stays the command it asked for (before the shield's scaling).
+
+    Args:
+        env: a :class:`~swarm_env.env.SwarmEnv` or a wrapper of one that passes velocity
+            commands through.
+        margin: m, the free distance always kept, m (default 1e-3).
+
+    Each step adds ``infos[agent]["safety_shield"] = {"intervened": bool, "scale": λ,
+    "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
+    adds none). Observations, rewards and spaces pass through unchanged.
+    """
+
+    def __init__(self, env: ParallelEnv, margin: float = 1e-3) -> None:
+        if not isinstance(env, ParallelEnv):
+            raise ValueError(f"env must be a PettingZoo ParallelEnv, got {type(env).__name__}")
+        base = env.unwrapped
+        if not hasattr(base, "readings") or not hasattr(base, "config"):
+            raise ValueError(f"env must wrap a swarm_env SwarmEnv, got {type(base).__name__}")
+        super().__init__(env)
+        self.model = SafetyModel.from_env(base, margin)
+        self.margin = self.model.margin
+        self.radius = float(base.config.robot.radius)
+        self._arcs = sector_arcs(int(base.config.sensor.n_sectors))
+        # the farthest any plan can approach: a constraint with a larger bound never binds
+        self._reach = (self.model.max_speed * self.model.dt
+                       + self.model.brake_factor * self.model.brake_distance(
+                           self.model.max_speed) + 1.0)
+        self._params = self.model.params()
+        self.last_scale: NDArray[np.float64] = np.ones(0)
+        self.last_flag: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+
+    def shield(self, agents: list[str], commands: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """``(scale, flag)`` (see :func:`safe_scale`) for ``commands`` (n, 2) of the live
+        ``agents`` in the env's current state."""
+        base = self.env.unwrapped
+        index = [base.agent_name_mapping[a] for a in agents]
+        # the robots' exact state (float64; the observations round it to float32)
+        pos = np.ascontiguousarray(base.world.positions[index])
+        vel = np.ascontiguousarray(base.world.velocities[index])
+        dist = np.ascontiguousarray(base.readings.distance[index])
+        n = len(index)
+        cons = np.empty((n, len(self._arcs) + n, 6))
+        counts = np.empty(n, dtype=np.int64)
+        _shield_constraints(pos, dist, self._arcs, self.radius, self.margin, self._reach,
+                            cons, counts)
+        scale = np.empty(n)
+        flag = np.empty(n, dtype=np.int64)
+        _safe_scale_kernel(commands, vel, cons, counts, self._params, scale, flag)
+        return scale, flag
+
+    def step(
+        self, actions: Mapping[str, Any]
+    ) -> tuple[
+        dict[str, Any],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """Scale each live robot's command to its safe share (class docstring), then step."""
+        agents = list(actions) if isinstance(actions, Mapping) else []
+        try:
+            commands = np.array([actions[a] for a in agents], dtype=np.float64)
+            valid = (commands.shape == (len(agents), 2) and np.isfinite(commands).all()
+                     and set(agents) == set(self.env.agents))
+        except (TypeError, ValueError, KeyError):
+            valid = False
+        if not valid or not agents:  # the env explains what is wrong with the actions
+            return self.env.step(actions)
+        scale, flag = self.shield(agents, commands)
+        self.last_scale, self.last_flag = scale, flag
+        safe = {a: (actions[a] if flag[i] == 0 else commands[i] * scale[i])
+                for i, a in enumerate(agents)}
+        observations, rewards, terminations, truncations, infos = self.env.step(safe)
+        infos = dict(infos)
+        speed = np.hypot(commands[:, 0], commands[:, 1])
+        speed = np.minimum(speed, self.model.max_speed)
+        scale_list, flag_list = scale.tolist(), flag.tolist()
+        change = ((1.0 - scale) * speed).tolist()
+        for i, a in enumerate(agents):
+            infos[a] = {
+                **infos.get(a, {}),
+                "safety_shield": {
+                    "intervened": flag_list[i] != 0,
+                    "scale": scale_list[i],
+                    "change": change[i] if flag_list[i] != 0 else 0.0,
+                    "infeasible": flag_list[i] == 2,
                 },
             }
         return observations, rewards, terminations, truncations, infos
