@@ -61,6 +61,8 @@ def make_env(
     wrapper: str = "pso",
     max_speed: float | None = None,
     beta: float = 0.9,
+    shield: bool = False,
+    shield_margin: float = 1e-3,
 ) -> ParallelEnv:
     """The (possibly wrapped) SwarmEnv a model acts in.
 
@@ -70,10 +72,18 @@ def make_env(
             ``"none"`` (the bare env: actions are velocities in ±``config.robot.max_speed``).
         max_speed, beta: VelocityBounds' desired max speed U (default 0.9 × the robot's max
             speed) and β of the Section 3.5 guideline; ignored for ``"none"``.
+        shield, shield_margin: put a :class:`~swarm_env.wrappers.SafetyShield` with that
+            margin (m) between the env and the action wrapper, i.e.
+            ``VelocityBounds(SafetyShield(env))``: the shield scales the final velocity
+            command, so the model is trained (and evaluated) with the shield in the loop.
     """
     if wrapper not in WRAPPERS:
         raise ValueError(f"wrapper must be one of {list(WRAPPERS)}, got {wrapper!r}")
     env = swarm_env.parallel_env(config=config)
+    if shield:
+        from swarm_env.wrappers import SafetyShield
+
+        env = SafetyShield(env, margin=shield_margin)
     if wrapper == "none":
         return env
     from swarm_env.wrappers import VelocityBounds

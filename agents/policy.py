@@ -205,6 +205,7 @@ def load_model_case(
     wrapper: str = "auto",
     *,
     name: str | None = None,
+    shield: bool | None = None,
 ) -> tuple[ParallelEnv, ModelPolicy]:
     """The env and the policy of a trained model, for :func:`~swarm_env.policy.rollout`.
 
@@ -218,6 +219,10 @@ def load_model_case(
             wrappers do not mix (ValueError).
         name: the policy's name; default the case key of ``baselines.evaluate`` (the
             algorithm, lowercased, or the file stem without a ``config.json``).
+
+        shield: put the :class:`~swarm_env.wrappers.SafetyShield` in the loop (True), leave it
+            out (False), or None: as ``config.json`` records it (``"shield": {"margin": m}``,
+            what ``agents.train --shield`` writes), with the recorded margin.
 
     The observation statistics saved beside the model (:func:`vecnormalize_file`) are applied
     by the policy; FileNotFoundError if ``config.json`` records ``"normalize": true`` and they
@@ -236,7 +241,10 @@ def load_model_case(
         raise ValueError(f"wrapper must be one of {list(WRAPPERS)} or 'auto', got {wrapper!r}")
     base = SwarmConfig.from_dict(config["env"]) if config and "env" in config else SwarmConfig()
     env_config = base.with_overrides(**(env_overrides or {}))
-    env = make_env(env_config, wrapper, recorded.get("max_speed"), recorded.get("beta", 0.9))
+    shield_record = (config or {}).get("shield") or {}
+    use_shield = bool(shield_record) if shield is None else bool(shield)
+    env = make_env(env_config, wrapper, recorded.get("max_speed"), recorded.get("beta", 0.9),
+                   shield=use_shield, shield_margin=float(shield_record.get("margin", 1e-3)))
 
     from stable_baselines3 import PPO, SAC, TD3
 

@@ -191,6 +191,7 @@ def train(
     normalize: bool = True,
     normalize_reward: bool | None = None,
     clip_obs: float = 10.0,
+    shield_margin: float | None = None,
 ) -> TrainResult:
     """Train ``algo`` with parameter sharing and save ``model.zip`` + ``config.json`` in ``out``.
 
@@ -214,6 +215,8 @@ def train(
         normalize_reward: also scale rewards by the discounted return's running std; default
             (None) on for PPO with ``normalize``, off otherwise.
         clip_obs: ``VecNormalize``'s clip of normalized observations.
+        shield_margin: train behind a :class:`~swarm_env.wrappers.SafetyShield` of this margin
+            (m); None: no shield. Recorded as ``config.json``'s ``shield``.
     """
     from agents.envs import make_env, make_vec_env, wrapper_record
 
@@ -230,7 +233,8 @@ def train(
         raise ValueError(f"clip_obs must be > 0, got {clip_obs!r}")
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
-    probe = make_env(config, wrapper, wrapper_max_speed, beta)  # validates the wrapper now
+    shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or 1e-3}
+    probe = make_env(config, wrapper, wrapper_max_speed, beta, **shield)  # validates it now
 
     import torch
     from stable_baselines3.common.callbacks import CheckpointCallback
@@ -242,7 +246,8 @@ def train(
     from agents.policy import VECNORMALIZE_FILE
 
     (out / VECNORMALIZE_FILE).unlink(missing_ok=True)  # never pair stale statistics with model.zip
-    vec_env = make_vec_env(lambda: make_env(config, wrapper, wrapper_max_speed, beta), n_envs)
+    vec_env = make_vec_env(
+        lambda: make_env(config, wrapper, wrapper_max_speed, beta, **shield), n_envs)
     stats_file = None
     if normalize or normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -276,6 +281,7 @@ def train(
         "n_envs": n_envs,
         "n_slots": vec_env.num_envs,
         "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
+        "shield": {"margin": shield_margin} if shield_margin is not None else None,
         "env": config.to_dict(),
         "env_overrides": {k: list(v) if isinstance(v, tuple) else v
                           for k, v in env_overrides.items()},
@@ -352,6 +358,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(None: on for ppo with --normalize, off for sac/td3)")
     p.add_argument("--clip-obs", type=float, default=10.0,
                    help="VecNormalize's clip of normalized observations")
+    p.add_argument("--shield", action="store_true",
+                   help="train behind swarm_env.wrappers.SafetyShield (recorded in config.json)")
+    p.add_argument("--shield-margin", type=float, default=1e-3,
+                   help="the shield's margin, m (with --shield)")
     hp = p.add_argument_group(
         "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS)")
     for name, kind, text in (
@@ -391,6 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress_bar=not args.no_progress_bar, verbose=args.verbose, threads=args.threads,
             normalize=args.normalize, normalize_reward=args.normalize_reward,
             clip_obs=args.clip_obs,
+            shield_margin=args.shield_margin if args.shield else None,
         )
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
