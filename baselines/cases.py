@@ -61,7 +61,7 @@ TABLE1_CASES: tuple[str, ...] = (
     "adapted_rpso_rho2",
     "adapted_rpso_dvc",
 )
-ALL_CASES: tuple[str, ...] = TABLE1_CASES + ("pso", "adapted_pso")
+ALL_CASES: tuple[str, ...] = TABLE1_CASES + ("pso", "adapted_pso", "adapted_rpso_dvc_safe")
 
 # rho = c3/(c1 + c2) of the constant RPSO cases.
 RHO: dict[str, float] = {
@@ -80,6 +80,7 @@ CASE_LABELS: dict[str, str] = {
     "adapted_rpso_dvc": "Adapted RPSO + DVC",
     "pso": "PSO",
     "adapted_pso": "Adapted PSO",
+    "adapted_rpso_dvc_safe": "Adapted RPSO + safe DVC",
 }
 
 
@@ -162,6 +163,11 @@ def make_policy(case: str, env: Any, params: PolicyParams | None = None) -> Poli
     repulsion = {"gamma": p.gamma, "epsilon": p.epsilon}
     if case == "adapted_rpso_dvc":
         return AdaptedRPSODVC.from_env(env, alpha=p.alpha, squash=p.squash, **repulsion, **common)
+    if case == "adapted_rpso_dvc_safe":  # DVC scaled to a provably safe share (baselines.safe)
+        from baselines.safe import AdaptedRPSODVCSafe
+
+        return AdaptedRPSODVCSafe.from_env(env, alpha=p.alpha, squash=p.squash, **repulsion,
+                                           **common)
     if case.startswith("original_"):
         return OriginalRPSO.from_env(env, rho=RHO[case], **repulsion, **common)
     return AdaptedRPSO.from_env(env, rho=RHO[case], squash=p.squash, **repulsion, **common)
@@ -183,7 +189,7 @@ def table1(
     out: dict[str, dict[str, float]] = {}
     for case in ALL_CASES:
         row = {"alpha": nan, "beta": p.beta, "gamma": p.gamma, "dt": float(dt)}
-        if case == "adapted_rpso_dvc":
+        if case in ("adapted_rpso_dvc", "adapted_rpso_dvc_safe"):
             row.update(
                 alpha=p.alpha, omega=1.0 - p.beta, c1=nan, c2=nan, c3=nan, c_hat=nan, rho=nan
             )

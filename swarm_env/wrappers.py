@@ -20,6 +20,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_env import _kernels
 from swarm_env.tuning import Tuning, from_guideline
+from swarm_env.world import saturate
 
 __all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "safe_scale", "sector_arcs"]
 
@@ -572,8 +573,11 @@ def safe_scale(
             counter-clockwise over ``width`` to e1; width 0 for one direction).
         n_constraints: (n,) how many rows of each robot are used (default all K).
 
-    Returns ``(scale, flag)``: flag 0 the command is safe as it is (λ = 1), 1 scaled, 2 no
-    scale is feasible (not expected under the proof's assumptions; λ = 0, full braking).
+    Returns ``(scale, flag)``: the safe command is ``scale`` times the *saturated* command
+    (:func:`swarm_env.world.saturate`; scaling the raw command instead would let the env's
+    saturation undo part of the scaling); flag 0 the command is safe as it is (λ = 1), 1
+    scaled, 2 no scale is feasible (not expected under the proof's assumptions; λ = 0, full
+    braking).
     """
     commands = np.ascontiguousarray(commands, dtype=np.float64)
     n = commands.shape[0]
@@ -760,7 +764,9 @@ class SafetyShield(BaseParallelWrapper):
             return self.env.step(actions)
         scale, flag = self.shield(agents, commands)
         self.last_scale, self.last_flag = scale, flag
-        safe = {a: (actions[a] if flag[i] == 0 else commands[i] * scale[i])
+        if (flag != 0).any():  # λ scales the command as the env saturates it
+            sat = saturate(commands, self.model.max_speed)
+        safe = {a: (actions[a] if flag[i] == 0 else sat[i] * scale[i])
                 for i, a in enumerate(agents)}
         observations, rewards, terminations, truncations, infos = self.env.step(safe)
         infos = dict(infos)
