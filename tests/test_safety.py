@@ -1,0 +1,213 @@
+"""The safe bound's assumptions as tests: adversarial placements never collide behind the
+SafetyShield or the safe-DVC rule (and do collide without them), random policies behind the
+shield never collide, safe commands pass unchanged, interventions are reported."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import swarm_env
+from baselines.cases import make_policy
+from baselines.safe import AdaptedRPSODVCSafe, safe_sector_scale
+from swarm_env.policy import act, rollout
+from swarm_env.wrappers import SafetyModel, SafetyShield, VelocityBounds
+
+MODES = ("ideal", "physics")
+
+
+class Scripted:
+    """Fixed per-robot commands every step; ``safe=True`` scales them by the safe-DVC rule
+    (half the gap of every sector, from the observation rows only)."""
+
+    def __init__(self, env: Any, commands: np.ndarray, safe: bool = False) -> None:
+        self.commands = np.asarray(commands, dtype=np.float64)
+        self.layout = env.unwrapped.obs_layout
+        self.model = SafetyModel.from_env(env) if safe else None
+        self.name = "scripted"
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        cmd = self.commands[: len(obs)]
+        if self.model is None:
+            return cmd
+        lay = self.layout
+        dist = np.where(obs[:, lay["sector_present"]] > 0.5, obs[:, lay["sector_distance"]],
+                        self.model.sensor_range)
+        scale, _ = safe_sector_scale(self.model, cmd, obs[:, lay["velocity"]].astype(float),
+                                     dist)
+        speed = np.hypot(cmd[:, 0], cmd[:, 1])
+        sat = cmd * np.minimum(1.0, self.model.max_speed / np.maximum(speed, 1e-300))[:, None]
+        return sat * scale[:, None]
+
+
+def lost(env: Any, policy: Any, positions: np.ndarray, steps: int = 30) -> int:
+    """Robots lost in ``steps`` steps from ``positions`` (policy fixed per robot)."""
+    obs, _ = env.reset(seed=0, options={"positions": positions})
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs, *_ = env.step(act(policy, obs, list(env.agents)))
+    return env.unwrapped.swarm_metrics().n_collided
+
+
+def variants(env: Any, commands: np.ndarray) -> dict[str, tuple[Any, Any]]:
+    """bare (must collide), shield, safe-DVC rule."""
+    return {"bare": (env, Scripted(env, commands)),
+            "shield": (SafetyShield(env), Scripted(env, commands)),
+            "rule": (env, Scripted(env, commands, safe=True))}
+
+
+# --- adversarial placements -------------------------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("gap", [3.5, 2.0, 1.0, 0.5, 0.2, 0.05, 0.01, 0.002])
+def test_head_on_robots_never_meet(mode: str, gap: float) -> None:
+    env = swarm_env.parallel_env(n_robots=2, course=[], dynamics=mode, max_steps=40)
+    positions = np.array([[-(gap + 1.0) / 2, 0.0], [(gap + 1.0) / 2, 0.0]])
+    commands = np.array([[3.0, 0.0], [-3.0, 0.0]])  # full speed at each other
+    for name, (e, policy) in variants(env, commands).items():
+        n = lost(e, policy, positions)
+        assert (n > 0) if name == "bare" else (n == 0), (name, gap, n)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_full_speed_at_a_wall(mode: str) -> None:
+    env = swarm_env.parallel_env(n_robots=1, course=[], dynamics=mode, max_steps=40)
+    x_max = env.unwrapped.course.x_max
+    for start in (x_max - 10.0, x_max - 3.0, x_max - 1.0, x_max - 0.52):
+        positions = np.array([[start, 0.3]])
+        for name, (e, policy) in variants(env, np.array([[3.0, 0.4]])).items():
+            n = lost(e, policy, positions)
+            assert (n > 0) if name == "bare" else (n == 0), (name, start, n)
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("gap", [0.9, 1.02, 1.2])
+def test_full_speed_into_a_narrow_gap(mode: str, gap: float) -> None:
+    """Two obstacles 2 m wide with a gap narrower than, about, or a bit above a robot."""
+    course = [[12.0, (gap + 2.0) / 2, 1.0], [12.0, -(gap + 2.0) / 2, 1.0]]
+    env = swarm_env.parallel_env(n_robots=1, course=course, dynamics=mode, max_steps=40)
+    for y in (0.0, 0.04, 0.3):
+        for name, (e, policy) in variants(env, np.array([[3.0, 0.0]])).items():
+            n = lost(e, policy, np.array([[0.0, y]]))
+            if name != "bare":
+                assert n == 0, (name, gap, y)
+            elif gap < 1.0 or y > 0.1:
+                assert n > 0, (gap, y)
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("gap", [3.05, 4.0, 5.9])
+def test_robot_out_of_range_approaching_at_full_speed(mode: str, gap: float) -> None:
+    """Beyond the 3 m range neither robot sees the other; together they close 6 m a step."""
+    env = swarm_env.parallel_env(n_robots=2, course=[], dynamics=mode, max_steps=40)
+    positions = np.array([[-(gap + 1.0) / 2, 0.0], [(gap + 1.0) / 2, 0.1]])
+    commands = np.array([[3.0, 0.0], [-3.0, 0.0]])
+    for name, (e, policy) in variants(env, commands).items():
+        n = lost(e, policy, positions)
+        assert (n > 0) if name == "bare" else (n == 0), (name, gap, n)
+
+
+# --- random policies behind the shield --------------------------------------------------------
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), mode=st.sampled_from(MODES),
+       scale=st.sampled_from([1.0, 3.0, 10.0]))
+def test_random_policies_behind_the_shield_never_collide(seed: int, mode: str,
+                                                         scale: float) -> None:
+    env = SafetyShield(swarm_env.parallel_env(dynamics=mode, max_steps=150))
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    while env.agents:
+        actions = {a: rng.uniform(-scale, scale, 2) for a in env.agents}
+        obs, _, term, _, infos = env.step(actions)
+        assert not any(term.values()), f"collision at step {env.unwrapped.step_count}"
+        assert not any(i["safety_shield"]["infeasible"] for i in infos.values())
+
+
+def test_random_policy_without_the_shield_collides() -> None:
+    env = swarm_env.parallel_env(dynamics="ideal", max_steps=150)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: rng.uniform(-3, 3, 2) for a in env.agents})
+    assert env.swarm_metrics().n_collided > 0
+
+
+# --- the shield's contract ---------------------------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+def test_safe_commands_pass_unchanged(mode: str) -> None:
+    """A slow command in open space is not touched: the env applies it bit for bit."""
+    env = swarm_env.parallel_env(n_robots=2, course=[], dynamics=mode)
+    shield = SafetyShield(env)
+    shield.reset(seed=0, options={"positions": np.array([[-2.0, 0.0], [2.0, 0.0]])})
+    command = np.array([0.1234567, -0.0987654])
+    _, _, _, _, infos = shield.step({"robot_0": command, "robot_1": np.zeros(2)})
+    assert infos["robot_0"]["safety_shield"] == {"intervened": False, "scale": 1.0,
+                                                 "change": 0.0, "infeasible": False}
+    assert np.array_equal(env.last_command[0], command)
+
+
+def test_interventions_are_reported() -> None:
+    env = swarm_env.parallel_env(n_robots=2, course=[], dynamics="ideal")
+    shield = SafetyShield(env)
+    shield.reset(seed=0, options={"positions": np.array([[-1.0, 0.0], [1.0, 0.0]])})
+    _, _, _, _, infos = shield.step({"robot_0": np.array([3.0, 0.0]),
+                                     "robot_1": np.array([-3.0, 0.0])})
+    for agent in ("robot_0", "robot_1"):
+        report = infos[agent]["safety_shield"]
+        assert report["intervened"] and not report["infeasible"]
+        assert 0.0 < report["scale"] < 1.0
+        assert report["change"] == pytest.approx(3.0 * (1.0 - report["scale"]))
+    # free gap 1 m, half each less the margin: each may approach 0.4995 m
+    assert env.last_command[0, 0] == pytest.approx((1.0 - shield.margin) / 2)
+
+
+def test_shield_composes_with_velocity_bounds() -> None:
+    env = VelocityBounds(SafetyShield(swarm_env.parallel_env(dynamics="physics",
+                                                             max_steps=60)))
+    obs, _ = env.reset(seed=1)
+    while env.agents:
+        obs, _, term, _, infos = env.step({a: np.ones(2) for a in env.agents})
+        assert not any(term.values())
+        assert all("safety_shield" in i and "velocity_bounds" in i for i in infos.values())
+
+
+def test_bad_margin_and_short_range_are_errors() -> None:
+    with pytest.raises(ValueError):
+        SafetyShield(swarm_env.parallel_env(), margin=0.0)
+    with pytest.raises(ValueError):  # braking from 3 m/s needs more than half a 1 m range
+        SafetyShield(swarm_env.parallel_env(dynamics="physics", sensor_range=1.0))
+
+
+# --- safe DVC -------------------------------------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+def test_dvc_safe_loses_no_robot_where_dvc_does(mode: str) -> None:
+    env = swarm_env.parallel_env(dynamics=mode, max_steps=750)
+    safe = make_policy("adapted_rpso_dvc_safe", env)
+    assert isinstance(safe, AdaptedRPSODVCSafe)
+    dvc = make_policy("adapted_rpso_dvc", env)
+    seeds = range(6)
+    assert sum(rollout(env, dvc, s).final_collided for s in seeds) > 0
+    assert sum(rollout(env, safe, s).final_collided for s in seeds) == 0
+
+
+def test_dvc_safe_is_deterministic_and_only_shrinks_dvc() -> None:
+    env = swarm_env.parallel_env(dynamics="physics", max_steps=60)
+    safe = make_policy("adapted_rpso_dvc_safe", env)
+    a, b = rollout(env, safe, 3), rollout(env, safe, 3)
+    assert a.fitness == b.fitness
+    obs, _ = env.reset(seed=3)
+    safe.reset(3)
+    batch = np.stack([obs[x] for x in env.agents])
+    dvc = make_policy("adapted_rpso_dvc", env)
+    dvc.reset(3)
+    raw = dvc(batch)
+    out = safe(batch)
+    assert np.allclose(out, raw * safe.last_scale[:, None])
+    assert ((safe.last_scale >= 0) & (safe.last_scale <= 1)).all()
