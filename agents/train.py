@@ -227,7 +227,7 @@ class ResumeError(ValueError):
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 # What must match between a run and the run it resumes (config.json keys).
 RESUME_KEYS: tuple[str, ...] = ("algo", "n_envs", "wrapper", "env", "hyperparameters",
-                                "normalize", "normalize_reward", "clip_obs")
+                                "normalize", "normalize_reward", "clip_obs", "shield")
 _CHECKPOINT_ZIP = re.compile(r"^(?P<algo>ppo|sac|td3)_(?P<steps>\d+)_steps\.zip$")
 
 
@@ -511,6 +511,7 @@ def train(
     normalize_reward: bool | None = None,
     clip_obs: float = 10.0,
     resume: str | Path | bool | None = None,
+    shield_margin: float | None = None,
 ) -> TrainResult:
     """Train ``algo`` with parameter sharing and save ``model.zip`` + ``config.json`` in ``out``.
 
@@ -538,6 +539,8 @@ def train(
         resume: continue from a checkpoint or an interrupted run (:func:`find_resume_point`):
             a model zip or a folder, or True for the newest in ``out``; the other arguments
             must describe the same run (:func:`check_resume_config`).
+        shield_margin: train behind a :class:`~swarm_env.wrappers.SafetyShield` of this margin
+            (m); None: no shield. Recorded as ``config.json``'s ``shield``.
 
     Raises:
         TrainingInterrupted: on KeyboardInterrupt during training, after saving the run
@@ -559,7 +562,8 @@ def train(
         raise ValueError(f"clip_obs must be > 0, got {clip_obs!r}")
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
-    probe = make_env(config, wrapper, wrapper_max_speed, beta)  # validates the wrapper now
+    shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or 1e-3}
+    probe = make_env(config, wrapper, wrapper_max_speed, beta, **shield)  # validates it now
     out = Path(out)
     point = None
     if resume is not None and resume is not False:
@@ -570,6 +574,7 @@ def train(
             "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
             "env": config.to_dict(), "hyperparameters": params, "normalize": normalize,
             "normalize_reward": normalize_reward, "clip_obs": clip_obs if normalize else None,
+            "shield": {"margin": shield_margin} if shield_margin is not None else None,
         }, point.config_path)
         if point.timesteps >= timesteps:
             raise ResumeError(f"--resume: {point.model} is already at {point.timesteps} "
@@ -589,7 +594,8 @@ def train(
     if point is None:  # never pair another run's files with model.zip; a resumed run's model.zip
         for stale in (VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):  # and files are its own earlier state
             (out / stale).unlink(missing_ok=True)
-    vec_env = make_vec_env(lambda: make_env(config, wrapper, wrapper_max_speed, beta), n_envs)
+    vec_env = make_vec_env(
+        lambda: make_env(config, wrapper, wrapper_max_speed, beta, **shield), n_envs)
     stats_file = None
     if normalize or normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -636,6 +642,7 @@ def train(
         "n_envs": n_envs,
         "n_slots": vec_env.num_envs,
         "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
+        "shield": {"margin": shield_margin} if shield_margin is not None else None,
         "env": config.to_dict(),
         "env_overrides": {k: list(v) if isinstance(v, tuple) else v
                           for k, v in env_overrides.items()},
@@ -772,6 +779,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(None: on for ppo with --normalize, off for sac/td3)")
     p.add_argument("--clip-obs", type=float, default=10.0,
                    help="VecNormalize's clip of normalized observations")
+    p.add_argument("--shield", action="store_true",
+                   help="train behind swarm_env.wrappers.SafetyShield (recorded in config.json)")
+    p.add_argument("--shield-margin", type=float, default=1e-3,
+                   help="the shield's margin, m (with --shield)")
     hp = p.add_argument_group(
         "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS)")
     for name, kind, text in (
@@ -830,6 +841,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 threads=args.threads, normalize=args.normalize,
                 normalize_reward=args.normalize_reward, clip_obs=args.clip_obs,
                 resume=args.resume,
+                shield_margin=args.shield_margin if args.shield else None,
             )
         except TrainingInterrupted as stop:
             c = stop.result.config
