@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import AdaptedRPSODVC, _env_info
-from swarm_env.world import saturate
+from swarm_env.robots import saturate
 from swarm_env.wrappers import SafetyModel, safe_scale, sector_arcs
 
 __all__ = ["AdaptedRPSODVCSafe", "safe_sector_scale"]

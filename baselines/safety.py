@@ -47,13 +47,10 @@ LABELS: dict[str, str] = {
     "random_shield": "random + shield", "ppo": "PPO", "ppo_shield_eval": "PPO + shield (eval)",
     "ppo_shield": "PPO trained + shield",
 }
-_BIG: dict[str, Any] = {"n_robots": 30, "start_size": 10.0, "start_center": (-4.0, 0.0),
-                          "x_min": -10.0, "start_min_separation": 1.5}
+_BIG: dict[str, Any] = {"n_robots": 30}  # the obstacle course family grows around 30 robots
 SETTINGS: dict[str, dict[str, Any]] = {
     "ideal": {"dynamics": "ideal"},
     "physics": {"dynamics": "physics"},
-    # 30 robots need a bigger start: a 10 m square centred 4 m left of the origin (fitness
-    # then starts near −4), the left wall moved to x = −10, centres ≥ 1.5 m apart
     "ideal_30": {"dynamics": "ideal", **_BIG},
     "physics_30": {"dynamics": "physics", **_BIG},
     "ideal_dt0.5": {"dynamics": "ideal", "dt": 0.5, "max_steps": 1500},

@@ -18,9 +18,9 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from swarm_env import _kernels
+from swarm_env import _jit
+from swarm_env.robots import saturate
 from swarm_env.tuning import Tuning, from_guideline
-from swarm_env.world import saturate
 
 __all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "safe_scale", "sector_arcs"]
 
@@ -537,13 +537,11 @@ def _safe_scale_kernel(commands, velocities, cons, n_cons, params, scale, flag):
         flag[i] = 1
 
 
-if _kernels.AVAILABLE:
-    import numba as _numba
-
-    _brake_distance = _numba.njit(cache=True)(_brake_distance)
-    _sup_arc = _numba.njit(cache=True, inline="always")(_sup_arc)
-    _plan_feasible = _numba.njit(cache=True)(_plan_feasible)
-    _safe_scale_kernel = _numba.njit(cache=True, nogil=True)(_safe_scale_kernel)
+if _jit.AVAILABLE:
+    _brake_distance = _jit.jit(_brake_distance)
+    _sup_arc = _jit.jit(_sup_arc, inline=True)
+    _plan_feasible = _jit.jit(_plan_feasible)
+    _safe_scale_kernel = _jit.jit(_safe_scale_kernel)
 
 
 def sector_arcs(n_sectors: int) -> NDArray[np.float64]:
@@ -623,8 +621,8 @@ def _shield_constraints(pos, dist, arcs, radius, margin, reach, cons, counts):  
         counts[i] = k
 
 
-if _kernels.AVAILABLE:
-    _shield_constraints = _numba.njit(cache=True, nogil=True)(_shield_constraints)
+if _jit.AVAILABLE:
+    _shield_constraints = _jit.jit(_shield_constraints)
 
 
 class SafetyShield(BaseParallelWrapper):
@@ -681,7 +679,7 @@ class SafetyShield(BaseParallelWrapper):
 
     **Assumptions** (each is needed; tests cover the first four): every live robot is behind
     the rule (the shield applies it to all of them); the sensor reports the true closest body
-    of each sector within range (exact, as ``swarm_env.sensing`` computes it; no noise); the
+    of each sector within range (exact, as ``swarm_env.sensors.sectors`` computes it; no noise); the
     robots move by the env's own controller (saturation at max speed, acceleration bound
     max_accel per sub-step, no slip or disturbance) — the shield predicts the path with the
     same arithmetic; static bodies do not move; the margin exceeds the numerical slack

@@ -192,7 +192,8 @@ def test_dvc_safe_loses_no_robot_where_dvc_does(mode: str) -> None:
     safe = make_policy("adapted_rpso_dvc_safe", env)
     assert isinstance(safe, AdaptedRPSODVCSafe)
     dvc = make_policy("adapted_rpso_dvc", env)
-    seeds = range(6)
+    # seeds where DVC loses robots in the committed reproduction (results/<mode>/episodes.csv)
+    seeds = {"ideal": (1, 4, 81), "physics": (23, 32, 41)}[mode]
     assert sum(rollout(env, dvc, s).final_collided for s in seeds) > 0
     assert sum(rollout(env, safe, s).final_collided for s in seeds) == 0
 
