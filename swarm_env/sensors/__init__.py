@@ -1,13 +1,13 @@
 """Sensors: what each robot measures, declared as observation fields (see :mod:`.base`).
 
-====================  ==================================================  ==================
-sensor                fields                                              role
-====================  ==================================================  ==================
-:class:`Odometry`     ``position``, ``velocity``                          the robot's own state
-:class:`CostSensor`   ``cost``                                            the cost field here
-:class:`SectorRange   ``sector_distance``, ``sector_direction``,          obstacles, robots,
-Sensor`               ``sector_present`` (group ``sectors``)              walls in range
-====================  ==================================================  ==================
+=========================  ===============================================  ====================
+sensor                     fields                                           role
+=========================  ===============================================  ====================
+:class:`Odometry`          ``position``, ``velocity``                       the robot's own state
+:class:`CostSensor`        ``cost``                                         the cost field here
+:class:`SectorRangeSensor` ``sector_distance``, ``sector_direction``,       obstacles, robots
+                           ``sector_present`` (group ``sectors``)           and walls in range
+=========================  ===============================================  ====================
 
 A robot's observation is, in order: its odometry, its robot model's state (``last_command``
 …), its cost reading, the swarm memory (personal and global bests), then its exteroceptive
