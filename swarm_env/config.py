@@ -74,18 +74,47 @@ class RobotConfig:
             value that admits Table 1's tuning (A+ = 2.43 m/s², |A−| = 2A+ = 4.86 m/s², eq. 30),
             as Section 3.5's guideline (step 3) requires.
         model: the robot model of ``dynamics="physics"`` (:mod:`swarm_env.robots`):
-            ``"holonomic"``, bounded acceleration toward the command. ``dynamics="ideal"``
+            ``"holonomic"``, bounded acceleration toward the command; ``"mecanum"``, four
+            mecanum wheels on a pymunk body under forces; ``"diff_drive"``, a differential
+            drive robot (heading, bounded v and ω) under force and torque. ``dynamics="ideal"``
             is the kinematic model whatever this says, and may not be combined with another.
+        mass: body mass in kg of the force-driven models (``mecanum``, ``diff_drive``);
+            125 kg, our reading of the Summit XL Steel's data sheet (not stated in the paper).
+            The moment of inertia is the disc's, mass·radius²/2.
+        damping: viscous resistance rate in 1/s of the ``mecanum`` model: a resistance force
+            −mass·damping·v (rolling and drive-train losses) that the motors must overcome;
+            0.2 /s is our assumption (the motors spend 12 % of their force cruising at 3 m/s).
+        wheel_radius: ``mecanum`` wheel radius r in m: 0.125 m (Robotnik's 0.25 m mecanum
+            wheel). The wheel-speed limit is ω_max = max_speed/r, so the top speed along a
+            body axis is max_speed.
+        half_wheelbase: ``mecanum`` l_x in m, half the front-rear wheel distance (Summit XL
+            Steel: 0.430 m wheelbase).
+        half_track: ``mecanum`` l_y in m, half the left-right wheel distance (Summit XL Steel:
+            0.477 m track).
+        max_turn_rate: ``diff_drive`` ω_max in rad/s (2 rad/s: our assumption, a 1 m robot
+            at 3 m/s then turns on a radius of at least 1.5 m; the paper gives none).
+        max_turn_accel: ``diff_drive`` angular acceleration bound in rad/s² (4 rad/s²: our
+            assumption, full turn rate in 0.5 s). Its linear bounds are max_speed and
+            max_accel.
     """
 
     radius: float = 0.5
     max_speed: float = 3.0
     max_accel: float = 5.0
     model: str = "holonomic"
+    mass: float = 125.0
+    damping: float = 0.2
+    wheel_radius: float = 0.125
+    half_wheelbase: float = 0.215
+    half_track: float = 0.2385
+    max_turn_rate: float = 2.0
+    max_turn_accel: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("radius", "max_speed", "max_accel"):
+        for name in ("radius", "max_speed", "max_accel", "mass", "wheel_radius",
+                     "half_wheelbase", "half_track", "max_turn_rate", "max_turn_accel"):
             _positive("RobotConfig", name, getattr(self, name))
+        _non_negative("RobotConfig", "damping", self.damping)
         if not isinstance(self.model, str) or not self.model:
             raise ConfigError(f"RobotConfig.model must be a robot model name, got {self.model!r}")
 

@@ -23,6 +23,17 @@ runs ``n = Δt / physics_dt`` sub-steps of h:
 Nothing tunnels at any commanded speed: commands are saturated to max_speed, the pads cover
 the largest sub-step displacement, config validation keeps two robots from closing a contact
 distance in one sub-step, and the swept test is exact for straight motion.
+
+**Force models** (:class:`~swarm_env.robots.ForceModel`: ``"mecanum"``, ``"diff_drive"``) swap
+step 1 for pymunk's own integration: the robot bodies get the model's mass and moment, and for
+every sub-step the world reads the bodies' state (angle, position, velocity, angular velocity),
+asks the model for the force and torque of its low-level controller, writes them and steps the
+space; Chipmunk moves each body by h·v with the velocity it held during the sub-step, then
+updates v and ω from the forces. The path is the positions read back from the bodies at the
+sub-step boundaries — straight between them — so steps 2 and 3 stay as they are. Nothing
+re-anchors a moving body: after a step the env's positions are pymunk's. Only a robot that
+collided is put back at its contact point (heading interpolated on its sub-step) and held at
+rest (its model gives it no force).
 """
 
 from __future__ import annotations
@@ -58,8 +69,8 @@ class _BatchWriter:
     """
 
     def __init__(self, space: pymunk.Space, fields: pbatch.BodyFields,
-                 records: np.ndarray) -> None:
-        self.space, self.fields = space, fields
+                 records: np.ndarray, read: bool = False) -> None:
+        self.space, self.fields, self.read = space, fields, read
         self.buffer = pbatch.Buffer()
         self.buffer.set_float_buf(records.reshape(-1))  # a view: records stay the storage
         self._direct = None
@@ -69,7 +80,9 @@ class _BatchWriter:
                 data.fields = fields.value
                 data.floatArray = self.buffer._float_arr
                 data.intArray = self.buffer._int_arr
-                iterator = _cp_ffi.addressof(_cp_lib, "pmSpaceBodySetIteratorFuncBatched")
+                iterator = _cp_ffi.addressof(
+                    _cp_lib, "pmSpaceBodyGetIteratorFuncBatched" if read
+                    else "pmSpaceBodySetIteratorFuncBatched")
                 self._direct = (_cp_lib.cpSpaceEachBody, space._space, iterator, data,
                                 self.buffer._float_arr)
             except (AttributeError, TypeError):  # pragma: no cover - another pymunk layout
@@ -77,7 +90,11 @@ class _BatchWriter:
 
     def __call__(self) -> None:
         if self._direct is None:
-            pbatch.set_space_bodies(self.space, self.fields, self.buffer)
+            if self.read:
+                self.buffer._float_arr.num = 0  # append from the start of the storage
+                pbatch.get_space_bodies(self.space, self.fields, self.buffer)
+            else:
+                pbatch.set_space_bodies(self.space, self.fields, self.buffer)
             return
         each, handle, iterator, data, floats = self._direct
         floats.num = 0  # the iterator reads the records from the start
@@ -128,6 +145,18 @@ class World:
         self.space: pymunk.Space | None = None
         self._robot_shapes: list[pymunk.Shape] = []
         self._stepped = False
+        self._forced = model.integrates
+        if self._forced:  # a force model: pymunk integrates (module docstring)
+            # The body state records (STATE_FIELDS columns, the static body last) are read into
+            # this storage; two spare rows keep pymunk's array from ever growing (reallocating)
+            # into it.
+            self._state_store = np.zeros((self.n + 3, 6))
+            self._state = self._state_store[: self.n + 1]
+            self._forces = np.zeros((self.n + 1, 3))
+            self._path = np.zeros((self.substeps + 1, self.n, 2))
+            self._angles = np.zeros((self.substeps + 1, self.n))
+            self._state_reader: _BatchWriter | None = None
+            self._force_writer: _BatchWriter | None = None
 
     def reset(self, positions: np.ndarray) -> None:
         """Start an episode with the robots at ``positions`` (at rest, all active).
@@ -151,7 +180,13 @@ class World:
         self._near.clear()
         self._touched.clear()
         self._newly_frozen.clear()
-        self._write_state(self.positions, self.velocities)
+        if self._forced:  # at rest, heading 0, no spin
+            self._state[:] = 0.0
+            self._state[: self.n, 1:3] = self.positions
+            self._full_writer()
+            self.model.heading[:] = 0.0
+        else:
+            self._write_state(self.positions, self.velocities)
         self._stepped = False
 
     def _build_space(self) -> None:
@@ -169,8 +204,9 @@ class World:
             space.add(self._shape(seg, WALL, key))
         self._bodies = []
         self._robot_shapes = []
+        mass, moment = (self.model.mass, self.model.moment) if self._forced else (1.0, math.inf)
         for key in range(self.n):
-            body = pymunk.Body(1.0, math.inf)
+            body = pymunk.Body(mass, moment)
             body.position = (float(self.positions[key, 0]), float(self.positions[key, 1]))
             shape = self._shape(pymunk.Circle(body, self.radius + self.pad), ROBOT, key)
             space.add(body, shape)
@@ -196,6 +232,13 @@ class World:
             space, pbatch.BodyFields.POSITION | pbatch.BodyFields.VELOCITY, self._state_out)
         self._vel_writers = [_BatchWriter(space, pbatch.BodyFields.VELOCITY, records)
                              for records in self._sub_velocity]
+        if self._forced:
+            every = (pbatch.BodyFields.ANGLE | pbatch.BodyFields.POSITION
+                     | pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY)
+            self._full_writer = _BatchWriter(space, every, self._state)
+            self._state_reader = _BatchWriter(space, every, self._state_store, read=True)
+            self._force_writer = _BatchWriter(
+                space, pbatch.BodyFields.FORCE | pbatch.BodyFields.TORQUE, self._forces)
         self._reader.clear()
         pbatch.get_space_bodies(space, self._pos_fields, self._reader)
         records = np.frombuffer(self._reader.float_buf(), dtype=np.float64).reshape(-1, 2)
@@ -218,6 +261,8 @@ class World:
         """
         n = self.n
         u = commands if self._n_active == n else np.where(self.active[:, None], commands, 0.0)
+        if self._forced:
+            return self._advance_forced(u)
         start = self.positions
         first_of_episode = not self._stepped
         self._stepped = True
@@ -246,6 +291,64 @@ class World:
             self.velocities[:] = final_velocity
         self._sync_frozen()
         return np.array(sorted(newly), dtype=np.intp)
+
+    def _advance_forced(self, u: np.ndarray) -> np.ndarray:
+        """:meth:`advance` for a force model: per sub-step read the bodies, apply the model's
+        forces, step pymunk; the path is the bodies' positions at the sub-step boundaries."""
+        n, h, space, model = self.n, self.h, self.space, self.model
+        first_of_episode = not self._stepped
+        self._stepped = True
+        self._touched.clear()
+        self._touched.update(self._near)
+        state, forces, path, angles = self._state, self._forces, self._path, self._angles
+        read, write, active = self._state_reader, self._force_writer, self.active
+        direct = _CP_STEP is not None
+        read()
+        for s in range(self.substeps):
+            path[s] = state[:n, 1:3]
+            angles[s] = state[:n, 0]
+            model.forces(u, state, active, forces)
+            write()
+            if direct and not (s == 0 and first_of_episode):
+                space._locked = True  # what Space.step sets around Chipmunk's step
+                try:
+                    _CP_STEP(space._space, h)
+                finally:
+                    space._locked = False
+            else:
+                space.step(h)
+            read()
+        path[-1] = state[:n, 1:3]
+        angles[-1] = state[:n, 0]
+        end = path[-1].copy()
+        newly: list[int] = []
+        if self._touched:
+            self._resolve(path, end)
+            newly = list(self._newly_frozen)
+        self.positions[:] = end
+        self.velocities[:] = state[:n, 3:5]
+        model.heading[:] = angles[-1]
+        if newly:
+            self._n_active = int(self.active.sum())
+            self.velocities[newly] = 0.0
+            for i in newly:
+                model.heading[i] = self._contact_heading(i, path, angles)
+        self._sync_frozen()
+        return np.array(sorted(newly), dtype=np.intp)
+
+    def _contact_heading(self, i: int, path: np.ndarray, angles: np.ndarray) -> float:
+        """Robot i's heading at its contact point: linear on the sub-step holding the point
+        (pymunk turns a body at constant ω within a sub-step)."""
+        point = self.positions[i]
+        for s in range(len(path) - 1):
+            a, b = path[s, i], path[s + 1, i]
+            d = b - a
+            length2 = float(d @ d)
+            t = 0.0 if length2 == 0.0 else float((point - a) @ d) / length2
+            if -1e-9 <= t <= 1.0 + 1e-9 and np.hypot(*(a + t * d - point)) <= 1e-9:
+                t = min(max(t, 0.0), 1.0)
+                return float(angles[s, i] + t * (angles[s + 1, i] - angles[s, i]))
+        return float(angles[-1, i])  # pragma: no cover - the point lies on the path
 
     def _run_substeps(self, changed: list[bool], begin: int) -> None:
         """Sub-steps ``begin``..n−1: from the second on, write sub-step s's velocities if
@@ -323,5 +426,8 @@ class World:
             body = self._bodies[i]
             body.position = (float(self.positions[i, 0]), float(self.positions[i, 1]))
             body.velocity = (0.0, 0.0)
+            if self._forced:
+                body.angle = float(self.model.heading[i])
+                body.angular_velocity = 0.0
             self.space.reindex_shapes_for_body(body)
         self._newly_frozen.clear()

@@ -6,6 +6,10 @@ name           model                                           selected by
 ``ideal``      :class:`~.kinematic.IdealModel`: x += Δt·u       ``dynamics="ideal"``
 ``holonomic``  :class:`~.holonomic.HolonomicModel`: bounded     ``dynamics="physics"``
                acceleration toward the command                  (``robot_model`` default)
+``mecanum``    :class:`~.mecanum.MecanumModel`: four mecanum     ``robot_model="mecanum"``
+               wheels, pymunk integrates under forces
+``diff_drive`` :class:`~.diff_drive.DiffDriveModel`: heading,    ``robot_model=
+               bounded (v, ω), pymunk force and torque          "diff_drive"``
 =============  ==============================================  =========================
 
 :func:`register_robot_model` adds a model under a new name; ``robot_model=NAME`` selects it.
@@ -14,12 +18,15 @@ name           model                                           selected by
 from __future__ import annotations
 
 from swarm_env.config import ConfigError, SwarmConfig
-from swarm_env.robots.base import Motion, RobotModel, saturate
+from swarm_env.robots.base import ForceModel, Motion, RobotModel, saturate
+from swarm_env.robots.diff_drive import DiffDriveModel
 from swarm_env.robots.holonomic import HolonomicModel
 from swarm_env.robots.kinematic import IdealModel
+from swarm_env.robots.mecanum import MecanumModel
 
-__all__ = ["HolonomicModel", "IdealModel", "Motion", "RobotModel", "make_robot_model",
-           "register_robot_model", "robot_models", "saturate"]
+__all__ = ["DiffDriveModel", "ForceModel", "HolonomicModel", "IdealModel", "MecanumModel",
+           "Motion", "RobotModel", "make_robot_model", "register_robot_model", "robot_models",
+           "saturate"]
 
 _REGISTRY: dict[str, type[RobotModel]] = {}
 
@@ -47,3 +54,5 @@ def make_robot_model(config: SwarmConfig) -> RobotModel:
 
 register_robot_model(IdealModel)
 register_robot_model(HolonomicModel)
+register_robot_model(MecanumModel)
+register_robot_model(DiffDriveModel)

@@ -10,9 +10,20 @@ A :class:`RobotModel` owns, for the whole swarm:
   straight segments between sub-step boundaries and the velocity of every sub-step, which the
   world writes into the pymunk bodies and checks for contacts exactly.
 
-Two models exist today: ``"ideal"`` (:class:`~swarm_env.robots.kinematic.IdealModel`, the
-paper's MATLAB runs) and ``"holonomic"`` (:class:`~swarm_env.robots.holonomic.HolonomicModel`,
-bounded acceleration: the paper's Gazebo robots without their wheels).
+Kinematic models (:class:`RobotModel`) compute the motion themselves and the world writes their
+velocities into the pymunk bodies: ``"ideal"`` (:class:`~swarm_env.robots.kinematic.IdealModel`,
+the paper's MATLAB runs) and ``"holonomic"``
+(:class:`~swarm_env.robots.holonomic.HolonomicModel`, bounded acceleration: the paper's Gazebo
+robots without their wheels).
+
+Force models (:class:`ForceModel`) leave the integration to pymunk: before every pymunk
+sub-step the world hands the model the bodies' state as pymunk holds it and the model returns
+the force and torque its low-level controller applies during that sub-step; pymunk's step
+integrates the bodies (Chipmunk's semi-implicit Euler: x ← x + h·v, then v ← v + h·F/m,
+θ ← θ + h·ω, ω ← ω + h·τ/I), and the world reads the path back from the bodies after every
+sub-step. ``"mecanum"`` (:class:`~swarm_env.robots.mecanum.MecanumModel`, the paper's Gazebo
+robots) and ``"diff_drive"`` (:class:`~swarm_env.robots.diff_drive.DiffDriveModel`, its future
+work) are force models.
 """
 
 from __future__ import annotations
@@ -28,7 +39,13 @@ from swarm_env import _jit
 from swarm_env.config import SwarmConfig
 from swarm_env.layout import Field
 
-__all__ = ["Motion", "RobotModel", "saturate"]
+__all__ = ["ANGLE", "OMEGA", "STATE_FIELDS", "VX", "VY", "X", "Y", "ForceModel", "Motion",
+           "RobotModel", "saturate"]
+
+# Columns of the body state a force model reads (pymunk.batch's packing order of
+# ANGLE | POSITION | VELOCITY | ANGULAR_VELOCITY).
+STATE_FIELDS: tuple[str, ...] = ("angle", "x", "y", "vx", "vy", "omega")
+ANGLE, X, Y, VX, VY, OMEGA = range(6)
 
 
 class Motion(NamedTuple):
@@ -57,6 +74,7 @@ class RobotModel(ABC):
     """
 
     name: ClassVar[str] = "robot"
+    integrates: ClassVar[bool] = False  # True: pymunk integrates the bodies (ForceModel)
     fields: ClassVar[tuple[Field, ...]] = (
         Field("last_command", 2, "u[k]: the previous command as executed (the PSO inertia term)"),
     )
@@ -102,6 +120,58 @@ class RobotModel(ABC):
     def max_displacement(self) -> float:
         """The farthest a robot moves in one sub-step (m): the pad of its pymunk shape."""
         return self.max_speed * self.h
+
+
+class ForceModel(RobotModel):
+    """A robot model whose bodies pymunk integrates under forces (see the module docstring).
+
+    The world builds each robot as a ``pymunk.Body(mass, moment)`` (a disc's moment), starts it
+    at rest with heading 0 (facing +x, toward the source), and per controller step runs, for
+    every sub-step s: read the bodies' state → :meth:`forces` → write force and torque →
+    ``space.step(h)``. The path is read from the bodies after each sub-step; it is straight
+    within a sub-step because Chipmunk moves x by h·v with the velocity held during the step.
+
+    A subclass guarantees |v| ≤ ``max_speed`` at every sub-step (the pad of the robots' shapes
+    and the config's no-tunnelling bound rest on it) and zero force and torque on frozen robots
+    (which the world holds at rest at their contact point).
+
+    Args:
+        config: the env config; ``config.robot.mass`` is the body mass.
+    """
+
+    integrates = True
+
+    def __init__(self, config: SwarmConfig) -> None:
+        super().__init__(config)
+        robot = config.robot
+        self.mass = float(robot.mass)
+        self.moment = 0.5 * self.mass * robot.radius ** 2  # a uniform disc
+        self.heading = np.zeros(self.n)  # θ of every robot after the last step (rad)
+
+    def reset(self) -> None:
+        """Start an episode at rest, heading 0."""
+        super().reset()
+        self.heading[:] = 0.0
+
+    @abstractmethod
+    def forces(self, u: np.ndarray, state: np.ndarray, active: np.ndarray,
+               out: np.ndarray) -> None:
+        """The low-level controller of one sub-step: fill ``out[:N]`` (N, 3) with the world-frame
+        force (x, y, N) and the torque (N·m) on each robot for the coming sub-step.
+
+        Args:
+            u: (N, 2) the commands of the step, world frame (0 for frozen robots).
+            state: (N + 1, 6) the bodies as pymunk holds them now, columns
+                :data:`STATE_FIELDS` (the last row is the space's static body).
+            active: (N,) False for frozen robots, whose rows must be 0.
+            out: (N + 1, 3) the force records the world writes into the bodies.
+        """
+
+    def motion(self, u: np.ndarray, velocity: np.ndarray, position: np.ndarray,
+               records: np.ndarray) -> Motion:
+        """Not used: pymunk integrates a force model (:meth:`forces`)."""
+        raise TypeError(f"robot model {self.name!r} is integrated by pymunk: the world drives "
+                        "it through forces(), not motion()")
 
 
 def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
