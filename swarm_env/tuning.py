@@ -37,6 +37,28 @@ Two errata of the paper are honoured here
    ``rho = c3/(c1 + c2) = 2`` and the one printed as "c3 >> c1 + c2" holds ``rho = 0.5``.
    This module names cases by ``rho`` only (:func:`rpso_coefficients`, :func:`rpso_tuning`).
 
+Robot models
+------------
+The bounds above are the *commands'*. A robot model decides what of them the robot executes
+(:mod:`swarm_env.robots`):
+
+* ``holonomic``: any command of magnitude <= max_speed, at acceleration <= max_accel: the
+  guideline holds as written when A+ and |A-| fit max_accel (Table 1: 2.43 and 4.86 <= 5).
+* ``mecanum``: the wheel-speed limit makes the top speed direction-dependent, a diamond
+  ``|v_x| + |v_y| <= V`` in the body frame (V = r omega_max = 3 m/s along an axis,
+  ``V/sqrt(2)`` at 45 degrees; :func:`mecanum_speed_bound`), and the wheel-force limit makes the
+  acceleration the same diamond (:func:`mecanum_accel_bound`). The adapted PSO's commands fill
+  the box ``[-U_j, U_j]^2`` (eq. 25) and its sgn terms push them to the corners, i.e. the
+  diagonals, exactly where the mecanum robot is slowest: the box fits the diamond only for
+  ``2 U_j <= V``, i.e. ``U <= V/sqrt(2)`` (eq. 28). :func:`mecanum_desired_speed` is that
+  bound with Table 1's 0.9 margin (1.909 m/s instead of 2.7 m/s) and :func:`mecanum_tuning`
+  the guideline run on it, its acceleration checked against the diagonal force limit.
+* ``diff_drive``: the robot executes the part of the command along its heading (``v = |u| cos
+  e``), so eq. 28 still bounds its speed but a command that changes direction by an angle e
+  costs a turn of up to ``min(|e|, pi - |e|)`` at <= omega_max; a reversal (sgn flips) is a
+  linear deceleration at <= max_accel. What the bounds of eqs. 25-30 become is measured, not
+  derived (``results/robot_models.md``).
+
 Command line::
 
     python -m swarm_env.tuning --max-speed 2.7 --beta 0.9 --dt 1 --ratio 2
@@ -69,6 +91,10 @@ __all__ = [
     "max_decel_component",
     "max_speed",
     "max_speed_component",
+    "mecanum_accel_bound",
+    "mecanum_desired_speed",
+    "mecanum_speed_bound",
+    "mecanum_tuning",
     "order1_boundary",
     "order1_stable",
     "order2_boundary",
@@ -539,6 +565,69 @@ def rpso_tuning(
     if r < 0.0:
         raise GuidelineError(f"rho must be >= 0, got {r!r}")
     return from_guideline(max_speed, beta, dt, dims, (1.0, 1.0, 2.0 * r), **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# Robot models (module docstring, "Robot models")
+# --------------------------------------------------------------------------------------------
+
+
+def mecanum_speed_bound(direction: ArrayLike, axis_speed: float = 3.0) -> FloatOrArray:
+    """The mecanum robot's top speed toward ``direction`` (rad, body frame): the edge of the
+    wheel-speed diamond ``|v_x| + |v_y| <= axis_speed``, ``axis_speed/(|cos| + |sin|)``.
+
+    ``axis_speed`` = r omega_max; at 45 degrees the bound is ``axis_speed/sqrt(2)``.
+    """
+    phi = _as_real("direction", direction)
+    v = _scalar("axis_speed", axis_speed)
+    if v <= 0.0:
+        raise ValueError(f"axis_speed must be > 0, got {v!r}")
+    return _out(v / (np.abs(np.cos(phi)) + np.abs(np.sin(phi))))
+
+
+def mecanum_accel_bound(direction: ArrayLike, axis_accel: float = 5.0) -> FloatOrArray:
+    """The mecanum robot's force-limited acceleration toward ``direction`` (rad, body frame):
+    the wheel forces |f_i| <= f_max bound the body force by the same diamond as the speed,
+    ``|F_x| + |F_y| <= 4 f_max``, so ``axis_accel/(|cos| + |sin|)`` with axis_accel = 4 f_max/m
+    (the resistance m c v is on top of it)."""
+    return mecanum_speed_bound(direction, axis_accel)
+
+
+def mecanum_desired_speed(axis_speed: float = 3.0, margin: float = 0.9, dims: int = 2) -> float:
+    """The desired top speed U (eq. 28) of the adapted PSO on the mecanum robot.
+
+    The commands fill the box ``|u_j| <= U_j = U/sqrt(d)`` (eqs. 25, 28); every box corner lies
+    inside the speed diamond ``sum_j |u_j| <= axis_speed`` iff ``d U_j <= axis_speed``, i.e.
+    ``U <= axis_speed/sqrt(d)``. Times ``margin`` (Table 1 uses 0.9 of the physical limit):
+    ``0.9 x 3/sqrt(2) = 1.909 m/s``, against 2.7 m/s for the holonomic robot.
+    """
+    v = _scalar("axis_speed", axis_speed)
+    m = _scalar("margin", margin)
+    if v <= 0.0:
+        raise ValueError(f"axis_speed must be > 0, got {v!r}")
+    if not 0.0 < m <= 1.0:
+        raise ValueError(f"margin must be in (0, 1], got {m!r}")
+    return m * v / math.sqrt(_dims(dims))
+
+
+def mecanum_tuning(
+    beta: float,
+    dt: float,
+    ratios: Sequence[float] = (1.0, 1.0),
+    *,
+    axis_speed: float = 3.0,
+    axis_accel: float = 5.0,
+    margin: float = 0.9,
+) -> Tuning:
+    """The guideline of Section 3.5 for the mecanum robot: U = :func:`mecanum_desired_speed`,
+    checked against the diagonal speed ``axis_speed/sqrt(2)`` (step 2) and A+, |A-| = 2 A+
+    against the diagonal acceleration ``axis_accel/sqrt(2)`` (step 3), where the sgn-driven
+    commands aim. Table 1's beta = 0.9, dt = 1 gives U = 1.909, A+ = 1.718, |A-| = 3.437
+    <= 3.536 m/s^2, so the tuned commands are all executable (up to the resistance)."""
+    u = mecanum_desired_speed(axis_speed, margin)
+    return from_guideline(u, beta, dt, 2, ratios,
+                          physical_max_speed=axis_speed / math.sqrt(2.0),
+                          physical_max_accel=axis_accel / math.sqrt(2.0))
 
 
 # --------------------------------------------------------------------------------------------
