@@ -1,9 +1,27 @@
 """The paper reproduction: ``make reproduce`` runs this.
 
-The seven cases of Table 1 over 100 repeats in both dynamics modes (the paper's MATLAB runs are
-``ideal``, its Gazebo runs ``physics``), with Figures 5 and 6 and the claims table per mode
-under ``--out`` (default ``results/``), a combined ``results/summary.md``, a picture of the
-course and a GIF of one DVC episode.
+The seven cases of Table 1 over 100 repeats per mode, with Figures 5 and 6 and the claims
+table per mode under ``--out`` (default ``results/``), a combined ``results/summary.md``, a
+picture of the course and a GIF of one DVC episode. The modes (:data:`MODES`):
+
+=================  ==========================================================================
+mode               env and controllers
+=================  ==========================================================================
+``ideal``          ``dynamics="ideal"``: the paper's MATLAB runs
+``physics``        ``robot_model="holonomic"``: inertia, bounded acceleration, no wheels
+``mecanum``        ``robot_model="mecanum"``: the paper's Gazebo robots, Table 1's tuning
+                   (U = 2.7 m/s, as the paper ran them)
+``mecanum_tuned``  the mecanum robots with the adapted controllers tuned to their wheel
+                   diamond: U = 0.9·3/√2 = 1.909 m/s
+                   (:func:`swarm_env.tuning.mecanum_desired_speed`)
+``diff_drive``     ``robot_model="diff_drive"``: the paper's future work, Table 1's tuning
+=================  ==========================================================================
+
+``make reproduce`` runs ``ideal``, ``physics`` and ``mecanum``; ``--modes`` picks others.
+With the mecanum mode the paper's Gazebo claims are checked on it (:func:`gazebo_claims`),
+and with more than one model a comparison table of every case is written.
+``--bounds`` measures the speed and acceleration the robots execute under the adapted
+controllers against eqs. 25–30 (:func:`measure_bounds`).
 """
 
 from __future__ import annotations
@@ -13,10 +31,158 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from baselines.cases import TABLE1_CASES, PolicyParams, make_policy
-from baselines.claims import claims_markdown, physics_claim_markdown
+import numpy as np
+
+from baselines.cases import CASE_LABELS, TABLE1_CASES, PolicyParams, make_policy
+from baselines.claims import Claim, claims_markdown, physics_claim_markdown
 from baselines.evaluate import EvalConfig, evaluate
+from swarm_env.config import RobotConfig
+from swarm_env.tuning import from_guideline, mecanum_desired_speed
+
+MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
+    "ideal": ({"dynamics": "ideal"}, PolicyParams()),
+    "physics": ({"dynamics": "physics"}, PolicyParams()),
+    "mecanum": ({"robot_model": "mecanum"}, PolicyParams()),
+    "mecanum_tuned": ({"robot_model": "mecanum"},
+                      PolicyParams(desired_speed=mecanum_desired_speed(RobotConfig.max_speed))),
+    "diff_drive": ({"robot_model": "diff_drive"}, PolicyParams()),
+}
+DEFAULT_MODES: tuple[str, ...] = ("ideal", "physics", "mecanum")
+ADAPTED = ("adapted_rpso_rho0.5", "adapted_rpso_rho1", "adapted_rpso_rho2", "adapted_rpso_dvc")
+
+
+def _stat(summary: dict[str, Any], case: str, key: str, stat: str = "median") -> float:
+    return float(summary["cases"][case][key][stat])
+
+
+def gazebo_claims(ideal: dict[str, Any], gazebo: dict[str, Any]) -> list[Claim]:
+    """The paper's Gazebo claims (Section 5.3) on a robot model's summary against the ideal one.
+
+    G1: the adapted cases are a little worse than ideal (median final fitness lower, by at most
+    25 % or 2 m); G2: original RPSO with ρ = 2 is less survivable than in the ideal mode (mean
+    collided robots higher); G3: DVC is still the best case (median final fitness); G4: the
+    collision medians (Figure 6) are "almost identical" (within one robot) for every case.
+    """
+    shared = [c for c in TABLE1_CASES if c in ideal["cases"] and c in gazebo["cases"]]
+    worse, far = [], []
+    for c in (c for c in ADAPTED if c in shared):
+        fi, fg = _stat(ideal, c, "final_fitness"), _stat(gazebo, c, "final_fitness")
+        worse.append(f"{c} {fi:.1f}→{fg:.1f} m")
+        if not (fg < fi and fi - fg <= max(2.0, 0.25 * abs(fi))):
+            far.append(c)
+    o2 = "original_rpso_rho2"
+    ki, kg = _stat(ideal, o2, "collided", "mean"), _stat(gazebo, o2, "collided", "mean")
+    best = max(shared, key=lambda c: _stat(gazebo, c, "final_fitness"))
+    differ = [f"{c} ({_stat(ideal, c, 'collided'):g}→{_stat(gazebo, c, 'collided'):g})"
+              for c in shared
+              if abs(_stat(ideal, c, "collided") - _stat(gazebo, c, "collided")) > 1]
+    return [
+        Claim("G1", "adapted cases a little worse than ideal (median fitness lower, by ≤ 25 % "
+              "or 2 m)", "; ".join(worse) + (f"; not a little worse: {far}" if far else ""),
+              not far),
+        Claim("G2", "original ρ = 2 less survivable than in the ideal mode",
+              f"mean collided {ki:.2f} (ideal) → {kg:.2f}; median "
+              f"{_stat(ideal, o2, 'collided'):g} → {_stat(gazebo, o2, 'collided'):g}", kg > ki),
+        Claim("G3", "DVC still best", f"best median final fitness: {best} "
+              f"({_stat(gazebo, best, 'final_fitness'):.1f} m)", best == "adapted_rpso_dvc"),
+        Claim("G4", "collision medians almost identical to ideal (within one robot)",
+              f"differ: {differ or 'none'}", not differ),
+    ]
+
+
+def gazebo_claim_markdown(ideal: dict[str, Any], gazebo: dict[str, Any]) -> str:
+    """:func:`gazebo_claims` as Markdown table rows."""
+    rows = ["| # | the paper reports (Gazebo) | we measured | reproduced |", "|---|---|---|---|"]
+    for claim in gazebo_claims(ideal, gazebo):
+        mark = {True: "yes", False: "**no**", None: "not run"}[claim.holds]
+        rows.append(f"| {claim.number} | {claim.text} | {claim.measured} | {mark} |")
+    return "\n".join(rows) + "\n"
+
+
+def models_table(summaries: dict[str, dict[str, Any]]) -> str:
+    """Every case under every mode: median final fitness (mean) and median collided (mean)."""
+    modes = list(summaries)
+    head = "| case | " + " | ".join(modes) + " |"
+    rows = [
+        "Median final fitness in m (mean), then median collided robots of 6 (mean), "
+        f"{next(iter(summaries.values()))['seeds'].__len__()} episodes per case.\n",
+        head, "|---|" + "---:|" * len(modes)]
+    for case in TABLE1_CASES:
+        cells = []
+        for m in modes:
+            if case not in summaries[m]["cases"]:
+                cells.append("–")
+                continue
+            cells.append(f"{_stat(summaries[m], case, 'final_fitness'):.1f} "
+                         f"({_stat(summaries[m], case, 'final_fitness', 'mean'):.1f}) / "
+                         f"{_stat(summaries[m], case, 'collided'):g} "
+                         f"({_stat(summaries[m], case, 'collided', 'mean'):.2f})")
+        rows.append(f"| {CASE_LABELS[case]} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def measure_bounds(robot_model: str, case: str, seeds: Sequence[int],
+                   params: PolicyParams | None = None,
+                   dynamics: str = "physics") -> dict[str, Any]:
+    """The speed and acceleration the robots execute under ``case`` on ``robot_model``, per
+    controller step Δt, against the theory of the case's tuning (eqs. 28–30).
+
+    Per live robot and step, from odometry: the speed |v[k]| (against U, eq. 28), the first
+    step from rest |v[1]|/Δt (against A+, eq. 29) and every step's |v[k+1] − v[k]|/Δt
+    (against |A−| = 2A+, eq. 30, the largest change any step can command). Returns the maxima
+    and 99th percentiles. DVC retunes every step (U = α·s1/Δt ≤ the desired speed), so for it
+    the theory columns are its ceiling.
+    """
+    import swarm_env
+    from swarm_env.policy import act
+
+    params = params or PolicyParams()
+    kw = {"dynamics": "ideal"} if dynamics == "ideal" else {"robot_model": robot_model}
+    env = swarm_env.parallel_env(**kw)
+    speeds: list[float] = []
+    first: list[float] = []
+    changes: list[float] = []
+    for seed in seeds:
+        policy = make_policy(case, env, params)
+        obs, _ = env.reset(seed=seed)
+        policy.reset(seed)
+        before = env.world.velocities.copy()
+        while env.agents:
+            live = env.world.active.copy()
+            obs, *_ = env.step(act(policy, obs, list(env.agents)))
+            after = env.world.velocities.copy()
+            keep = live & env.world.active
+            dv = np.hypot(*(after - before)[keep].T) / env.dt
+            speeds.extend(np.hypot(*after[keep].T).tolist())
+            changes.extend(dv.tolist())
+            if env.step_count == 1:
+                first.extend(dv.tolist())
+            before = after
+    desired = params.desired_speed or 0.9 * env.config.robot.max_speed
+    theory = from_guideline(desired, params.beta, env.dt)
+
+    def q(values: list[float]) -> float:
+        return float(np.percentile(values, 99)) if values else float("nan")
+
+    return {"model": robot_model if dynamics != "ideal" else "ideal", "case": case,
+            "episodes": len(seeds), "U_eq28": theory.U, "A_plus_eq29": theory.accel_max,
+            "A_minus_eq30": theory.decel_max, "speed_max": max(speeds), "speed_p99": q(speeds),
+            "first_step_max": max(first), "change_max": max(changes),
+            "change_p99": q(changes)}
+
+
+def bounds_markdown(rows: list[dict[str, Any]]) -> str:
+    """:func:`measure_bounds` rows as a Markdown table."""
+    out = ["| model | case | U (eq. 28) | speed max / p99 | A+ (eq. 29) | first step from rest "
+           "max | A− (eq. 30) | any step max / p99 |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r['model']} | {r['case']} | {r['U_eq28']:.2f} | {r['speed_max']:.2f} / "
+                   f"{r['speed_p99']:.2f} | {r['A_plus_eq29']:.2f} | {r['first_step_max']:.2f} "
+                   f"| {r['A_minus_eq30']:.2f} | {r['change_max']:.2f} / "
+                   f"{r['change_p99']:.2f} |")
+    return "\n".join(out) + "\n"
 
 
 def record_dvc_episode(out: Path, seed: int = 0, every: int = 5) -> Path:
@@ -46,8 +212,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("results"))
     p.add_argument("--repeats", type=int, default=100)
     p.add_argument("--workers", type=int, default=0)
-    p.add_argument("--modes", nargs="+", default=["ideal", "physics"],
-                   choices=["ideal", "physics"])
+    p.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=list(MODES))
+    p.add_argument("--bounds", type=int, default=0, metavar="EPISODES",
+                   help="also measure the executed speed/acceleration against eqs. 25–30 over "
+                        "this many episodes per model (writes <out>/bounds.md)")
     p.add_argument("--max-steps", type=int, default=None, help="default: the env's (750)")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild summary.md from the existing <out>/<mode>/summary.json")
@@ -58,11 +226,12 @@ def main(argv: Sequence[str] | None = None) -> int:
              "ρ = c3/(c1 + c2): Table 1's printed labels are swapped (SPEC section 4).\n"]
     summaries = {}
     for mode in args.modes:
-        env = {"dynamics": mode}
+        env, params = MODES[mode]
+        env = dict(env)
         if args.max_steps is not None:
             env["max_steps"] = args.max_steps
         cfg = EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers,
-                         env=env)
+                         env=env, policy=params)
         if args.report_only:
             summary = json.loads((args.out / mode / "summary.json").read_text())
         else:
@@ -76,6 +245,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if {"ideal", "physics"} <= set(summaries):
         pages.append("## Ideal vs physics dynamics\n")
         pages.append(physics_claim_markdown(summaries["ideal"], summaries["physics"]))
+    for mode in ("mecanum", "mecanum_tuned", "diff_drive"):
+        if "ideal" in summaries and mode in summaries:
+            pages.append(f"## The paper's Gazebo claims on the {mode} mode\n")
+            pages.append(gazebo_claim_markdown(summaries["ideal"], summaries[mode]))
+    if len(summaries) > 1:
+        pages.append("## Every case under every mode\n")
+        pages.append(models_table(summaries))
+    if args.bounds:
+        seeds = list(range(args.bounds))
+        rows = []
+        for case in ("adapted_rpso_rho1", "adapted_rpso_dvc"):
+            rows.append(measure_bounds("ideal", case, seeds, dynamics="ideal"))
+            for model in ("holonomic", "mecanum", "diff_drive"):
+                rows.append(measure_bounds(model, case, seeds))
+            rows.append(measure_bounds("mecanum", case, seeds, MODES["mecanum_tuned"][1]))
+            rows[-1]["model"] = "mecanum (tuned, U = 1.909)"
+        text = bounds_markdown(rows)
+        (args.out / "bounds.md").write_text(text)
+        (args.out / "bounds.json").write_text(json.dumps(rows, indent=1))
+        pages.append("## Executed speed and acceleration against eqs. 25–30\n")
+        pages.append(text)
     gif = args.out / "dvc_episode.gif"
     if not (args.report_only and gif.exists() and (args.out / "course.png").exists()):
         gif = record_dvc_episode(args.out)
