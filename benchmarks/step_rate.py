@@ -1,6 +1,6 @@
 """Step-rate benchmark of swarm_env against its pymunk floor and PettingZoo peers.
 
-``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile]``
+``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile] [--models-only]``
 
 Every timed variant is set up (and warmed up) first, then the variants run **interleaved**:
 R rounds, each round one chunk of every variant in turn (the starting variant rotates), so
@@ -27,6 +27,10 @@ Sections:
                (the obstacle course family), swarm_env ideal + small command vs floor + sensing
 ``memory``     a fresh process: peak RSS after one default episode, RSS before/after 10,000 resets
 ``reset``      the cost of ``env.reset`` with the env's own start sampler and with given positions
+``models``     the robot models ``holonomic``, ``mecanum``, ``diff_drive`` on the default course
+               (random actions, small command, DVC), each ÷ the holonomic step per round, against
+               the 2× budget of a force-model step (``--models-only`` runs this block alone and
+               writes ``DIR/models.json`` and ``DIR/models.md``)
 =============  ==================================================================================
 
 Resets in the timed loops pass start positions drawn once from the env's own sampler
@@ -467,6 +471,82 @@ def main_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]
     return out
 
 
+ROBOT_MODELS = ("holonomic", "mecanum", "diff_drive")
+MODEL_BUDGET = 2.0  # a force-model step may cost at most 2x a holonomic step (the issue's bar)
+
+
+def models_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]:
+    """The robot models on the default course: random actions, the small command and DVC."""
+    out: list[Variant] = []
+    for model in ROBOT_MODELS:
+        make = _swarm_factory(robot_model=model)
+        out.append(ParallelLoop(f"model_{model}_random", "models", make, start_positions=starts,
+                                label=f"{model}, random actions"))
+        out.append(ParallelLoop(f"model_{model}_small", "models", make, start_positions=starts,
+                                actions=np.asarray(SMALL_COMMAND),
+                                label=f"{model}, small command"))
+        out.append(DVCLoop(f"model_{model}_dvc", "models", make, start_positions=starts,
+                           label=f"{model}, DVC policy (env.step only)"))
+    return out
+
+
+def models_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per loop and model: µs/step and the per-round ratio to the holonomic model's, checked
+    against :data:`MODEL_BUDGET`."""
+    rows: dict[str, Any] = {}
+    for loop in ("random", "small", "dvc"):
+        base = res.get(f"model_holonomic_{loop}", {}).get("us_per_step_rounds", [])
+        for model in ROBOT_MODELS:
+            r = res.get(f"model_{model}_{loop}", {})
+            ratio = per_round_ratio(r.get("us_per_step_rounds", []), base)
+            rows[f"{model}_{loop}"] = {
+                "model": model, "loop": loop, "label": r.get("label"),
+                "us_per_step": r.get("us_per_step"), "error": r.get("error"),
+                "over_holonomic": ratio,
+                "within_budget": (ratio.get("median", math.inf) <= MODEL_BUDGET
+                                  if ratio.get("n") else None),
+            }
+    return {"budget": MODEL_BUDGET, "rows": rows}
+
+
+def models_markdown(section: dict[str, Any]) -> str:
+    """The robot-model table of :func:`models_section`."""
+    lines = ["## Robot models (default course, 6 robots)", "",
+             "| model | loop | µs/step | IQR | ÷ holonomic (median of rounds) | within "
+             f"{section['budget']:g}× |", "|---|---|---:|---:|---:|---|"]
+    for row in section["rows"].values():
+        if row["us_per_step"] is None:
+            lines.append(f"| {row['model']} | {row['loop']} | error: {row['error']} | | | |")
+            continue
+        ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
+        lines.append(f"| {row['model']} | {row['loop']} | {_med(row['us_per_step'])} "
+                     f"| {_iqr(row['us_per_step'])} | {_ratio(row['over_holonomic'])} | {ok} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_models(settings: Settings, out_dir: Path, command: str = "",
+               log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Only the robot-model block (``--models-only``): writes ``models.json``/``models.md``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    warnings.filterwarnings("ignore", category=UserWarning)
+    machine = machine_info()
+    starts = default_start_positions(settings.start_pool)
+    variants = models_variants(settings, starts)
+    run_interleaved(variants, settings, log)
+    machine["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    report = {"command": command or "python -m benchmarks.step_rate --models-only",
+              "machine": machine, "settings": settings.__dict__,
+              "models": models_section({v.name: v.result() for v in variants})}
+    (out_dir / "models.json").write_text(json.dumps(report, indent=1))
+    m = machine
+    text = (f"`{report['command']}` — {m['date']}, {m['cpu_count']} CPUs, load average "
+            f"{_fmt((m.get('loadavg_start') or [math.nan])[0])} at start, "
+            f"{_fmt((m.get('loadavg_end') or [math.nan])[0])} at end; "
+            f"{settings.repeats} interleaved rounds.\n\n" + models_markdown(report["models"]))
+    (out_dir / "models.md").write_text(text)
+    return report
+
+
 def scaling_variants(settings: Settings) -> list[Variant]:
     """swarm_env (ideal, small command) and floor + sensing at every N of the scaling block."""
     import swarm_env
@@ -872,6 +952,8 @@ def render_markdown(report: dict[str, Any]) -> str:
             f"MiB); gc-tracked objects {mem['gc_objects_before']:,} → "
             f"{mem['gc_objects_after']:,}.",
         ]
+    if "models" in report:
+        lines += ["", models_markdown(report["models"]).rstrip("\n")]
     rs = report["reset"]
     if "sampled_us" in rs:
         lines += ["", f"`env.reset(seed)` with the env's start sampler: {_med(rs['sampled_us'])} "
@@ -896,6 +978,10 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
     log("scaling block, interleaved")
     scaling = scaling_variants(settings)
     run_interleaved(scaling, settings, log)
+    log("robot models block, interleaved")
+    model_loops = models_variants(settings, starts)
+    run_interleaved(model_loops, settings, log)
+    models = models_section({v.name: v.result() for v in model_loops})
     res = {v.name: v.result() for v in variants + scaling}
     log("reset cost")
     reset = reset_section(settings, starts)
@@ -917,6 +1003,7 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
                                    settings.scaling_n),
         "memory": memory,
         "reset": reset,
+        "models": models,
     }
     if settings.profile:
         log("profiling the default env loop")
@@ -940,6 +1027,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="interleaved rounds (default 7, --quick 3)")
     p.add_argument("--profile", action="store_true",
                    help="also write a pyinstrument profile of the default env loop")
+    p.add_argument("--models-only", action="store_true",
+                   help="only the robot-model block (writes models.json and models.md)")
     p.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -956,6 +1045,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = Settings.make(args.quick, args.repeats, args.profile)
     command = "python -m benchmarks.step_rate " + " ".join(
         sys.argv[1:] if argv is None else list(argv))
+    if args.models_only:
+        report = run_models(settings, args.out, command.strip(),
+                            log=lambda s: print(s, file=sys.stderr, flush=True))
+        print(models_markdown(report["models"]), end="")
+        return 0
     report = run_benchmark(settings, args.out, command.strip(),
                            log=lambda s: print(s, file=sys.stderr, flush=True))
     print(render_markdown(report), end="")
