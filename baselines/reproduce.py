@@ -69,7 +69,7 @@ def gazebo_claims(ideal: dict[str, Any], gazebo: dict[str, Any]) -> list[Claim]:
     worse, far = [], []
     for c in (c for c in ADAPTED if c in shared):
         fi, fg = _stat(ideal, c, "final_fitness"), _stat(gazebo, c, "final_fitness")
-        worse.append(f"{c} {fi:.1f}→{fg:.1f} m")
+        worse.append(f"{c} {fi:.2f}→{fg:.2f} m")
         if not (fg < fi and fi - fg <= max(2.0, 0.25 * abs(fi))):
             far.append(c)
     o2 = "original_rpso_rho2"
@@ -123,6 +123,46 @@ def models_table(summaries: dict[str, dict[str, Any]]) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _episodes(path: Path) -> dict[tuple[str, int], tuple[float, float]]:
+    """(case, seed) → (final fitness, collided) from an evaluation's ``episodes.csv``."""
+    import csv
+
+    with path.open() as f:
+        return {(r["case"], int(r["seed"])): (float(r["final_fitness"]), float(r["collided"]))
+                for r in csv.DictReader(f)}
+
+
+def paired_table(out: Path, modes: Sequence[str], base: str = "ideal",
+                 resamples: int = 2000) -> str:
+    """Per case, each mode minus ``base`` on the same seeds (same starts, same policy draws):
+    the mean paired difference of the final fitness and of the collided count with a 95 %
+    bootstrap interval (``resamples`` resamples of the seeds, seeded). An interval that
+    excludes 0 is a difference the 100 episodes resolve; one that holds 0 is not."""
+    ref = _episodes(out / base / "episodes.csv")
+    rng = np.random.default_rng(0)
+    others = [m for m in modes if m != base and (out / m / "episodes.csv").exists()]
+    rows = [f"Mode − {base}, same seeds: mean Δ final fitness in m [95 % bootstrap interval]; "
+            "mean Δ collided robots [interval].\n",
+            "| case | " + " | ".join(others) + " |", "|---|" + "---|" * len(others)]
+    data = {m: _episodes(out / m / "episodes.csv") for m in others}
+    for case in TABLE1_CASES:
+        cells = []
+        for m in others:
+            seeds = sorted(s for c, s in ref if c == case and (c, s) in data[m])
+            if not seeds:
+                cells.append("–")
+                continue
+            d = np.array([np.subtract(data[m][case, s], ref[case, s]) for s in seeds])
+            picks = rng.integers(0, len(d), size=(resamples, len(d)))
+            boot = d[picks].mean(axis=1)
+            lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
+            mean = d.mean(axis=0)
+            cells.append(f"{mean[0]:+.2f} [{lo[0]:+.2f}, {hi[0]:+.2f}]; "
+                         f"{mean[1]:+.2f} [{lo[1]:+.2f}, {hi[1]:+.2f}]")
+        rows.append(f"| {CASE_LABELS[case]} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def measure_bounds(robot_model: str, case: str, seeds: Sequence[int],
                    params: PolicyParams | None = None,
                    dynamics: str = "physics") -> dict[str, Any]:
@@ -132,8 +172,10 @@ def measure_bounds(robot_model: str, case: str, seeds: Sequence[int],
     Per live robot and step, from odometry: the speed |v[k]| (against U, eq. 28), the first
     step from rest |v[1]|/Δt (against A+, eq. 29) and every step's |v[k+1] − v[k]|/Δt
     (against |A−| = 2A+, eq. 30, the largest change any step can command). Returns the maxima
-    and 99th percentiles. DVC retunes every step (U = α·s1/Δt ≤ the desired speed), so for it
-    the theory columns are its ceiling.
+    and 99th percentiles, and the share of commands outside the mecanum wheel diamond
+    |u_x| + |u_y| > max_speed (where the mecanum robot cannot follow its command). DVC
+    retunes every step (U = α·s1/Δt ≤ the desired speed), so for it the theory columns are
+    its ceiling.
     """
     import swarm_env
     from swarm_env.policy import act
@@ -144,6 +186,7 @@ def measure_bounds(robot_model: str, case: str, seeds: Sequence[int],
     speeds: list[float] = []
     first: list[float] = []
     changes: list[float] = []
+    outside = total = 0
     for seed in seeds:
         policy = make_policy(case, env, params)
         obs, _ = env.reset(seed=seed)
@@ -152,6 +195,9 @@ def measure_bounds(robot_model: str, case: str, seeds: Sequence[int],
         while env.agents:
             live = env.world.active.copy()
             obs, *_ = env.step(act(policy, obs, list(env.agents)))
+            u = env.last_command[live]
+            outside += int((np.abs(u).sum(axis=1) > env.config.robot.max_speed + 1e-9).sum())
+            total += len(u)
             after = env.world.velocities.copy()
             keep = live & env.world.active
             dv = np.hypot(*(after - before)[keep].T) / env.dt
@@ -170,18 +216,19 @@ def measure_bounds(robot_model: str, case: str, seeds: Sequence[int],
             "episodes": len(seeds), "U_eq28": theory.U, "A_plus_eq29": theory.accel_max,
             "A_minus_eq30": theory.decel_max, "speed_max": max(speeds), "speed_p99": q(speeds),
             "first_step_max": max(first), "change_max": max(changes),
-            "change_p99": q(changes)}
+            "change_p99": q(changes), "outside_diamond": outside / max(total, 1)}
 
 
 def bounds_markdown(rows: list[dict[str, Any]]) -> str:
     """:func:`measure_bounds` rows as a Markdown table."""
     out = ["| model | case | U (eq. 28) | speed max / p99 | A+ (eq. 29) | first step from rest "
-           "max | A− (eq. 30) | any step max / p99 |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+           "max | A− (eq. 30) | any step max / p99 | commands outside the diamond |",
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         out.append(f"| {r['model']} | {r['case']} | {r['U_eq28']:.2f} | {r['speed_max']:.2f} / "
                    f"{r['speed_p99']:.2f} | {r['A_plus_eq29']:.2f} | {r['first_step_max']:.2f} "
                    f"| {r['A_minus_eq30']:.2f} | {r['change_max']:.2f} / "
-                   f"{r['change_p99']:.2f} |")
+                   f"{r['change_p99']:.2f} | {100 * r['outside_diamond']:.2f} % |")
     return "\n".join(out) + "\n"
 
 
@@ -252,6 +299,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if len(summaries) > 1:
         pages.append("## Every case under every mode\n")
         pages.append(models_table(summaries))
+        if "ideal" in summaries and (args.out / "ideal" / "episodes.csv").exists():
+            pages.append(paired_table(args.out, list(summaries)))
     if args.bounds:
         seeds = list(range(args.bounds))
         rows = []
