@@ -15,6 +15,8 @@ mode               env and controllers
                    diamond: U = 0.9·3/√2 = 1.909 m/s
                    (:func:`swarm_env.tuning.mecanum_desired_speed`)
 ``diff_drive``     ``robot_model="diff_drive"``: the paper's future work, Table 1's tuning
+``ideal_tuned``    the control of ``mecanum_tuned``: ideal dynamics with its U = 1.909 m/s, which
+                   separates what the retuning does from what the wheels do
 =================  ==========================================================================
 
 ``make reproduce`` runs ``ideal``, ``physics`` and ``mecanum``; ``--modes`` picks others.
@@ -48,6 +50,8 @@ MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
     "mecanum_tuned": ({"robot_model": "mecanum"},
                       PolicyParams(desired_speed=mecanum_desired_speed(RobotConfig.max_speed))),
     "diff_drive": ({"robot_model": "diff_drive"}, PolicyParams()),
+    "ideal_tuned": ({"dynamics": "ideal"},
+                    PolicyParams(desired_speed=mecanum_desired_speed(RobotConfig.max_speed))),
 }
 DEFAULT_MODES: tuple[str, ...] = ("ideal", "physics", "mecanum")
 ADAPTED = ("adapted_rpso_rho0.5", "adapted_rpso_rho1", "adapted_rpso_rho2", "adapted_rpso_dvc")
@@ -292,7 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if {"ideal", "physics"} <= set(summaries):
         pages.append("## Ideal vs physics dynamics\n")
         pages.append(physics_claim_markdown(summaries["ideal"], summaries["physics"]))
-    for mode in ("mecanum", "mecanum_tuned", "diff_drive"):
+    for mode in ("physics", "mecanum", "mecanum_tuned", "diff_drive"):
         if "ideal" in summaries and mode in summaries:
             pages.append(f"## The paper's Gazebo claims on the {mode} mode\n")
             pages.append(gazebo_claim_markdown(summaries["ideal"], summaries[mode]))
@@ -304,7 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.bounds:
         seeds = list(range(args.bounds))
         rows = []
-        for case in ("adapted_rpso_rho1", "adapted_rpso_dvc"):
+        for case in ("original_rpso_rho2", "adapted_rpso_rho1", "adapted_rpso_dvc"):
             rows.append(measure_bounds("ideal", case, seeds, dynamics="ideal"))
             for model in ("holonomic", "mecanum", "diff_drive"):
                 rows.append(measure_bounds(model, case, seeds))
