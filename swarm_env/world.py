@@ -147,15 +147,15 @@ class World:
         self._stepped = False
         self._forced = model.integrates
         if self._forced:  # a force model: pymunk integrates (module docstring)
-            # The body state records (STATE_FIELDS columns, the static body last) are read into
-            # this storage; two spare rows keep pymunk's array from ever growing (reallocating)
-            # into it.
-            self._state_store = np.zeros((self.n + 3, 6))
-            self._state = self._state_store[: self.n + 1]
+            # The body state records (STATE_FIELDS columns, the static body last) at every
+            # sub-step boundary s are read into _states[s]; two spare rows keep pymunk's array
+            # from ever growing (reallocating) into the storage.
+            self._states = np.zeros((self.substeps + 1, self.n + 3, 6))
+            self._state = self._states[0, : self.n + 1]
             self._forces = np.zeros((self.n + 1, 3))
             self._path = np.zeros((self.substeps + 1, self.n, 2))
             self._angles = np.zeros((self.substeps + 1, self.n))
-            self._state_reader: _BatchWriter | None = None
+            self._state_readers: list[_BatchWriter] = []
             self._force_writer: _BatchWriter | None = None
 
     def reset(self, positions: np.ndarray) -> None:
@@ -236,7 +236,8 @@ class World:
             every = (pbatch.BodyFields.ANGLE | pbatch.BodyFields.POSITION
                      | pbatch.BodyFields.VELOCITY | pbatch.BodyFields.ANGULAR_VELOCITY)
             self._full_writer = _BatchWriter(space, every, self._state)
-            self._state_reader = _BatchWriter(space, every, self._state_store, read=True)
+            self._state_readers = [_BatchWriter(space, every, store, read=True)
+                                   for store in self._states]
             self._force_writer = _BatchWriter(
                 space, pbatch.BodyFields.FORCE | pbatch.BodyFields.TORQUE, self._forces)
         self._reader.clear()
@@ -300,14 +301,12 @@ class World:
         self._stepped = True
         self._touched.clear()
         self._touched.update(self._near)
-        state, forces, path, angles = self._state, self._forces, self._path, self._angles
-        read, write, active = self._state_reader, self._force_writer, self.active
+        states, forces, readers = self._states, self._forces, self._state_readers
+        write, active = self._force_writer, self.active
         direct = _CP_STEP is not None
-        read()
+        readers[0]()
         for s in range(self.substeps):
-            path[s] = state[:n, 1:3]
-            angles[s] = state[:n, 0]
-            model.forces(u, state, active, forces)
+            model.forces(u, states[s], active, forces)
             write()
             if direct and not (s == 0 and first_of_episode):
                 space._locked = True  # what Space.step sets around Chipmunk's step
@@ -317,16 +316,18 @@ class World:
                     space._locked = False
             else:
                 space.step(h)
-            read()
-        path[-1] = state[:n, 1:3]
-        angles[-1] = state[:n, 0]
+            readers[s + 1]()
+        path, angles = self._path, self._angles
+        path[:] = states[:, :n, 1:3]
+        angles[:] = states[:, :n, 0]
+        final = states[-1, :n]
         end = path[-1].copy()
         newly: list[int] = []
         if self._touched:
             self._resolve(path, end)
             newly = list(self._newly_frozen)
         self.positions[:] = end
-        self.velocities[:] = state[:n, 3:5]
+        self.velocities[:] = final[:, 3:5]
         model.heading[:] = angles[-1]
         if newly:
             self._n_active = int(self.active.sum())

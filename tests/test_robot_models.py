@@ -185,12 +185,7 @@ def test_compiled_controller_matches_plain_python_bit_for_bit(model):
     state[:5] = rng.normal(scale=2.0, size=(5, 6))
     u = rng.normal(scale=3.0, size=(5, 2))
     active = np.array([True, True, False, True, True])
-    if model == "mecanum":
-        args = (u, state, active, m.wheel_radius, m.lever, m.wheel_speed_max,
-                m.wheel_force_max, m.mass, m.moment, m.damping, m.h, m.dt)
-    else:
-        args = (u, state, active, m.max_speed, m.max_accel, m.max_turn_rate, m.max_turn_accel,
-                m.mass, m.moment, m.h)
+    args = (u, state, active, m.params)
     plain, compiled = np.zeros((6, 3)), np.zeros((6, 3))
     module._forces(*args, plain)
     module._forces_kernel(*args, compiled)

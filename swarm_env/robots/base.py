@@ -161,8 +161,8 @@ class ForceModel(RobotModel):
 
         Args:
             u: (N, 2) the commands of the step, world frame (0 for frozen robots).
-            state: (N + 1, 6) the bodies as pymunk holds them now, columns
-                :data:`STATE_FIELDS` (the last row is the space's static body).
+            state: (N + k, 6), rows 0..N − 1 the robots as pymunk holds them now, columns
+                :data:`STATE_FIELDS` (the rows after them are not robots).
             active: (N,) False for frozen robots, whose rows must be 0.
             out: (N + 1, 3) the force records the world writes into the bodies.
         """

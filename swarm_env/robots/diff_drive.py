@@ -74,6 +74,9 @@ class DiffDriveModel(ForceModel):
         self.max_accel = float(robot.max_accel)
         self.max_turn_rate = float(robot.max_turn_rate)
         self.max_turn_accel = float(robot.max_turn_accel)
+        # the kernel's scalars in one array (a compiled call checks each argument's type)
+        self.params = np.array([self.max_speed, self.max_accel, self.max_turn_rate,
+                                self.max_turn_accel, self.mass, self.moment, self.h])
 
     def observe(self) -> tuple[np.ndarray, ...]:
         """``last_command`` and ``heading`` (wrapped)."""
@@ -81,17 +84,15 @@ class DiffDriveModel(ForceModel):
 
     def forces(self, u: np.ndarray, state: np.ndarray, active: np.ndarray,
                out: np.ndarray) -> None:
-        args = (u, state, active, self.max_speed, self.max_accel, self.max_turn_rate,
-                self.max_turn_accel, self.mass, self.moment, self.h, out)
-        if _forces_kernel is not None:
-            _forces_kernel(*args)
-        else:
-            _forces(*args)
+        (_forces_kernel or _forces)(u, state, active, self.params, out)
 
 
-def _forces(u, state, active, v_max, a_max, w_max, alpha_max, m, moment, h, out):  # noqa: ANN001, PLR0913
+def _forces(u, state, active, params, out):  # noqa: ANN001
     """The tracking law of :class:`DiffDriveModel` (module docstring, steps 1–5) for every
-    robot; plain Python, compiled by numba when available (the same operations either way)."""
+    robot; ``params`` = (v_max, a_max, ω_max, α_max, m, I, h). Plain Python, compiled by numba
+    when available (the same operations either way)."""
+    v_max, a_max, w_max, alpha_max = params[0], params[1], params[2], params[3]
+    m, moment, h = params[4], params[5], params[6]
     pi = math.pi
     for i in range(u.shape[0]):
         if not active[i]:

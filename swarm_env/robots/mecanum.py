@@ -73,6 +73,10 @@ class MecanumModel(ForceModel):
         if self.damping * self.h >= 1.0:
             raise ConfigError(f"RobotConfig.damping={robot.damping} times physics_dt="
                               f"{self.h} must be < 1 (the resistance may not reverse v)")
+        # the kernel's scalars in one array (a compiled call checks each argument's type)
+        self.params = np.array([self.wheel_radius, self.lever, self.wheel_speed_max,
+                                self.wheel_force_max, self.mass, self.moment, self.damping,
+                                self.h, self.dt])
 
     def wheel_speeds(self, body_velocity: np.ndarray, omega_z: float = 0.0) -> np.ndarray:
         """(…, 4) wheel angular speeds ω_1..ω_4 (rad/s) of body-frame velocities (…, 2)."""
@@ -83,17 +87,15 @@ class MecanumModel(ForceModel):
 
     def forces(self, u: np.ndarray, state: np.ndarray, active: np.ndarray,
                out: np.ndarray) -> None:
-        args = (u, state, active, self.wheel_radius, self.lever, self.wheel_speed_max,
-                self.wheel_force_max, self.mass, self.moment, self.damping, self.h, self.dt, out)
-        if _forces_kernel is not None:
-            _forces_kernel(*args)
-        else:
-            _forces(*args)
+        (_forces_kernel or _forces)(u, state, active, self.params, out)
 
 
-def _forces(u, state, active, r, lever, w_max, f_max, m, moment, damp, h, dt, out):  # noqa: ANN001, PLR0913
-    """The controller of :class:`MecanumModel` (module docstring, steps 1–4) for every robot;
-    plain Python, compiled by numba when available (the same operations either way)."""
+def _forces(u, state, active, params, out):  # noqa: ANN001
+    """The controller of :class:`MecanumModel` (module docstring, steps 1–5) for every robot;
+    ``params`` = (r, l_x + l_y, ω_max, f_max, m, I, c, h, Δt). Plain Python, compiled by numba
+    when available (the same operations either way)."""
+    r, lever, w_max, f_max = params[0], params[1], params[2], params[3]
+    m, moment, damp, h, dt = params[4], params[5], params[6], params[7], params[8]
     for i in range(u.shape[0]):
         if not active[i]:
             out[i, 0] = 0.0
