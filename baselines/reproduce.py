@@ -54,6 +54,15 @@ MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
                     PolicyParams(desired_speed=mecanum_desired_speed(RobotConfig.max_speed))),
 }
 DEFAULT_MODES: tuple[str, ...] = ("ideal", "physics", "mecanum")
+TITLES: dict[str, str] = {
+    "ideal": "Results — ideal dynamics",
+    "physics": "Results — physics dynamics (holonomic robots)",
+    "mecanum": "Results — mecanum robots (Table 1's tuning)",
+    "mecanum_tuned": "Results — mecanum robots, controllers tuned to the wheel diamond "
+                     "(U = 1.909 m/s)",
+    "diff_drive": "Results — differential-drive robots (Table 1's tuning)",
+    "ideal_tuned": "Results — ideal dynamics with the mecanum tuning (U = 1.909 m/s)",
+}
 ADAPTED = ("adapted_rpso_rho0.5", "adapted_rpso_rho1", "adapted_rpso_rho2", "adapted_rpso_dvc")
 
 
@@ -289,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"== {mode}: {len(cfg.cases)} cases × {cfg.repeats} repeats", file=sys.stderr)
             summary = evaluate(cfg, args.out / mode)
         summaries[mode] = summary
-        pages.append(claims_markdown(summary))
+        pages.append(claims_markdown(summary, TITLES.get(mode)))
         pages.append(f"![Figure 5, {mode}]({mode}/fitness.png)\n\n"
                      f"![Figure 6, {mode}]({mode}/collisions.png)\n")
         print(f"{mode}: wall time {summary['wall_time_s']:.1f} s", file=sys.stderr)
