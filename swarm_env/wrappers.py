@@ -325,6 +325,7 @@ class VelocityBounds(BaseParallelWrapper):
 # =============================================================================================
 _TWO_PI = 2.0 * math.pi
 _ARC_SLACK = 1e-6  # radians each arc is widened by: the sensor's sector-edge tolerance is 1e-9
+ROUNDING = 1e-9  # m: how far below its margin float rounding may leave a gap the rule kept
 
 
 @dataclass(frozen=True)
@@ -432,6 +433,12 @@ def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> fl
     return 2.0 * (1.0 - rho) / (1.0 - 2.0 * rho)
 
 
+def _slack_bound(bound):  # noqa: ANN001, ANN202
+    """A bound the last step left within :data:`ROUNDING` below 0 (its gap rounded to just
+    under the margin) is 0: the robot may stand still. The margin stays 10⁶ times larger."""
+    return 0.0 if -ROUNDING <= bound < 0.0 else bound
+
+
 def _sup_arc(px, py, c):  # noqa: ANN001, ANN202
     """max over directions n of the arc c of p·n; c = (e0x, e0y, e1x, e1y, width, bound)."""
     width = c[4]
@@ -477,7 +484,7 @@ def _plan_feasible(wx, wy, vx, vy, cons, k, params, worst):  # noqa: ANN001, ANN
                 worst[c] = max(worst[c], _sup_arc(h * sx, h * sy, cons[c]))
         brake = factor * _brake_distance(math.hypot(ux, uy), max_dv, h)
     for c in range(k):
-        if worst[c] + brake > cons[c, 5]:
+        if worst[c] + brake > _slack_bound(cons[c, 5]):
             return False
     return True
 
@@ -505,7 +512,7 @@ def _safe_scale_kernel(commands, velocities, cons, n_cons, params, scale, flag):
             infeasible = False
             for c in range(k):
                 a = _sup_arc(params[0] * wx, params[0] * wy, ci[c])
-                b = ci[c, 5]
+                b = _slack_bound(ci[c, 5])
                 if b < 0.0:
                     infeasible = True
                 elif a > b:
@@ -538,6 +545,7 @@ def _safe_scale_kernel(commands, velocities, cons, n_cons, params, scale, flag):
 
 
 if _jit.AVAILABLE:
+    _slack_bound = _jit.jit(_slack_bound, inline=True)
     _brake_distance = _jit.jit(_brake_distance)
     _sup_arc = _jit.jit(_sup_arc, inline=True)
     _plan_feasible = _jit.jit(_plan_feasible)
@@ -675,7 +683,9 @@ class SafetyShield(BaseParallelWrapper):
        bodies; for an empty sector because (1 + (c − 1)ρ)·E(max speed) ≤ (R − m)/2 (checked
        at construction). Every episode starts at rest with gaps ≥ m, so by induction every step
        has a feasible λ and no step has a contact. In ``"ideal"`` mode E = 0 and λ = 0
-       (standing still) is always feasible.
+       (standing still) is always feasible. Rounding can leave a gap the rule brought to
+       exactly m a hair below it; a bound within :data:`ROUNDING` (1e-9 m) below 0 counts as
+       0, so standing still stays feasible (m is 10⁶ times larger than that slack).
 
     **Assumptions** (each is needed; tests cover the first four): every live robot is behind
     the rule (the shield applies it to all of them); the sensor reports the true closest body

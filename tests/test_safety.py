@@ -115,7 +115,8 @@ def test_robot_out_of_range_approaching_at_full_speed(mode: str, gap: float) -> 
 
 
 # --- random policies behind the shield --------------------------------------------------------
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1), mode=st.sampled_from(MODES),
        scale=st.sampled_from([1.0, 3.0, 10.0]))
 def test_random_policies_behind_the_shield_never_collide(seed: int, mode: str,
@@ -128,6 +129,20 @@ def test_random_policies_behind_the_shield_never_collide(seed: int, mode: str,
         obs, _, term, _, infos = env.step(actions)
         assert not any(term.values()), f"collision at step {env.unwrapped.step_count}"
         assert not any(i["safety_shield"]["infeasible"] for i in infos.values())
+
+
+def test_a_pair_left_at_the_margin_by_rounding_may_stand_still() -> None:
+    """Found by hypothesis: two robots the rule brought to exactly the margin apart (a gap of
+    m − 1e-16 after rounding) must still have a feasible command (standing still)."""
+    seed = 46723
+    env = SafetyShield(swarm_env.parallel_env(dynamics="ideal", max_steps=150))
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    while env.agents:
+        _, _, term, _, infos = env.step({a: rng.uniform(-3.0, 3.0, 2) for a in env.agents})
+        assert not any(term.values())
+        assert not any(i["safety_shield"]["infeasible"] for i in infos.values()), \
+            env.unwrapped.step_count
 
 
 def test_random_policy_without_the_shield_collides() -> None:
