@@ -12,6 +12,8 @@ class                  what it holds
 :class:`CourseConfig`  the generated obstacle course (layers, walls, start/target squares)
 :class:`EpisodeConfig` controller period Δt, episode length, physics sub-step, dynamics mode
 :class:`RewardConfig`  the RL reward's weights (progress toward the source, collision penalty)
+:class:`MemoryConfig`  the swarm memory: static or decaying costs, communication range and delay
+:class:`SourceConfig`  the source's motion (``moving_source``) and the arrival radius
 :class:`SwarmConfig`   all of the above plus the number of robots
 =====================  =======================================================================
 """
@@ -251,6 +253,94 @@ class RewardConfig:
         _non_negative("RewardConfig", "collision_penalty", self.collision_penalty)
 
 
+# --- swarm memory and communication (SPEC section 10.2 and 10.4) -------------------------------
+MEMORY_MODES: tuple[str, ...] = ("static", "decay")
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """The swarm's PSO memory (eqs. 4–5) and how the robots share it (:mod:`swarm_env.memory`).
+
+    The defaults are the paper's: costs never age and every robot knows every personal best at
+    once (unlimited range and bandwidth).
+
+    Attributes:
+        mode: ``"static"`` — a stored cost never changes (the paper's PSO, which assumes an
+            immutable environment, Problem 3); ``"decay"`` — every stored cost grows by the
+            factor e^(λΔt) each controller step, so a stale best is eventually replaced by a
+            fresh measurement (the paper's candidate fix). Costs must be ≥ 0 (distances).
+        decay: λ in 1/s (flat keyword ``memory_decay``); only with ``mode="decay"``. λ = 0
+            makes ``"decay"`` the static memory exactly.
+        comm_range: r_c in m: a robot's global best y_g is the best personal best among the
+            robots within r_c of it (itself included, disabled robots too); ``None`` is
+            unlimited (the paper). Positions are the robots' true centres.
+        comm_delay: k, whole controller steps: the personal bests a robot receives from the
+            others are k steps old (its own is current); 0 is instantaneous.
+    """
+
+    mode: str = "static"
+    decay: float = 0.0
+    comm_range: float | None = None
+    comm_delay: int = 0
+
+    def __post_init__(self) -> None:
+        own = "MemoryConfig"
+        if self.mode not in MEMORY_MODES:
+            raise ConfigError(f"{own}.mode must be one of {MEMORY_MODES}, got {self.mode!r}")
+        _non_negative(own, "decay", self.decay)
+        if self.mode == "static" and float(self.decay) != 0.0:
+            raise ConfigError(f"{own}.decay={self.decay!r} needs mode='decay' (memory='decay'); "
+                              "the static memory never ages")
+        if self.comm_range is not None:
+            _non_negative(own, "comm_range", self.comm_range)
+        _integer(own, "comm_delay", self.comm_delay, 0)
+
+
+# --- the source's motion (SPEC section 10.2) and arrival (10.6) -------------------------------
+SOURCE_MOTIONS: tuple[str, ...] = ("static", "linear", "circle", "waypoints")
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """How the source (the cost field's minimum) moves in ``moving_source``, and when a swarm
+    has arrived (``moving_source`` and ``goal``). The source starts at ``CourseConfig.source``.
+
+    Attributes:
+        motion: ``"static"``; ``"linear"`` — a constant drift along ``heading``, reflected at
+            the walls (1 m inside them); ``"circle"`` — counter-clockwise on a circle of
+            ``radius`` through the start point, centred ``radius`` to its left;
+            ``"waypoints"`` — straight legs between random waypoints drawn uniformly in the
+            square of half-side ``radius`` around the start point (clipped 1 m inside the
+            walls), from the scenario's own random stream ``"source_waypoints"``.
+        speed: the source's speed in m/s (flat keyword ``source_speed``; DVC's mean progress
+            is about 0.05 m/s); 0 leaves every motion at the start point.
+        heading: the drift direction of ``"linear"`` in degrees counter-clockwise from +x
+            (default 90: across the swarm's path).
+        radius: the circle's radius, the waypoints' half-side, m.
+        arrival_radius: the swarm has arrived when its mean distance to the source is at
+            most this, m (the metric "time to come within 5 m").
+    """
+
+    motion: str = "static"
+    speed: float = 0.0
+    heading: float = 90.0
+    radius: float = 5.0
+    arrival_radius: float = 5.0
+
+    def __post_init__(self) -> None:
+        own = "SourceConfig"
+        if self.motion not in SOURCE_MOTIONS:
+            raise ConfigError(f"{own}.motion must be one of {SOURCE_MOTIONS}, "
+                              f"got {self.motion!r}")
+        _non_negative(own, "speed", self.speed)
+        _finite(own, "heading", self.heading)
+        _positive(own, "radius", self.radius)
+        _non_negative(own, "arrival_radius", self.arrival_radius)
+        if self.motion == "static" and float(self.speed) != 0.0:
+            raise ConfigError(f"{own}.speed={self.speed!r} needs a moving source_motion "
+                              f"(one of {SOURCE_MOTIONS[1:]})")
+
+
 def _scenario_names() -> tuple[str, ...]:
     from swarm_env.scenario import registered  # the registry imports this module
 
@@ -272,6 +362,9 @@ def square_grid_capacity(size: float, separation: float) -> int:
     return per_side * per_side
 
 
+_OWN_PARTS = ("memory", "source")  # SwarmConfig parts after the five above
+
+
 @dataclass(frozen=True)
 class SwarmConfig:
     """Everything that defines a swarm episode.
@@ -281,6 +374,8 @@ class SwarmConfig:
         scenario: the task, by name (:mod:`swarm_env.scenario`); default the paper's
             ``"obstacle_course"``.
         robot, sensor, course, episode, reward: the parts above.
+        memory: the swarm memory and communication (:class:`MemoryConfig`).
+        source: the source's motion (:class:`SourceConfig`; only ``moving_source`` moves it).
     """
 
     n_robots: int = 6
@@ -290,6 +385,8 @@ class SwarmConfig:
     course: CourseConfig = field(default_factory=CourseConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    source: SourceConfig = field(default_factory=SourceConfig)
 
     def __post_init__(self) -> None:
         _integer("SwarmConfig", "n_robots", self.n_robots, 1)
@@ -299,6 +396,8 @@ class SwarmConfig:
             ("course", CourseConfig),
             ("episode", EpisodeConfig),
             ("reward", RewardConfig),
+            ("memory", MemoryConfig),
+            ("source", SourceConfig),
         ):
             if not isinstance(getattr(self, name), kind):
                 raise ConfigError(
@@ -327,6 +426,9 @@ class SwarmConfig:
         if self.scenario not in _scenario_names():
             raise ConfigError(f"SwarmConfig.scenario must be one of {_scenario_names()}, "
                               f"got {self.scenario!r}")
+        if self.source.motion != "static" and self.scenario != "moving_source":
+            raise ConfigError(f"SourceConfig.motion={self.source.motion!r} (source_motion) "
+                              "needs scenario='moving_source'")
         if self.robot.model not in _physical_models():
             raise ConfigError(f"RobotConfig.model must be one of {_physical_models()}, "
                               f"got {self.robot.model!r}")
@@ -358,12 +460,25 @@ class SwarmConfig:
         "course_seed": ("course", "seed"),
         "progress_weight": "reward",
         "collision_penalty": "reward",
+        # swarm memory and communication (MemoryConfig)
+        "memory": ("memory", "mode"),
+        "memory_decay": ("memory", "decay"),
+        "comm_range": ("memory", "comm_range"),
+        "comm_delay": ("memory", "comm_delay"),
+        # the source's motion (SourceConfig)
+        "source_motion": ("source", "motion"),
+        "source_speed": ("source", "speed"),
+        "source_heading": ("source", "heading"),
+        "source_radius": ("source", "radius"),
+        "arrival_radius": ("source", "arrival_radius"),
     }
     # flat keywords that take one of a few names: name -> a function listing them
     FLAT_CHOICES = {
         "dynamics": lambda: DYNAMICS_MODES,
         "scenario": lambda: _scenario_names(),
         "robot_model": lambda: _physical_models(),
+        "memory": lambda: MEMORY_MODES,
+        "source_motion": lambda: SOURCE_MOTIONS,
     }
 
     def with_overrides(self, **overrides: Any) -> SwarmConfig:
@@ -397,7 +512,7 @@ class SwarmConfig:
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready nested dict of every field."""
         out: dict[str, Any] = {"n_robots": self.n_robots, "scenario": self.scenario}
-        for name in ("robot", "sensor", "course", "episode", "reward"):
+        for name in ("robot", "sensor", "course", "episode", "reward", *_OWN_PARTS):
             part = getattr(self, name)
             out[name] = {
                 f.name: list(v) if isinstance(v := getattr(part, f.name), tuple) else v
@@ -414,6 +529,8 @@ class SwarmConfig:
             "course": CourseConfig,
             "episode": EpisodeConfig,
             "reward": RewardConfig,
+            "memory": MemoryConfig,
+            "source": SourceConfig,
         }
         kwargs: dict[str, Any] = {}
         for key, value in data.items():

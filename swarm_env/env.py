@@ -57,7 +57,8 @@ robot model        ``holonomic`` (``dynamics="physics"``) or  :mod:`swarm_env.ro
                    ``ideal``                                  ``robot_model=NAME``
 sensors            odometry, cost, six-sector range sensor    :mod:`swarm_env.sensors`,
                                                               ``sensors=[...]``
-memory             personal/global bests, unlimited range     :mod:`swarm_env.memory`
+memory             personal/global bests, unlimited range     :mod:`swarm_env.memory`,
+                   (static or decaying costs, range, delay)   ``memory=``, ``comm_range=`` …
 random streams     env, each policy, each noise source        :mod:`swarm_env.streams`
 =================  =========================================  ==============================
 
@@ -179,7 +180,10 @@ class SwarmEnv(ParallelEnv):
 
         self.model: RobotModel = make_robot_model(cfg)
         self.world = World(cfg, self.course, self.model)
-        self.memory = SwarmMemory(self.n_robots)
+        # y_g may be pinned by the scenario (``goal``); limited range needs true centres
+        self.memory = SwarmMemory(self.n_robots, config=cfg.memory, dt=self.dt,
+                                  pinned_global_best=getattr(self.scenario,
+                                                             "pinned_global_best", None))
         self.odometry: Sensor = Odometry()
         self.cost_sensor: Sensor = CostSensor()
         if sensors is None:
@@ -326,10 +330,11 @@ class SwarmEnv(ParallelEnv):
         rngs = self._sensor_rngs
         position, velocity = self.odometry.measure(self, rngs[0])
         (cost,) = self.cost_sensor.measure(self, rngs[1])
+        where = self.world.positions if self.memory.needs_locations else None
         if first:
-            self.memory.reset(position, cost)
+            self.memory.reset(position, cost, where)
         else:
-            self.memory.update(position, cost, self.world.active)
+            self.memory.update(position, cost, self.world.active, where)
         blocks = [position, velocity]
         blocks.extend(self.model.observe())
         blocks.append(cost)

@@ -1,29 +1,69 @@
 """The swarm's shared PSO memory and its communication: personal bests and the global best
-(eqs. 4–5).
+(eqs. 4–5), how stored costs age, and who hears whom.
 
 Every controller step each operational robot measures the cost at its position; a strictly
 lower cost replaces its personal best y (copied, so that y − x is exactly 0 for a robot at its
-best and sgn(y − x) = 0, SPEC section 7). The global best y_g is the best personal best of the
-whole swarm, disabled robots included, so the memory never worsens; ties go to the lowest
-robot index. A disabled robot's contact point is never recorded. Communication is unlimited
-(the paper's assumption): every robot receives the same y_g.
+best and sgn(y − x) = 0, SPEC section 7). A disabled robot's contact point is never recorded.
+
+==================  =========================================================================
+option              behaviour (:class:`~swarm_env.config.MemoryConfig`)
+==================  =========================================================================
+``memory``          ``"static"`` (default, the paper's PSO): a stored cost never changes, so
+                    in a changing cost field (a moving source) the bests go stale — costs are
+                    measured only at a robot's own position (Problem 3). ``"decay"``: before
+                    each step's measurements every stored personal-best cost is multiplied by
+                    e^(λΔt) (λ = ``memory_decay``), so an old best loses to a fresh
+                    measurement after a while; λ = 0 is the static memory exactly
+``comm_range``      ``None`` (default, the paper): y_g is the best personal best of the whole
+                    swarm, disabled robots included, the same for every robot; ties go to the
+                    lowest robot index. r_c ≥ 0: robot i's y_g is the best personal best among
+                    the robots whose true centres lie within r_c of its own (itself always
+                    included; disabled robots still transmit)
+``comm_delay``      k = 0 (default): what a robot receives is current. k > 0: the personal
+                    bests it receives from the others are those of k steps ago (within range
+                    at that time), their costs aged by e^(λkΔt) under ``"decay"`` so they
+                    compare with its own current one; until the first messages arrive (k steps
+                    after the reset) a robot knows only its own best
+==================  =========================================================================
 
 Observation fields: ``personal_best`` (2), ``personal_best_cost`` (1), ``global_best`` (2),
-``global_best_cost`` (1) — the global best as each robot received it.
+``global_best_cost`` (1) — the global best as each robot received it. The attributes
+``global_best`` / ``global_best_cost`` / ``global_best_index`` are always the whole swarm's
+best (what the renderer marks), whatever each robot received.
+
+A scenario may pin y_g (``goal``: "move to a location by setting y_g as that location"): with
+``pinned_global_best`` every robot receives that point at cost ``pinned_cost``; the personal
+bests still follow eq. 4.
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
+from collections.abc import Sequence
+
 import numpy as np
 
 from swarm_env import _jit
+from swarm_env.config import MemoryConfig
 from swarm_env.layout import Field
 
 __all__ = ["SwarmMemory"]
 
 
 class SwarmMemory:
-    """Personal and global bests of N robots in d dimensions."""
+    """Personal and global bests of N robots in d dimensions (see the module docstring).
+
+    Args:
+        n_robots: N.
+        dims: d.
+        config: the memory mode, decay λ, communication range and delay (default the paper's:
+            static, unlimited, instantaneous).
+        dt: the controller period Δt in s (the decay factor is e^(λΔt) per step).
+        pinned_global_best: a point every robot receives as y_g (the ``goal`` scenario), or
+            None.
+        pinned_cost: the cost reported with the pinned y_g.
+    """
 
     fields = (
         Field("personal_best", 2, "y: the robot's best position so far (eq. 4)"),
@@ -32,7 +72,10 @@ class SwarmMemory:
         Field("global_best_cost", 1, "its cost"),
     )
 
-    def __init__(self, n_robots: int, dims: int = 2) -> None:
+    def __init__(self, n_robots: int, dims: int = 2, config: MemoryConfig | None = None,
+                 dt: float = 1.0, pinned_global_best: Sequence[float] | None = None,
+                 pinned_cost: float = 0.0) -> None:
+        self.config = config = config or MemoryConfig()
         self.personal_best = np.zeros((n_robots, dims))
         self.personal_best_cost = np.full(n_robots, np.inf)
         self.global_best = np.zeros(dims)
@@ -41,21 +84,47 @@ class SwarmMemory:
         # the global best as every robot received it: one row per robot (the observation)
         self._received = np.zeros((n_robots, dims))
         self._received_cost = np.full((n_robots, 1), np.inf)
+        self._decay = config.mode == "decay"
+        self._growth = math.exp(float(config.decay) * float(dt))  # e^(λΔt), 1.0 for λ = 0
+        self._range = None if config.comm_range is None else float(config.comm_range)
+        self._delay = int(config.comm_delay)
+        self._local = self._range is not None or self._delay > 0
+        self._delayed_growth = self._growth ** self._delay if self._decay else 1.0
+        # (personal_best, personal_best_cost, locations) of the last k + 1 steps
+        self._history: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(
+            maxlen=self._delay + 1)
+        self._pinned = (None if pinned_global_best is None
+                        else np.array(pinned_global_best, dtype=np.float64).reshape(dims))
+        self._pinned_cost = float(pinned_cost)
 
-    def reset(self, positions: np.ndarray, costs: np.ndarray) -> None:
-        """Start from the robots' first measurements."""
+    @property
+    def needs_locations(self) -> bool:
+        """Whether :meth:`update` needs the robots' true centres (limited communication)."""
+        return self._local
+
+    def reset(self, positions: np.ndarray, costs: np.ndarray,
+              locations: np.ndarray | None = None) -> None:
+        """Start from the robots' first measurements (``locations``: true centres, needed
+        with a limited ``comm_range`` or a ``comm_delay``)."""
         self.personal_best[:] = positions
         self.personal_best_cost[:] = costs
+        self._history.clear()
         self._update_global()
+        self._share(locations)
 
-    def update(self, positions: np.ndarray, costs: np.ndarray, operational: np.ndarray) -> None:
-        """Record the new measurements of the operational robots (eq. 4), then eq. 5."""
+    def update(self, positions: np.ndarray, costs: np.ndarray, operational: np.ndarray,
+               locations: np.ndarray | None = None) -> None:
+        """Age the stored costs (``"decay"``), record the new measurements of the operational
+        robots (eq. 4), then each robot's y_g (eq. 5, within range and delay)."""
+        if self._decay:
+            self.personal_best_cost *= self._growth
         if _update_kernel is not None:  # the same updates, compiled
             i = _update_kernel(positions, costs, operational, self.personal_best,
                                self.personal_best_cost)
             self._set_global(i)
-            return
-        self._update_numpy(positions, costs, operational)
+        else:
+            self._update_numpy(positions, costs, operational)
+        self._share(locations)
 
     def _update_numpy(self, positions: np.ndarray, costs: np.ndarray,
                       operational: np.ndarray) -> None:
@@ -71,8 +140,41 @@ class SwarmMemory:
         self.global_best_index = i
         self.global_best = self.personal_best[i].copy()
         self.global_best_cost = float(self.personal_best_cost[i])
-        self._received[:] = self.global_best
-        self._received_cost[:] = self.global_best_cost
+        if not self._local:  # unlimited, instantaneous: everyone receives the swarm's best
+            self._received[:] = self.global_best
+            self._received_cost[:] = self.global_best_cost
+
+    def _share(self, locations: np.ndarray | None) -> None:
+        """Each robot's received y_g: the pinned point, or the best personal best it heard."""
+        if self._local:
+            self._share_local(locations)
+        if self._pinned is not None:
+            self._received[:] = self._pinned
+            self._received_cost[:] = self._pinned_cost
+
+    def _share_local(self, locations: np.ndarray | None) -> None:
+        if locations is None:
+            raise ValueError("a limited comm_range or a comm_delay needs the robots' locations")
+        n = len(self.personal_best_cost)
+        self._history.append((self.personal_best.copy(), self.personal_best_cost.copy(),
+                              np.array(locations, dtype=np.float64)))
+        own = self.personal_best_cost
+        if len(self._history) <= self._delay:  # nothing has arrived yet
+            self._received[:] = self.personal_best
+            self._received_cost[:, 0] = own
+            return
+        best, cost, where = self._history[0]  # sent k steps ago (k = 0: now)
+        heard = np.ones((n, n), dtype=bool)
+        if self._range is not None:
+            d = where[:, None, :] - where[None, :, :]
+            heard = np.hypot(d[..., 0], d[..., 1]) <= self._range
+        table = np.where(heard, (cost * self._delayed_growth)[None, :], np.inf)
+        index = np.arange(n)
+        table[index, index] = own  # a robot knows its own best now
+        g = np.argmin(table, axis=1)  # first on ties: the lowest index, as eq. 5's argmin
+        mine = g == index
+        self._received[:] = np.where(mine[:, None], self.personal_best, best[g])
+        self._received_cost[:, 0] = table[index, g]
 
     def observe(self) -> tuple[np.ndarray, ...]:
         """The blocks of :attr:`fields`, (N, size) float64 each."""

@@ -56,3 +56,48 @@ def swarm_metrics(positions: np.ndarray, active: np.ndarray, course: Course) -> 
         collided_fraction=n_collided / n,
         layers_passed=course.layers_passed(com_x),
     )
+
+
+@dataclass(frozen=True)
+class SourceMetrics(SwarmMetrics):
+    """:class:`SwarmMetrics` plus where the source is and how close the swarm came
+    (``moving_source``: the source moves; ``goal``: the goal is the source).
+
+    Attributes:
+        source_x, source_y: the source (the cost field's minimum) now, m.
+        source_distance: the mean distance of the operational robots to the source, m (of
+            every robot once none is operational: the disabled stay where they stopped).
+        n_within: robots (operational) within ``arrival_radius`` of the source now.
+        arrival_time: the first time (s) the swarm's ``source_distance`` was at most
+            ``arrival_radius`` (5 m by default: "the time to come within 5 m"), None before.
+    """
+
+    source_x: float = 0.0
+    source_y: float = 0.0
+    source_distance: float = 0.0
+    n_within: int = 0
+    arrival_time: float | None = None
+
+    def to_dict(self) -> dict[str, float | int | None]:  # type: ignore[override]
+        """A plain dict (for infos and JSON): the swarm metrics, then the source's."""
+        out: dict[str, float | int | None] = dict(super().to_dict())
+        out.update(source_x=self.source_x, source_y=self.source_y,
+                   source_distance=self.source_distance, n_within=self.n_within,
+                   arrival_time=self.arrival_time)
+        return out
+
+
+def source_metrics(base: SwarmMetrics, positions: np.ndarray, active: np.ndarray,
+                   source: tuple[float, float], arrival_radius: float,
+                   arrival_time: float | None) -> SourceMetrics:
+    """:class:`SourceMetrics` from the swarm metrics ``base`` and the source now."""
+    d = np.hypot(positions[:, 0] - source[0], positions[:, 1] - source[1])
+    alive = d[active] if active.any() else d
+    return SourceMetrics(
+        fitness=base.fitness, n_collided=base.n_collided, n_operational=base.n_operational,
+        collided_fraction=base.collided_fraction, layers_passed=base.layers_passed,
+        source_x=float(source[0]), source_y=float(source[1]),
+        source_distance=float(alive.mean()),
+        n_within=int(np.count_nonzero(active & (d <= arrival_radius))),
+        arrival_time=arrival_time,
+    )

@@ -5,6 +5,10 @@ name                 scenario                                                   
 ===================  ============================================================  =========
 ``obstacle_course``  :class:`~.obstacle_course.ObstacleCourse`: the paper's course  v0
                      (Figure 4 reconstructed), growing with N
+``moving_source``    :class:`~.moving_source.MovingSource`: the same course, the   v0
+                     source moves (linear, circle, random waypoints)
+``goal``             :class:`~.goal.GoalReaching`: the same course, y_g pinned to   v0
+                     the goal
 ===================  ============================================================  =========
 
 ``parallel_env(scenario=NAME)`` selects one; ``swarm_env.scenarios()`` lists the names;
@@ -16,10 +20,12 @@ from __future__ import annotations
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.scenario.base import Scenario
+from swarm_env.scenario.goal import GoalReaching
+from swarm_env.scenario.moving_source import MovingSource
 from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
 
-__all__ = ["ObstacleCourse", "Scenario", "course_for", "make_scenario", "register_scenario",
-           "registered"]
+__all__ = ["GoalReaching", "MovingSource", "ObstacleCourse", "Scenario", "course_for",
+           "make_scenario", "register_scenario", "registered"]
 
 _REGISTRY: dict[str, type[Scenario]] = {}
 
@@ -47,3 +53,5 @@ def make_scenario(config: SwarmConfig, course: Course | None = None) -> Scenario
 
 
 register_scenario(ObstacleCourse)
+register_scenario(MovingSource)
+register_scenario(GoalReaching)
