@@ -1,0 +1,219 @@
+"""The ``moving_source`` scenario: neutral settings reproduce the default episodes, the source
+paths, the waypoints' own stream, the metrics, the API tests and the evaluation CLI."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import swarm_env
+from swarm_env import streams
+from swarm_env.config import ConfigError
+from swarm_env.scenario import MovingSource
+from swarm_env.scenario.moving_source import WAYPOINT_STREAM
+from tests.golden import GOLDEN
+
+MOTIONS = ("static", "linear", "circle", "waypoints")
+
+
+def fingerprint(steps: int = 60, seed: int = 0, case: str = "adapted_rpso_dvc",
+                **kwargs: object) -> str:
+    """SHA-256 of every observation, reward, flag and the final positions of one episode."""
+    from baselines.cases import make_policy
+    from swarm_env.policy import act
+
+    env = swarm_env.parallel_env(max_steps=steps, **kwargs)
+    obs, _ = env.reset(seed=seed)
+    policy = make_policy(case, env)
+    policy.reset(seed=seed)
+    h = hashlib.sha256(np.stack([obs[a] for a in env.agents]).tobytes())
+    while env.agents:
+        obs, rew, term, trunc, _ = env.step(act(policy, obs, list(env.agents)))
+        for a in sorted(obs):
+            h.update(obs[a].tobytes())
+            h.update(np.float64(rew[a]).tobytes())
+            h.update(bytes([term[a], trunc[a]]))
+    h.update(env.world.positions.tobytes())
+    return h.hexdigest()
+
+
+def test_registered_and_selected_by_name():
+    assert "moving_source" in swarm_env.scenarios()
+    env = swarm_env.parallel_env(scenario="moving_source", source_motion="linear",
+                                 source_speed=0.05)
+    assert isinstance(env.scenario, MovingSource)
+
+
+@pytest.mark.parametrize("motion", MOTIONS)
+def test_a_source_at_speed_zero_is_the_static_source_and_the_default(motion):
+    default = fingerprint(dynamics="ideal")
+    assert fingerprint(dynamics="ideal", scenario="moving_source", source_motion=motion) \
+        == default
+    # and the test can fail: a moving source changes the episode
+    if motion != "static":
+        assert fingerprint(dynamics="ideal", scenario="moving_source", source_motion=motion,
+                           source_speed=0.1) != default
+
+
+def test_the_neutral_setting_reproduces_the_golden_episode():
+    """The full 300-step golden fingerprints (tests/golden.py) of DVC, both dynamics."""
+    import tests.golden as golden
+
+    gold = json.loads(GOLDEN.read_text())
+    make = golden.swarm_env.parallel_env
+    try:
+        golden.swarm_env.parallel_env = lambda **k: make(
+            **k, scenario="moving_source", source_motion="waypoints", source_speed=0.0)
+        for key in ("ideal/dvc/0", "physics/dvc/1"):
+            dyn, _, seed = key.split("/")
+            assert golden.fingerprint(dyn, "dvc", int(seed)) == gold[key], key
+    finally:
+        golden.swarm_env.parallel_env = make
+
+
+def _scenario(**kwargs: object) -> MovingSource:
+    env = swarm_env.parallel_env(scenario="moving_source", **kwargs)
+    env.reset(seed=3)
+    return env.scenario
+
+
+def test_linear_drift_moves_at_its_speed_and_reflects_inside_the_walls():
+    s = _scenario(source_motion="linear", source_speed=0.1, source_heading=90.0)
+    x0, y0 = s.source(0.0)
+    assert s.source(50.0) == pytest.approx((x0, y0 + 5.0))
+    c = s.course
+    for t in np.linspace(0, 2000, 401):
+        x, y = s.source(float(t))
+        assert c.x_min + 1 - 1e-9 <= x <= c.x_max - 1 + 1e-9
+        assert abs(y) <= c.half_height - 1 + 1e-9
+    top = c.half_height - 1.0  # reached after (top - y0)/v s, then it comes back
+    t_top = (top - y0) / 0.1
+    assert s.source(t_top + 20.0)[1] == pytest.approx(top - 2.0)
+
+
+def test_the_circle_passes_the_start_at_its_speed():
+    s = _scenario(source_motion="circle", source_speed=0.1, source_radius=5.0)
+    x0, y0 = s.source(0.0)
+    centre = (x0 - 5.0, y0)
+    for t in (10.0, 100.0, 250.0):
+        x, y = s.source(t)
+        assert math.hypot(x - centre[0], y - centre[1]) == pytest.approx(5.0)
+    period = 2 * math.pi * 5.0 / 0.1
+    assert s.source(period) == pytest.approx((x0, y0))
+    assert s.source(period / 2) == pytest.approx((x0 - 10.0, y0))
+
+
+def test_waypoints_move_at_the_speed_inside_their_square():
+    s = _scenario(source_motion="waypoints", source_speed=0.1, source_radius=5.0)
+    x0, y0 = s.source(0.0)
+    path = np.array([s.source(float(t)) for t in range(0, 751)])
+    step = np.hypot(*np.diff(path, axis=0).T)
+    assert step.max() <= 0.1 + 1e-9
+    assert step.sum() > 0.5 * 0.1 * 750  # it keeps moving (corners cut only a little)
+    assert (np.abs(path - (x0, y0)) <= 5.0 + 1e-9).all()
+
+
+def test_waypoints_draw_only_from_their_own_stream():
+    kw = dict(scenario="moving_source", source_motion="waypoints", source_speed=0.1)
+    env = swarm_env.parallel_env(**kw)
+    default = swarm_env.parallel_env()
+    env.reset(seed=5)
+    default.reset(seed=5)
+    # the env's stream (the start positions) is untouched by the waypoints
+    np.testing.assert_array_equal(env.world.positions, default.world.positions)
+    s = env.scenario
+    s.source(1000.0)  # draws a few legs
+    rng = streams.source_generator(5, WAYPOINT_STREAM)
+    x0, y0 = s._start
+    for point in s._points[1:]:
+        u = rng.uniform(-5.0, 5.0, 2)
+        assert point == pytest.approx((x0 + u[0], y0 + u[1]))
+    first = list(s._points)
+    env.reset(seed=5)
+    s.source(1000.0)
+    assert s._points[:len(first)] == first  # the same seed, the same waypoints
+    env.reset()  # no new seed: the stream continues
+    s.source(1000.0)
+    assert s._points[1] != first[1]
+    env.reset(seed=6)
+    s.source(1000.0)
+    assert s._points[1] != first[1]
+    # the start stream of a later episode is unchanged too (no draws from the env's rng)
+    default.reset()
+    env2 = swarm_env.parallel_env(**kw)
+    env2.reset(seed=5)
+    env2.scenario.source(5000.0)
+    env2.reset()
+    np.testing.assert_array_equal(env2.world.positions, default.world.positions)
+
+
+def test_the_cost_and_the_metrics_follow_the_moving_source():
+    env = swarm_env.parallel_env(scenario="moving_source", source_motion="linear",
+                                 source_speed=0.1, max_steps=20, dynamics="ideal")
+    env.reset(seed=0)
+    for _ in range(10):
+        _, _, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    sx, sy = env.scenario.source(10.0)
+    assert sy == pytest.approx(1.0)
+    p = env.world.positions
+    d = np.hypot(p[:, 0] - sx, p[:, 1] - sy)
+    np.testing.assert_allclose(env.cost, d)
+    m = infos["robot_0"]["swarm"]
+    assert (m["source_x"], m["source_y"]) == pytest.approx((sx, sy))
+    assert m["source_distance"] == pytest.approx(d.mean())
+    assert m["arrival_time"] is None and m["n_within"] == 0
+    json.dumps(m)
+    # a swarm placed around the source has arrived at once, and it stays the first time
+    angle = np.arange(6) * np.pi / 3
+    ring = np.c_[60.0 + 3.0 * np.cos(angle), 3.0 * np.sin(angle)]
+    env.reset(seed=0, options={"positions": ring})
+    m = env.swarm_metrics()
+    assert m.arrival_time == 0.0 and m.n_within == 6
+    env.step({a: np.zeros(2) for a in env.agents})
+    assert env.swarm_metrics().arrival_time == 0.0
+
+
+def test_the_default_scenario_infos_are_unchanged():
+    _, infos = swarm_env.parallel_env().reset(seed=0)
+    assert set(infos["robot_0"]["swarm"]) == {"fitness", "n_collided", "n_operational",
+                                              "collided_fraction", "layers_passed"}
+
+
+def test_options_are_validated():
+    with pytest.raises(ConfigError, match="source_motion"):
+        swarm_env.parallel_env(source_motion="linear")  # needs scenario='moving_source'
+    with pytest.raises(ConfigError, match="speed"):
+        swarm_env.parallel_env(scenario="moving_source", source_speed=0.1)  # static
+    with pytest.raises(ConfigError, match="motion"):
+        swarm_env.parallel_env(scenario="moving_source", source_motion="zigzag")
+    with pytest.raises(ConfigError, match="speed"):
+        swarm_env.parallel_env(scenario="moving_source", source_motion="linear",
+                               source_speed=-1.0)
+
+
+def test_parallel_api_and_seed_tests():
+    kw = dict(scenario="moving_source", source_motion="waypoints", source_speed=0.1,
+              memory="decay", memory_decay=0.01, max_steps=40)
+    parallel_api_test(swarm_env.parallel_env(**kw), num_cycles=50)
+    parallel_seed_test(lambda: swarm_env.parallel_env(**kw))
+
+
+def test_evaluate_runs_every_case_on_it(tmp_path):
+    from baselines.cases import ALL_CASES
+    from baselines.evaluate import main
+
+    code = main(["--out", str(tmp_path), "--scenario", "moving_source", "--source-motion",
+                 "circle", "--source-speed", "0.05", "--memory", "decay", "--memory-decay",
+                 "0.01", "--repeats", "1", "--max-steps", "15", "--workers", "1",
+                 "--no-plots", "--quiet", "--cases", ",".join(ALL_CASES)])
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["cases"]) == set(ALL_CASES)
+    env = summary["config"]["env"]
+    assert env["scenario"] == "moving_source"
+    assert env["source"]["motion"] == "circle" and env["memory"]["mode"] == "decay"
