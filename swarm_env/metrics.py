@@ -92,12 +92,20 @@ def source_metrics(base: SwarmMetrics, positions: np.ndarray, active: np.ndarray
                    arrival_time: float | None) -> SourceMetrics:
     """:class:`SourceMetrics` from the swarm metrics ``base`` and the source now."""
     d = np.hypot(positions[:, 0] - source[0], positions[:, 1] - source[1])
-    alive = d[active] if active.any() else d
+    close = d <= arrival_radius
+    n_live = base.n_operational
+    if n_live == len(d):  # the usual case, without masking (this runs every step)
+        mean = float(d.sum()) / n_live
+        within = int(np.count_nonzero(close))
+    else:
+        alive = d[active] if n_live else d
+        mean = float(alive.sum()) / len(alive)
+        within = int(np.count_nonzero(close & active))
     return SourceMetrics(
         fitness=base.fitness, n_collided=base.n_collided, n_operational=base.n_operational,
         collided_fraction=base.collided_fraction, layers_passed=base.layers_passed,
         source_x=float(source[0]), source_y=float(source[1]),
-        source_distance=float(alive.mean()),
-        n_within=int(np.count_nonzero(active & (d <= arrival_radius))),
+        source_distance=mean,
+        n_within=within,
         arrival_time=arrival_time,
     )

@@ -40,7 +40,9 @@ item 2).
 
 from __future__ import annotations
 
+import bisect
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -82,6 +84,8 @@ class MovingSource(ObstacleCourse):
         self._direction = (math.cos(heading), math.sin(heading))
         self._radius = float(src.radius)
         self._time = 0.0
+        self._now = self._start  # s(_time)
+        self._now_array = np.array(self._start)
         self._arrival: float | None = None
         self._stream_root: np.random.SeedSequence | None = None
         self._rng: np.random.Generator | None = None
@@ -97,6 +101,8 @@ class MovingSource(ObstacleCourse):
         positions are the default scenario's.
         """
         self._time = 0.0
+        self._now = self._start
+        self._now_array = np.array(self._start)
         self._arrival = None
         self._points = [self._start]
         self._times = [0.0]
@@ -124,7 +130,7 @@ class MovingSource(ObstacleCourse):
     def _waypoint_position(self, time: float) -> tuple[float, float]:
         while self._times[-1] < time:  # draw legs until the source's path reaches ``time``
             self._add_waypoint()
-        k = int(np.searchsorted(self._times, time))  # _times[k-1] < time <= _times[k]
+        k = bisect.bisect_left(self._times, time)  # _times[k-1] < time <= _times[k]
         (x0, y0), (x1, y1) = self._points[k - 1], self._points[k]
         t0, t1 = self._times[k - 1], self._times[k]
         f = (time - t0) / (t1 - t0) if t1 > t0 else 1.0
@@ -146,20 +152,21 @@ class MovingSource(ObstacleCourse):
     def cost(self, positions: np.ndarray, time: float) -> np.ndarray:
         """The distance of each position to the source at ``time`` (the course's formula)."""
         self._time = float(time)
-        sx, sy = self.source(time)
-        d = np.asarray(positions, dtype=np.float64) - np.array([sx, sy])
+        now = self.source(time)
+        if now != self._now:
+            self._now, self._now_array = now, np.array(now)
+        d = np.asarray(positions, dtype=np.float64) - self._now_array
         return np.hypot(d[..., 0], d[..., 1])
 
     def metrics(self, positions: np.ndarray, active: np.ndarray) -> SourceMetrics:
         """The swarm metrics (eq. 42) plus the distance to the source now and the arrival time
         (at the time of the last :meth:`cost` call, the env's current step)."""
         base = swarm_metrics(positions, active, self.course)
-        source = self.source(self._time)
-        m = source_metrics(base, positions, active, source, self.arrival_radius, self._arrival)
+        m = source_metrics(base, positions, active, self._now, self.arrival_radius,
+                           self._arrival)
         if self._arrival is None and m.source_distance <= self.arrival_radius:
             self._arrival = self._time
-            m = source_metrics(base, positions, active, source, self.arrival_radius,
-                               self._arrival)
+            m = replace(m, arrival_time=self._arrival)
         return m
 
     def describe(self) -> dict[str, object]:
