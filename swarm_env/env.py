@@ -135,8 +135,10 @@ class SwarmEnv(ParallelEnv):
         **overrides: flat config keywords applied on top of ``config``: ``n_robots``,
             ``scenario``, ``dt``, ``dynamics``, ``robot_model``, ``max_steps``, ``physics_dt``,
             ``course_seed``, ``radius``, ``max_speed``, ``max_accel``, ``sensor_range``,
-            ``n_sectors``, ``progress_weight``, ``collision_penalty`` and every
-            :class:`~swarm_env.config.CourseConfig` field.
+            ``n_sectors``, ``progress_weight``, ``collision_penalty``, the memory's
+            ``memory``, ``memory_decay``, ``comm_range``, ``comm_delay``, the source's
+            ``source_motion``, ``source_speed``, ``source_heading``, ``source_radius``,
+            ``arrival_radius`` and every :class:`~swarm_env.config.CourseConfig` field.
     """
 
     metadata = {

@@ -102,3 +102,14 @@ def test_evaluate_runs_every_case_on_it(tmp_path):
     assert main(["--out", str(tmp_path), "--scenario", "goal", "--repeats", "1",
                  "--max-steps", "15", "--workers", "1", "--no-plots", "--quiet",
                  "--cases", ",".join(ALL_CASES)]) == 0
+
+
+def test_the_goal_study_writes_its_outputs(tmp_path):
+    from baselines.study_moving_source import goal_study
+
+    rows = goal_study(tmp_path, repeats=1, cases=("adapted_rpso_dvc", "pso"),
+                      env={"max_steps": 20})
+    assert {(r["scenario"], r["case"]) for r in rows} == {
+        (s, c) for s in ("goal", "default (searching)") for c in ("adapted_rpso_dvc", "pso")}
+    for name in ("episodes.csv", "summary.csv", "goal.png", "results.md"):
+        assert (tmp_path / name).stat().st_size > 0

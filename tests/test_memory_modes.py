@@ -182,3 +182,13 @@ def test_evaluate_runs_every_case_with_limited_communication(tmp_path):
     assert main(["--out", str(tmp_path), "--comm-range", "5", "--comm-delay", "1",
                  "--repeats", "1", "--max-steps", "15", "--workers", "1", "--no-plots",
                  "--quiet", "--cases", ",".join(ALL_CASES)]) == 0
+
+
+def test_the_comms_study_writes_its_outputs(tmp_path):
+    from baselines.study_comms import comms_study
+
+    rows = comms_study(tmp_path, repeats=1, cases=("adapted_rpso_dvc",), ranges=(None, 3.0),
+                       delays=(0,), env={"max_steps": 20})
+    assert [r["comm_range"] for r in rows] == ["∞", "3"]
+    for name in ("episodes.csv", "summary.csv", "comms.png", "results.md"):
+        assert (tmp_path / name).stat().st_size > 0

@@ -217,3 +217,17 @@ def test_evaluate_runs_every_case_on_it(tmp_path):
     env = summary["config"]["env"]
     assert env["scenario"] == "moving_source"
     assert env["source"]["motion"] == "circle" and env["memory"]["mode"] == "decay"
+
+
+def test_the_study_writes_its_table_figure_and_csv(tmp_path):
+    from baselines.study_moving_source import moving_source_study
+
+    rows = moving_source_study(tmp_path, repeats=1, cases=("adapted_rpso_dvc",),
+                               motions=("linear",), speeds=(0.0, 0.1), decays=(0.01,),
+                               env={"max_steps": 25})
+    assert len(rows) == 4  # 2 speeds x (static, decay)
+    for name in ("episodes.csv", "summary.csv", "distance_curves.csv", "moving_source.png",
+                 "results.md"):
+        assert (tmp_path / name).stat().st_size > 0
+    static0 = next(r for r in rows if r["memory"] == "static" and r["source_speed"] == 0.0)
+    assert static0["final_distance_median"] > 5.0  # 25 steps: far from the source
