@@ -124,6 +124,10 @@ def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
                         for k, v in r.items()})
 
 
+def _number(value: float) -> str:
+    return "–" if math.isnan(value) else f"{value:.0f}"
+
+
 def _memory_label(memory: str, decay: float) -> str:
     return "static" if memory == "static" else f"decay λ={decay:g}"
 
@@ -288,11 +292,11 @@ def goal_study(out: Path | str, repeats: int = DEFAULT_REPEATS, workers: int = 1
              f"{repeats} repeats per case, {len(tasks)} episodes, {wall:.0f} s. The goal is "
              "the default source (60, 0); 'default (searching)' is the default episode, y_g "
              "the swarm's best, measured the same way.", "",
-             "| case | scenario | arrived (≤ 5 m) | median arrival time (s) | median final "
-             "distance (m) | mean robots lost |", "|---|---|---|---|---|---|"]
+             "| case | scenario | arrived (≤ 5 m) | median arrival time of the arrived (s) "
+             "| median final distance (m) | mean robots lost |", "|---|---|---|---|---|---|"]
     for x in sorted(rows, key=lambda x: (cases.index(x["case"]), x["scenario"])):
         lines.append(f"| {CASE_LABELS.get(x['case'], x['case'])} | {x['scenario']} | "
-                     f"{x['arrived_fraction']:.2f} | {x['arrival_time_median']:.0f} | "
+                     f"{x['arrived_fraction']:.2f} | {_number(x['arrival_time_median'])} | "
                      f"{x['final_distance_median']:.1f} | {x['collided_mean']:.2f} |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return rows
@@ -312,8 +316,9 @@ def _plot_goal(rows: Sequence[dict[str, Any]], path: Path, cases: Sequence[str])
                            strict=True):
             ax.bar(x + 0.4 * k - 0.2, [sel[c][key] for c in cases], 0.4, color=colour,
                    label=scenario)
-    for ax, title in zip(axes, ("fraction arrived within 5 m", "median arrival time (s)",
-                                "mean robots lost"), strict=True):
+    titles = ("fraction arrived within 5 m", "median arrival time of the arrived (s)",
+              "mean robots lost")
+    for ax, title in zip(axes, titles, strict=True):
         ax.set_xticks(x, [c.replace("_rpso", "").replace("adapted", "ad.")
                           .replace("original", "or.") for c in cases], rotation=45,
                       fontsize=7, ha="right")
