@@ -184,8 +184,7 @@ class SwarmEnv(ParallelEnv):
         self.world = World(cfg, self.course, self.model)
         # y_g may be pinned by the scenario (``goal``); limited range needs true centres
         self.memory = SwarmMemory(self.n_robots, config=cfg.memory, dt=self.dt,
-                                  pinned_global_best=getattr(self.scenario,
-                                                             "pinned_global_best", None))
+                                  pinned_global_best=self.scenario.pinned_global_best)
         self.odometry: Sensor = Odometry()
         self.cost_sensor: Sensor = CostSensor()
         if sensors is None:

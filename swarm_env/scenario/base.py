@@ -83,6 +83,13 @@ class Scenario(ABC):
         """Whether the episode ends (every remaining robot truncated) after ``step`` steps."""
         return step >= self.config.episode.max_steps
 
+    @property
+    def pinned_global_best(self) -> tuple[float, float] | None:
+        """A point every robot receives as its global best y_g, or None (the memory's own y_g,
+        eq. 5). The ``goal`` scenario pins y_g to its goal ("move to a location by setting
+        y_g as that location")."""
+        return None
+
     def describe(self) -> dict[str, Any]:
         """What distinguishes this scenario's instance (for records)."""
         return {"name": self.name}
