@@ -492,6 +492,7 @@ class SwarmEnv(ParallelEnv):
             fitness=metrics.fitness,
             n_collided=metrics.n_collided,
             sectors=self.readings if self.show_sectors else None,
+            source=self.scenario.source(self.step_count * self.dt),
         )
         if self.render_mode == "rgb_array":
             return self._renderer.rgb_array(state)

@@ -76,6 +76,8 @@ class RenderState:
         fitness: shown in the header.
         n_collided: shown in the header.
         sectors: sensor readings, drawn only if the renderer has ``show_sectors``.
+        source: where the cost field's minimum is now, if it moved from the course's source
+            (``moving_source``); drawn as a cross over the static picture.
     """
 
     positions: np.ndarray
@@ -86,6 +88,7 @@ class RenderState:
     fitness: float
     n_collided: int
     sectors: SectorReadings | None = None
+    source: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         positions = np.asarray(self.positions, dtype=np.float64)
@@ -203,8 +206,16 @@ class Renderer:
         if self.show_sectors and state.sectors is not None:
             self._draw_sectors(pygame, frame, state)
         self._draw_robots(pygame, frame, state)
+        if state.source is not None and tuple(state.source) != tuple(self.course.source):
+            self._draw_cross(pygame, frame, state.source)
         self._draw_header(pygame, frame, state)
         return frame
+
+    def _draw_cross(self, pygame: Any, surface: Any, point: tuple[float, float]) -> None:
+        sx, sy = self.to_pixel(*point)
+        arm = max(3, self._pixels(0.4))
+        pygame.draw.line(surface, SOURCE, (sx - arm, sy), (sx + arm, sy), 2)
+        pygame.draw.line(surface, SOURCE, (sx, sy - arm), (sx, sy + arm), 2)
 
     def _draw_course(self, pygame: Any) -> Any:
         """The static picture: background, layers, squares, walls, obstacles, source."""
@@ -235,10 +246,7 @@ class Renderer:
             )
         for x, y, r in c.obstacles:
             pygame.draw.circle(surface, OBSTACLE, self.to_pixel(x, y), self._pixels(r))
-        sx, sy = self.to_pixel(*c.source)
-        arm = max(3, self._pixels(0.4))
-        pygame.draw.line(surface, SOURCE, (sx - arm, sy), (sx + arm, sy), 2)
-        pygame.draw.line(surface, SOURCE, (sx, sy - arm), (sx, sy + arm), 2)
+        self._draw_cross(pygame, surface, c.source)
         return surface
 
     def _draw_sectors(self, pygame: Any, frame: Any, state: RenderState) -> None:

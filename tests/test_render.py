@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import swarm_env
 from swarm_env.course import Course
 from swarm_env.render import HEADER_HEIGHT, Renderer, RenderState, save_gif
 from swarm_env.sensors import SectorScanner as Sensor
@@ -225,3 +226,20 @@ def test_non_finite_global_best_is_not_drawn(course: Course) -> None:
     unset = RenderState(**{**state.__dict__, "global_best": np.array([np.inf, np.nan])})
     frame = renderer.rgb_array(unset)
     assert not np.array_equal(frame, renderer.rgb_array(state))
+
+
+def test_a_moving_source_is_drawn_where_it_is():
+    env = swarm_env.parallel_env(scenario="moving_source", source_motion="linear",
+                                 source_speed=0.1, render_mode="rgb_array", max_steps=300)
+    env.reset(seed=0)
+    for _ in range(200):
+        env.step({a: np.zeros(2) for a in env.agents})
+    moved = env.render()
+    still = swarm_env.parallel_env(render_mode="rgb_array", max_steps=300)
+    still.reset(seed=0)
+    for _ in range(200):
+        still.step({a: np.zeros(2) for a in still.agents})
+    # the moving env differs from the static one only by the source's cross
+    assert not np.array_equal(moved, still.render())
+    env.close()
+    still.close()
