@@ -8,10 +8,12 @@ paper's Figure 4 (see ``SPEC.md`` section 2 and the README). A bad value raises
 class                  what it holds
 =====================  =======================================================================
 :class:`RobotConfig`   disc radius, physical speed/acceleration limits of one robot
-:class:`SensorConfig`  range-sensor range and number of angular sectors
+:class:`SensorConfig`  range-sensor range, angular sectors, and sensing noise (off by default)
 :class:`CourseConfig`  the generated obstacle course (layers, walls, start/target squares)
 :class:`EpisodeConfig` controller period Δt, episode length, physics sub-step, dynamics mode
 :class:`RewardConfig`  the RL reward's weights (progress toward the source, collision penalty)
+:class:`ForestConfig`  the ``forest`` scenario: obstacle density and minimum gap
+:class:`GapConfig`     the ``gap_course`` scenario: the opening widths and the wall's x
 :class:`SwarmConfig`   all of the above plus the number of robots
 =====================  =======================================================================
 """
@@ -99,14 +101,38 @@ class SensorConfig:
         n_sectors: equal angular sectors, world frame, sector k covers
             [k·360/n, (k+1)·360/n) degrees counter-clockwise from +x; only the closest body
             of each sector is reported.
+        range_noise: σ (m) of Gaussian noise on each present sector's free distance
+            (:class:`~swarm_env.sensors.SectorRangeSensor`); 0 is off.
+        sector_dropout: probability that a sector's reading is lost in a step (it reads
+            empty); 0 is off.
+        position_noise: σ (m) of Gaussian odometry noise on each measured coordinate, which
+            the memory records and the controllers steer by (:class:`~swarm_env.sensors.
+            Odometry`); 0 is off.
+        cost_noise: σ (cost units, m) of Gaussian noise on each cost reading, which feeds the
+            memory (:class:`~swarm_env.sensors.CostSensor`, e.g. olfaction); 0 is off.
+
+    Every noise kind draws from its own stream of the episode seed (:mod:`swarm_env.streams`),
+    so turning one on never changes another's draws or the start positions, and at 0 it draws
+    nothing: the default episodes, bit for bit.
     """
 
     range: float = 3.0
     n_sectors: int = 6
+    # --- imperfect sensing (SPEC section 10.3): each kind its own random stream; 0 is off ---
+    range_noise: float = 0.0
+    sector_dropout: float = 0.0
+    position_noise: float = 0.0
+    cost_noise: float = 0.0
 
     def __post_init__(self) -> None:
         _positive("SensorConfig", "range", self.range)
         _integer("SensorConfig", "n_sectors", self.n_sectors, 1)
+        for name in ("range_noise", "sector_dropout", "position_noise", "cost_noise"):
+            _non_negative("SensorConfig", name, getattr(self, name))
+        if self.sector_dropout > 1.0:
+            raise ConfigError(
+                f"SensorConfig.sector_dropout must be a probability in [0, 1], "
+                f"got {self.sector_dropout!r}")
 
 
 @dataclass(frozen=True)
@@ -251,6 +277,53 @@ class RewardConfig:
         _non_negative("RewardConfig", "collision_penalty", self.collision_penalty)
 
 
+# --- the configs of the forest and gap_course scenarios (SPEC section 10.5) ----------------
+@dataclass(frozen=True)
+class ForestConfig:
+    """The ``forest`` scenario: a seeded random obstacle forest (:mod:`swarm_env.scenario.forest`).
+
+    Attributes:
+        density: obstacles per m² over the forest band (from the first to the last layer x of
+            the course, wall to wall); 0.064 is the default course's (66 obstacles over
+            44.5 m × 23.2 m).
+        min_gap: the smallest free gap between two obstacles or an obstacle and a wall, m.
+    """
+
+    density: float = 0.064
+    min_gap: float = 1.2
+
+    def __post_init__(self) -> None:
+        _non_negative("ForestConfig", "density", self.density)
+        _non_negative("ForestConfig", "min_gap", self.min_gap)
+
+
+@dataclass(frozen=True)
+class GapConfig:
+    """The ``gap_course`` scenario: one wall of obstacles with openings
+    (:mod:`swarm_env.scenario.gap_course`).
+
+    Attributes:
+        widths: the free widths of the openings, m, bottom to top, spread evenly over the
+            height (one number: a single opening, centred on the source's line).
+        wall_x: x of the wall, m (relative to the start square's centre; moves with a grown
+            course like the layers do).
+    """
+
+    widths: tuple[float, ...] = (1.05, 1.1, 1.2, 1.3, 1.5, 1.75, 2.0)
+    wall_x: float = 20.0
+
+    def __post_init__(self) -> None:
+        widths = self.widths
+        if isinstance(widths, int | float) and not isinstance(widths, bool):
+            widths = (widths,)
+        if not isinstance(widths, tuple | list) or not widths:
+            raise ConfigError(f"GapConfig.widths must be one or more numbers, got {widths!r}")
+        for w in widths:
+            _positive("GapConfig", "widths", w)
+        object.__setattr__(self, "widths", tuple(float(w) for w in widths))
+        _finite("GapConfig", "wall_x", self.wall_x)
+
+
 def _scenario_names() -> tuple[str, ...]:
     from swarm_env.scenario import registered  # the registry imports this module
 
@@ -290,6 +363,9 @@ class SwarmConfig:
     course: CourseConfig = field(default_factory=CourseConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    # the forest and gap_course scenarios' parameters (unused by the other scenarios)
+    forest: ForestConfig = field(default_factory=ForestConfig)
+    gap: GapConfig = field(default_factory=GapConfig)
 
     def __post_init__(self) -> None:
         _integer("SwarmConfig", "n_robots", self.n_robots, 1)
@@ -299,6 +375,8 @@ class SwarmConfig:
             ("course", CourseConfig),
             ("episode", EpisodeConfig),
             ("reward", RewardConfig),
+            ("forest", ForestConfig),
+            ("gap", GapConfig),
         ):
             if not isinstance(getattr(self, name), kind):
                 raise ConfigError(
@@ -358,6 +436,16 @@ class SwarmConfig:
         "course_seed": ("course", "seed"),
         "progress_weight": "reward",
         "collision_penalty": "reward",
+        # imperfect sensing
+        "range_noise": "sensor",
+        "sector_dropout": "sensor",
+        "position_noise": "sensor",
+        "cost_noise": "sensor",
+        # the forest and gap_course scenarios
+        "forest_density": ("forest", "density"),
+        "forest_min_gap": ("forest", "min_gap"),
+        "gap_widths": ("gap", "widths"),
+        "gap_wall_x": ("gap", "wall_x"),
     }
     # flat keywords that take one of a few names: name -> a function listing them
     FLAT_CHOICES = {
@@ -397,7 +485,7 @@ class SwarmConfig:
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready nested dict of every field."""
         out: dict[str, Any] = {"n_robots": self.n_robots, "scenario": self.scenario}
-        for name in ("robot", "sensor", "course", "episode", "reward"):
+        for name in ("robot", "sensor", "course", "episode", "reward", "forest", "gap"):
             part = getattr(self, name)
             out[name] = {
                 f.name: list(v) if isinstance(v := getattr(part, f.name), tuple) else v
@@ -414,6 +502,8 @@ class SwarmConfig:
             "course": CourseConfig,
             "episode": EpisodeConfig,
             "reward": RewardConfig,
+            "forest": ForestConfig,
+            "gap": GapConfig,
         }
         kwargs: dict[str, Any] = {}
         for key, value in data.items():

@@ -134,8 +134,10 @@ class SwarmEnv(ParallelEnv):
         **overrides: flat config keywords applied on top of ``config``: ``n_robots``,
             ``scenario``, ``dt``, ``dynamics``, ``robot_model``, ``max_steps``, ``physics_dt``,
             ``course_seed``, ``radius``, ``max_speed``, ``max_accel``, ``sensor_range``,
-            ``n_sectors``, ``progress_weight``, ``collision_penalty`` and every
-            :class:`~swarm_env.config.CourseConfig` field.
+            ``n_sectors``, ``progress_weight``, ``collision_penalty``, the sensing noise
+            ``range_noise``, ``sector_dropout``, ``position_noise``, ``cost_noise`` (0: off),
+            the scenarios' ``forest_density``, ``forest_min_gap``, ``gap_widths``,
+            ``gap_wall_x``, and every :class:`~swarm_env.config.CourseConfig` field.
     """
 
     metadata = {
@@ -180,10 +182,12 @@ class SwarmEnv(ParallelEnv):
         self.model: RobotModel = make_robot_model(cfg)
         self.world = World(cfg, self.course, self.model)
         self.memory = SwarmMemory(self.n_robots)
-        self.odometry: Sensor = Odometry()
-        self.cost_sensor: Sensor = CostSensor()
+        sc = cfg.sensor  # the noise options are 0 (off) by default
+        self.odometry: Sensor = Odometry(position_noise=sc.position_noise)
+        self.cost_sensor: Sensor = CostSensor(noise=sc.cost_noise)
         if sensors is None:
-            sensors = [SectorRangeSensor(cfg.sensor.range, cfg.sensor.n_sectors)]
+            sensors = [SectorRangeSensor(sc.range, sc.n_sectors, range_noise=sc.range_noise,
+                                         sector_dropout=sc.sector_dropout)]
         self.sensors: tuple[Sensor, ...] = tuple(sensors)
         self._all_sensors = (self.odometry, self.cost_sensor, *self.sensors)
         names = [s.name for s in self._all_sensors]

@@ -15,6 +15,9 @@ policy k                   child ``(0, k)``: ``SeedSequence(seed)``          a p
                            ``.spawn(1)[0].spawn(k + 1)[k]``                  r3 (eq. 3) …
 named source ``name``      child ``(1, crc32(name))``                        a sensor's noise, a
                                                                             scenario's events
+kind ``k`` of a source     child ``(1, crc32(name), crc32(k))``             one kind of noise of
+                           (:func:`kind_generator` of the source's          a sensor (range
+                           generator)                                       noise, dropout …)
 =========================  ===============================================  ====================
 
 A source's key comes from its name, not from its place in a list, so adding a sensor never
@@ -28,7 +31,8 @@ import zlib
 
 import numpy as np
 
-__all__ = ["POLICY", "SOURCE", "generator", "policy_generator", "root", "source_generator"]
+__all__ = ["POLICY", "SOURCE", "generator", "kind_generator", "policy_generator", "root",
+           "source_generator"]
 
 POLICY = 0  # first-level child of the policies
 SOURCE = 1  # first-level child of the named sources (noise, scenario events)
@@ -65,3 +69,20 @@ def source_generator(seed: int | np.random.SeedSequence | None,
         raise ValueError(f"a random source needs a non-empty name, got {name!r}")
     parent = seed if isinstance(seed, np.random.SeedSequence) else root(seed)
     return generator(_child(parent, SOURCE, zlib.crc32(name.encode())))
+
+
+def kind_generator(source: np.random.Generator, kind: str) -> np.random.Generator:
+    """The generator of one kind of draw (``"range_noise"``, ``"dropout"`` …) of a source.
+
+    A sensor with several noise kinds gets one generator from the env (its source stream,
+    :func:`source_generator`); this derives a child of that stream's seed sequence keyed by
+    ``kind``'s name, so turning one kind on never shifts another kind's draws. ``source`` must
+    be a generator built on a :class:`numpy.random.SeedSequence` (every stream here is).
+    """
+    if not isinstance(kind, str) or not kind:
+        raise ValueError(f"a draw kind needs a non-empty name, got {kind!r}")
+    sequence = getattr(source.bit_generator, "seed_seq", None)
+    if not isinstance(sequence, np.random.SeedSequence):
+        raise ValueError("kind_generator needs a generator built on a SeedSequence "
+                         "(swarm_env.streams.generator)")
+    return generator(_child(sequence, zlib.crc32(kind.encode())))

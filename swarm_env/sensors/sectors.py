@@ -29,7 +29,7 @@ import numpy as np
 
 from swarm_env import _jit
 from swarm_env.layout import Field
-from swarm_env.sensors.base import Sensor
+from swarm_env.sensors.base import Sensor, _noise_level
 
 if TYPE_CHECKING:
     from swarm_env.env import SwarmEnv
@@ -497,18 +497,42 @@ class SectorRangeSensor(Sensor):
     sector_present        S      1 if the sector holds a body within range, else 0
     ====================  =====  ==============================================================
 
-    and the group ``sectors`` (the three blocks). The last readings are kept as
-    :attr:`readings` (with the body each sector saw).
+    and the group ``sectors`` (the three blocks). The last readings the robots saw are kept
+    as :attr:`readings` (with the body each sector saw), the exact scan they came from as
+    :attr:`exact_readings`.
+
+    Imperfect sensing (the paper's α exists to absorb measurement error, Section 4.1), applied
+    after the exact scan, in this order, each kind drawn from its own child of this sensor's
+    stream (:meth:`~swarm_env.sensors.Sensor.kind_rng`), one draw per robot and sector every
+    step whatever the world holds:
+
+    ==================  =========  ==============================================================
+    option              default    effect
+    ==================  =========  ==============================================================
+    ``range_noise``     0 (off)    σ in m: a sector holding a body reads s + N(0, σ²), clipped
+                                   to [0, range]; an empty sector still reads the range (no
+                                   phantom bodies); the direction stays exact. Kind
+                                   ``range_noise``
+    ``sector_dropout``  0 (off)    probability that a sector's reading is lost this step: it
+                                   reads empty (the range, direction 0, not present, body −1),
+                                   as if nothing were there. Kind ``dropout``
+    ==================  =========  ==============================================================
+
+    At 0 a kind draws nothing, so the default episodes are reproduced bit for bit, at the
+    noiseless cost.
 
     Args:
         range: detection range on the free distance, m (default 3).
         n_sectors: equal world-frame sectors (default 6).
+        range_noise: σ of the range noise, m (default 0).
+        sector_dropout: per-sector dropout probability (default 0).
     """
 
     name = "sectors"
     groups = {"sectors": ("sector_distance", "sector_direction", "sector_present")}
 
-    def __init__(self, range: float = 3.0, n_sectors: int = 6) -> None:  # noqa: A002
+    def __init__(self, range: float = 3.0, n_sectors: int = 6,  # noqa: A002
+                 range_noise: float = 0.0, sector_dropout: float = 0.0) -> None:
         if not (isinstance(range, int | float) and math.isfinite(range) and range > 0):
             raise ValueError(f"SectorRangeSensor.range must be a number > 0, got {range!r}")
         if isinstance(n_sectors, bool) or not isinstance(n_sectors, int) or n_sectors < 1:
@@ -516,6 +540,9 @@ class SectorRangeSensor(Sensor):
                              f"got {n_sectors!r}")
         self.range = float(range)
         self.n_sectors = n_sectors
+        self.range_noise = _noise_level("SectorRangeSensor.range_noise", range_noise)
+        self.sector_dropout = _noise_level("SectorRangeSensor.sector_dropout", sector_dropout,
+                                           probability=True)
         s = n_sectors
         self._fields = (
             Field("sector_distance", s, "free distance to the closest body per sector, m"),
@@ -524,13 +551,17 @@ class SectorRangeSensor(Sensor):
         )
         self.scanner: SectorScanner | None = None
         self.readings: SectorReadings | None = None
+        self.exact_readings: SectorReadings | None = None
 
     @property
     def fields(self) -> tuple[Field, ...]:
         return self._fields
 
     def describe(self) -> dict[str, Any]:
-        return {"range": self.range, "n_sectors": self.n_sectors}
+        out: dict[str, Any] = {"range": self.range, "n_sectors": self.n_sectors}
+        if self.range_noise or self.sector_dropout:
+            out.update(range_noise=self.range_noise, sector_dropout=self.sector_dropout)
+        return out
 
     def attach(self, env: SwarmEnv) -> None:
         self.scanner = SectorScanner(env.course.obstacles, env.course.walls,
@@ -538,6 +569,25 @@ class SectorRangeSensor(Sensor):
 
     def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         rd = self.scanner.sense(env.world.positions)
+        self.exact_readings = rd
+        if self.range_noise > 0.0 or self.sector_dropout > 0.0:
+            rd = self._corrupt(rd, rng)
         self.readings = rd
         n = len(rd.distance)
         return rd.distance, rd.direction.reshape(n, -1), rd.present.astype(np.float64)
+
+    def _corrupt(self, rd: SectorReadings, rng: np.random.Generator) -> SectorReadings:
+        """The exact readings ``rd`` with range noise, then dropout (the class docstring)."""
+        distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
+        if self.range_noise > 0.0:
+            noise = self.kind_rng(rng, "range_noise").normal(0.0, self.range_noise,
+                                                              distance.shape)
+            distance = np.where(present, np.clip(distance + noise, 0.0, self.range), distance)
+        if self.sector_dropout > 0.0:
+            lost = self.kind_rng(rng, "dropout").random(distance.shape) < self.sector_dropout
+            lost &= present
+            distance = np.where(lost, self.range, distance)
+            direction = np.where(lost[..., None], 0.0, direction)
+            present = present & ~lost
+            body = np.where(lost, -1, body)
+        return SectorReadings(distance=distance, direction=direction, present=present, body=body)
