@@ -5,6 +5,10 @@ name                 scenario                                                   
 ===================  ============================================================  =========
 ``obstacle_course``  :class:`~.obstacle_course.ObstacleCourse`: the paper's course  v0
                      (Figure 4 reconstructed), growing with N
+``forest``           :class:`~.forest.Forest`: a seeded random obstacle forest      v0.3
+                     (density, minimum gap) on the same walls
+``gap_course``       :class:`~.gap_course.GapCourse`: one wall of obstacles with    v0.3
+                     openings of given widths (1.05 … 2 m)
 ===================  ============================================================  =========
 
 ``parallel_env(scenario=NAME)`` selects one; ``swarm_env.scenarios()`` lists the names;
@@ -16,10 +20,12 @@ from __future__ import annotations
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.scenario.base import Scenario
+from swarm_env.scenario.forest import Forest
+from swarm_env.scenario.gap_course import GapCourse
 from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
 
-__all__ = ["ObstacleCourse", "Scenario", "course_for", "make_scenario", "register_scenario",
-           "registered"]
+__all__ = ["Forest", "GapCourse", "ObstacleCourse", "Scenario", "course_for", "make_scenario",
+           "register_scenario", "registered"]
 
 _REGISTRY: dict[str, type[Scenario]] = {}
 
@@ -47,3 +53,5 @@ def make_scenario(config: SwarmConfig, course: Course | None = None) -> Scenario
 
 
 register_scenario(ObstacleCourse)
+register_scenario(Forest)
+register_scenario(GapCourse)

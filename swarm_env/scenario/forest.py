@@ -1,0 +1,100 @@
+"""``forest``: a seeded random obstacle forest instead of the paper's layers (SPEC section 10.5).
+
+The paper's course (Figure 4) is layered and grows denser toward the target; a forest asks
+whether the controllers' behaviour depends on that regularity. Everything but the obstacles is
+the obstacle course's, and grows with N the same way (:func:`~.obstacle_course.course_for`):
+walls, start square, source, and the layer lines used for "layers passed" (the default
+course's x positions, so the metrics compare).
+
+=====================  ===========================================================================
+parameter              meaning (flat keyword; default)
+=====================  ===========================================================================
+density                obstacles per m² of the forest band (``forest_density``; 0.064, the
+                       default course's 66 obstacles over its 44.5 m × 23.2 m band)
+min_gap                the smallest free gap between two obstacles, or an obstacle and a wall, m
+                       (``forest_min_gap``; 1.2, the paper's safe opening)
+obstacle radius        ``obstacle_radius`` of the course (0.5 m)
+band                   obstacle centres in x ∈ [first layer x, last layer x] (7 … 51 m on the
+                       default course), wall to wall in y
+seed                   ``course_seed``: one seed, one forest
+=====================  ===========================================================================
+
+Generation: random sequential adsorption — candidate centres uniform in the band, each kept if
+it is ``min_gap`` clear of every kept obstacle and of the walls, until ``density × area``
+obstacles stand or 50 candidates per wanted obstacle have been tried (a density beyond what the
+gap allows saturates; :meth:`Forest.describe` reports the count reached). Start, cost, reward,
+metrics and episode end are the obstacle course's.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from swarm_env.course import Course
+from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
+
+__all__ = ["Forest", "forest_obstacles"]
+
+FOREST_STREAM = 0x0F0E57  # mixed with the course seed: a forest's draws are its own
+
+
+def forest_obstacles(x_range: tuple[float, float], half_height: float, radius: float,
+                     density: float, min_gap: float, seed: int) -> np.ndarray:
+    """(M, 3) circles of a random forest (the module docstring), reproducible from ``seed``."""
+    x0, x1 = x_range
+    y_lim = half_height - radius - min_gap  # centre limit: min_gap clear of the walls
+    wanted = int(round(density * (x1 - x0) * 2.0 * half_height))
+    if wanted <= 0 or y_lim <= 0 or x1 <= x0:
+        return np.zeros((0, 3))
+    rng = np.random.default_rng([FOREST_STREAM, int(seed)])
+    clear = 2.0 * radius + min_gap  # centre distance of two obstacles min_gap apart
+    cell = clear  # a grid of this side: a conflict can only be in the 3 × 3 neighbourhood
+    grid: dict[tuple[int, int], list[int]] = {}
+    kept: list[tuple[float, float]] = []
+    tries = 50 * wanted
+    candidates = np.column_stack([rng.uniform(x0, x1, tries), rng.uniform(-y_lim, y_lim, tries)])
+    clear2 = clear * clear
+    for x, y in candidates.tolist():
+        gx, gy = math.floor(x / cell), math.floor(y / cell)
+        ok = True
+        for i in range(gx - 1, gx + 2):
+            for j in range(gy - 1, gy + 2):
+                for k in grid.get((i, j), ()):
+                    kx, ky = kept[k]
+                    if (kx - x) ** 2 + (ky - y) ** 2 < clear2:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            grid.setdefault((gx, gy), []).append(len(kept))
+            kept.append((x, y))
+            if len(kept) == wanted:
+                break
+    out = np.array(kept, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([out, np.full(len(out), radius)])
+
+
+class Forest(ObstacleCourse):
+    """A random obstacle forest (see the module docstring)."""
+
+    name = "forest"
+
+    def make_course(self) -> Course:
+        c = course_for(self.config.course, self.config.n_robots)
+        f = self.config.forest
+        circles = forest_obstacles((c.layer_x[0], c.layer_x[-1]), c.half_height,
+                                   c.obstacle_radius, f.density, f.min_gap, c.seed)
+        return Course.from_circles(circles, base=c)
+
+    def describe(self) -> dict[str, Any]:
+        c = self.course
+        area = (c.layer_x[-1] - c.layer_x[0]) * 2.0 * c.half_height
+        return {"name": self.name, "density": self.config.forest.density,
+                "min_gap": self.config.forest.min_gap, "n_obstacles": len(c.obstacles),
+                "density_reached": len(c.obstacles) / area if area > 0 else 0.0}
