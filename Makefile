@@ -11,7 +11,7 @@ export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 
-.PHONY: install test test-fast reproduce lint bench lock clean
+.PHONY: install test test-fast reproduce suite lint bench lock clean
 
 install: $(STAMP)
 
@@ -30,6 +30,11 @@ test-fast: install
 
 reproduce: install
 	$(BIN)/python -m baselines.reproduce --out results
+
+# The scenario studies (SPEC section 10) at their documented repeats; resumable (finished
+# studies and cells are kept): see baselines/suite.py and results/suite/README.md.
+suite: install
+	$(BIN)/python -m baselines.suite --out results/suite
 
 lint: install
 	$(BIN)/python -m ruff check .

@@ -1,0 +1,234 @@
+"""What the scenario studies share: cells of episodes, kept on disk, and the per-episode record.
+
+A study is a list of :class:`Cell` s — one env configuration (flat keywords), the cases to run
+on it, the controllers' :class:`~baselines.cases.PolicyParams` and a few label columns — each
+run over the same seeds (repeat i: seed i for the env and the policy, as
+``baselines.evaluate``). :func:`run_cells` runs every cell not yet on disk, in parallel over
+processes, and writes each cell to ``OUT/raw/KEY.csv`` when its last episode finishes (a
+temporary file renamed into place, so a cell on disk is complete): an interrupted study
+re-runs only the unfinished cells, and the rows of a resumed study are the rows of a fresh one.
+
+One row per (cell, case, seed), from :func:`episode_record`:
+
+=====================  =====================================================================
+column                 meaning
+=====================  =====================================================================
+labels                 the cell's label columns (N, σ, α, Δt …) and ``case``, ``seed``
+final_fitness          eq. 42 at the end (m)
+collided_fraction      robots disabled at the end / N (and ``collided``, the count)
+passed_fraction        robots whose centre ended past the course's last layer line by more
+                       than a robot radius (the gap course: through the wall)
+speed_max, speed_p99   the largest and the 99th-percentile speed |x[k+1] − x[k]|/Δt of an
+                       operational robot over the episode (m/s), measured from the positions
+accel_max, accel_p99   the same for |v[k+1] − v[k]|/Δt (m/s²), v from rest at the start
+curve                  with ``curve_every_s``: the fitness every that many simulated seconds
+=====================  =====================================================================
+"""
+
+from __future__ import annotations
+
+import csv
+import multiprocessing as mp
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.cases import PolicyParams, make_policy
+from swarm_env.policy import act
+
+__all__ = ["Cell", "episode_record", "median_iqr", "read_rows", "run_cells", "write_rows"]
+
+METRICS = ("final_fitness", "collided", "collided_fraction", "passed_fraction", "layers_passed",
+           "steps", "speed_max", "speed_p99", "accel_max", "accel_p99")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One env configuration of a study, its cases and its label columns."""
+
+    key: str
+    env: dict[str, Any]
+    cases: tuple[str, ...]
+    labels: dict[str, Any] = field(default_factory=dict)
+    policy: PolicyParams = field(default_factory=PolicyParams)
+    curve_every_s: float | None = None
+
+
+def episode_record(env: Any, policy: Any, seed: int,
+                   curve_every_s: float | None = None) -> dict[str, Any]:
+    """Run one episode (env and policy reset with ``seed``, as :func:`swarm_env.policy.rollout`)
+    and measure it (the module docstring's columns)."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed=seed)
+    dt = env.dt
+    radius = env.config.robot.radius
+    every = None if curve_every_s is None else max(1, round(curve_every_s / dt))
+    curve = [env.swarm_metrics().fitness]
+    prev = env.world.positions.copy()
+    v_prev = np.zeros_like(prev)
+    speeds: list[np.ndarray] = []
+    accels: list[np.ndarray] = []
+    steps = 0
+    while env.agents:
+        obs, *_ = env.step(act(policy, obs, list(env.agents)))
+        steps += 1
+        pos = env.world.positions
+        v = (pos - prev) / dt
+        moving = env.world.active  # a robot disabled this step stopped at contact: left out
+        a = (v - v_prev)[moving] / dt
+        speeds.append(np.hypot(v[moving, 0], v[moving, 1]))
+        accels.append(np.hypot(a[:, 0], a[:, 1]))
+        prev, v_prev = pos.copy(), v
+        if every is not None and steps % every == 0:
+            curve.append(env.swarm_metrics().fitness)
+    m = env.swarm_metrics()
+    speed = np.concatenate(speeds) if speeds else np.zeros(0)
+    accel = np.concatenate(accels) if accels else np.zeros(0)
+    speed = speed if speed.size else np.zeros(1)  # every robot disabled at once
+    accel = accel if accel.size else np.zeros(1)
+    passed = env.world.positions[:, 0] > env.course.layer_x[-1] + radius
+    row: dict[str, Any] = {
+        "final_fitness": m.fitness, "collided": m.n_collided,
+        "collided_fraction": m.collided_fraction, "passed_fraction": float(passed.mean()),
+        "layers_passed": m.layers_passed, "steps": steps,
+        "speed_max": float(speed.max()), "speed_p99": float(np.percentile(speed, 99)),
+        "accel_max": float(accel.max()), "accel_p99": float(np.percentile(accel, 99)),
+    }
+    if every is not None:
+        row["curve"] = " ".join(f"{f:.4f}" for f in curve)
+    return row
+
+
+_CACHE: dict[tuple[str, str], tuple[Any, Any]] = {}
+
+
+def _run_task(task: tuple[Cell, str, int]) -> tuple[str, str, int, dict[str, Any]]:
+    import swarm_env
+
+    cell, case, seed = task
+    key = (cell.key, case)
+    if key not in _CACHE:
+        if len(_CACHE) > 16:
+            _CACHE.clear()
+        env = swarm_env.parallel_env(**cell.env)
+        _CACHE[key] = (env, make_policy(case, env, cell.policy))
+    env, policy = _CACHE[key]
+    return cell.key, case, seed, episode_record(env, policy, seed, cell.curve_every_s)
+
+
+def _pool_init() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Write rows as CSV through a temporary file renamed into place (all or nothing)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(k for k in row if k not in columns)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns)
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    tmp.replace(path)
+
+
+def _value(text: str) -> Any:
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """Rows written by :func:`write_rows` (numbers parsed back exactly)."""
+    with path.open(newline="") as fh:
+        return [{k: (v if k == "curve" else _value(v)) for k, v in row.items()}
+                for row in csv.DictReader(fh)]
+
+
+def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, *,
+              progress: bool = True, desc: str = "episodes") -> list[dict[str, Any]]:
+    """Every row of ``cells`` over seeds 0 … repeats − 1: cells on disk are read, the others
+    run (module docstring). ``workers`` 0 means every core."""
+    raw = Path(out) / "raw"
+    keys = [c.key for c in cells]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"cell keys must be unique, got {keys}")
+    todo = [c for c in cells if not (raw / f"{c.key}.csv").exists()]
+    tasks = [(c, case, seed) for c in todo for case in c.cases for seed in range(repeats)]
+    by_key = {c.key: c for c in todo}
+    pending: dict[str, dict[tuple[str, int], dict[str, Any]]] = {c.key: {} for c in todo}
+    bar = None
+    if progress and tasks:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(tasks), desc=desc, unit="ep", file=sys.stderr, leave=False)
+        except ImportError:
+            bar = None
+    workers = workers or os.cpu_count() or 1
+
+    def finish(key: str, case: str, seed: int, record: dict[str, Any]) -> None:
+        pending[key][case, seed] = record
+        cell = by_key[key]
+        if bar is not None:
+            bar.update()
+        if len(pending[key]) == len(cell.cases) * repeats:
+            rows = [{**cell.labels, "case": c, "seed": s, **pending[key][c, s]}
+                    for c in cell.cases for s in range(repeats)]
+            write_rows(raw / f"{key}.csv", rows)
+
+    try:
+        if workers == 1 or len(tasks) <= 1:
+            for task in tasks:
+                finish(*_run_task(task))
+        elif tasks:
+            ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+            with ctx.Pool(min(workers, len(tasks)), initializer=_pool_init) as pool:
+                for result in pool.imap_unordered(_run_task, tasks, chunksize=1):
+                    finish(*result)
+    finally:
+        _CACHE.clear()
+        if bar is not None:
+            bar.close()
+    rows: list[dict[str, Any]] = []
+    for c in cells:
+        rows.extend(read_rows(raw / f"{c.key}.csv"))
+    return rows
+
+
+def median_iqr(values: Sequence[float]) -> tuple[float, float, float]:
+    """(median, q1, q3) of a sample."""
+    q1, med, q3 = np.percentile(np.asarray(values, dtype=np.float64), [25, 50, 75])
+    return float(med), float(q1), float(q3)
+
+
+def group(rows: Sequence[dict[str, Any]], *keys: str) -> dict[tuple[Any, ...], list[dict]]:
+    """Rows grouped by the values of ``keys`` (insertion order kept)."""
+    out: dict[tuple[Any, ...], list[dict]] = {}
+    for row in rows:
+        out.setdefault(tuple(row[k] for k in keys), []).append(row)
+    return out
+
+
+def plt() -> Any:
+    """matplotlib's pyplot on the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as pyplot
+
+    return pyplot

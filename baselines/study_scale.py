@@ -1,0 +1,100 @@
+"""Study 1, scale (Section 5.1: "applicable to large swarms (>100 robots) ... without
+additional tuning"): every Table 1 case on the course family of N = 6, 12, 30, 100, 300.
+
+The course grows with N (:func:`swarm_env.scenario.course_for`: start square, height and
+obstacles per layer at the default density; the layers keep their x relative to the start);
+the controllers are exactly Table 1's, unretuned. Outputs in ``OUT``:
+
+==================  ==========================================================================
+file                contents
+==================  ==========================================================================
+``scale.png``       median final fitness and median collided fraction against N (log axis),
+                    one line per case, quartiles shaded
+``table.md``        the medians (and quartiles) per N and case, and the wall time per N
+``episodes.csv``    every episode's row (:mod:`baselines.study_common`)
+``raw/``            the cells, one per N (kept: a rerun skips them)
+==================  ==========================================================================
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from baselines.cases import CASE_LABELS, TABLE1_CASES
+from baselines.study_common import Cell, group, median_iqr, plt, run_cells, write_rows
+
+SIZES = (6, 12, 30, 100, 300)
+
+
+def cells(quick: bool = False) -> list[Cell]:
+    """One cell per swarm size (quick: 6 and 12 robots, 40 steps)."""
+    sizes = (6, 12) if quick else SIZES
+    extra = {"max_steps": 40} if quick else {}
+    return [Cell(f"n{n}", {"n_robots": n, **extra}, TABLE1_CASES, {"n_robots": n})
+            for n in sizes]
+
+
+def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
+        quick: bool = False) -> dict[str, Any]:
+    """Run (or resume) the study; write the figure, the table and the rows."""
+    out = Path(out_dir)
+    times: dict[int, float] = {}
+    rows: list[dict[str, Any]] = []
+    for cell in cells(quick):
+        start = time.perf_counter()
+        rows.extend(run_cells(out, [cell], repeats, workers, progress=progress,
+                              desc=f"scale N={cell.labels['n_robots']}"))
+        times[cell.labels["n_robots"]] = time.perf_counter() - start
+    write_rows(out / "episodes.csv", rows)
+    stats = group(rows, "n_robots", "case")
+    sizes = sorted({r["n_robots"] for r in rows})
+    figure(stats, sizes, out / "scale.png")
+    lines = ["| N | case | final fitness (m), median [q1, q3] | collided fraction, median "
+             "[q1, q3] |", "|---|---|---|---|"]
+    for (n, case), rs in stats.items():
+        f, c = median_iqr([r["final_fitness"] for r in rs]), median_iqr(
+            [r["collided_fraction"] for r in rs])
+        lines.append(f"| {n} | {CASE_LABELS[case]} | {f[0]:.1f} [{f[1]:.1f}, {f[2]:.1f}] | "
+                     f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}] |")
+    lines += ["", "Wall time per N (this run's cells; 0 for cells kept from an earlier run): "
+              + ", ".join(f"N={n}: {t:.0f} s" for n, t in times.items())]
+    (out / "table.md").write_text(
+        f"# Scale: every case, unretuned, {repeats} repeats per cell\n\n" + "\n".join(lines)
+        + "\n")
+    dvc = {n: median_iqr([r["final_fitness"] for r in stats[n, "adapted_rpso_dvc"]])[0]
+           for n in sizes}
+    lost = {n: median_iqr([r["collided_fraction"] for r in stats[n, "adapted_rpso_dvc"]])[0]
+            for n in sizes}
+    headline = ["DVC median final fitness by N: " + ", ".join(f"{n}: {dvc[n]:.1f} m"
+                                                              for n in sizes),
+                "DVC median collided fraction by N: " + ", ".join(f"{n}: {lost[n]:.3f}"
+                                                                  for n in sizes)]
+    return {"headline": headline, "files": ["scale.png", "table.md", "episodes.csv"]}
+
+
+def figure(stats: dict[tuple[Any, ...], list[dict]], sizes: list[int], path: Path) -> Path:
+    """Final fitness and collided fraction against N, one line per case."""
+    pyplot = plt()
+    fig, axes = pyplot.subplots(1, 2, figsize=(12, 4.5))
+    for case in TABLE1_CASES:
+        for ax, metric in zip(axes, ("final_fitness", "collided_fraction"), strict=True):
+            med, q1, q3 = zip(*(median_iqr([r[metric] for r in stats[n, case]])
+                                for n in sizes), strict=True)
+            style = "-" if case.startswith("adapted") else "--"
+            line, = ax.plot(sizes, med, style, marker="o", label=CASE_LABELS[case])
+            ax.fill_between(sizes, q1, q3, color=line.get_color(), alpha=0.12)
+    for ax, label in zip(axes, ("final fitness, m (median)", "collided fraction (median)"),
+                         strict=True):
+        ax.set_xscale("log")
+        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.set_xlabel("swarm size N")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8)
+    fig.suptitle("Scale: Table 1's cases, unretuned, on the course grown with N")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    pyplot.close(fig)
+    return path

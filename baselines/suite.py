@@ -1,0 +1,227 @@
+"""One command for every scenario study of the paper's open questions (SPEC section 10).
+
+``python -m baselines.suite`` (``make suite``) runs every registered study at
+:data:`DEFAULT_REPEATS` repeats per cell into ``results/suite/``:
+
+==========================  ======================================================================
+path                        contents
+==========================  ======================================================================
+``summary.md``              every study's headline numbers, wall time and files; the speed note
+``STUDY/``                  one folder per study: its figure(s), ``table.md``, ``episodes.csv``
+                            (the raw rows) and ``raw/`` (its cells)
+``STUDY/done.json``         the study's record (repeats, wall time, headline): present = finished
+``speed.json``, ``speed.md`` env step rates per scenario and option (:func:`measure_speed`)
+==========================  ======================================================================
+
+**Resumable**: a finished study (its ``done.json`` of the same repeats and mode) is skipped;
+inside a study every finished cell (``STUDY/raw/KEY.csv``) is kept, so an interrupted suite
+re-runs only what had not finished, and its results are those of an uninterrupted run. A
+progress bar counts the studies, and each study its episodes. Options: ``--repeats``,
+``--workers`` (0: every core), ``--only NAME …``, ``--quick`` (a smoke run: short episodes and
+fewer cells, for tests), ``--out``.
+
+**The registry** (:data:`STUDIES`): name → a function ``run(out_dir, repeats, workers, *,
+progress=True, quick=False) -> {"headline": [markdown lines], "files": [names]}`` that writes
+its outputs into ``out_dir`` (it may ignore ``quick``/``progress``; a function without those
+keywords is called without them). Adding a study is one line here.
+
+==============  ==========================================  =======================================
+study           module                                      question (SPEC section 10)
+==============  ==========================================  =======================================
+``scale``       :mod:`baselines.study_scale`                1: N = 6 … 300, unretuned
+``noise``       :mod:`baselines.study_noise`                3: imperfect sensing; σ against α
+``courses``     :mod:`baselines.study_courses`              5: random forest; gap widths
+``dt``          :mod:`baselines.study_dt`                   7: Δt invariance over 750 s
+==============  ==========================================  =======================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from baselines import study_courses, study_dt, study_noise, study_scale
+
+DEFAULT_REPEATS = 20
+DEFAULT_OUT = Path("results/suite")
+
+Study = Callable[..., dict[str, Any]]
+STUDIES: dict[str, Study] = {
+    "scale": study_scale.run,
+    "noise": study_noise.run,
+    "courses": study_courses.run,
+    "dt": study_dt.run,
+}
+
+
+def _call(study: Study, out: Path, repeats: int, workers: int, progress: bool,
+          quick: bool) -> dict[str, Any]:
+    params = inspect.signature(study).parameters
+    kwargs: dict[str, Any] = {}
+    if "progress" in params:
+        kwargs["progress"] = progress
+    if "quick" in params:
+        kwargs["quick"] = quick
+    return study(out, repeats, workers, **kwargs)
+
+
+def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: bool = True,
+              quick: bool = False) -> dict[str, Any]:
+    """Run one registered study into ``out/name`` unless finished; its ``done.json`` record."""
+    folder = out / name
+    done = folder / "done.json"
+    if done.exists():
+        record = json.loads(done.read_text())
+        if record.get("repeats") == repeats and record.get("quick") == quick:
+            record["skipped"] = True
+            return record
+    folder.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    result = _call(STUDIES[name], folder, repeats, workers, progress, quick)
+    record = {"study": name, "repeats": repeats, "quick": quick, "workers": workers,
+              "wall_time_s": round(time.perf_counter() - start, 1),
+              "headline": list(result.get("headline", [])),
+              "files": list(result.get("files", []))}
+    done.write_text(json.dumps(record, indent=1))
+    return record
+
+
+def measure_speed(steps: int = 150, quick: bool = False) -> dict[str, float]:
+    """Env steps per second (``env.step`` only, a constant slow +x command, the best of three
+    interleaved rounds) per scenario and with every noise option on, at N = 6 and N = 300;
+    the same seed and start for each."""
+    import numpy as np
+
+    import swarm_env
+
+    configs: dict[str, dict[str, Any]] = {
+        "obstacle_course": {}, "forest": {"scenario": "forest"},
+        "gap_course": {"scenario": "gap_course"},
+        "all noise on": {"range_noise": 0.1, "sector_dropout": 0.1, "position_noise": 0.1,
+                         "cost_noise": 0.1},
+    }
+    sizes = (6,) if quick else (6, 300)
+    steps = 10 if quick else steps
+    command = np.array([0.01, 0.0])  # the swarm stays in the start square: one state for all
+    envs = {f"N={n} {label}": swarm_env.parallel_env(n_robots=n, max_steps=steps + 5, **kw)
+            for n in sizes for label, kw in configs.items()}
+    out = {key: 0.0 for key in envs}
+    for _ in range(1 if quick else 3):  # best of three rounds, interleaved (a shared machine)
+        for key, env in envs.items():
+            env.reset(seed=0)
+            for _ in range(3):  # warm up (compiled kernels, caches)
+                env.step({a: command for a in env.agents})
+            env.reset(seed=0)
+            t0 = time.perf_counter()
+            k = 0
+            while env.agents and k < steps:
+                env.step({a: command for a in env.agents})
+                k += 1
+            out[key] = max(out[key], k / (time.perf_counter() - t0))
+    return out
+
+
+def speed_markdown(rates: dict[str, float]) -> str:
+    """The speed note: steps/s and the ratio to the default scenario at the same N."""
+    lines = ["| configuration | env steps/s | step cost / default's |", "|---|---|---|"]
+    for key, rate in rates.items():
+        base = rates[key.split(" ")[0] + " obstacle_course"]
+        lines.append(f"| {key} | {rate:.0f} | {base / rate:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_summary(out: Path, records: Sequence[dict[str, Any]], rates: dict[str, float],
+                  total_s: float) -> Path:
+    """``summary.md``: headlines, wall times, files, and the speed note."""
+    repeats = records[0]["repeats"] if records else DEFAULT_REPEATS
+    lines = ["# Scenario suite: the paper's open questions", "",
+             f"`python -m baselines.suite` — {repeats} repeats per cell (seeds 0 … "
+             f"{repeats - 1}, env and policy). Suite wall time (sum of the studies' own "
+             f"times, resumed sessions included): {total_s:.0f} s "
+             f"({total_s / 60:.1f} min).", ""]
+    for r in records:
+        lines += [f"## {r['study']} ({r['wall_time_s']:.0f} s, workers {r['workers']})", ""]
+        lines += [f"- {h}" for h in r["headline"]]
+        lines += ["", "Files: " + ", ".join(f"[{f}]({r['study']}/{f})" for f in r["files"]),
+                  ""]
+    lines += ["## Speed (env.step only)", "", speed_markdown(rates)]
+    path = out / "summary.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def run_suite(out: Path = DEFAULT_OUT, repeats: int = DEFAULT_REPEATS, workers: int = 0,
+              only: Sequence[str] | None = None, *, progress: bool = True,
+              quick: bool = False) -> list[dict[str, Any]]:
+    """Run (or resume) the selected studies and write the summary; their records."""
+    names = list(only) if only else list(STUDIES)
+    unknown = [n for n in names if n not in STUDIES]
+    if unknown:
+        raise ValueError(f"unknown studies {unknown}; registered: {', '.join(STUDIES)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(names), desc="studies", unit="study", file=sys.stderr)
+        except ImportError:
+            bar = None
+    records = []
+    for name in names:
+        if bar is not None:
+            bar.set_postfix_str(name)
+        records.append(run_study(name, out, repeats, workers, progress=progress, quick=quick))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
+    speed = out / "speed.json"
+    stored = json.loads(speed.read_text()) if speed.exists() else {}
+    if stored.get("quick") == quick and "rates" in stored:
+        rates = stored["rates"]
+    else:
+        rates = measure_speed(quick=quick)
+        speed.write_text(json.dumps({"quick": quick, "rates": rates}, indent=1))
+    (out / "speed.md").write_text(speed_markdown(rates))
+    every = [json.loads((out / n / "done.json").read_text()) for n in STUDIES
+             if (out / n / "done.json").exists()]
+    write_summary(out, every, rates, sum(r["wall_time_s"] for r in every))
+    return records
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (module docstring)."""
+    p = argparse.ArgumentParser(prog="python -m baselines.suite",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
+    p.add_argument("--repeats", type=int, default=DEFAULT_REPEATS,
+                   help="repeats per cell and case (seeds 0 … repeats − 1)")
+    p.add_argument("--workers", type=int, default=0, help="processes (0: every core)")
+    p.add_argument("--only", nargs="+", choices=list(STUDIES), default=None,
+                   help="run only these studies")
+    p.add_argument("--quick", action="store_true",
+                   help="a smoke run: short episodes, fewer cells (tests)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = p.parse_args(argv)
+    if args.repeats < 1:
+        p.error("--repeats must be >= 1")
+    start = time.perf_counter()
+    records = run_suite(args.out, args.repeats, args.workers, args.only,
+                        progress=not args.quiet, quick=args.quick)
+    for r in records:
+        state = "kept" if r.get("skipped") else f"{r['wall_time_s']:.0f} s"
+        print(f"{r['study']}: {state}")
+    print(f"suite: {time.perf_counter() - start:.0f} s this session; {args.out / 'summary.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
