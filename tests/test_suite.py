@@ -1,0 +1,83 @@
+"""``python -m baselines.suite``: every output, resumable by study and by cell, the registry."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import pytest
+
+from baselines import suite
+from baselines.study_common import read_rows
+
+FILES = {
+    "scale": ("scale.png", "table.md", "episodes.csv", "done.json"),
+    "noise": ("noise_alpha.png", "table.md", "episodes.csv", "done.json"),
+    "courses": ("gap_widths.png", "table.md", "episodes.csv", "done.json"),
+    "dt": ("dt.png", "table.md", "episodes.csv", "done.json"),
+}
+
+
+@pytest.fixture(scope="module")
+def quick_suite(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("suite")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        assert suite.main(["--out", str(out), "--repeats", "2", "--workers", "1", "--quick",
+                           "--quiet"]) == 0
+    return out
+
+
+def test_a_short_suite_writes_every_output(quick_suite):
+    assert set(FILES) == set(suite.STUDIES)
+    for study, names in FILES.items():
+        for name in names:
+            path = quick_suite / study / name
+            assert path.is_file() and path.stat().st_size > 0, path
+        rows = read_rows(quick_suite / study / "episodes.csv")
+        assert rows and {r["seed"] for r in rows} == {0, 1}
+        assert any((quick_suite / study / "raw").glob("*.csv"))
+    summary = (quick_suite / "summary.md").read_text()
+    for study in FILES:
+        assert f"## {study}" in summary
+    assert "steps/s" in summary and (quick_suite / "speed.md").is_file()
+
+
+def test_finished_studies_are_skipped_and_lost_cells_rerun_identically(quick_suite, capsys):
+    before = (quick_suite / "noise" / "episodes.csv").read_text()
+    done = json.loads((quick_suite / "scale" / "done.json").read_text())
+    records = suite.run_suite(quick_suite, 2, 1, progress=False, quick=True)
+    assert all(r.get("skipped") for r in records)
+    assert json.loads((quick_suite / "scale" / "done.json").read_text()) == done
+    # an interrupted study: its record gone and one cell lost; the rest is kept
+    (quick_suite / "noise" / "done.json").unlink()
+    cells = sorted((quick_suite / "noise" / "raw").glob("*.csv"))
+    kept = {c.name: c.stat().st_mtime_ns for c in cells[1:]}
+    cells[0].unlink()
+    records = suite.run_suite(quick_suite, 2, 1, only=["noise"], progress=False, quick=True)
+    assert not records[0].get("skipped")
+    assert cells[0].exists()
+    assert {c.name: c.stat().st_mtime_ns for c in cells[1:]} == kept  # not rerun
+    assert (quick_suite / "noise" / "episodes.csv").read_text() == before
+
+
+def test_other_repeats_rerun_a_study(quick_suite, tmp_path):
+    record = suite.run_study("dt", tmp_path, 1, 1, progress=False, quick=True)
+    assert not record.get("skipped") and record["repeats"] == 1
+
+
+def test_a_registered_study_is_one_line(tmp_path, monkeypatch):
+    calls = []
+
+    def study(out_dir: Path, repeats: int, workers: int) -> dict:  # no quick/progress
+        calls.append((out_dir, repeats, workers))
+        (out_dir / "result.txt").write_text("ok")
+        return {"headline": ["a finding"], "files": ["result.txt"]}
+
+    monkeypatch.setitem(suite.STUDIES, "extra", study)
+    suite.run_suite(tmp_path, 3, 1, only=["extra"], progress=False, quick=True)
+    assert calls == [(tmp_path / "extra", 3, 1)]
+    assert "a finding" in (tmp_path / "summary.md").read_text()
+    with pytest.raises(ValueError, match="unknown studies"):
+        suite.run_suite(tmp_path, 1, 1, only=["nope"], progress=False)
