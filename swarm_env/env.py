@@ -52,11 +52,14 @@ What the env composes, and where each part lives (the extension points):
 part               default                                    seam
 =================  =========================================  ==============================
 scenario           ``obstacle_course``: course, start, cost,  :mod:`swarm_env.scenario`,
-                   reward, metrics, episode end               ``scenario=NAME``
+                   reward, metrics, episode end (also         ``scenario=NAME``
+                   ``forest``, ``gap_course``)
 robot model        ``holonomic`` (``dynamics="physics"``) or  :mod:`swarm_env.robots`,
                    ``ideal``                                  ``robot_model=NAME``
-sensors            odometry, cost, six-sector range sensor    :mod:`swarm_env.sensors`,
-                                                              ``sensors=[...]``
+sensors            odometry, cost, six-sector range sensor;   :mod:`swarm_env.sensors`,
+                   noise options ``range_noise``,             ``sensors=[...]``
+                   ``sector_dropout``, ``position_noise``,
+                   ``cost_noise`` (0: off)
 memory             personal/global bests, unlimited range     :mod:`swarm_env.memory`
 random streams     env, each policy, each noise source        :mod:`swarm_env.streams`
 =================  =========================================  ==============================

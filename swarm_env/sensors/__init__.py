@@ -13,6 +13,18 @@ A robot's observation is, in order: its odometry, its robot model's state (``las
 …), its cost reading, the swarm memory (personal and global bests), then its exteroceptive
 sensors (the sector range sensor, then any sensor passed as ``parallel_env(sensors=...)``).
 Odometry and the cost reading feed the memory (eqs. 4–5).
+
+Imperfect sensing (SPEC section 10.3), every option 0 (off) by default and a flat env keyword
+(``parallel_env(range_noise=0.1)``, ``--range-noise 0.1``):
+
+==================  =====================  ==================================================
+option              sensor                 what is corrupted (its own random stream)
+==================  =====================  ==================================================
+``range_noise``     SectorRangeSensor      each present sector's distance, + N(0, σ²), m
+``sector_dropout``  SectorRangeSensor      each sector lost with this probability per step
+``position_noise``  Odometry               the measured position (fed to the memory), m
+``cost_noise``      CostSensor             the cost reading (fed to the memory)
+==================  =====================  ==================================================
 """
 
 from swarm_env.sensors.base import Sensor
