@@ -24,6 +24,8 @@ from typing import Any
 
 from baselines.cases import CASE_LABELS, TABLE1_CASES
 from baselines.study_common import Cell, group, median_iqr, plt, run_cells, write_rows
+from swarm_env.config import CourseConfig
+from swarm_env.scenario import course_for
 
 SIZES = (6, 12, 30, 100, 300)
 
@@ -51,13 +53,22 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
     stats = group(rows, "n_robots", "case")
     sizes = sorted({r["n_robots"] for r in rows})
     figure(stats, sizes, out / "scale.png")
-    lines = ["| N | case | final fitness (m), median [q1, q3] | collided fraction, median "
-             "[q1, q3] |", "|---|---|---|---|"]
+    lines = ["The course grows with N: its start square's side and the shift of every layer "
+             "(and of the source) to the right are, by N: " + ", ".join(
+                 f"{n}: {_side(n):.1f} m / +{_shift(n):.1f} m" for n in sizes)
+             + ". Fitness (eq. 42) is the centre of mass's x from the start square's centre "
+             "(metres travelled by the mean robot); the layers passed count the grown course's "
+             "layers (9 in all) behind the centre of mass.", "",
+             "| N | case | final fitness (m), median [q1, q3] | collided fraction, median "
+             "[q1, q3] | collided fraction, mean | layers passed, median |",
+             "|---|---|---|---|---|---|"]
     for (n, case), rs in stats.items():
         f, c = median_iqr([r["final_fitness"] for r in rs]), median_iqr(
             [r["collided_fraction"] for r in rs])
+        mean_c = sum(r["collided_fraction"] for r in rs) / len(rs)
+        layers = median_iqr([r["layers_passed"] for r in rs])[0]
         lines.append(f"| {n} | {CASE_LABELS[case]} | {f[0]:.1f} [{f[1]:.1f}, {f[2]:.1f}] | "
-                     f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}] |")
+                     f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}] | {mean_c:.3f} | {layers:g} |")
     lines += ["", "Wall time per N (this run's cells; 0 for cells kept from an earlier run): "
               + ", ".join(f"N={n}: {t:.0f} s" for n, t in times.items())]
     (out / "table.md").write_text(
@@ -67,26 +78,39 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
            for n in sizes}
     lost = {n: median_iqr([r["collided_fraction"] for r in stats[n, "adapted_rpso_dvc"]])[0]
             for n in sizes}
+    layers = {n: median_iqr([r["layers_passed"] for r in stats[n, "adapted_rpso_dvc"]])[0]
+              for n in sizes}
     headline = ["DVC median final fitness by N: " + ", ".join(f"{n}: {dvc[n]:.1f} m"
                                                               for n in sizes),
                 "DVC median collided fraction by N: " + ", ".join(f"{n}: {lost[n]:.3f}"
-                                                                  for n in sizes)]
+                                                                  for n in sizes),
+                "DVC median layers passed (of 9) by N: " + ", ".join(f"{n}: {layers[n]:g}"
+                                                                     for n in sizes)]
     return {"headline": headline, "files": ["scale.png", "table.md", "episodes.csv"]}
+
+
+def _side(n: int) -> float:
+    return course_for(CourseConfig(), n).start_size
+
+
+def _shift(n: int) -> float:
+    return (_side(n) - CourseConfig().start_size) / 2.0
 
 
 def figure(stats: dict[tuple[Any, ...], list[dict]], sizes: list[int], path: Path) -> Path:
     """Final fitness and collided fraction against N, one line per case."""
     pyplot = plt()
-    fig, axes = pyplot.subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = pyplot.subplots(1, 3, figsize=(17, 4.8))
     for case in TABLE1_CASES:
-        for ax, metric in zip(axes, ("final_fitness", "collided_fraction"), strict=True):
+        for ax, metric in zip(axes, ("final_fitness", "collided_fraction", "layers_passed"),
+                              strict=True):
             med, q1, q3 = zip(*(median_iqr([r[metric] for r in stats[n, case]])
                                 for n in sizes), strict=True)
             style = "-" if case.startswith("adapted") else "--"
             line, = ax.plot(sizes, med, style, marker="o", label=CASE_LABELS[case])
             ax.fill_between(sizes, q1, q3, color=line.get_color(), alpha=0.12)
-    for ax, label in zip(axes, ("final fitness, m (median)", "collided fraction (median)"),
-                         strict=True):
+    for ax, label in zip(axes, ("final fitness, m (median)", "collided fraction (median)",
+                                "layers passed by the centre of mass (median)"), strict=True):
         ax.set_xscale("log")
         ax.set_xticks(sizes, [str(n) for n in sizes])
         ax.set_xlabel("swarm size N")

@@ -18,7 +18,8 @@ inside a study every finished cell (``STUDY/raw/KEY.csv``) is kept, so an interr
 re-runs only what had not finished, and its results are those of an uninterrupted run. A
 progress bar counts the studies, and each study its episodes. Options: ``--repeats``,
 ``--workers`` (0: every core), ``--only NAME …``, ``--quick`` (a smoke run: short episodes and
-fewer cells, for tests), ``--out``.
+fewer cells, for tests), ``--refresh`` (re-make finished studies' tables and figures from
+their kept cells, nothing reruns), ``--out``.
 
 **The registry** (:data:`STUDIES`): name → a function ``run(out_dir, repeats, workers, *,
 progress=True, quick=False) -> {"headline": [markdown lines], "files": [names]}`` that writes
@@ -72,20 +73,28 @@ def _call(study: Study, out: Path, repeats: int, workers: int, progress: bool,
 
 
 def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: bool = True,
-              quick: bool = False) -> dict[str, Any]:
-    """Run one registered study into ``out/name`` unless finished; its ``done.json`` record."""
+              quick: bool = False, refresh: bool = False) -> dict[str, Any]:
+    """Run one registered study into ``out/name`` unless finished; its ``done.json`` record.
+
+    ``refresh`` re-makes a finished study's tables and figures from its kept cells (nothing
+    reruns), keeping its recorded wall time (plus this session's, which is small).
+    """
     folder = out / name
     done = folder / "done.json"
+    earlier = 0.0
     if done.exists():
         record = json.loads(done.read_text())
         if record.get("repeats") == repeats and record.get("quick") == quick:
-            record["skipped"] = True
-            return record
+            if not refresh:
+                record["skipped"] = True
+                return record
+            earlier = float(record.get("wall_time_s", 0.0))
+            workers = int(record.get("workers", workers))
     folder.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     result = _call(STUDIES[name], folder, repeats, workers, progress, quick)
     record = {"study": name, "repeats": repeats, "quick": quick, "workers": workers,
-              "wall_time_s": round(time.perf_counter() - start, 1),
+              "wall_time_s": round(earlier + time.perf_counter() - start, 1),
               "headline": list(result.get("headline", [])),
               "files": list(result.get("files", []))}
     done.write_text(json.dumps(record, indent=1))
@@ -158,7 +167,7 @@ def write_summary(out: Path, records: Sequence[dict[str, Any]], rates: dict[str,
 
 def run_suite(out: Path = DEFAULT_OUT, repeats: int = DEFAULT_REPEATS, workers: int = 0,
               only: Sequence[str] | None = None, *, progress: bool = True,
-              quick: bool = False) -> list[dict[str, Any]]:
+              quick: bool = False, refresh: bool = False) -> list[dict[str, Any]]:
     """Run (or resume) the selected studies and write the summary; their records."""
     names = list(only) if only else list(STUDIES)
     unknown = [n for n in names if n not in STUDIES]
@@ -178,7 +187,8 @@ def run_suite(out: Path = DEFAULT_OUT, repeats: int = DEFAULT_REPEATS, workers: 
     for name in names:
         if bar is not None:
             bar.set_postfix_str(name)
-        records.append(run_study(name, out, repeats, workers, progress=progress, quick=quick))
+        records.append(run_study(name, out, repeats, workers, progress=progress, quick=quick,
+                                 refresh=refresh))
         if bar is not None:
             bar.update()
     if bar is not None:
@@ -210,12 +220,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true",
                    help="a smoke run: short episodes, fewer cells (tests)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--refresh", action="store_true",
+                   help="re-make finished studies' tables and figures from their kept cells")
     args = p.parse_args(argv)
     if args.repeats < 1:
         p.error("--repeats must be >= 1")
     start = time.perf_counter()
     records = run_suite(args.out, args.repeats, args.workers, args.only,
-                        progress=not args.quiet, quick=args.quick)
+                        progress=not args.quiet, quick=args.quick, refresh=args.refresh)
     for r in records:
         state = "kept" if r.get("skipped") else f"{r['wall_time_s']:.0f} s"
         print(f"{r['study']}: {state}")
