@@ -22,6 +22,8 @@ speed_max, speed_p99   the largest and the 99th-percentile speed |x[k+1] − x[k
                        operational robot over the episode (m/s), measured from the positions
 accel_max, accel_p99   the same for |v[k+1] − v[k]|/Δt (m/s²), v from rest at the start
 curve                  with ``curve_every_s``: the fitness every that many simulated seconds
+cpu_s                  the CPU time of the episode in its process (a load-independent cost:
+                       the machine is shared, wall times are not)
 =====================  =====================================================================
 """
 
@@ -31,6 +33,7 @@ import csv
 import multiprocessing as mp
 import os
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,7 +121,10 @@ def _run_task(task: tuple[Cell, str, int]) -> tuple[str, str, int, dict[str, Any
         env = swarm_env.parallel_env(**cell.env)
         _CACHE[key] = (env, make_policy(case, env, cell.policy))
     env, policy = _CACHE[key]
-    return cell.key, case, seed, episode_record(env, policy, seed, cell.curve_every_s)
+    start = time.process_time()
+    record = episode_record(env, policy, seed, cell.curve_every_s)
+    record["cpu_s"] = round(time.process_time() - start, 4)  # this process's CPU time only
+    return cell.key, case, seed, record
 
 
 def _pool_init() -> None:

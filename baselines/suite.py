@@ -93,12 +93,28 @@ def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: boo
     folder.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     result = _call(STUDIES[name], folder, repeats, workers, progress, quick)
+    cpu = _episode_cpu(folder)
     record = {"study": name, "repeats": repeats, "quick": quick, "workers": workers,
               "wall_time_s": round(earlier + time.perf_counter() - start, 1),
+              "episode_cpu_s": cpu,
               "headline": list(result.get("headline", [])),
               "files": list(result.get("files", []))}
     done.write_text(json.dumps(record, indent=1))
     return record
+
+
+def _episode_cpu(folder: Path) -> float | None:
+    """The summed per-episode CPU time of a study's rows (None if its rows lack it)."""
+    import csv
+
+    path = folder / "episodes.csv"
+    if not path.exists():
+        return None
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows or not all(r.get("cpu_s") for r in rows):
+        return None
+    return round(sum(float(r["cpu_s"]) for r in rows), 1)
 
 
 def measure_speed(steps: int = 150, quick: bool = False) -> dict[str, float]:
@@ -154,8 +170,16 @@ def write_summary(out: Path, records: Sequence[dict[str, Any]], rates: dict[str,
              f"{repeats - 1}, env and policy). Suite wall time (sum of the studies' own "
              f"times, resumed sessions included): {total_s:.0f} s "
              f"({total_s / 60:.1f} min).", ""]
+    cpu = [r.get("episode_cpu_s") for r in records]
+    if records and all(c is not None for c in cpu):
+        lines += [f"Episodes' CPU time: {sum(cpu):.0f} s, i.e. {sum(cpu) / 2 / 60:.1f} min of "
+                  "wall time on 2 dedicated cores (the wall times below are of a shared "
+                  "machine).", ""]
     for r in records:
-        lines += [f"## {r['study']} ({r['wall_time_s']:.0f} s, workers {r['workers']})", ""]
+        extra = (f", episodes' CPU {r['episode_cpu_s']:.0f} s"
+                 if r.get("episode_cpu_s") is not None else "")
+        lines += [f"## {r['study']} ({r['wall_time_s']:.0f} s wall, workers {r['workers']}"
+                  f"{extra})", ""]
         lines += [f"- {h}" for h in r["headline"]]
         lines += ["", "Files: " + ", ".join(f"[{f}]({r['study']}/{f})" for f in r["files"]),
                   ""]
