@@ -18,6 +18,9 @@ final_fitness          eq. 42 at the end (m)
 collided_fraction      robots disabled at the end / N (and ``collided``, the count)
 passed_fraction        robots whose centre ended past the course's last layer line by more
                        than a robot radius (the gap course: through the wall)
+lost_at_line_fraction  robots disabled with their centre within a robot radius + the largest
+                       obstacle radius + 0.5 m of that line in x (the gap course: lost at the
+                       wall, not in the crowd at the source)
 speed_max, speed_p99   the largest and the 99th-percentile speed |x[k+1] − x[k]|/Δt of an
                        operational robot over the episode (m/s), measured from the positions
 accel_max, accel_p99   the same for |v[k+1] − v[k]|/Δt (m/s²), v from rest at the start
@@ -46,8 +49,8 @@ from swarm_env.policy import act
 
 __all__ = ["Cell", "episode_record", "median_iqr", "read_rows", "run_cells", "write_rows"]
 
-METRICS = ("final_fitness", "collided", "collided_fraction", "passed_fraction", "layers_passed",
-           "steps", "speed_max", "speed_p99", "accel_max", "accel_p99")
+LINE_MARGIN = 0.5  # m: a robot disabled this close to the last layer line was lost at it
+
 
 
 @dataclass(frozen=True)
@@ -90,14 +93,21 @@ def episode_record(env: Any, policy: Any, seed: int,
         if every is not None and steps % every == 0:
             curve.append(env.swarm_metrics().fitness)
     m = env.swarm_metrics()
+    if every is not None:  # every robot disabled early: the swarm stands still (as rollout)
+        curve.extend([curve[-1]] * (env.max_steps // every + 1 - len(curve)))
     speed = np.concatenate(speeds) if speeds else np.zeros(0)
     accel = np.concatenate(accels) if accels else np.zeros(0)
     speed = speed if speed.size else np.zeros(1)  # every robot disabled at once
     accel = accel if accel.size else np.zeros(1)
-    passed = env.world.positions[:, 0] > env.course.layer_x[-1] + radius
+    x = env.world.positions[:, 0]
+    last = env.course.layer_x[-1]
+    passed = x > last + radius
+    reach = radius + float(env.course.obstacles[:, 2].max(initial=0.0)) + LINE_MARGIN
+    lost_at_line = ~env.world.active & (np.abs(x - last) <= reach)
     row: dict[str, Any] = {
         "final_fitness": m.fitness, "collided": m.n_collided,
         "collided_fraction": m.collided_fraction, "passed_fraction": float(passed.mean()),
+        "lost_at_line_fraction": float(lost_at_line.mean()),
         "layers_passed": m.layers_passed, "steps": steps,
         "speed_max": float(speed.max()), "speed_p99": float(np.percentile(speed, 99)),
         "accel_max": float(accel.max()), "accel_p99": float(np.percentile(accel, 99)),

@@ -6,10 +6,11 @@ robots pass 1.2 m openings without any risk".
 2. **gap widths** (:mod:`swarm_env.scenario.gap_course`): for each width w ∈ {1.05, 1.1, 1.2,
    1.3, 1.5, 1.75, 2.0} m, a wall with seven openings all of width w (so the swarm has a
    choice, and a robot lost there was lost at an opening of that width); every case: the
-   fraction of robots lost and the fraction through the wall by the end.
+   fraction of robots lost at the wall (disabled within 1.5 m of it), lost anywhere, and
+   through the wall by the end.
 
-Outputs in ``OUT``: ``gap_widths.png`` (lost and passed fraction against w, one line per
-case), ``table.md``, ``episodes.csv``, ``raw/``.
+Outputs in ``OUT``: ``gap_widths.png`` (lost-at-the-wall and through fractions against w,
+one line per case), ``table.md``, ``episodes.csv``, ``raw/``.
 """
 
 from __future__ import annotations
@@ -60,24 +61,26 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
         lines.append(f"| {CASE_LABELS[case]} | " + " | ".join(cols) + " |")
     gap = group([r for r in rows if r["part"] == "gap"], "width", "case")
     widths = sorted({w for w, _ in gap})
-    lines += ["", f"## Gap wall: {OPENINGS} openings of width w (mean lost fraction / mean "
-              "fraction through the wall)", "",
+    lines += ["", f"## Gap wall: {OPENINGS} openings of width w", "",
+              "Per cell, means over the episodes: robots lost at the wall (disabled within "
+              "1.5 m of it in x) / robots lost anywhere / robots through the wall (their "
+              "centre past it at the end, disabled ones included).", "",
               "| w (m) | " + " | ".join(CASE_LABELS[c] for c in TABLE1_CASES) + " |",
               "|---|" + "---|" * len(TABLE1_CASES)]
     for w in widths:
         cols = []
         for case in TABLE1_CASES:
             rs = gap[w, case]
-            lost, through = _mean(rs, "collided_fraction"), _mean(rs, "passed_fraction")
-            cols.append(f"{lost:.2f} / {through:.2f}")
+            wall, lost = _mean(rs, "lost_at_line_fraction"), _mean(rs, "collided_fraction")
+            cols.append(f"{wall:.2f} / {lost:.2f} / {_mean(rs, 'passed_fraction'):.2f}")
         lines.append(f"| {w} | " + " | ".join(cols) + " |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     figure(gap, widths, out / "gap_widths.png")
-    dvc = {w: (_mean(gap[w, "adapted_rpso_dvc"], "collided_fraction"),
+    dvc = {w: (_mean(gap[w, "adapted_rpso_dvc"], "lost_at_line_fraction"),
                _mean(gap[w, "adapted_rpso_dvc"], "passed_fraction")) for w in widths}
     fl = {sc: median_iqr([r["final_fitness"] for r in forest[sc, "adapted_rpso_dvc"]])[0]
           for sc in ("obstacle_course", "forest")}
-    headline = ["DVC gap wall, lost / through by width: " + ", ".join(
+    headline = ["DVC gap wall, lost at the wall / through it, by width: " + ", ".join(
         f"{w}: {lo:.2f} / {th:.2f}" for w, (lo, th) in dvc.items()),
         f"DVC median final fitness: layered {fl['obstacle_course']:.1f} m, forest "
         f"{fl['forest']:.1f} m"]
@@ -94,10 +97,10 @@ def figure(gap: dict[tuple[Any, ...], list[dict]], widths: list[float], path: Pa
     fig, axes = pyplot.subplots(1, 2, figsize=(12, 4.5))
     for case in TABLE1_CASES:
         style = "-" if case.startswith("adapted") else "--"
-        for ax, key in zip(axes, ("collided_fraction", "passed_fraction"), strict=True):
+        for ax, key in zip(axes, ("lost_at_line_fraction", "passed_fraction"), strict=True):
             ax.plot(widths, [_mean(gap[w, case], key) for w in widths], style, marker="o",
                     label=CASE_LABELS[case])
-    axes[0].set_ylabel("robots lost (mean fraction)")
+    axes[0].set_ylabel("robots lost at the wall (mean fraction)")
     axes[1].set_ylabel("robots through the wall (mean fraction)")
     for ax in axes:
         ax.axvline(1.2, color="grey", lw=0.8, ls=":")

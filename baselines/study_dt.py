@@ -119,6 +119,14 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
     return {"headline": headline, "files": ["dt.png", "table.md", "episodes.csv"]}
 
 
+def _curves(rows: list[dict]) -> np.ndarray:
+    """The rows' fitness curves as one array; an episode that ended early (every robot
+    disabled) keeps its last value, as :func:`swarm_env.policy.rollout` does."""
+    curves = [[float(v) for v in r["curve"].split()] for r in rows]
+    length = max(len(c) for c in curves)
+    return np.array([c + [c[-1]] * (length - len(c)) for c in curves])
+
+
 def figure(stats: dict[tuple[Any, ...], list[dict]], dts: list[float], path: Path) -> Path:
     """Top: median fitness against seconds per Δt for four cases. Bottom: the measured
     maximum speed and acceleration against Δt, per case and tuning."""
@@ -128,8 +136,7 @@ def figure(stats: dict[tuple[Any, ...], list[dict]], dts: list[float], path: Pat
     for col, (tuning, case) in enumerate(PANELS):
         ax = fig.add_subplot(grid[0, col])
         for dt in dts:
-            curves = np.array([[float(v) for v in r["curve"].split()]
-                               for r in stats[tuning, case, dt]])
+            curves = _curves(stats[tuning, case, dt])
             t = np.arange(curves.shape[1]) * max(1, round(CURVE_EVERY_S / dt)) * dt
             ax.plot(t, np.median(curves, axis=0), label=f"Δt = {dt} s")
         ax.set_title(f"{CASE_LABELS[case]}\n({tuning})", fontsize=10)
