@@ -21,6 +21,9 @@ passed_fraction        robots whose centre ended past the course's last layer li
 lost_at_line_fraction  robots disabled with their centre within a robot radius + the largest
                        obstacle radius + 0.5 m of that line in x (the gap course: lost at the
                        wall, not in the crowd at the source)
+lost_to_robot_fraction robots disabled whose nearest body at the end is another robot (a
+                       robot–robot contact, or one that ran into a disabled robot), not an
+                       obstacle or a wall: the likely kind of each loss
 speed_max, speed_p99   the largest and the 99th-percentile speed |x[k+1] − x[k]|/Δt of an
                        operational robot over the episode (m/s), measured from the positions
 accel_max, accel_p99   the same for |v[k+1] − v[k]|/Δt (m/s²), v from rest at the start
@@ -104,10 +107,12 @@ def episode_record(env: Any, policy: Any, seed: int,
     passed = x > last + radius
     reach = radius + float(env.course.obstacles[:, 2].max(initial=0.0)) + LINE_MARGIN
     lost_at_line = ~env.world.active & (np.abs(x - last) <= reach)
+    lost_to_robot = _lost_to_robot(env)
     row: dict[str, Any] = {
         "final_fitness": m.fitness, "collided": m.n_collided,
         "collided_fraction": m.collided_fraction, "passed_fraction": float(passed.mean()),
         "lost_at_line_fraction": float(lost_at_line.mean()),
+        "lost_to_robot_fraction": float(lost_to_robot.mean()),
         "layers_passed": m.layers_passed, "steps": steps,
         "speed_max": float(speed.max()), "speed_p99": float(np.percentile(speed, 99)),
         "accel_max": float(accel.max()), "accel_p99": float(np.percentile(accel, 99)),
@@ -115,6 +120,22 @@ def episode_record(env: Any, policy: Any, seed: int,
     if every is not None:
         row["curve"] = " ".join(f"{f:.4f}" for f in curve)
     return row
+
+
+def _lost_to_robot(env: Any) -> np.ndarray:
+    """(N,) disabled robots whose nearest body at the end is another robot (a robot–robot
+    contact, or a robot that ran into a disabled one) rather than an obstacle or a wall."""
+    from swarm_env.sensors import SectorScanner
+
+    disabled = ~env.world.active
+    out = np.zeros(env.n_robots, dtype=bool)
+    if not disabled.any():
+        return out
+    c = env.course
+    free = SectorScanner(c.obstacles, c.walls, env.config.robot.radius, 1.0, 1).free_distances(
+        env.world.positions)
+    out[disabled] = np.argmin(free[disabled], axis=1) < env.n_robots
+    return out
 
 
 _CACHE: dict[tuple[str, str], tuple[Any, Any]] = {}
