@@ -64,7 +64,8 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
     lines += ["", f"## Gap wall: {OPENINGS} openings of width w", "",
               "Per cell, means over the episodes: robots lost at the wall (disabled within "
               "1.5 m of it in x) / robots lost anywhere / robots through the wall (their "
-              "centre past it at the end, disabled ones included).", "",
+              "centre past it at the end, disabled ones included) / robots lost next to "
+              "another robot (their nearest body at the end is a robot).", "",
               "| w (m) | " + " | ".join(CASE_LABELS[c] for c in TABLE1_CASES) + " |",
               "|---|" + "---|" * len(TABLE1_CASES)]
     for w in widths:
@@ -72,7 +73,8 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
         for case in TABLE1_CASES:
             rs = gap[w, case]
             wall, lost = _mean(rs, "lost_at_line_fraction"), _mean(rs, "collided_fraction")
-            cols.append(f"{wall:.2f} / {lost:.2f} / {_mean(rs, 'passed_fraction'):.2f}")
+            cols.append(f"{wall:.2f} / {lost:.2f} / {_mean(rs, 'passed_fraction'):.2f} / "
+                        f"{_mean(rs, 'lost_to_robot_fraction'):.2f}")
         lines.append(f"| {w} | " + " | ".join(cols) + " |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     figure(gap, widths, out / "gap_widths.png")

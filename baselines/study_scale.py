@@ -58,17 +58,22 @@ def run(out_dir: Path, repeats: int, workers: int = 1, *, progress: bool = True,
                  f"{n}: {_side(n):.1f} m / +{_shift(n):.1f} m" for n in sizes)
              + ". Fitness (eq. 42) is the centre of mass's x from the start square's centre "
              "(metres travelled by the mean robot); the layers passed count the grown course's "
-             "layers (9 in all) behind the centre of mass.", "",
+             "layers (9 in all) behind the centre of mass. \"Next to a robot\": disabled "
+             "robots whose nearest body at the end is another robot (robot–robot contacts).",
+             "",
              "| N | case | final fitness (m), median [q1, q3] | collided fraction, median "
-             "[q1, q3] | collided fraction, mean | layers passed, median |",
-             "|---|---|---|---|---|---|"]
+             "[q1, q3] | collided fraction, mean | of which next to a robot, mean | layers "
+             "passed, median |",
+             "|---|---|---|---|---|---|---|"]
     for (n, case), rs in stats.items():
         f, c = median_iqr([r["final_fitness"] for r in rs]), median_iqr(
             [r["collided_fraction"] for r in rs])
         mean_c = sum(r["collided_fraction"] for r in rs) / len(rs)
         layers = median_iqr([r["layers_passed"] for r in rs])[0]
+        robot = sum(r["lost_to_robot_fraction"] for r in rs) / len(rs)
         lines.append(f"| {n} | {CASE_LABELS[case]} | {f[0]:.1f} [{f[1]:.1f}, {f[2]:.1f}] | "
-                     f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}] | {mean_c:.3f} | {layers:g} |")
+                     f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}] | {mean_c:.3f} | {robot:.3f} | "
+                     f"{layers:g} |")
     lines += ["", "Wall time per N (this run's cells; 0 for cells kept from an earlier run): "
               + ", ".join(f"N={n}: {t:.0f} s" for n, t in times.items())]
     (out / "table.md").write_text(
