@@ -19,6 +19,11 @@ FILES = {
 }
 
 
+def _without_cpu(rows: list[dict]) -> list[dict]:
+    """Rows without their CPU time (the one column a rerun may change)."""
+    return [{k: v for k, v in r.items() if k != "cpu_s"} for r in rows]
+
+
 @pytest.fixture(scope="module")
 def quick_suite(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("suite")
@@ -45,7 +50,7 @@ def test_a_short_suite_writes_every_output(quick_suite):
 
 
 def test_finished_studies_are_skipped_and_lost_cells_rerun_identically(quick_suite, capsys):
-    before = (quick_suite / "noise" / "episodes.csv").read_text()
+    before = _without_cpu(read_rows(quick_suite / "noise" / "episodes.csv"))
     done = json.loads((quick_suite / "scale" / "done.json").read_text())
     records = suite.run_suite(quick_suite, 2, 1, progress=False, quick=True)
     assert all(r.get("skipped") for r in records)
@@ -59,7 +64,7 @@ def test_finished_studies_are_skipped_and_lost_cells_rerun_identically(quick_sui
     assert not records[0].get("skipped")
     assert cells[0].exists()
     assert {c.name: c.stat().st_mtime_ns for c in cells[1:]} == kept  # not rerun
-    assert (quick_suite / "noise" / "episodes.csv").read_text() == before
+    assert _without_cpu(read_rows(quick_suite / "noise" / "episodes.csv")) == before
 
 
 def test_other_repeats_rerun_a_study(quick_suite, tmp_path):
