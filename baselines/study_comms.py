@@ -143,3 +143,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
+
+
+def run(out: Path, repeats: int, workers: int, *, quick: bool = False) -> dict[str, Any]:
+    """The communication-range study as a suite study (:mod:`baselines.suite`)."""
+    grid = ({"cases": CASES[:1], "ranges": (None, 3.0), "delays": (0,),
+             "env": {"max_steps": 40}} if quick else {})
+    rows = comms_study(out, repeats, workers, **grid)
+    dvc = [r for r in rows if r["case"] == "adapted_rpso_dvc" and r["comm_delay"] == 0]
+    line = ", ".join(f"{r['comm_range']}: {r['final_fitness_median']:.1f} m" for r in dvc)
+    return {"headline": [f"DVC median final fitness by r_c: {line}"],
+            "files": ["comms.png", "results.md", "summary.csv", "episodes.csv"]}

@@ -351,3 +351,41 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+# --- the suite's entry points (baselines.suite) ----------------------------------------------
+def _suite_env(quick: bool) -> dict[str, Any] | None:
+    return {"max_steps": 40} if quick else None
+
+
+def run(out: Path, repeats: int, workers: int, *, quick: bool = False) -> dict[str, Any]:
+    """The moving-source study as a suite study: its outputs in ``out`` and a headline."""
+    grid = ({"cases": CASES[:1], "motions": MOTIONS[-1:], "speeds": SPEEDS[-1:],
+             "decays": DECAYS[:1]} if quick else {})
+    rows = moving_source_study(out, repeats, workers, env=_suite_env(quick), **grid)
+    headline = []
+    for motion in grid.get("motions", MOTIONS):
+        cell = [r for r in rows if r["case"] == "adapted_rpso_dvc"
+                and r["source_motion"] == motion and r["source_speed"] == max(
+                    grid.get("speeds", SPEEDS))]
+        static = [r for r in cell if r["memory"] == "static"]
+        decay = [r for r in cell if r["memory"] == "decay"]
+        if static and decay:
+            best = min(decay, key=lambda r: r["final_distance_median"])
+            headline.append(
+                f"DVC, {motion} source at {max(grid.get('speeds', SPEEDS))} m/s: final distance "
+                f"{static[0]['final_distance_median']:.1f} m (static memory) vs "
+                f"{best['final_distance_median']:.1f} m (decay λ = {best['memory_decay']})")
+    return {"headline": headline, "files": ["moving_source.png", "results.md", "summary.csv",
+                                            "episodes.csv", "distance_curves.csv"]}
+
+
+def run_goal(out: Path, repeats: int, workers: int, *, quick: bool = False) -> dict[str, Any]:
+    """The goal-reaching study as a suite study."""
+    cases = ("adapted_rpso_dvc",) if quick else None
+    rows = goal_study(out, repeats, workers, cases=cases, env=_suite_env(quick))
+    headline = [f"{r['case']} ({r['scenario']}): arrived {100 * r['arrived_fraction']:.0f} % "
+                f"of episodes, {r['collided_mean']:.2f} robots lost"
+                for r in rows if r["case"] == "adapted_rpso_dvc"]
+    return {"headline": headline, "files": ["goal.png", "results.md", "summary.csv",
+                                            "episodes.csv"]}

@@ -54,6 +54,10 @@ def add_env_options(parser: argparse.ArgumentParser) -> None:
             group.add_argument(option_name(name), choices=list(choices()), default=None,
                                help=f"default {value}")
             continue
+        if isinstance(value, tuple):  # e.g. gap_widths: one or more numbers
+            group.add_argument(option_name(name), type=float, nargs="+", default=None,
+                               help=f"default {' '.join(map(str, value))}")
+            continue
         kind = int if isinstance(value, int) and not isinstance(value, bool) else float
         group.add_argument(option_name(name), type=kind, default=None, help=f"default {value}")
     defaults = CourseConfig()

@@ -52,11 +52,14 @@ What the env composes, and where each part lives (the extension points):
 part               default                                    seam
 =================  =========================================  ==============================
 scenario           ``obstacle_course``: course, start, cost,  :mod:`swarm_env.scenario`,
-                   reward, metrics, episode end               ``scenario=NAME``
+                   reward, metrics, episode end (also         ``scenario=NAME``
+                   ``forest``, ``gap_course``)
 robot model        ``holonomic`` (``dynamics="physics"``) or  :mod:`swarm_env.robots`,
                    ``ideal``                                  ``robot_model=NAME``
-sensors            odometry, cost, six-sector range sensor    :mod:`swarm_env.sensors`,
-                                                              ``sensors=[...]``
+sensors            odometry, cost, six-sector range sensor;   :mod:`swarm_env.sensors`,
+                   noise options ``range_noise``,             ``sensors=[...]``
+                   ``sector_dropout``, ``position_noise``,
+                   ``cost_noise`` (0: off)
 memory             personal/global bests, unlimited range     :mod:`swarm_env.memory`,
                    (static or decaying costs, range, delay)   ``memory=``, ``comm_range=`` …
 random streams     env, each policy, each noise source        :mod:`swarm_env.streams`
@@ -138,7 +141,10 @@ class SwarmEnv(ParallelEnv):
             ``n_sectors``, ``progress_weight``, ``collision_penalty``, the memory's
             ``memory``, ``memory_decay``, ``comm_range``, ``comm_delay``, the source's
             ``source_motion``, ``source_speed``, ``source_heading``, ``source_radius``,
-            ``arrival_radius`` and every :class:`~swarm_env.config.CourseConfig` field.
+            ``arrival_radius``, the sensing noise ``range_noise``, ``sector_dropout``,
+            ``position_noise``, ``cost_noise`` (0: off), the scenarios' ``forest_density``,
+            ``forest_min_gap``, ``gap_widths``, ``gap_wall_x``, and every
+            :class:`~swarm_env.config.CourseConfig` field.
     """
 
     metadata = {
@@ -185,10 +191,12 @@ class SwarmEnv(ParallelEnv):
         # y_g may be pinned by the scenario (``goal``); limited range needs true centres
         self.memory = SwarmMemory(self.n_robots, config=cfg.memory, dt=self.dt,
                                   pinned_global_best=self.scenario.pinned_global_best)
-        self.odometry: Sensor = Odometry()
-        self.cost_sensor: Sensor = CostSensor()
+        sc = cfg.sensor  # the noise options are 0 (off) by default
+        self.odometry: Sensor = Odometry(position_noise=sc.position_noise)
+        self.cost_sensor: Sensor = CostSensor(noise=sc.cost_noise)
         if sensors is None:
-            sensors = [SectorRangeSensor(cfg.sensor.range, cfg.sensor.n_sectors)]
+            sensors = [SectorRangeSensor(sc.range, sc.n_sectors, range_noise=sc.range_noise,
+                                         sector_dropout=sc.sector_dropout)]
         self.sensors: tuple[Sensor, ...] = tuple(sensors)
         self._all_sensors = (self.odometry, self.cost_sensor, *self.sensors)
         names = [s.name for s in self._all_sensors]

@@ -5,10 +5,14 @@ name                 scenario                                                   
 ===================  ============================================================  =========
 ``obstacle_course``  :class:`~.obstacle_course.ObstacleCourse`: the paper's course  v0
                      (Figure 4 reconstructed), growing with N
-``moving_source``    :class:`~.moving_source.MovingSource`: the same course, the   v0
+``moving_source``    :class:`~.moving_source.MovingSource`: the same course, the   v0.2
                      source moves (linear, circle, random waypoints)
-``goal``             :class:`~.goal.GoalReaching`: the same course, y_g pinned to   v0
+``goal``             :class:`~.goal.GoalReaching`: the same course, y_g pinned to   v0.2
                      the goal
+``forest``           :class:`~.forest.Forest`: a seeded random obstacle forest      v0.2
+                     (density, minimum gap) on the same walls
+``gap_course``       :class:`~.gap_course.GapCourse`: one wall of obstacles with    v0.2
+                     openings of given widths (1.05 … 2 m)
 ===================  ============================================================  =========
 
 ``parallel_env(scenario=NAME)`` selects one; ``swarm_env.scenarios()`` lists the names;
@@ -20,12 +24,14 @@ from __future__ import annotations
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.scenario.base import Scenario
+from swarm_env.scenario.forest import Forest
+from swarm_env.scenario.gap_course import GapCourse
 from swarm_env.scenario.goal import GoalReaching
 from swarm_env.scenario.moving_source import MovingSource
 from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
 
-__all__ = ["GoalReaching", "MovingSource", "ObstacleCourse", "Scenario", "course_for",
-           "make_scenario", "register_scenario", "registered"]
+__all__ = ["Forest", "GapCourse", "GoalReaching", "MovingSource", "ObstacleCourse", "Scenario",
+           "course_for", "make_scenario", "register_scenario", "registered"]
 
 _REGISTRY: dict[str, type[Scenario]] = {}
 
@@ -55,3 +61,5 @@ def make_scenario(config: SwarmConfig, course: Course | None = None) -> Scenario
 register_scenario(ObstacleCourse)
 register_scenario(MovingSource)
 register_scenario(GoalReaching)
+register_scenario(Forest)
+register_scenario(GapCourse)
