@@ -26,17 +26,17 @@ progress=True, quick=False) -> {"headline": [markdown lines], "files": [names]}`
 its outputs into ``out_dir`` (it may ignore ``quick``/``progress``; a function without those
 keywords is called without them). Adding a study is one line here.
 
-=================  =====================================  ===========================================
+=================  =====================================  ==========================================
 study              module                                 question (SPEC section 10)
-=================  =====================================  ===========================================
+=================  =====================================  ==========================================
 ``scale``          :mod:`baselines.study_scale`           1: N = 6 … 300, unretuned
 ``noise``          :mod:`baselines.study_noise`           3: imperfect sensing; σ against α
 ``courses``        :mod:`baselines.study_courses`         5: random forest; gap widths
 ``dt``             :mod:`baselines.study_dt`              7: Δt invariance over 750 s
-``moving_source``  :mod:`baselines.study_moving_source`   2: moving source; static vs decaying memory
+``moving_source``  :mod:`baselines.study_moving_source`   2: moving source; static vs decaying costs
 ``comms``          :mod:`baselines.study_comms`           4: limited communication range r_c
 ``goal``           ``study_moving_source.run_goal``       6: goal reaching (y_g pinned)
-=================  =====================================  ===========================================
+=================  =====================================  ==========================================
 
 The last three run as a whole (no per-cell resume inside them): an interrupted suite reruns
 such a study from its start.
