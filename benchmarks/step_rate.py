@@ -1,6 +1,7 @@
 """Step-rate benchmark of swarm_env against its pymunk floor and PettingZoo peers.
 
-``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile] [--models-only]``
+``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile] [--models-only]
+[--scenarios-only]``
 
 Every timed variant is set up (and warmed up) first, then the variants run **interleaved**:
 R rounds, each round one chunk of every variant in turn (the starting variant rotates), so
@@ -31,6 +32,10 @@ Sections:
                (random actions, small command, DVC), each ÷ the holonomic step per round, against
                the 2× budget of a force-model step (``--models-only`` runs this block alone and
                writes ``DIR/models.json`` and ``DIR/models.md``)
+``scenarios``  every scenario at a non-neutral setting (moving source, goal, forest, gap course,
+               memory decay, limited communication, all sensing noise), N = 6, random actions and
+               the small command, each ÷ the default scenario's step per round, against the
+               1.5× budget (``--scenarios-only`` alone: ``DIR/scenarios.json``/``.md``)
 =============  ==================================================================================
 
 Resets in the timed loops pass start positions drawn once from the env's own sampler
@@ -524,6 +529,92 @@ def models_markdown(section: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# The scenarios (SPEC section 10) against the default at N = 6, each at a non-neutral setting.
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "obstacle_course": {},
+    "moving_source": {"scenario": "moving_source", "source_motion": "waypoints",
+                      "source_speed": 0.05},
+    "goal": {"scenario": "goal"},
+    "forest": {"scenario": "forest"},
+    "gap_course": {"scenario": "gap_course"},
+    "memory decay": {"memory": "decay", "memory_decay": 0.003},
+    "comm_range 5 m, delay 5": {"comm_range": 5.0, "comm_delay": 5},
+    "all noise on": {"range_noise": 0.05, "sector_dropout": 0.05, "position_noise": 0.1,
+                     "cost_noise": 0.1},
+}
+SCENARIO_BUDGET = 1.5  # issue 11: each scenario's step within 1.5× the default's at the same N
+
+
+def scenario_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]:
+    """Every scenario (:data:`SCENARIOS`) on the default start, random actions and the small
+    command, physics dynamics (the default)."""
+    out: list[Variant] = []
+    for i, (label, kw) in enumerate(SCENARIOS.items()):
+        make = _swarm_factory(**kw)
+        out.append(ParallelLoop(f"scenario_{i}_random", "scenarios", make,
+                                start_positions=starts, label=f"{label}, random actions"))
+        out.append(ParallelLoop(f"scenario_{i}_small", "scenarios", make,
+                                start_positions=starts, actions=np.asarray(SMALL_COMMAND),
+                                label=f"{label}, small command"))
+    return out
+
+
+def scenarios_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per scenario and loop: µs/step and the per-round ratio to the default scenario's."""
+    rows: dict[str, Any] = {}
+    for loop in ("random", "small"):
+        base = res.get(f"scenario_0_{loop}", {}).get("us_per_step_rounds", [])
+        for i, label in enumerate(SCENARIOS):
+            r = res.get(f"scenario_{i}_{loop}", {})
+            ratio = per_round_ratio(r.get("us_per_step_rounds", []), base)
+            rows[f"{i}_{loop}"] = {
+                "scenario": label, "loop": loop, "us_per_step": r.get("us_per_step"),
+                "error": r.get("error"), "over_default": ratio,
+                "within_budget": (ratio.get("median", math.inf) <= SCENARIO_BUDGET
+                                  if ratio.get("n") else None),
+            }
+    return {"budget": SCENARIO_BUDGET, "rows": rows}
+
+
+def scenarios_markdown(section: dict[str, Any]) -> str:
+    """The scenario table of :func:`scenarios_section`."""
+    lines = ["## Scenarios (6 robots, physics; each at a non-neutral setting)", "",
+             "| scenario | loop | µs/step | IQR | ÷ obstacle_course (median of rounds) | "
+             f"within {section['budget']:g}× |", "|---|---|---:|---:|---:|---|"]
+    for row in section["rows"].values():
+        if row["us_per_step"] is None:
+            lines.append(f"| {row['scenario']} | {row['loop']} | error: {row['error']} | | | |")
+            continue
+        ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
+        lines.append(f"| {row['scenario']} | {row['loop']} | {_med(row['us_per_step'])} "
+                     f"| {_iqr(row['us_per_step'])} | {_ratio(row['over_default'])} | {ok} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_scenarios(settings: Settings, out_dir: Path, command: str = "",
+                  log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Only the scenario block (``--scenarios-only``): writes scenarios.json/scenarios.md."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    warnings.filterwarnings("ignore", category=UserWarning)
+    machine = machine_info()
+    starts = default_start_positions(settings.start_pool)
+    variants = scenario_variants(settings, starts)
+    run_interleaved(variants, settings, log)
+    machine["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    report = {"command": command or "python -m benchmarks.step_rate --scenarios-only",
+              "machine": machine, "settings": settings.__dict__,
+              "scenarios": scenarios_section({v.name: v.result() for v in variants})}
+    (out_dir / "scenarios.json").write_text(json.dumps(report, indent=1))
+    m = machine
+    text = (f"`{report['command']}` — {m['date']}, {m['cpu_count']} CPUs, load average "
+            f"{_fmt((m.get('loadavg_start') or [math.nan])[0])} at start, "
+            f"{_fmt((m.get('loadavg_end') or [math.nan])[0])} at end; "
+            f"{settings.repeats} interleaved rounds.\n\n"
+            + scenarios_markdown(report["scenarios"]))
+    (out_dir / "scenarios.md").write_text(text)
+    return report
+
+
 def run_models(settings: Settings, out_dir: Path, command: str = "",
                log: Callable[[str], None] = print) -> dict[str, Any]:
     """Only the robot-model block (``--models-only``): writes ``models.json``/``models.md``."""
@@ -954,6 +1045,8 @@ def render_markdown(report: dict[str, Any]) -> str:
         ]
     if "models" in report:
         lines += ["", models_markdown(report["models"]).rstrip("\n")]
+    if report.get("scenarios"):
+        lines += ["", scenarios_markdown(report["scenarios"]).rstrip("\n")]
     rs = report["reset"]
     if "sampled_us" in rs:
         lines += ["", f"`env.reset(seed)` with the env's start sampler: {_med(rs['sampled_us'])} "
@@ -982,6 +1075,10 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
     model_loops = models_variants(settings, starts)
     run_interleaved(model_loops, settings, log)
     models = models_section({v.name: v.result() for v in model_loops})
+    log("scenarios block, interleaved")
+    scenario_loops = scenario_variants(settings, starts)
+    run_interleaved(scenario_loops, settings, log)
+    scenarios = scenarios_section({v.name: v.result() for v in scenario_loops})
     res = {v.name: v.result() for v in variants + scaling}
     log("reset cost")
     reset = reset_section(settings, starts)
@@ -1004,6 +1101,7 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
         "memory": memory,
         "reset": reset,
         "models": models,
+        "scenarios": scenarios,
     }
     if settings.profile:
         log("profiling the default env loop")
@@ -1029,6 +1127,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write a pyinstrument profile of the default env loop")
     p.add_argument("--models-only", action="store_true",
                    help="only the robot-model block (writes models.json and models.md)")
+    p.add_argument("--scenarios-only", action="store_true",
+                   help="only the scenario block (writes scenarios.json and scenarios.md)")
     p.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -1045,6 +1145,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = Settings.make(args.quick, args.repeats, args.profile)
     command = "python -m benchmarks.step_rate " + " ".join(
         sys.argv[1:] if argv is None else list(argv))
+    if args.scenarios_only:
+        report = run_scenarios(settings, args.out, command.strip(),
+                               log=lambda s: print(s, file=sys.stderr, flush=True))
+        print(scenarios_markdown(report["scenarios"]), end="")
+        return 0
     if args.models_only:
         report = run_models(settings, args.out, command.strip(),
                             log=lambda s: print(s, file=sys.stderr, flush=True))

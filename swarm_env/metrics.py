@@ -44,18 +44,18 @@ def fitness(positions: np.ndarray) -> float:
     return float(positions[:, 0].sum() / len(positions))
 
 
-def swarm_metrics(positions: np.ndarray, active: np.ndarray, course: Course) -> SwarmMetrics:
-    """Compute :class:`SwarmMetrics` from the robots' positions and operational mask."""
+def _swarm_fields(positions: np.ndarray, active: np.ndarray,
+                  course: Course) -> dict[str, float | int]:
     n = len(active)
     n_collided = n - int(np.count_nonzero(active))
     com_x = fitness(positions)
-    return SwarmMetrics(
-        fitness=com_x,
-        n_collided=n_collided,
-        n_operational=n - n_collided,
-        collided_fraction=n_collided / n,
-        layers_passed=course.layers_passed(com_x),
-    )
+    return {"fitness": com_x, "n_collided": n_collided, "n_operational": n - n_collided,
+            "collided_fraction": n_collided / n, "layers_passed": course.layers_passed(com_x)}
+
+
+def swarm_metrics(positions: np.ndarray, active: np.ndarray, course: Course) -> SwarmMetrics:
+    """Compute :class:`SwarmMetrics` from the robots' positions and operational mask."""
+    return SwarmMetrics(**_swarm_fields(positions, active, course))
 
 
 @dataclass(frozen=True)
@@ -87,13 +87,16 @@ class SourceMetrics(SwarmMetrics):
         return out
 
 
-def source_metrics(base: SwarmMetrics, positions: np.ndarray, active: np.ndarray,
+def source_metrics(positions: np.ndarray, active: np.ndarray, course: Course,
                    source: tuple[float, float], arrival_radius: float,
-                   arrival_time: float | None) -> SourceMetrics:
-    """:class:`SourceMetrics` from the swarm metrics ``base`` and the source now."""
+                   arrival_time: float | None, now: float) -> SourceMetrics:
+    """:class:`SourceMetrics` of the swarm with the source at ``source`` at time ``now``;
+    ``arrival_time`` is the earlier arrival (None: not yet, and ``now`` if the swarm is within
+    ``arrival_radius`` now). One construction per step (this runs every step)."""
+    fields = _swarm_fields(positions, active, course)
     d = np.hypot(positions[:, 0] - source[0], positions[:, 1] - source[1])
     close = d <= arrival_radius
-    n_live = base.n_operational
+    n_live = int(fields["n_operational"])
     if n_live == len(d):  # the usual case, without masking (this runs every step)
         mean = float(d.sum()) / n_live
         within = int(np.count_nonzero(close))
@@ -101,11 +104,7 @@ def source_metrics(base: SwarmMetrics, positions: np.ndarray, active: np.ndarray
         alive = d[active] if n_live else d
         mean = float(alive.sum()) / len(alive)
         within = int(np.count_nonzero(close & active))
-    return SourceMetrics(
-        fitness=base.fitness, n_collided=base.n_collided, n_operational=base.n_operational,
-        collided_fraction=base.collided_fraction, layers_passed=base.layers_passed,
-        source_x=float(source[0]), source_y=float(source[1]),
-        source_distance=mean,
-        n_within=within,
-        arrival_time=arrival_time,
-    )
+    if arrival_time is None and mean <= arrival_radius:
+        arrival_time = now
+    return SourceMetrics(**fields, source_x=float(source[0]), source_y=float(source[1]),
+                         source_distance=mean, n_within=within, arrival_time=arrival_time)

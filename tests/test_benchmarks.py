@@ -93,8 +93,15 @@ def test_quick_run_writes_every_section(quick_report: tuple[dict, Path]) -> None
     assert math.isfinite(mem["slope_bytes_per_reset"])
     _positive(report["reset"]["sampled_us"], "reset sampled")
     _positive(report["reset"]["given_positions_us"], "reset given")
+    rows = report["scenarios"]["rows"]
+    assert len(rows) == 2 * 8  # every scenario of SCENARIOS, random actions and small command
+    for row in rows.values():
+        assert row["error"] is None, row
+        _positive(row["us_per_step"], f"scenario {row['scenario']}")
+        _positive(row["over_default"], f"scenario {row['scenario']} ratio")
     markdown = (out / "step_rate.md").read_text()
-    for heading in ("## Step rate", "## DVC policy", "## Peers", "## Scaling", "## Memory"):
+    for heading in ("## Step rate", "## DVC policy", "## Peers", "## Scaling", "## Memory",
+                    "## Scenarios"):
         assert heading in markdown
     assert "--quick" in markdown  # the command line
 

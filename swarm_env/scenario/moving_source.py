@@ -42,14 +42,13 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import replace
 
 import numpy as np
 
 from swarm_env import streams
 from swarm_env.config import SwarmConfig
 from swarm_env.course import Course
-from swarm_env.metrics import SourceMetrics, source_metrics, swarm_metrics
+from swarm_env.metrics import SourceMetrics, source_metrics
 from swarm_env.scenario.obstacle_course import ObstacleCourse
 
 __all__ = ["WAYPOINT_STREAM", "MovingSource"]
@@ -161,12 +160,9 @@ class MovingSource(ObstacleCourse):
     def metrics(self, positions: np.ndarray, active: np.ndarray) -> SourceMetrics:
         """The swarm metrics (eq. 42) plus the distance to the source now and the arrival time
         (at the time of the last :meth:`cost` call, the env's current step)."""
-        base = swarm_metrics(positions, active, self.course)
-        m = source_metrics(base, positions, active, self._now, self.arrival_radius,
-                           self._arrival)
-        if self._arrival is None and m.source_distance <= self.arrival_radius:
-            self._arrival = self._time
-            m = replace(m, arrival_time=self._arrival)
+        m = source_metrics(positions, active, self.course, self._now, self.arrival_radius,
+                           self._arrival, self._time)
+        self._arrival = m.arrival_time
         return m
 
     def describe(self) -> dict[str, object]:
