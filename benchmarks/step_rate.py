@@ -495,38 +495,50 @@ def models_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varian
     return out
 
 
+def ratio_section(res: dict[str, dict[str, Any]], names: dict[str, str],
+                  loops: Sequence[str], base: str, budget: float) -> dict[str, Any]:
+    """A block of loops ÷ a base per round: for every ``names`` key (variant prefix → label)
+    and loop, µs/step and the per-round ratio to ``base``'s same loop, against ``budget``."""
+    rows: dict[str, Any] = {}
+    for loop in loops:
+        base_rounds = res.get(f"{base}_{loop}", {}).get("us_per_step_rounds", [])
+        for prefix, label in names.items():
+            r = res.get(f"{prefix}_{loop}", {})
+            ratio = per_round_ratio(r.get("us_per_step_rounds", []), base_rounds)
+            rows[f"{prefix}_{loop}"] = {
+                "name": label, "loop": loop, "label": r.get("label"),
+                "us_per_step": r.get("us_per_step"), "error": r.get("error"), "ratio": ratio,
+                "within_budget": (ratio.get("median", math.inf) <= budget
+                                  if ratio.get("n") else None),
+            }
+    return {"budget": budget, "base": names[base], "rows": rows}
+
+
+def ratio_markdown(section: dict[str, Any], title: str, what: str) -> str:
+    """The table of a :func:`ratio_section` block."""
+    lines = [f"## {title}", "",
+             f"| {what} | loop | µs/step | IQR | ÷ {section['base']} (median of rounds) | "
+             f"within {section['budget']:g}× |", "|---|---|---:|---:|---:|---|"]
+    for row in section["rows"].values():
+        if row["us_per_step"] is None:
+            lines.append(f"| {row['name']} | {row['loop']} | error: {row['error']} | | | |")
+            continue
+        ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
+        lines.append(f"| {row['name']} | {row['loop']} | {_med(row['us_per_step'])} "
+                     f"| {_iqr(row['us_per_step'])} | {_ratio(row['ratio'])} | {ok} |")
+    return "\n".join(lines) + "\n"
+
+
 def models_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per loop and model: µs/step and the per-round ratio to the holonomic model's, checked
     against :data:`MODEL_BUDGET`."""
-    rows: dict[str, Any] = {}
-    for loop in ("random", "small", "dvc"):
-        base = res.get(f"model_holonomic_{loop}", {}).get("us_per_step_rounds", [])
-        for model in ROBOT_MODELS:
-            r = res.get(f"model_{model}_{loop}", {})
-            ratio = per_round_ratio(r.get("us_per_step_rounds", []), base)
-            rows[f"{model}_{loop}"] = {
-                "model": model, "loop": loop, "label": r.get("label"),
-                "us_per_step": r.get("us_per_step"), "error": r.get("error"),
-                "over_holonomic": ratio,
-                "within_budget": (ratio.get("median", math.inf) <= MODEL_BUDGET
-                                  if ratio.get("n") else None),
-            }
-    return {"budget": MODEL_BUDGET, "rows": rows}
+    return ratio_section(res, {f"model_{m}": m for m in ROBOT_MODELS}, ("random", "small", "dvc"),
+                         "model_holonomic", MODEL_BUDGET)
 
 
 def models_markdown(section: dict[str, Any]) -> str:
     """The robot-model table of :func:`models_section`."""
-    lines = ["## Robot models (default course, 6 robots)", "",
-             "| model | loop | µs/step | IQR | ÷ holonomic (median of rounds) | within "
-             f"{section['budget']:g}× |", "|---|---|---:|---:|---:|---|"]
-    for row in section["rows"].values():
-        if row["us_per_step"] is None:
-            lines.append(f"| {row['model']} | {row['loop']} | error: {row['error']} | | | |")
-            continue
-        ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
-        lines.append(f"| {row['model']} | {row['loop']} | {_med(row['us_per_step'])} "
-                     f"| {_iqr(row['us_per_step'])} | {_ratio(row['over_holonomic'])} | {ok} |")
-    return "\n".join(lines) + "\n"
+    return ratio_markdown(section, "Robot models (default course, 6 robots)", "model")
 
 
 # The scenarios (SPEC section 10) against the default at N = 6, each at a non-neutral setting.
@@ -561,80 +573,40 @@ def scenario_variants(settings: Settings, starts: list[np.ndarray]) -> list[Vari
 
 def scenarios_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per scenario and loop: µs/step and the per-round ratio to the default scenario's."""
-    rows: dict[str, Any] = {}
-    for loop in ("random", "small"):
-        base = res.get(f"scenario_0_{loop}", {}).get("us_per_step_rounds", [])
-        for i, label in enumerate(SCENARIOS):
-            r = res.get(f"scenario_{i}_{loop}", {})
-            ratio = per_round_ratio(r.get("us_per_step_rounds", []), base)
-            rows[f"{i}_{loop}"] = {
-                "scenario": label, "loop": loop, "us_per_step": r.get("us_per_step"),
-                "error": r.get("error"), "over_default": ratio,
-                "within_budget": (ratio.get("median", math.inf) <= SCENARIO_BUDGET
-                                  if ratio.get("n") else None),
-            }
-    return {"budget": SCENARIO_BUDGET, "rows": rows}
+    return ratio_section(res, {f"scenario_{i}": label for i, label in enumerate(SCENARIOS)},
+                         ("random", "small"), "scenario_0", SCENARIO_BUDGET)
 
 
 def scenarios_markdown(section: dict[str, Any]) -> str:
     """The scenario table of :func:`scenarios_section`."""
-    lines = ["## Scenarios (6 robots, physics; each at a non-neutral setting)", "",
-             "| scenario | loop | µs/step | IQR | ÷ obstacle_course (median of rounds) | "
-             f"within {section['budget']:g}× |", "|---|---|---:|---:|---:|---|"]
-    for row in section["rows"].values():
-        if row["us_per_step"] is None:
-            lines.append(f"| {row['scenario']} | {row['loop']} | error: {row['error']} | | | |")
-            continue
-        ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
-        lines.append(f"| {row['scenario']} | {row['loop']} | {_med(row['us_per_step'])} "
-                     f"| {_iqr(row['us_per_step'])} | {_ratio(row['over_default'])} | {ok} |")
-    return "\n".join(lines) + "\n"
+    return ratio_markdown(section, "Scenarios (6 robots, physics; each at a non-neutral "
+                          "setting)", "scenario")
 
 
-def run_scenarios(settings: Settings, out_dir: Path, command: str = "",
-                  log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Only the scenario block (``--scenarios-only``): writes scenarios.json/scenarios.md."""
+def run_block(settings: Settings, out_dir: Path, name: str,
+              variants_of: Callable[[Settings, list[np.ndarray]], list[Variant]],
+              section_of: Callable[[dict[str, dict[str, Any]]], dict[str, Any]],
+              markdown_of: Callable[[dict[str, Any]], str], command: str = "",
+              log: Callable[[str], None] = print) -> dict[str, Any]:
+    """One block alone (``--models-only``, ``--scenarios-only``): writes ``DIR/NAME.json`` and
+    ``DIR/NAME.md``; returns the report."""
     out_dir.mkdir(parents=True, exist_ok=True)
     warnings.filterwarnings("ignore", category=UserWarning)
     machine = machine_info()
     starts = default_start_positions(settings.start_pool)
-    variants = scenario_variants(settings, starts)
+    variants = variants_of(settings, starts)
     run_interleaved(variants, settings, log)
     machine["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
-    report = {"command": command or "python -m benchmarks.step_rate --scenarios-only",
+    report = {"command": command or f"python -m benchmarks.step_rate --{name}-only",
               "machine": machine, "settings": settings.__dict__,
-              "scenarios": scenarios_section({v.name: v.result() for v in variants})}
-    (out_dir / "scenarios.json").write_text(json.dumps(report, indent=1))
+              name: section_of({v.name: v.result() for v in variants})}
+    (out_dir / f"{name}.json").write_text(json.dumps(report, indent=1))
     m = machine
     text = (f"`{report['command']}` — {m['date']}, {m['cpu_count']} CPUs, load average "
             f"{_fmt((m.get('loadavg_start') or [math.nan])[0])} at start, "
             f"{_fmt((m.get('loadavg_end') or [math.nan])[0])} at end; "
-            f"{settings.repeats} interleaved rounds.\n\n"
-            + scenarios_markdown(report["scenarios"]))
-    (out_dir / "scenarios.md").write_text(text)
-    return report
-
-
-def run_models(settings: Settings, out_dir: Path, command: str = "",
-               log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Only the robot-model block (``--models-only``): writes ``models.json``/``models.md``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    warnings.filterwarnings("ignore", category=UserWarning)
-    machine = machine_info()
-    starts = default_start_positions(settings.start_pool)
-    variants = models_variants(settings, starts)
-    run_interleaved(variants, settings, log)
-    machine["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
-    report = {"command": command or "python -m benchmarks.step_rate --models-only",
-              "machine": machine, "settings": settings.__dict__,
-              "models": models_section({v.name: v.result() for v in variants})}
-    (out_dir / "models.json").write_text(json.dumps(report, indent=1))
-    m = machine
-    text = (f"`{report['command']}` — {m['date']}, {m['cpu_count']} CPUs, load average "
-            f"{_fmt((m.get('loadavg_start') or [math.nan])[0])} at start, "
-            f"{_fmt((m.get('loadavg_end') or [math.nan])[0])} at end; "
-            f"{settings.repeats} interleaved rounds.\n\n" + models_markdown(report["models"]))
-    (out_dir / "models.md").write_text(text)
+            f"{settings.repeats} interleaved rounds.\n\n" + markdown_of(report[name]))
+    (out_dir / f"{name}.md").write_text(text)
     return report
 
 
@@ -1145,16 +1117,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = Settings.make(args.quick, args.repeats, args.profile)
     command = "python -m benchmarks.step_rate " + " ".join(
         sys.argv[1:] if argv is None else list(argv))
-    if args.scenarios_only:
-        report = run_scenarios(settings, args.out, command.strip(),
+    blocks = {"scenarios": (args.scenarios_only, scenario_variants, scenarios_section,
+                            scenarios_markdown),
+              "models": (args.models_only, models_variants, models_section, models_markdown)}
+    for name, (only, variants_of, section_of, markdown_of) in blocks.items():
+        if only:
+            report = run_block(settings, args.out, name, variants_of, section_of, markdown_of,
+                               command.strip(),
                                log=lambda s: print(s, file=sys.stderr, flush=True))
-        print(scenarios_markdown(report["scenarios"]), end="")
-        return 0
-    if args.models_only:
-        report = run_models(settings, args.out, command.strip(),
-                            log=lambda s: print(s, file=sys.stderr, flush=True))
-        print(models_markdown(report["models"]), end="")
-        return 0
+            print(markdown_of(report[name]), end="")
+            return 0
     report = run_benchmark(settings, args.out, command.strip(),
                            log=lambda s: print(s, file=sys.stderr, flush=True))
     print(render_markdown(report), end="")

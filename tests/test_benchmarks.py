@@ -97,8 +97,11 @@ def test_quick_run_writes_every_section(quick_report: tuple[dict, Path]) -> None
     assert len(rows) == 2 * 8  # every scenario of SCENARIOS, random actions and small command
     for row in rows.values():
         assert row["error"] is None, row
-        _positive(row["us_per_step"], f"scenario {row['scenario']}")
-        _positive(row["over_default"], f"scenario {row['scenario']} ratio")
+        _positive(row["us_per_step"], f"scenario {row['name']}")
+        _positive(row["ratio"], f"scenario {row['name']} ratio")
+    for row in report["models"]["rows"].values():
+        assert row["error"] is None, row
+        _positive(row["ratio"], f"model {row['name']} ratio")
     markdown = (out / "step_rate.md").read_text()
     for heading in ("## Step rate", "## DVC policy", "## Peers", "## Scaling", "## Memory",
                     "## Scenarios"):
