@@ -19,12 +19,15 @@ RUNS = [(dyn, policy, seed) for dyn in ("ideal", "physics") for policy in ("rand
         "original_rpso_rho1") for seed in (0, 1)]
 
 
-def fingerprint(dynamics: str, policy_name: str, seed: int, steps: int = 300) -> str:
-    """SHA-256 of every observation, reward and flag of one episode."""
+def fingerprint(dynamics: str, policy_name: str, seed: int, steps: int = 300,
+                **env_kwargs: object) -> str:
+    """SHA-256 of every observation, reward and flag of one episode (``policy_name``:
+    ``"random"``, ``"dvc"`` or a case of ``baselines.cases``; ``env_kwargs``: more env
+    keywords, so other tests fingerprint scenarios and options the same way)."""
     from baselines.cases import make_policy
     from swarm_env.policy import act
 
-    env = swarm_env.parallel_env(dynamics=dynamics, max_steps=steps)
+    env = swarm_env.parallel_env(dynamics=dynamics, max_steps=steps, **env_kwargs)
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     policy = None

@@ -3,7 +3,6 @@ paths, the waypoints' own stream, the metrics, the API tests and the evaluation 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 
@@ -16,6 +15,7 @@ from swarm_env import streams
 from swarm_env.config import ConfigError
 from swarm_env.scenario import MovingSource
 from swarm_env.scenario.moving_source import WAYPOINT_STREAM
+from tests import golden
 from tests.golden import GOLDEN
 
 MOTIONS = ("static", "linear", "circle", "waypoints")
@@ -23,23 +23,9 @@ MOTIONS = ("static", "linear", "circle", "waypoints")
 
 def fingerprint(steps: int = 60, seed: int = 0, case: str = "adapted_rpso_dvc",
                 **kwargs: object) -> str:
-    """SHA-256 of every observation, reward, flag and the final positions of one episode."""
-    from baselines.cases import make_policy
-    from swarm_env.policy import act
-
-    env = swarm_env.parallel_env(max_steps=steps, **kwargs)
-    obs, _ = env.reset(seed=seed)
-    policy = make_policy(case, env)
-    policy.reset(seed=seed)
-    h = hashlib.sha256(np.stack([obs[a] for a in env.agents]).tobytes())
-    while env.agents:
-        obs, rew, term, trunc, _ = env.step(act(policy, obs, list(env.agents)))
-        for a in sorted(obs):
-            h.update(obs[a].tobytes())
-            h.update(np.float64(rew[a]).tobytes())
-            h.update(bytes([term[a], trunc[a]]))
-    h.update(env.world.positions.tobytes())
-    return h.hexdigest()
+    """The golden fingerprint (every observation, reward, flag) of one episode."""
+    dynamics = str(kwargs.pop("dynamics", "physics"))
+    return golden.fingerprint(dynamics, case, seed, steps, **kwargs)
 
 
 def test_registered_and_selected_by_name():
@@ -62,18 +48,11 @@ def test_a_source_at_speed_zero_is_the_static_source_and_the_default(motion):
 
 def test_the_neutral_setting_reproduces_the_golden_episode():
     """The full 300-step golden fingerprints (tests/golden.py) of DVC, both dynamics."""
-    import tests.golden as golden
-
     gold = json.loads(GOLDEN.read_text())
-    make = golden.swarm_env.parallel_env
-    try:
-        golden.swarm_env.parallel_env = lambda **k: make(
-            **k, scenario="moving_source", source_motion="waypoints", source_speed=0.0)
-        for key in ("ideal/dvc/0", "physics/dvc/1"):
-            dyn, _, seed = key.split("/")
-            assert golden.fingerprint(dyn, "dvc", int(seed)) == gold[key], key
-    finally:
-        golden.swarm_env.parallel_env = make
+    for key in ("ideal/dvc/0", "physics/dvc/1"):
+        dyn, _, seed = key.split("/")
+        assert golden.fingerprint(dyn, "dvc", int(seed), scenario="moving_source",
+                                  source_motion="waypoints", source_speed=0.0) == gold[key], key
 
 
 def _scenario(**kwargs: object) -> MovingSource:

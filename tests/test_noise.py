@@ -6,7 +6,6 @@ from its own stream (turning one on never changes another's draws or the start p
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 
 import numpy as np
@@ -14,28 +13,15 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import swarm_env
-from baselines.cases import make_policy
 from swarm_env import ConfigError, streams
-from swarm_env.policy import act
+from tests import golden
 
 KINDS = {"range_noise": 0.2, "sector_dropout": 0.3, "position_noise": 0.2, "cost_noise": 0.5}
 
 
 def fingerprint(steps: int = 120, seed: int = 0, **kw: float) -> str:
-    """SHA-256 of every observation, reward and flag of a DVC episode."""
-    env = swarm_env.parallel_env(max_steps=steps, **kw)
-    obs, _ = env.reset(seed=seed)
-    policy = make_policy("adapted_rpso_dvc", env)
-    policy.reset(seed=seed)
-    h = hashlib.sha256()
-    while env.agents:
-        obs, rew, term, trunc, _ = env.step(act(policy, obs, list(env.agents)))
-        for a in sorted(obs):
-            h.update(obs[a].tobytes())
-            h.update(np.float64(rew[a]).tobytes())
-            h.update(bytes([term[a], trunc[a]]))
-    h.update(env.world.positions.tobytes())
-    return h.hexdigest()
+    """The golden fingerprint (every observation, reward, flag) of a DVC episode."""
+    return golden.fingerprint("physics", "dvc", seed, steps, **kw)
 
 
 @pytest.fixture(scope="module")
