@@ -5,12 +5,15 @@ its AEC form. Where PettingZoo has a registry (1.27 and later) importing this pa
 registers both forms as ``swarm_env/Swarm-v0``:
 ``pettingzoo.make("parallel", "swarm_env/Swarm-v0", n_robots=6)``. ``swarm_env.scenarios()``
 lists the scenarios (``parallel_env(scenario=NAME)``), ``swarm_env.robot_models()`` the robot
-models (``parallel_env(robot_model=NAME)``). (Gymnasium's registry holds single-agent
-``gymnasium.Env`` classes only, so the env is not registered there.)
+models (``parallel_env(robot_model=NAME)``). Gymnasium's registry holds single-agent
+``gymnasium.Env`` classes, so two single-agent views are registered there instead
+(:mod:`swarm_env.views`): ``gymnasium.make("swarm_env/SwarmCentral-v0")`` and
+``gymnasium.make("swarm_env/SwarmOneLearner-v0")``.
 """
 
 import pettingzoo as _pettingzoo
 
+from swarm_env import views as _views
 from swarm_env.config import (
     ConfigError,
     CourseConfig,
@@ -45,6 +48,8 @@ if hasattr(_pettingzoo, "register"):
     for _kind, _entry in (("parallel", "parallel_env"), ("aec", "env")):
         if REGISTRY_ID not in getattr(_pettingzoo, f"{_kind}_registry", {}):
             _pettingzoo.register(_kind, REGISTRY_ID, entry_point=f"swarm_env.swarm_v0:{_entry}")
+
+_views.register()  # Gymnasium's registry: the single-agent views (swarm_env.views)
 
 __all__ = [
     "ENV_NAME",

@@ -1,0 +1,232 @@
+"""The swarm as a TorchRL multi-agent env (torchrl 0.11): :func:`make_torchrl_env`.
+
+TorchRL's own ``PettingZooWrapper`` cannot run the swarm: it turns every info value into a
+tensor and fails on the nested ``infos["swarm"]`` dict, and it sends an action for every
+possible agent, so the first step after a collision is refused by the env ("action for
+'robot_3', which is no longer live"). :class:`SwarmTorchRLEnv` is our own ``EnvBase`` on the
+same :class:`~swarm_env.env.SwarmEnv`. N robots form one group, ``"agents"`` (``robot_0`` …
+``robot_{N-1}``, the env's order); D is the per-robot observation size (37 by default):
+
+==================================  ===========================================================
+key                                 content
+==================================  ===========================================================
+``("agents", "action")``            (N, 2) float32 velocity commands (m/s), bounded by
+                                    ±``max_speed``. Only the rows of live robots reach the
+                                    env; a finished robot's row is dropped, whatever it holds.
+``("agents", "observation")``       (N, D) float32: each robot's observation; zeros for a
+                                    robot that finished on an earlier step (the step it
+                                    collides on, and the time limit's last step, still carry
+                                    its real observation)
+``("agents", "mask")``              (N,) bool: the robot is live and acts on this observation
+``("agents", "reward")``            (N, 1) float32: the env's per-robot reward; 0 after a
+                                    robot finished
+``("agents", "done" | "terminated"  (N, 1) bool, per robot and sticky: terminated from the
+| "truncated")``                    step it collides, truncated when the time limit ends the
+                                    episode with it live; done = either
+``("agents", "info", "collided" |   (N, 1) bool and float32: the per-robot infos, flat
+"cost")``
+``"done" | "terminated" |           (1,) bool, the episode: it ends when no robot is live;
+"truncated"``                       terminated if every robot collided, truncated if the time
+                                    limit ended it
+``("swarm", name)``                 (1,) the swarm metrics (eq. 42: ``fitness``,
+                                    ``n_collided``, ``n_operational``, ``collided_fraction``,
+                                    ``layers_passed`` and the scenario's extra fields), the
+                                    nested ``infos["swarm"]`` flattened; integers as int64,
+                                    the rest float64 (NaN for a value not yet defined, e.g. a
+                                    moving source's ``arrival_time`` before the arrival)
+==================================  ===========================================================
+
+The root done keys end the episode, so ``env.rollout`` (``break_when_any_done=True``) and
+TorchRL's collectors run a swarm episode to its end however the robots finish; the per-robot
+done keys are what a multi-agent loss (BenchMARL's MAPPO/IPPO, TorchRL's GAE) reads, so a
+collided robot's later steps are terminal, zero-reward steps of its slot, as under SB3's black
+death (:mod:`agents.envs`). The swarm only resets as a whole: a partial ``("agents",
+"_reset")`` is refused.
+
+Seeding: ``env.set_seed(s)`` seeds the next reset with s (the env's streams of
+:mod:`swarm_env.streams`); later resets continue those streams, so the same seed and the same
+actions give the same rollouts. Unseeded, the env starts from fresh entropy.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from swarm_env.env import SwarmEnv
+
+__all__ = ["GROUP", "SwarmTorchRLEnv", "make_torchrl_env"]
+
+GROUP = "agents"  # the one agent group: every robot
+
+
+def _flag(shape: tuple[int, ...], device: torch.device | None) -> Categorical:
+    return Categorical(n=2, shape=shape, dtype=torch.bool, device=device)
+
+
+class SwarmTorchRLEnv(EnvBase):
+    """A :class:`~swarm_env.env.SwarmEnv` as a TorchRL ``EnvBase`` (module docstring).
+
+    Args:
+        device: the torch device of the tensors (the physics runs on the CPU regardless).
+        **env_kwargs: :class:`~swarm_env.env.SwarmEnv`'s keywords, unchanged (``n_robots``,
+            ``dynamics``, ``max_steps``, ``config=``, every course field …); a bad one raises
+            the swarm env's error. ``render_mode`` is not accepted (TorchRL renders nothing
+            here).
+    """
+
+    def __init__(self, *, device: str | torch.device = "cpu", **env_kwargs: Any) -> None:
+        if "render_mode" in env_kwargs:
+            raise ValueError("render_mode is not supported by the TorchRL adapter; render "
+                             "through swarm_env.parallel_env instead")
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.swarm = SwarmEnv(**env_kwargs)
+        self.n_robots = self.swarm.n_robots
+        self.max_steps = self.swarm.max_steps
+        self.group_map = {GROUP: list(self.swarm.possible_agents)}
+        self._pending_seed: int | None = None
+        self._terminated = np.zeros(self.n_robots, dtype=bool)
+        self._truncated = np.zeros(self.n_robots, dtype=bool)
+        # The metrics' fields depend on the scenario: read them once from an unseeded reset
+        # (every seeded episode starts with its own reset; set_seed re-seeds it).
+        self.swarm.reset()
+        self._metric_kinds = {
+            name: torch.int64 if isinstance(value, numbers.Integral) and not isinstance(
+                value, bool) else torch.float64
+            for name, value in self.swarm.swarm_metrics().to_dict().items()
+        }
+        self._make_specs()
+
+    def _make_specs(self) -> None:
+        n, d, dev = self.n_robots, self.swarm.obs_dim, self.device
+        low = torch.as_tensor(np.tile(self.swarm.model.action_space.low, (n, 1)))
+        high = torch.as_tensor(np.tile(self.swarm.model.action_space.high, (n, 1)))
+        self.full_action_spec = Composite({GROUP: Composite({
+            "action": Bounded(low=low, high=high, shape=(n, 2), dtype=torch.float32,
+                              device=dev)}, shape=(n,))})
+        self.full_observation_spec = Composite({
+            GROUP: Composite({
+                "observation": Unbounded(shape=(n, d), dtype=torch.float32, device=dev),
+                "mask": _flag((n,), dev),
+                "info": Composite({
+                    "collided": _flag((n, 1), dev),
+                    "cost": Unbounded(shape=(n, 1), dtype=torch.float32, device=dev),
+                }, shape=(n,)),
+            }, shape=(n,)),
+            "swarm": Composite({
+                name: Unbounded(shape=(1,), dtype=kind, device=dev)
+                for name, kind in self._metric_kinds.items()
+            }),
+        })
+        self.full_reward_spec = Composite({GROUP: Composite({
+            "reward": Unbounded(shape=(n, 1), dtype=torch.float32, device=dev)}, shape=(n,))})
+        self.full_done_spec = Composite({
+            "done": _flag((1,), dev), "terminated": _flag((1,), dev),
+            "truncated": _flag((1,), dev),
+            GROUP: Composite({"done": _flag((n, 1), dev), "terminated": _flag((n, 1), dev),
+                              "truncated": _flag((n, 1), dev)}, shape=(n,)),
+        })
+
+    # --- TorchRL's hooks --------------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        """Seed the next reset (``None``: continue the streams)."""
+        self._pending_seed = None if seed is None else int(seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        if tensordict is not None:
+            root = tensordict.get("_reset", None)
+            if root is not None and not bool(root.all()):
+                raise RuntimeError("the swarm resets as a whole: '_reset' must be True")
+            group = tensordict.get((GROUP, "_reset"), None)
+            if root is None and group is not None and not bool(group.all()):
+                raise RuntimeError(
+                    "the swarm resets as a whole: a partial ('agents', '_reset') of "
+                    f"{group.reshape(-1).tolist()} cannot reset single robots")
+        seed, self._pending_seed = self._pending_seed, None
+        observations, _ = self.swarm.reset(seed=seed)
+        self._terminated[:] = False
+        self._truncated[:] = False
+        out = self._output(observations)
+        out.update(self._done_entries())
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        commands = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float64)
+        if commands.shape != (self.n_robots, 2):
+            raise ValueError(f"('agents', 'action') must have shape ({self.n_robots}, 2), "
+                             f"got {commands.shape}")
+        index = self.swarm.agent_name_mapping
+        actions = {agent: commands[index[agent]] for agent in self.swarm.agents}
+        observations, rewards, terms, truncs, _ = self.swarm.step(actions)
+        reward = np.zeros((self.n_robots, 1), dtype=np.float32)
+        for agent, value in rewards.items():
+            i = index[agent]
+            reward[i, 0] = value
+            self._terminated[i] |= bool(terms[agent])
+            self._truncated[i] |= bool(truncs[agent])
+        out = self._output(observations)
+        out.set((GROUP, "reward"), torch.from_numpy(reward).to(self.device))
+        out.update(self._done_entries())
+        return out
+
+    # --- the output tensordict --------------------------------------------------------------
+    def _output(self, observations: dict[str, np.ndarray]) -> TensorDictBase:
+        n, index, dev = self.n_robots, self.swarm.agent_name_mapping, self.device
+        obs = np.zeros((n, self.swarm.obs_dim), dtype=np.float32)
+        for agent, row in observations.items():
+            obs[index[agent]] = row
+        mask = np.zeros(n, dtype=bool)
+        mask[[index[a] for a in self.swarm.agents]] = True
+        metrics = self.swarm.swarm_metrics().to_dict()
+        swarm = {name: torch.tensor([math.nan if metrics[name] is None else metrics[name]],
+                                    dtype=kind, device=dev)
+                 for name, kind in self._metric_kinds.items()}
+        agents = TensorDict({
+            "observation": torch.from_numpy(obs),
+            "mask": torch.from_numpy(mask),
+            "info": TensorDict({
+                "collided": torch.from_numpy(self._terminated.copy()).unsqueeze(-1),
+                "cost": torch.from_numpy(self.swarm.cost.astype(np.float32)).unsqueeze(-1),
+            }, batch_size=(n,)),
+        }, batch_size=(n,))
+        return TensorDict({GROUP: agents, "swarm": TensorDict(swarm, batch_size=())},
+                          batch_size=(), device=dev)
+
+    def _done_entries(self) -> TensorDictBase:
+        n, dev = self.n_robots, self.device
+        term, trunc = self._terminated.copy(), self._truncated.copy()
+        over = not self.swarm.agents
+        root_term = over and bool(term.all())
+        root_trunc = over and bool(trunc.any())
+        return TensorDict({
+            "done": torch.tensor([over]), "terminated": torch.tensor([root_term]),
+            "truncated": torch.tensor([root_trunc]),
+            GROUP: TensorDict({
+                "done": torch.from_numpy(term | trunc).unsqueeze(-1),
+                "terminated": torch.from_numpy(term).unsqueeze(-1),
+                "truncated": torch.from_numpy(trunc).unsqueeze(-1),
+            }, batch_size=(n,)),
+        }, batch_size=(), device=dev)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Close the swarm env (its renderer, if any)."""
+        self.swarm.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
+def make_torchrl_env(**env_kwargs: Any) -> SwarmTorchRLEnv:
+    """The swarm as a TorchRL env: :class:`SwarmTorchRLEnv` (``device=`` and the
+    :class:`~swarm_env.env.SwarmEnv` keywords). Seed it with ``env.set_seed(s)``.
+
+    >>> env = make_torchrl_env(n_robots=6, dynamics="ideal")
+    >>> env.set_seed(0)
+    >>> rollout = env.rollout(750)          # random actions until every robot has finished
+    """
+    return SwarmTorchRLEnv(**env_kwargs)
