@@ -95,3 +95,15 @@ def test_bad_keywords() -> None:
         benchmarl_task(bogus=1)
     with pytest.raises(ConfigError, match="max_steps"):
         benchmarl_task(max_steps=0)
+
+
+def test_readme_benchmarl_example_names_resolve() -> None:
+    """The README's BenchMARL block compiles and its imports resolve (running it is a 60,000
+    frame experiment; test_tiny_run runs the same calls on a tiny budget)."""
+    from tests.test_gym_views import readme_blocks
+
+    block = readme_blocks()[2]
+    compile(block, "README.md", "exec")
+    imports = "\n".join(line for line in block.splitlines() if line.startswith("from "))
+    exec(imports, {})  # noqa: S102
+    assert "benchmarl_task(" in block and "Experiment(" in block

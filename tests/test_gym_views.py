@@ -203,3 +203,20 @@ def test_bad_keywords_give_clear_errors() -> None:
         gymnasium.make(ONE_LEARNER_ID, learner=3, n_robots=3)
     with pytest.raises(ValueError, match="teammates must be"):
         gymnasium.make(ONE_LEARNER_ID, teammates=42)
+
+
+def readme_blocks() -> list[str]:
+    """The Python blocks of the README's "Other frameworks" section, in order."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    section = text.split("## Other frameworks", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", section, re.S)
+
+
+def test_readme_gymnasium_example_runs() -> None:
+    namespace: dict = {}
+    exec(compile(readme_blocks()[0], "README.md", "exec"), namespace)  # noqa: S102
+    assert namespace["model"].num_timesteps >= 512
+    assert namespace["obs"].shape == (6 * namespace["central"].unwrapped.obs_dim,)

@@ -127,3 +127,11 @@ def test_errors() -> None:
     td.set(("agents", "action"), torch.full((3, 2), float("nan")))
     with pytest.raises(ValueError, match="robot_0.*finite"):
         env.step(td)
+
+
+def test_readme_torchrl_example_runs() -> None:
+    from tests.test_gym_views import readme_blocks
+
+    namespace: dict = {}
+    exec(compile(readme_blocks()[1], "README.md", "exec"), namespace)  # noqa: S102
+    assert namespace["rollout"]["next", "done"][-1].item()

@@ -29,7 +29,8 @@ def make_torchrl_env(**env_kwargs: Any) -> SwarmTorchRLEnv:
 
 
 def benchmarl_task(**env_kwargs: Any) -> SwarmTaskClass:
-    """The swarm as a BenchMARL task (see :func:`agents.integrations.benchmarl_task.benchmarl_task`)."""
+    """The swarm as a BenchMARL task (see
+    :func:`agents.integrations.benchmarl_task.benchmarl_task`)."""
     from agents.integrations.benchmarl_task import benchmarl_task as make
 
     return make(**env_kwargs)
