@@ -153,9 +153,7 @@ class SwarmTorchRLEnv(EnvBase):
         observations, _ = self.swarm.reset(seed=seed)
         self._terminated[:] = False
         self._truncated[:] = False
-        out = self._output(observations)
-        out.update(self._done_entries())
-        return out
+        return self._output(observations, None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         commands = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float64)
@@ -171,14 +169,13 @@ class SwarmTorchRLEnv(EnvBase):
             reward[i, 0] = value
             self._terminated[i] |= bool(terms[agent])
             self._truncated[i] |= bool(truncs[agent])
-        out = self._output(observations)
-        out.set((GROUP, "reward"), torch.from_numpy(reward).to(self.device))
-        out.update(self._done_entries())
-        return out
+        return self._output(observations, reward)
 
     # --- the output tensordict --------------------------------------------------------------
-    def _output(self, observations: dict[str, np.ndarray]) -> TensorDictBase:
-        n, index, dev = self.n_robots, self.swarm.agent_name_mapping, self.device
+    def _output(self, observations: dict[str, np.ndarray],
+                reward: np.ndarray | None) -> TensorDictBase:
+        """Everything a reset (``reward`` None) or a step returns, built in one TensorDict."""
+        n, index = self.n_robots, self.swarm.agent_name_mapping
         obs = np.zeros((n, self.swarm.obs_dim), dtype=np.float32)
         for agent, row in observations.items():
             obs[index[agent]] = row
@@ -186,34 +183,31 @@ class SwarmTorchRLEnv(EnvBase):
         mask[[index[a] for a in self.swarm.agents]] = True
         metrics = self.swarm.swarm_metrics().to_dict()
         swarm = {name: torch.tensor([math.nan if metrics[name] is None else metrics[name]],
-                                    dtype=kind, device=dev)
+                                    dtype=kind)
                  for name, kind in self._metric_kinds.items()}
-        agents = TensorDict({
+        term, trunc = self._terminated.copy(), self._truncated.copy()
+        over = not self.swarm.agents
+        agents = {
             "observation": torch.from_numpy(obs),
             "mask": torch.from_numpy(mask),
             "info": TensorDict({
-                "collided": torch.from_numpy(self._terminated.copy()).unsqueeze(-1),
+                "collided": torch.from_numpy(term.copy()).unsqueeze(-1),
                 "cost": torch.from_numpy(self.swarm.cost.astype(np.float32)).unsqueeze(-1),
             }, batch_size=(n,)),
-        }, batch_size=(n,))
-        return TensorDict({GROUP: agents, "swarm": TensorDict(swarm, batch_size=())},
-                          batch_size=(), device=dev)
-
-    def _done_entries(self) -> TensorDictBase:
-        n, dev = self.n_robots, self.device
-        term, trunc = self._terminated.copy(), self._truncated.copy()
-        over = not self.swarm.agents
-        root_term = over and bool(term.all())
-        root_trunc = over and bool(trunc.any())
-        return TensorDict({
-            "done": torch.tensor([over]), "terminated": torch.tensor([root_term]),
-            "truncated": torch.tensor([root_trunc]),
-            GROUP: TensorDict({
-                "done": torch.from_numpy(term | trunc).unsqueeze(-1),
-                "terminated": torch.from_numpy(term).unsqueeze(-1),
-                "truncated": torch.from_numpy(trunc).unsqueeze(-1),
-            }, batch_size=(n,)),
-        }, batch_size=(), device=dev)
+            "done": torch.from_numpy(term | trunc).unsqueeze(-1),
+            "terminated": torch.from_numpy(term).unsqueeze(-1),
+            "truncated": torch.from_numpy(trunc).unsqueeze(-1),
+        }
+        if reward is not None:
+            agents["reward"] = torch.from_numpy(reward)
+        out = TensorDict({
+            GROUP: TensorDict(agents, batch_size=(n,)),
+            "swarm": TensorDict(swarm, batch_size=()),
+            "done": torch.tensor([over]),
+            "terminated": torch.tensor([over and bool(term.all())]),
+            "truncated": torch.tensor([over and bool(trunc.any())]),
+        }, batch_size=())
+        return out if self.device is None or self.device.type == "cpu" else out.to(self.device)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Close the swarm env (its renderer, if any)."""
