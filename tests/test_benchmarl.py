@@ -16,7 +16,7 @@ from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models.mlp import MlpConfig  # noqa: E402
 
 from agents.integrations import benchmarl_task  # noqa: E402
-from agents.integrations.benchmarl_task import SwarmTaskClass  # noqa: E402
+from agents.integrations.swarm_task import SwarmTaskClass  # noqa: E402
 from swarm_env.config import ConfigError  # noqa: E402
 
 SMALL = {"n_robots": 3, "max_steps": 20, "dynamics": "ideal"}
@@ -107,3 +107,11 @@ def test_readme_benchmarl_example_names_resolve() -> None:
     imports = "\n".join(line for line in block.splitlines() if line.startswith("from "))
     exec(imports, {})  # noqa: S102
     assert "benchmarl_task(" in block and "Experiment(" in block
+
+
+def test_package_function_survives_the_submodule_import() -> None:
+    import agents.integrations as integrations
+    import agents.integrations.swarm_task  # noqa: F401 - the submodule, imported explicitly
+
+    assert isinstance(integrations.benchmarl_task(**SMALL), SwarmTaskClass)
+    assert isinstance(integrations.benchmarl_task(**SMALL), SwarmTaskClass)

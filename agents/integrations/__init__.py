@@ -2,8 +2,10 @@
 
 * :func:`make_torchrl_env` (:mod:`agents.integrations.torchrl_env`): a TorchRL multi-agent env
   with flat infos and finished robots masked.
-* :func:`benchmarl_task` (:mod:`agents.integrations.benchmarl_task`): a BenchMARL task on that
-  env, so BenchMARL's algorithms (MAPPO, IPPO, …) train on the swarm.
+* :func:`benchmarl_task` (:mod:`agents.integrations.swarm_task`): a BenchMARL task on that
+  env, so BenchMARL's algorithms (MAPPO, IPPO, …) train on the swarm. (The module is not named
+  after the function: importing a submodule ``benchmarl_task`` would replace this package's
+  ``benchmarl_task`` attribute by the module.)
 
 Both import their framework on first use (``torchrl``, ``benchmarl``: the ``integrations``
 extra), so ``import agents.integrations`` costs nothing until then. The Gymnasium views are in
@@ -15,7 +17,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from agents.integrations.benchmarl_task import SwarmTaskClass
+    from agents.integrations.swarm_task import SwarmTaskClass
     from agents.integrations.torchrl_env import SwarmTorchRLEnv
 
 __all__ = ["benchmarl_task", "make_torchrl_env"]
@@ -30,7 +32,7 @@ def make_torchrl_env(**env_kwargs: Any) -> SwarmTorchRLEnv:
 
 def benchmarl_task(**env_kwargs: Any) -> SwarmTaskClass:
     """The swarm as a BenchMARL task (see
-    :func:`agents.integrations.benchmarl_task.benchmarl_task`)."""
-    from agents.integrations.benchmarl_task import benchmarl_task as make
+    :func:`agents.integrations.swarm_task.benchmarl_task`)."""
+    from agents.integrations.swarm_task import benchmarl_task as make
 
     return make(**env_kwargs)
