@@ -36,6 +36,7 @@ from typing import Any
 
 import torch
 from benchmarl.environments import Task, TaskClass
+from tensordict import TensorDictBase
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
@@ -123,7 +124,7 @@ class SwarmTaskClass(TaskClass):
         return ENV_NAME
 
     @staticmethod
-    def log_info(batch: Any) -> dict[str, float]:
+    def log_info(batch: TensorDictBase) -> dict[str, float]:
         """The swarm's final fitness (eq. 42) and robots lost, averaged over the episodes that
         ended in the batch (nothing when none ended)."""
         done = batch.get(("next", "done")).squeeze(-1)
