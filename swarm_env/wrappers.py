@@ -19,7 +19,14 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_env import _jit
-from swarm_env.robots import saturate
+from swarm_env.robots import RobotModel
+from swarm_env.robots.holonomic import (
+    brake_distance,
+    brake_distance_kernel,
+    walk_velocity,
+    walk_velocity_kernel,
+)
+from swarm_env.sensors import SectorRangeSensor
 from swarm_env.tuning import Tuning, from_guideline
 
 __all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "safe_scale", "sector_arcs"]
@@ -326,31 +333,39 @@ class VelocityBounds(BaseParallelWrapper):
 _TWO_PI = 2.0 * math.pi
 _ARC_SLACK = 1e-6  # radians each arc is widened by: the sensor's sector-edge tolerance is 1e-9
 ROUNDING = 1e-9  # m: how far below its margin float rounding may leave a gap the rule kept
+# A vertex p with |p| ≤ (b − c·E)·_QUICK meets the bound b: the arc's approach p·n as computed
+# exceeds |p| by a few ulps at most (rounded unit vectors and dot product), far less than 1e-9,
+# so this shortcut changes no decision of the rule.
+_QUICK = 1.0 - 1e-9
 
 
 @dataclass(frozen=True)
 class SafetyModel:
     r"""What the safe bound needs to know about the env's motion model (one robot, one step).
 
-    The bound is the one of :class:`SafetyShield` (the proof is there). A command ``w`` (after
-    the env's saturation to ``max_speed``) from the measured velocity ``v`` moves the robot along
-    the *plan*: the step's path (``"ideal"``: the segment to Δt·w; ``"physics"``: the
-    ``substeps`` vertices of the env's velocity controller, which walks v toward w by at most
-    ``max_dv`` = max_accel·h per sub-step of h and moves with the new velocity) followed by the
-    braking path from the step's final velocity V (the controller's response to the command 0:
-    straight on, the speed falling by ``max_dv`` per sub-step, length
-    :meth:`brake_distance` (V) = h Σ_j max(V − j·max_dv, 0)). A *constraint* is an arc of
-    directions and a bound b: the plan's approach toward every direction n of the arc,
-    ``max(0, max_s p_s·n) + brake_factor · E``, must be at most b (E the braking length).
+    The bound is the one of :class:`SafetyShield` (the proof is there). Its motion part comes
+    from the robot model (:meth:`swarm_env.robots.RobotModel.motion_bound`, a
+    :class:`~swarm_env.robots.MotionBound`): a command ``w`` (after the env's saturation to
+    ``max_speed``) from the measured velocity ``v`` moves the robot along the *plan*: the step's
+    path (the ``substeps`` vertices of the model's walk toward w by at most ``max_dv`` per
+    sub-step of h, :func:`~swarm_env.robots.holonomic.walk_velocity`; the ideal model is its
+    kinematic limit, one segment to Δt·w) followed by the braking path from the step's final
+    velocity V (the walk toward the command 0, length
+    :func:`~swarm_env.robots.holonomic.brake_distance` (V) = h Σ_j max(V − j·max_dv, 0)). A
+    *constraint* is an arc of directions and a bound b: the plan's approach toward every
+    direction n of the arc, ``max(0, max_s p_s·n) + brake_factor · E``, must be at most b
+    (E the braking length).
 
     Attributes:
-        dt, ideal, substeps, h, max_dv, max_speed: the env's step (Δt, dynamics, sub-steps
-            n = Δt/physics_dt of h, max_accel·h, the saturation speed).
+        dt, ideal, substeps, h, max_dv, max_speed: the model's step (Δt; ``ideal``: the
+            kinematic limit, max_dv = inf, one segment of h = Δt; else the sub-steps of h,
+            max_accel·h, the saturation speed).
         sensor_range: R; an empty sector bounds the approach by R's share.
         margin: m > 0, the free distance always kept (m absorbs the float32 rounding of the
             observations and the contact test's 1e-9 slack; it must be far above both).
         brake_factor: c of the rule (2 when a full brake always ends within one step; see
-            :func:`brake_factor`).
+            :func:`brake_factor`; 0 for the kinematic limit).
+        robot_model: the robot model's name (for messages).
     """
 
     dt: float
@@ -362,27 +377,35 @@ class SafetyModel:
     sensor_range: float
     margin: float
     brake_factor: float
+    robot_model: str = "holonomic"
 
     @classmethod
     def from_env(cls, env: Any, margin: float = 1e-3) -> SafetyModel:
-        """The model of a SwarmEnv (or a wrapper of it); ValueError if the bound cannot hold."""
+        """The model of a SwarmEnv (or a wrapper of it), its motion from the env's robot model.
+
+        Raises ValueError if the robot model exposes no :class:`~swarm_env.robots.MotionBound`
+        (naming it: the force models ``mecanum`` and ``diff_drive``), or if the bound cannot
+        hold (bad margin, range too short for the braking reserve).
+        """
         base = getattr(env, "unwrapped", env)
-        cfg = base.config
+        robot = getattr(base, "model", None)
+        if not isinstance(robot, RobotModel) or not hasattr(base, "config"):
+            raise ValueError(f"env must wrap a swarm_env SwarmEnv with a robot model, got "
+                             f"{type(base).__name__}")
         margin = float(margin)
         if not math.isfinite(margin) or margin <= 0.0:
             raise ValueError(f"margin must be a finite distance > 0 (m), got {margin!r}")
-        ideal = cfg.episode.dynamics == "ideal"
-        substeps = int(cfg.episode.substeps)
-        dt = float(cfg.episode.dt)
-        h = dt / substeps
-        max_dv = float(cfg.robot.max_accel) * h
-        speed = float(cfg.robot.max_speed)
-        sensor_range = float(cfg.sensor.range)
-        factor = 0.0 if ideal else brake_factor(speed, max_dv, h, substeps)
-        model = cls(dt, ideal, substeps, h, max_dv, speed, sensor_range, margin, factor)
+        bound = robot.motion_bound()  # ValueError naming a model it cannot bound
+        ideal = math.isinf(bound.max_dv)
+        sensor_range = float(base.config.sensor.range)
+        factor = 0.0 if ideal else brake_factor(bound.max_speed, bound.max_dv, bound.h,
+                                                bound.substeps)
+        model = cls(float(bound.dt), ideal, int(bound.substeps), float(bound.h),
+                    float(bound.max_dv), float(bound.max_speed), sensor_range, margin, factor,
+                    robot.name)
         # the brake's rule value from max speed at the next step (proof, step 3)
         rho = 0.0 if ideal else (factor - 2.0) / (2.0 * factor - 2.0)
-        worst = model.brake_distance(speed) * (1.0 + (factor - 1.0) * rho)
+        worst = model.brake_distance(model.max_speed) * (1.0 + (factor - 1.0) * rho)
         if margin >= sensor_range or worst > (sensor_range - margin) / 2.0:
             raise ValueError(
                 f"the safe bound needs margin < range and the braking reserve from max speed "
@@ -393,7 +416,7 @@ class SafetyModel:
 
     def brake_distance(self, speed: float) -> float:
         """Length of the braking path from ``speed`` under the command 0 (0 in ``"ideal"``)."""
-        return 0.0 if self.ideal else _brake_distance(speed, self.max_dv, self.h)
+        return 0.0 if self.ideal else _brake(speed, self.max_dv, self.h)
 
     def params(self) -> NDArray[np.float64]:
         """The kernel's parameter vector."""
@@ -401,16 +424,7 @@ class SafetyModel:
                          self.max_dv, self.brake_factor, self.max_speed], dtype=np.float64)
 
 
-def _brake_distance(speed, max_dv, h):  # noqa: ANN001, ANN202 - compiled when numba is there
-    """h Σ_{j≥1} max(speed − j·max_dv, 0): the controller's braking path length."""
-    total = 0.0
-    j = 1
-    while True:
-        v = speed - j * max_dv
-        if v <= 0.0:
-            return total
-        total += h * v
-        j += 1
+_brake = brake_distance_kernel or brake_distance  # the braking law, for scalar calls
 
 
 def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> float:
@@ -423,9 +437,9 @@ def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> fl
     """
     rho = 0.0
     for speed in np.linspace(max_speed / 1000.0, max_speed, 1000).tolist():
-        full = _brake_distance(speed, max_dv, h)
+        full = _brake(speed, max_dv, h)
         if full > 0.0:
-            rest = _brake_distance(max(speed - substeps * max_dv, 0.0), max_dv, h)
+            rest = _brake(max(speed - substeps * max_dv, 0.0), max_dv, h)
             rho = max(rho, rest / full)
     if rho >= 0.5:
         raise ValueError(f"braking leaves {rho:.2f} of its length after a step (≥ 1/2): the "
@@ -433,6 +447,7 @@ def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> fl
     return 2.0 * (1.0 - rho) / (1.0 - 2.0 * rho)
 
 
+# --- the rule's kernels: plain Python, compiled below when numba is installed ------------------
 def _slack_bound(bound):  # noqa: ANN001, ANN202
     """A bound the last step left within :data:`ROUNDING` below 0 (its gap rounded to just
     under the margin) is 0: the robot may stand still. The margin stays 10⁶ times larger."""
@@ -449,107 +464,195 @@ def _sup_arc(px, py, c):  # noqa: ANN001, ANN202
     return max(px * c[0] + py * c[1], px * c[2] + py * c[3])
 
 
-def _plan_feasible(wx, wy, vx, vy, cons, k, params, worst):  # noqa: ANN001, ANN202
-    """Whether the plan of command w from velocity v meets the first k constraints."""
-    dt, ideal, n_sub, h, max_dv, factor = (params[0], params[1] > 0.5, int(params[2]),
-                                           params[3], params[4], params[5])
+def _sort_bounds(cons, k, sb, order):  # noqa: ANN001, ANN202
+    """``sb[c]``: constraint c's bound after :func:`_slack_bound`; ``order``: the first k
+    constraints by ascending ``sb`` (insertion sort: k is a dozen)."""
     for c in range(k):
-        worst[c] = 0.0  # the start of the step
-    if ideal:
-        for c in range(k):
-            worst[c] = max(worst[c], _sup_arc(dt * wx, dt * wy, cons[c]))
-        brake = 0.0
-    else:
-        gx = wx - vx
-        gy = wy - vy
-        distance = math.hypot(gx, gy)
-        scale = max(distance, 1e-300)
-        dx = gx / scale
-        dy = gy / scale
-        sx = 0.0
-        sy = 0.0
-        ux = vx
-        uy = vy
-        for s in range(n_sub):  # the controller of swarm_env.world, sub-step by sub-step
-            reach = (s + 1) * max_dv
-            if reach >= distance:
-                ux = wx
-                uy = wy
-            else:
-                ux = vx + reach * dx
-                uy = vy + reach * dy
-            sx += ux
-            sy += uy
-            for c in range(k):
-                worst[c] = max(worst[c], _sup_arc(h * sx, h * sy, cons[c]))
-        brake = factor * _brake_distance(math.hypot(ux, uy), max_dv, h)
-    for c in range(k):
-        if worst[c] + brake > _slack_bound(cons[c, 5]):
-            return False
+        b = _slack_bound(cons[c, 5])
+        sb[c] = b
+        q = c
+        while q > 0 and sb[order[q - 1]] > b:
+            order[q] = order[q - 1]
+            q -= 1
+        order[q] = c
+
+
+def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):  # noqa: ANN001, ANN202
+    """Whether the plan of command w from velocity v meets the first k constraints: at every
+    vertex p of the step (the start, 0, included) and every constraint c, sup_arc(p) + c·E
+    ≤ sb[c]. The velocities are the robot model's walk (:func:`walk_velocity`), the braking
+    length its :func:`brake_distance`; ``px``/``py`` (substeps,) hold the vertices.
+
+    The same answer as checking every pair, found sooner: the vertices from the step's end
+    back (an unsafe plan fails there first), the constraints from the tightest, and a vertex
+    with |p| ≤ (sb[c] − c·E)(1 − 1e-9) clears c and every looser one (the arc's approach never
+    exceeds |p| by more than a few ulps)."""
+    n_sub, h, max_dv, factor = int(params[2]), params[3], params[4], params[5]
+    gx = wx - vx
+    gy = wy - vy
+    distance = math.hypot(gx, gy)
+    scale = max(distance, 1e-300)
+    dx = gx / scale
+    dy = gy / scale
+    sx = 0.0
+    sy = 0.0
+    ux = vx
+    uy = vy
+    for s in range(n_sub):  # the model's walk, sub-step by sub-step
+        ux, uy = walk_velocity(wx, wy, vx, vy, dx, dy, distance, (s + 1) * max_dv)
+        sx += ux
+        sy += uy
+        px[s] = h * sx
+        py[s] = h * sy
+    brake = factor * brake_distance(math.hypot(ux, uy), max_dv, h)
+    if k > 0 and brake > sb[order[0]]:  # the start vertex (approach 0)
+        return False
+    for t in range(n_sub):
+        s = n_sub - 1 - t
+        x = px[s]
+        y = py[s]
+        r2 = x * x + y * y
+        for q in range(k):
+            c = order[q]
+            room = (sb[c] - brake) * _QUICK
+            if room > 0.0 and r2 <= room * room:
+                break
+            if _sup_arc(x, y, cons[c]) + brake > sb[c]:
+                return False
     return True
 
 
-def _safe_scale_kernel(commands, velocities, cons, n_cons, params, scale, flag):  # noqa: ANN001
-    """Per robot: the largest λ in [0, 1] whose command λ·w is feasible (flag 0: λ = 1,
-    unchanged; 1: scaled; 2: not even λ = 0 is feasible, the robot brakes with λ = 0)."""
-    n = commands.shape[0]
-    worst = np.zeros(cons.shape[1])
+def _plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, ANN202
+    """``(λ, flag)`` of one robot: the largest λ in [0, 1] whose command λ·w (w saturated as
+    the env does) meets the first k rows of ``cons`` (flag 0: λ = 1, unchanged; 1: scaled;
+    2: not even λ = 0 is feasible, the robot brakes with λ = 0). ``sb``/``order``: scratch."""
     max_speed = params[6]
-    ideal = params[1] > 0.5
+    speed = math.hypot(wx, wy)
+    if speed > max_speed:  # the env's saturation, by magnitude
+        wx = wx * (max_speed / speed)
+        wy = wy * (max_speed / speed)
+    if params[1] > 0.5:  # kinematic: the approach is λ·sup, the largest λ in closed form
+        dt = params[0]
+        lam = 1.0
+        infeasible = False
+        for c in range(k):
+            a = _sup_arc(dt * wx, dt * wy, cons[c])
+            b = _slack_bound(cons[c, 5])
+            if b < 0.0:
+                infeasible = True
+            elif a > b:
+                lam = min(lam, b / a)
+        if infeasible:
+            return 0.0, 2
+        return lam, (0 if lam >= 1.0 else 1)
+    _sort_bounds(cons, k, sb, order)
+    px = np.empty(int(params[2]))
+    py = np.empty(int(params[2]))
+    if _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):
+        return 1.0, 0
+    if not _plan_feasible(0.0, 0.0, vx, vy, cons, sb, order, k, params, px, py):
+        return 0.0, 2
+    lo = 0.0
+    hi = 1.0
+    for _ in range(24):  # bisection, keeping a feasible lower end
+        mid = 0.5 * (lo + hi)
+        if _plan_feasible(mid * wx, mid * wy, vx, vy, cons, sb, order, k, params, px, py):
+            lo = mid
+        else:
+            hi = mid
+    return lo, 1
+
+
+def _safe_scale(commands, velocities, cons, n_cons, params, scale, flag):  # noqa: ANN001
+    """:func:`_plan_scale` for every robot i over its constraints ``cons[i, :n_cons[i]]``."""
+    sb = np.empty(cons.shape[1])
+    order = np.empty(cons.shape[1], dtype=np.int64)
+    for i in range(commands.shape[0]):
+        lam, f = _plan_scale(commands[i, 0], commands[i, 1], velocities[i, 0],
+                             velocities[i, 1], cons[i], n_cons[i], params, sb, order)
+        scale[i] = lam
+        flag[i] = f
+
+
+def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, order,
+                 scale, flag, safe, change):  # noqa: ANN001, ANN202
+    """The shield's whole step for the live robots ``index`` (env rows) and their
+    ``commands``: per robot its constraints (per sector k the whole gap dist − m over the arc;
+    per other live robot j half the free gap along the exact direction, unless no plan can
+    approach that far: ``geo`` = radius, margin, reach), its λ and flag (:func:`_plan_scale`),
+    the command it sends (``safe``: the saturated command times λ, as :func:`saturate` and the
+    NumPy product compute it) and the change |w − λ·w| (m/s; 0 when unchanged). Returns how
+    many robots were scaled, or −1 if a command is not finite (nothing computed)."""
+    n = commands.shape[0]
     for i in range(n):
-        wx = commands[i, 0]
-        wy = commands[i, 1]
-        speed = math.hypot(wx, wy)
-        if speed > max_speed:  # the env's saturation, by magnitude
-            wx = wx * (max_speed / speed)
-            wy = wy * (max_speed / speed)
-        vx = velocities[i, 0]
-        vy = velocities[i, 1]
-        k = n_cons[i]
-        ci = cons[i]
-        if ideal:  # the approach is λ·sup: the largest λ in closed form
-            lam = 1.0
-            infeasible = False
-            for c in range(k):
-                a = _sup_arc(params[0] * wx, params[0] * wy, ci[c])
-                b = _slack_bound(ci[c, 5])
-                if b < 0.0:
-                    infeasible = True
-                elif a > b:
-                    lam = min(lam, b / a)
-            if infeasible:
-                scale[i] = 0.0
-                flag[i] = 2
-            else:
-                scale[i] = lam
-                flag[i] = 0 if lam >= 1.0 else 1
-            continue
-        if _plan_feasible(wx, wy, vx, vy, ci, k, params, worst):
-            scale[i] = 1.0
-            flag[i] = 0
-            continue
-        if not _plan_feasible(0.0, 0.0, vx, vy, ci, k, params, worst):
-            scale[i] = 0.0
-            flag[i] = 2
-            continue
-        lo = 0.0
-        hi = 1.0
-        for _ in range(24):  # bisection, keeping a feasible lower end
-            mid = 0.5 * (lo + hi)
-            if _plan_feasible(mid * wx, mid * wy, vx, vy, ci, k, params, worst):
-                lo = mid
-            else:
-                hi = mid
-        scale[i] = lo
-        flag[i] = 1
+        if not (math.isfinite(commands[i, 0]) and math.isfinite(commands[i, 1])):
+            return -1
+    n_sectors = arcs.shape[0]
+    radius = geo[0]
+    margin = geo[1]
+    reach = geo[2]
+    max_speed = params[6]
+    flagged = 0
+    for i in range(n):
+        r = index[i]
+        for k in range(n_sectors):
+            for q in range(5):
+                cons[k, q] = arcs[k, q]
+            cons[k, 5] = dist[r, k] - margin
+        k = n_sectors
+        for j in range(n):
+            if j == i:
+                continue
+            dx = pos[index[j], 0] - pos[r, 0]
+            dy = pos[index[j], 1] - pos[r, 1]
+            centre = math.hypot(dx, dy)
+            bound = 0.5 * (centre - 2.0 * radius - margin)
+            if bound >= reach:  # no plan can approach that far: the constraint never binds
+                continue
+            ex = dx / centre
+            ey = dy / centre
+            cons[k, 0] = ex
+            cons[k, 1] = ey
+            cons[k, 2] = ex
+            cons[k, 3] = ey
+            cons[k, 4] = 0.0
+            cons[k, 5] = bound
+            k += 1
+        x = commands[i, 0]
+        y = commands[i, 1]
+        lam, f = _plan_scale(x, y, vel[r, 0], vel[r, 1], cons, k, params, sb, order)
+        scale[i] = lam
+        flag[i] = f
+        if f == 0:
+            safe[i, 0] = x
+            safe[i, 1] = y
+            change[i] = 0.0
+        else:
+            flagged += 1
+            speed = math.hypot(x, y)
+            sat = min(1.0, max_speed / max(speed, 1e-300))
+            safe[i, 0] = x * sat * lam
+            safe[i, 1] = y * sat * lam
+            change[i] = (1.0 - lam) * min(speed, max_speed)
+    return flagged
 
 
-if _jit.AVAILABLE:
-    _slack_bound = _jit.jit(_slack_bound, inline=True)
-    _brake_distance = _jit.jit(_brake_distance)
-    _sup_arc = _jit.jit(_sup_arc, inline=True)
-    _plan_feasible = _jit.jit(_plan_feasible)
-    _safe_scale_kernel = _jit.jit(_safe_scale_kernel)
+if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tested equal)
+    _sup_arc_kernel = _jit.jit(_sup_arc, inline=True)
+    _slack_bound_kernel = _jit.jit(_slack_bound, inline=True)
+    _plan_feasible_kernel = _jit.compile_with(
+        _plan_feasible, _sup_arc=_sup_arc_kernel, walk_velocity=walk_velocity_kernel,
+        brake_distance=brake_distance_kernel)
+    plan_scale_kernel = _jit.compile_with(
+        _plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
+        _sort_bounds=_jit.compile_with(_sort_bounds, _slack_bound=_slack_bound_kernel),
+        _plan_feasible=_plan_feasible_kernel)
+    safe_scale_kernel = _jit.compile_with(_safe_scale, _plan_scale=plan_scale_kernel)
+    shield_kernel = _jit.compile_with(_shield_step, _plan_scale=plan_scale_kernel)
+else:  # pragma: no cover - without numba
+    plan_scale_kernel = _plan_scale
+    safe_scale_kernel = _safe_scale
+    shield_kernel = _shield_step
 
 
 def sector_arcs(n_sectors: int) -> NDArray[np.float64]:
@@ -592,45 +695,9 @@ def safe_scale(
               else np.ascontiguousarray(n_constraints, dtype=np.int64))
     scale = np.empty(n)
     flag = np.empty(n, dtype=np.int64)
-    _safe_scale_kernel(commands, np.ascontiguousarray(velocities, dtype=np.float64), cons,
-                       counts, model.params(), scale, flag)
+    safe_scale_kernel(commands, np.ascontiguousarray(velocities, dtype=np.float64), cons,
+                      counts, model.params(), scale, flag)
     return scale, flag
-
-
-def _shield_constraints(pos, dist, arcs, radius, margin, reach, cons, counts):  # noqa: ANN001
-    """Fill the shield's constraints: per sector the whole gap to static bodies
-    (s_k − m), per other live robot half the gap along the exact direction to it."""
-    n = pos.shape[0]
-    n_sectors = arcs.shape[0]
-    for i in range(n):
-        for k in range(n_sectors):
-            for q in range(5):
-                cons[i, k, q] = arcs[k, q]
-            cons[i, k, 5] = dist[i, k] - margin
-        k = n_sectors
-        for j in range(n):
-            if j == i:
-                continue
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            centre = math.hypot(dx, dy)
-            bound = 0.5 * (centre - 2.0 * radius - margin)
-            if bound >= reach:  # no plan can approach that far: the constraint never binds
-                continue
-            ex = dx / centre
-            ey = dy / centre
-            cons[i, k, 0] = ex
-            cons[i, k, 1] = ey
-            cons[i, k, 2] = ex
-            cons[i, k, 3] = ey
-            cons[i, k, 4] = 0.0
-            cons[i, k, 5] = bound
-            k += 1
-        counts[i] = k
-
-
-if _jit.AVAILABLE:
-    _shield_constraints = _jit.jit(_shield_constraints)
 
 
 class SafetyShield(BaseParallelWrapper):
@@ -643,12 +710,16 @@ class SafetyShield(BaseParallelWrapper):
     12) as a wrapper; ``baselines.safe.AdaptedRPSODVCSafe`` is the same bound computed from a
     robot's own observation row.
 
-    **The rule.** The plan of a command is the path the env's controller will drive during the
-    next step followed by the path of braking to rest afterwards (:class:`SafetyModel`; in
-    ``"ideal"`` mode just the step's segment, x[k+1] = x[k] + Δt·u, eq. 12). Let a(n) be the
-    plan's largest approach toward a direction n (max over its vertices of p·n, at least 0) and
-    E its braking length. For every constraint (an arc of directions A and a bound b) the
-    shield requires  sup_{n∈A} a(n) + c·E ≤ b,  with the constraints
+    **The rule.** The plan of a command is the path the robot model will drive during the
+    next step followed by the path of braking to rest afterwards, both predicted from the
+    model's own :class:`~swarm_env.robots.MotionBound` and its walk
+    (:func:`~swarm_env.robots.holonomic.walk_velocity`, the function the model's motion kernel
+    runs; :class:`SafetyModel`). In ``"ideal"`` mode just the step's segment,
+    x[k+1] = x[k] + Δt·u (eq. 12). A robot model without a MotionBound (the force models
+    ``mecanum`` and ``diff_drive``) is refused at construction with a ValueError naming it.
+    Let a(n) be the plan's largest approach toward a direction n (max over its vertices of
+    p·n, at least 0) and E its braking length. For every constraint (an arc of directions A
+    and a bound b) the shield requires  sup_{n∈A} a(n) + c·E ≤ b,  with the constraints
 
     * per sensor sector k (6 world-frame 60° arcs, SPEC section 7): b = s_k − m, the whole
       free gap to the closest body of the sector (the range R if empty), for static bodies
@@ -690,12 +761,13 @@ class SafetyShield(BaseParallelWrapper):
     **Assumptions** (each is needed; tests cover the first four): every live robot is behind
     the rule (the shield applies it to all of them); the sensor reports the true closest body
     of each sector within range (exact, as ``swarm_env.sensors.sectors`` computes it; no noise); the
-    robots move by the env's own controller (saturation at max speed, acceleration bound
-    max_accel per sub-step, no slip or disturbance) — the shield predicts the path with the
-    same arithmetic; static bodies do not move; the margin exceeds the numerical slack
-    (float32 observations, 1e-9 contact slack). Sensor noise larger than m, a robot model
-    other than the env's (a weaker brake than assumed), or a robot that ignores the rule
-    breaks the proof (``python -m baselines.safety`` measures how much).
+    robots move as their model's MotionBound states (saturation at max speed, velocity change
+    at most max_dv per sub-step toward the command, no slip or disturbance) — the shield
+    predicts the path with the model's own walk function; static bodies do not move; the
+    margin exceeds the numerical slack (float32 observations, 1e-9 contact slack). Sensor
+    noise larger than m, a robot whose real motion differs from its model's MotionBound (a
+    weaker brake than stated), or a robot that ignores the rule breaks the proof
+    (``python -m baselines.safety`` measures how much).
 
     **With VelocityBounds** the order is ``VelocityBounds(SafetyShield(env))``: the shield must
     see the final velocity command (VelocityBounds turns a policy's normalized action into it),
@@ -709,7 +781,13 @@ class SafetyShield(BaseParallelWrapper):
 
     Each step adds ``infos[agent]["safety_shield"] = {"intervened": bool, "scale": λ,
     "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
-    adds none). Observations, rewards and spaces pass through unchanged.
+    adds none). Observations, rewards and spaces pass through unchanged. The per-step work is
+    one compiled call (:func:`_shield_step`; plain Python without numba, the same numbers),
+    about 5-10 µs for 6 robots (``python -m benchmarks.step_rate --safety-only``).
+
+    Raises:
+        ValueError: at construction, a margin that is not > 0, a range too short for the
+            braking reserve, or a robot model that exposes no MotionBound (named).
     """
 
     def __init__(self, env: ParallelEnv, margin: float = 1e-3) -> None:
@@ -718,37 +796,60 @@ class SafetyShield(BaseParallelWrapper):
         base = env.unwrapped
         if not hasattr(base, "readings") or not hasattr(base, "config"):
             raise ValueError(f"env must wrap a swarm_env SwarmEnv, got {type(base).__name__}")
+        sensor = next((s for s in getattr(base, "sensors", ()) if isinstance(
+            s, SectorRangeSensor)), None)
+        if sensor is None:
+            raise ValueError("SafetyShield needs the env's SectorRangeSensor (env.sensors has "
+                             "none): the sector gaps are its static-body constraints")
         super().__init__(env)
         self.model = SafetyModel.from_env(base, margin)
         self.margin = self.model.margin
         self.radius = float(base.config.robot.radius)
+        self._base = base
+        self._sensor = sensor  # base.readings: the readings the robots saw this step
         self._arcs = sector_arcs(int(base.config.sensor.n_sectors))
         # the farthest any plan can approach: a constraint with a larger bound never binds
         self._reach = (self.model.max_speed * self.model.dt
                        + self.model.brake_factor * self.model.brake_distance(
                            self.model.max_speed) + 1.0)
         self._params = self.model.params()
+        self._geo = np.array([self.radius, self.margin, self._reach])
+        rows = len(self._arcs) + len(base.possible_agents)
+        self._cons = np.empty((rows, 6))  # scratch of the kernel: one robot's constraints
+        self._sb = np.empty(rows)
+        self._order = np.empty(rows, dtype=np.int64)
+        self._agents_seen: list[str] | None = None  # env.agents of the cached index
+        self._index = np.zeros(0, dtype=np.int64)
         self.last_scale: NDArray[np.float64] = np.ones(0)
         self.last_flag: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+
+    def _run(self, index: NDArray[np.int64], commands: NDArray[np.float64]
+             ) -> tuple[int, NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
+                        NDArray[np.float64]]:
+        """One kernel call: (flagged or −1, scale, flag, safe commands, change)."""
+        base = self._base
+        n = len(index)
+        scale = np.empty(n)
+        flag = np.empty(n, dtype=np.int64)
+        safe = np.empty((n, 2))
+        change = np.empty(n)
+        flagged = shield_kernel(commands, index, base.world.positions, base.world.velocities,
+                                self._sensor.readings.distance, self._arcs, self._geo,
+                                self._params, self._cons, self._sb, self._order, scale, flag,
+                                safe, change)
+        return flagged, scale, flag, safe, change
 
     def shield(self, agents: list[str], commands: NDArray[np.float64]
                ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """``(scale, flag)`` (see :func:`safe_scale`) for ``commands`` (n, 2) of the live
         ``agents`` in the env's current state."""
-        base = self.env.unwrapped
-        index = [base.agent_name_mapping[a] for a in agents]
-        # the robots' exact state (float64; the observations round it to float32)
-        pos = np.ascontiguousarray(base.world.positions[index])
-        vel = np.ascontiguousarray(base.world.velocities[index])
-        dist = np.ascontiguousarray(base.readings.distance[index])
-        n = len(index)
-        cons = np.empty((n, len(self._arcs) + n, 6))
-        counts = np.empty(n, dtype=np.int64)
-        _shield_constraints(pos, dist, self._arcs, self.radius, self.margin, self._reach,
-                            cons, counts)
-        scale = np.empty(n)
-        flag = np.empty(n, dtype=np.int64)
-        _safe_scale_kernel(commands, vel, cons, counts, self._params, scale, flag)
+        mapping = self._base.agent_name_mapping
+        index = np.array([mapping[a] for a in agents], dtype=np.int64)
+        commands = np.ascontiguousarray(commands, dtype=np.float64)
+        if commands.shape != (len(index), 2) or not np.isfinite(commands).all():
+            raise ValueError(f"commands must be finite, of shape ({len(index)}, 2), got "
+                             f"{commands.shape}")
+        _, scale, flag, _, _ = self._run(index, commands)
         return scale, flag
 
     def step(
@@ -760,36 +861,54 @@ class SafetyShield(BaseParallelWrapper):
         dict[str, bool],
         dict[str, dict[str, Any]],
     ]:
-        """Scale each live robot's command to its safe share (class docstring), then step."""
-        agents = list(actions) if isinstance(actions, Mapping) else []
+        """Scale each live robot's command to its safe share (class docstring), then step.
+        Anything but one finite (2,) command per live agent goes to the env unchanged, which
+        names what is wrong."""
+        env = self.env
+        agents = env.agents
+        if not isinstance(actions, Mapping) or not agents or len(actions) != len(agents):
+            return env.step(actions)
+        keys = list(actions)
+        if keys == agents:
+            if agents is not self._agents_seen:  # env.agents is a new list when it changes
+                mapping = self._base.agent_name_mapping
+                self._index = np.array([mapping[a] for a in agents], dtype=np.int64)
+                self._agents_seen = agents
+            index = self._index
+        elif set(keys) == set(agents):
+            mapping = self._base.agent_name_mapping
+            index = np.array([mapping[a] for a in keys], dtype=np.int64)
+        else:
+            return env.step(actions)
         try:
-            commands = np.array([actions[a] for a in agents], dtype=np.float64)
-            valid = (commands.shape == (len(agents), 2) and np.isfinite(commands).all()
-                     and set(agents) == set(self.env.agents))
-        except (TypeError, ValueError, KeyError):
-            valid = False
-        if not valid or not agents:  # the env explains what is wrong with the actions
-            return self.env.step(actions)
-        scale, flag = self.shield(agents, commands)
+            commands = np.array(list(actions.values()), dtype=np.float64)
+        except (TypeError, ValueError):
+            return env.step(actions)
+        if commands.shape != (len(keys), 2):
+            return env.step(actions)
+        flagged, scale, flag, safe, change = self._run(index, commands)
+        if flagged < 0:  # a non-finite command
+            return env.step(actions)
         self.last_scale, self.last_flag = scale, flag
-        if (flag != 0).any():  # λ scales the command as the env saturates it
-            sat = saturate(commands, self.model.max_speed)
-        safe = {a: (actions[a] if flag[i] == 0 else sat[i] * scale[i])
-                for i, a in enumerate(agents)}
-        observations, rewards, terminations, truncations, infos = self.env.step(safe)
-        infos = dict(infos)
-        speed = np.hypot(commands[:, 0], commands[:, 1])
-        speed = np.minimum(speed, self.model.max_speed)
-        scale_list, flag_list = scale.tolist(), flag.tolist()
-        change = ((1.0 - scale) * speed).tolist()
-        for i, a in enumerate(agents):
-            infos[a] = {
-                **infos.get(a, {}),
-                "safety_shield": {
-                    "intervened": flag_list[i] != 0,
-                    "scale": scale_list[i],
-                    "change": change[i] if flag_list[i] != 0 else 0.0,
-                    "infeasible": flag_list[i] == 2,
-                },
-            }
+        sent = actions
+        if flagged:  # λ scales the command as the env saturates it; the rest pass as given
+            sent = dict(actions)
+            for i in np.flatnonzero(flag).tolist():
+                sent[keys[i]] = safe[i]
+        observations, rewards, terminations, truncations, infos = env.step(sent)
+        fresh = env is self._base  # the env builds new info dicts every step
+        if not fresh:
+            infos = dict(infos)
+        flags, scales, changes = flag.tolist(), scale.tolist(), change.tolist()
+        for i, a in enumerate(keys):
+            f = flags[i]
+            report = {"intervened": f != 0, "scale": scales[i], "change": changes[i],
+                      "infeasible": f == 2}
+            info = infos.get(a)
+            if info is None:
+                infos[a] = {"safety_shield": report}
+            elif fresh:
+                info["safety_shield"] = report
+            else:
+                infos[a] = {**info, "safety_shield": report}
         return observations, rewards, terminations, truncations, infos

@@ -40,7 +40,7 @@ from swarm_env.config import SwarmConfig
 from swarm_env.layout import Field
 
 __all__ = ["ANGLE", "OMEGA", "STATE_FIELDS", "VX", "VY", "X", "Y", "ForceModel", "Motion",
-           "RobotModel", "saturate"]
+           "MotionBound", "RobotModel", "saturate"]
 
 # Columns of the body state a force model reads (pymunk.batch's packing order of
 # ANGLE | POSITION | VELOCITY | ANGULAR_VELOCITY).
@@ -64,6 +64,32 @@ class Motion(NamedTuple):
     first: np.ndarray
     final: np.ndarray
     changed: list[bool]
+
+
+class MotionBound(NamedTuple):
+    r"""How a command becomes motion, in the one form a safety bound can predict (SPEC 12).
+
+    Every sub-step of length ``h`` the robot's velocity moves from its last value straight
+    toward the (saturated) command w by at most ``max_dv`` (m/s) and stays at w once there;
+    the robot moves straight with the new velocity
+    (:func:`~swarm_env.robots.holonomic.walk_velocity`). Under the command 0 it therefore
+    brakes along its direction of motion, its speed falling by ``max_dv`` per sub-step
+    (:func:`~swarm_env.robots.holonomic.brake_distance`). ``max_dv = inf`` is the kinematic
+    limit: the velocity is the command at once, one segment of Δt, no braking path.
+
+    Attributes:
+        dt: the controller period Δt (s).
+        substeps: segments of the step's path (Δt = substeps·h).
+        h: the sub-step (s).
+        max_dv: the largest velocity change per sub-step (m/s): max_accel·h, or inf.
+        max_speed: the saturation speed of commands (by magnitude, :func:`saturate`).
+    """
+
+    dt: float
+    substeps: int
+    h: float
+    max_dv: float
+    max_speed: float
 
 
 class RobotModel(ABC):
@@ -116,6 +142,25 @@ class RobotModel(ABC):
         ``velocity`` and ``position`` (N, 2). ``records`` is the world's (substeps, N + 1, 2)
         array of per-sub-step body velocities: the model writes sub-step s's robot velocities
         into ``records[s, :N]`` wherever it reports ``changed[s − 1]``."""
+
+    def motion_bound(self) -> MotionBound:
+        """The model's motion as a :class:`MotionBound` (what ``SafetyShield`` and the safe DVC
+        predict a command's path and braking from). A model whose motion is not of that form
+        refuses: ValueError naming it."""
+        raise ValueError(
+            f"robot model {self.name!r} ({type(self).__name__}) exposes no MotionBound: its "
+            "motion is not a bounded-acceleration walk toward the command, so no safety bound "
+            "can predict its path or braking (use dynamics='ideal' or robot_model='holonomic')")
+
+    def _own_motion(self, owner: type[RobotModel]) -> None:
+        """ValueError if this model's class changed ``owner``'s command or motion (then
+        ``owner``'s MotionBound no longer describes it)."""
+        cls = type(self)
+        if cls.motion is not owner.motion or cls.command is not RobotModel.command:
+            raise ValueError(
+                f"robot model {self.name!r} ({cls.__name__}) overrides {owner.__name__}'s "
+                f"command() or motion(): {owner.__name__}'s MotionBound does not describe it; "
+                "override motion_bound() to state its own")
 
     def max_displacement(self) -> float:
         """The farthest a robot moves in one sub-step (m): the pad of its pymunk shape."""

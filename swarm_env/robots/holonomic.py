@@ -15,9 +15,9 @@ import numpy as np
 
 from swarm_env import _jit
 from swarm_env.config import SwarmConfig
-from swarm_env.robots.base import Motion, RobotModel
+from swarm_env.robots.base import Motion, MotionBound, RobotModel
 
-__all__ = ["HolonomicModel"]
+__all__ = ["HolonomicModel", "brake_distance", "walk_velocity"]
 
 
 class HolonomicModel(RobotModel):
@@ -50,6 +50,12 @@ class HolonomicModel(RobotModel):
             changed = (profile[1:] != profile[:-1]).any(axis=(1, 2)).tolist()
         return Motion(path=path, first=records[0, :n], final=records[-1, :n], changed=changed)
 
+    def motion_bound(self) -> MotionBound:
+        """This controller as a :class:`~swarm_env.robots.base.MotionBound`."""
+        self._own_motion(HolonomicModel)
+        return MotionBound(dt=self.dt, substeps=self.substeps, h=self.h,
+                           max_dv=float(self.max_dv), max_speed=float(self.max_speed))
+
     def profile(self, u: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """(substeps, N, 2) sub-step velocities of the controller from ``velocity`` toward
         ``u``: v moves toward u by at most max_accel·h per sub-step along u − v[k]."""
@@ -60,6 +66,30 @@ class HolonomicModel(RobotModel):
         arrived = reach >= distance[None, :]
         partial = velocity[None] + np.minimum(reach, distance[None])[..., None] * direction
         return np.where(arrived[..., None], u[None], partial)
+
+
+def walk_velocity(ux, uy, vx, vy, dx, dy, distance, reach):  # noqa: ANN001, ANN201
+    """The controller's velocity once it has walked ``reach`` (m/s) from v = (vx, vy) toward
+    the command u = (ux, uy) along the unit (dx, dy) of u − v, ``distance`` = |u − v|: u itself
+    once reached, else v + reach·(dx, dy). The one source of the bounded-acceleration law:
+    the motion kernel and the safety bound (``swarm_env.wrappers``) both call it."""
+    if reach >= distance:
+        return ux, uy
+    step = min(reach, distance)
+    return vx + step * dx, vy + step * dy
+
+
+def brake_distance(speed, max_dv, h):  # noqa: ANN001, ANN201
+    """The length of the braking path from ``speed`` under the command 0:
+    h Σ_{j≥1} max(speed − j·max_dv, 0) (the walk toward 0, straight on; 0 if max_dv = inf)."""
+    total = 0.0
+    j = 1
+    while True:
+        v = speed - j * max_dv
+        if v <= 0.0:
+            return total
+        total += h * v
+        j += 1
 
 
 def _controller(u, v, start, max_dv, h, velocity, path, changed):  # noqa: ANN001
@@ -80,14 +110,8 @@ def _controller(u, v, start, max_dv, h, velocity, path, changed):  # noqa: ANN00
         path[0, i, 0] = start[i, 0]
         path[0, i, 1] = start[i, 1]
         for s in range(n_sub):
-            reach = (s + 1) * max_dv
-            if reach >= distance:
-                vx = u[i, 0]
-                vy = u[i, 1]
-            else:
-                step = min(reach, distance)
-                vx = v[i, 0] + step * dx
-                vy = v[i, 1] + step * dy
+            vx, vy = walk_velocity(u[i, 0], u[i, 1], v[i, 0], v[i, 1], dx, dy, distance,
+                                   (s + 1) * max_dv)
             velocity[s, i, 0] = vx
             velocity[s, i, 1] = vy
             if s == 0:
@@ -108,4 +132,7 @@ def _controller(u, v, start, max_dv, h, velocity, path, changed):  # noqa: ANN00
         changed[s] = differs
 
 
-_controller_kernel = _jit.jit(_controller)
+# compiled copies (None without numba); the plain functions above stay plain
+walk_velocity_kernel = _jit.jit(walk_velocity, inline=True)
+brake_distance_kernel = _jit.jit(brake_distance)
+_controller_kernel = _jit.compile_with(_controller, walk_velocity=walk_velocity_kernel)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from swarm_env.robots.base import Motion, RobotModel
+from swarm_env.robots.base import Motion, MotionBound, RobotModel
 
 __all__ = ["IdealModel"]
 
@@ -24,3 +26,9 @@ class IdealModel(RobotModel):
         path[0] = position
         np.add(position, self.dt * u, out=path[1])
         return Motion(path=path, first=u, final=u, changed=[])
+
+    def motion_bound(self) -> MotionBound:
+        """The kinematic limit of the bounded walk: one segment of Δt, max_dv = inf."""
+        self._own_motion(IdealModel)
+        return MotionBound(dt=self.dt, substeps=1, h=self.dt, max_dv=math.inf,
+                           max_speed=float(self.max_speed))
