@@ -2,62 +2,84 @@ r"""Adapted RPSO + DVC with a provably collision-free speed bound (SPEC section 
 
 :class:`AdaptedRPSODVCSafe` computes DVC's command (eq. 38 with the coefficients of Section
 4.1, exactly :class:`~baselines.policies.AdaptedRPSODVC`) and then scales it, per robot, by the
-largest λ in [0, 1] that keeps the robot's *plan* — the env's path over the next step plus the
-braking path to rest after it — within half the free distance of every sensor sector:
+largest λ in [0, 1] that keeps the robot's *plan* — the robot model's path over the next step
+plus the braking path to rest after it — within its share of the free distance of every
+sensor sector:
 
     for every sector k and every direction n of its 60° arc:
-        max(0, max over the plan's step vertices of p·n) + c·E  ≤  (s_k − m)/2
+        max(0, max over the plan's step vertices of p·n) + c·E  ≤  b_k
 
-with s_k the sector's free distance (the sensor range R when empty), E the braking length
-after the step (0 in ``"ideal"`` mode), c = 2 at Δt = 1 s (``swarm_env.wrappers.brake_factor``)
-and m the margin. The rule and its arithmetic are :func:`swarm_env.wrappers.safe_scale`, the
-same as :class:`~swarm_env.wrappers.SafetyShield`'s.
+    b_k = min(s_k − m, (r_k − m)/2)   with the sensor's robot field (``robot_ranges=True``)
+    b_k = (s_k − m)/2                 without it
+
+with s_k the sector's free distance to its closest body (the sensor range R when empty), r_k
+the free distance to its closest *active* robot (``sector_robot_distance``; R when none), E the
+braking length after the step (0 in ``"ideal"`` mode), c = 2 at Δt = 1 s
+(``swarm_env.wrappers.brake_factor``) and m the margin. So a static body (obstacle, wall,
+disabled robot) gets its whole gap, a robot half of it, an empty sector half the range. The
+rule's arithmetic is :func:`swarm_env.wrappers.plan_scale_kernel`, the same as
+:class:`~swarm_env.wrappers.SafetyShield`'s, and the plan comes from the robot model's
+:class:`~swarm_env.robots.MotionBound` the same way.
 
 Why DVC loses robots and this does not (the mechanisms of SPEC section 12): DVC bounds the
 *speed* by α·s1/Δt only approximately (c3 is set from s2, sgn per axis can aim part of the
 repulsion at the nearest body, ω carries 10 % of the last command), each robot takes up to α
 of the gap for itself (two robots close 2α·s), bodies beyond the range can close more than the
 range, and under inertia the robot cannot stop at once. Here the bound is on the *approach*,
-applied after everything DVC adds, shared half and half, and includes the braking path.
+applied after everything DVC adds, shared half and half between robots, and includes the
+braking path.
 
 Proof (the env's rules; the full argument is :class:`~swarm_env.wrappers.SafetyShield`'s):
 
 1. A free distance to a convex body shrinks by at most the approach toward the direction of
    its nearest point (supporting line), and the env's paths are straight between sub-step
    vertices, so the vertices bound the whole step.
-2. Every body lies in the sector holding the direction to its nearest point, at a free distance
-   ≥ that sector's s_k (the sensor reports the closest; an unreported body is farther; one
-   beyond range is more than R away). A static body's gap f shrinks by at most (f − m)/2; two
-   robots that both run the rule close at most (f − m)/2 each, since each sees the other (or
-   something nearer) in the sector of the direction between them. So every gap stays ≥ m > 0
-   — far above the contact test's 1e-9 m slack — and nothing touches.
-3. Inertia: after a step that met the rule, every gap is ≥ m + c·E, so braking (the command 0)
-   satisfies the rule at the next step; episodes start at rest. So a safe λ always exists.
+2. Every body lies in the sector k holding the direction to its nearest point. A static body
+   there is at a free distance f ≥ s_k (the sensor reports the closest body of any kind), so
+   its gap shrinks by at most s_k − m − c·E ≤ f − m − c·E. An active robot j there is at
+   f_ij ≥ r_k (the robot field reports the closest active robot), so robot i approaches it by
+   at most (r_k − m)/2 − c·E ≤ (f_ij − m)/2 − c·E, and j, which runs the rule and sees i (or a
+   nearer robot) in the opposite sector, as much: together at most f_ij − m. A robot beyond
+   the range reads as none (r_k = R < f_ij): the same holds with R. Without the robot field
+   every body may be a robot, so every body gets half. Every gap stays ≥ m > 0 — far above
+   the contact test's 1e-9 m slack — and nothing touches.
+3. Inertia: after a step that met the rule every gap is ≥ m + c·E (static bodies) or
+   ≥ m + c·(E_i + E_j) (robot pairs), so braking (the command 0), whose rule value is at most
+   c·E/2, satisfies the rule at the next step; episodes start at rest. So a safe λ exists.
 
-Assumptions: every robot runs the rule (or stands still); the sensor sees every body within
-range and reports the closest per sector without noise; the robots move by the env's velocity
-controller (saturation at max speed, max_accel per sub-step) that the rule reproduces; the
-margin exceeds float32 rounding of the observations (positions and distances are float32).
-
-What this policy does *not* know: whether a sector's body is a robot or a static obstacle —
-the observation does not say — so it gives every body half the gap. Given the body kind *and*
-the nearest robot per sector (a sensor field that does not exist yet), static bodies could get
-the whole gap, as the shield does with the env's state. ``DVC + SafetyShield`` (evaluated in
-``baselines.safety``) is that variant.
+Assumptions (each needed): every active robot runs the rule (or stands still); the sensor sees
+every body within range and reports, per sector, the closest body and (with the robot field)
+the closest active robot, exactly — no noise, no dropout; static bodies do not move (disabled
+robots are frozen where they stopped); the robots move as their robot model's MotionBound
+states (saturation at max speed, velocity change ≤ max_accel·h per sub-step toward the
+command); the margin exceeds float32 rounding of the observations (positions, velocities and
+distances are float32). Sensor noise, a robot whose motion differs from its MotionBound (the
+force models ``mecanum`` and ``diff_drive`` expose none: the policy then *assumes* the holonomic
+bound of the same limits, which the proof does not cover) or a robot that ignores the rule
+breaks it (``python -m baselines.safety`` measures how much).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from baselines.policies import AdaptedRPSODVC, _env_info
-from swarm_env.robots import saturate
-from swarm_env.wrappers import SafetyModel, safe_scale, sector_arcs
+from swarm_env import _jit
+from swarm_env.wrappers import (
+    SafetyModel,
+    plan_scale,
+    plan_scale_kernel,
+    safe_scale,
+    sector_arcs,
+)
 
-__all__ = ["AdaptedRPSODVCSafe", "safe_sector_scale"]
+__all__ = ["ROBOT_FIELD", "AdaptedRPSODVCSafe", "safe_sector_scale"]
+
+ROBOT_FIELD = "sector_robot_distance"  # the sensor field that tells robots from static bodies
 
 
 def safe_sector_scale(
@@ -66,29 +88,73 @@ def safe_sector_scale(
     velocities: np.ndarray,
     distances: np.ndarray,
     share: float = 0.5,
+    robot_distances: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(scale, flag)`` of :func:`~swarm_env.wrappers.safe_scale` for sector constraints only:
-    per sector k the bound ``share · (s_k − m)`` over its arc (``distances``: (n, S), the range
-    where the sector is empty). ``share`` 1/2 is the proof's (every body may be a robot)."""
+    """``(scale, flag)`` of :func:`~swarm_env.wrappers.safe_scale` for sector constraints only
+    (``distances``: (n, S), the range where the sector is empty): per sector k the bound
+    ``share · (s_k − m)`` over its arc (``share`` 1/2 is the proof's when every body may be a
+    robot), or, given ``robot_distances`` (n, S) (the closest active robot per sector, the
+    range where none), ``min(s_k − m, (r_k − m)/2)``."""
     n, n_sectors = distances.shape
     arcs = sector_arcs(n_sectors)
     cons = np.empty((n, n_sectors, 6))
     cons[:, :, :5] = arcs[None]
-    cons[:, :, 5] = share * (distances - model.margin)
+    if robot_distances is None:
+        cons[:, :, 5] = share * (distances - model.margin)
+    else:
+        cons[:, :, 5] = np.minimum(distances - model.margin,
+                                   0.5 * (robot_distances - model.margin))
     return safe_scale(model, commands, velocities, cons)
+
+
+def _safe_dvc(obs, index, arcs, params, limits, commands, cons, sb, order, out, scale,
+              flag):  # noqa: ANN001, ANN202
+    """The safe scaling of DVC's ``commands`` from the observation rows: per robot its S
+    sector constraints (module docstring), its λ and flag (``plan_scale``) and the command it
+    sends, ``out`` = saturate(w)·λ (the operations of :func:`~swarm_env.robots.saturate` and
+    the NumPy product). ``index``: the layout starts of velocity, sector_distance,
+    sector_present, the robot field (−1: none) and S; ``limits``: range R, margin m."""
+    i_v, i_s, i_p, i_r, n_sectors = index[0], index[1], index[2], index[3], index[4]
+    sensor_range = limits[0]
+    margin = limits[1]
+    max_speed = params[6]
+    for i in range(obs.shape[0]):
+        for k in range(n_sectors):
+            s = obs[i, i_s + k] if obs[i, i_p + k] > 0.5 else sensor_range
+            for q in range(5):
+                cons[k, q] = arcs[k, q]
+            if i_r >= 0:
+                cons[k, 5] = min(s - margin, 0.5 * (obs[i, i_r + k] - margin))
+            else:
+                cons[k, 5] = 0.5 * (s - margin)
+        x = commands[i, 0]
+        y = commands[i, 1]
+        lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_sectors, params, sb,
+                            order)
+        scale[i] = lam
+        flag[i] = f
+        sat = min(1.0, max_speed / max(math.hypot(x, y), 1e-300))
+        out[i, 0] = x * sat * lam
+        out[i, 1] = y * sat * lam
+
+
+# compiled with the rule's compiled copy; the plain function above calls the plain rule
+_safe_dvc_kernel = _jit.compile_with(_safe_dvc, plan_scale=plan_scale_kernel)
 
 
 class AdaptedRPSODVCSafe(AdaptedRPSODVC):
     """DVC (Section 4.1, eq. 38) whose command is scaled to the safe bound (module docstring).
 
     Args:
-        layout: the env's observation layout.
-        model: the env's :class:`~swarm_env.wrappers.SafetyModel` (Δt, dynamics, limits,
-            range, margin).
+        layout: the env's observation layout; with the field ``sector_robot_distance``
+            (``robot_ranges=True``) static bodies get their whole gap, else every body half.
+        model: the env's :class:`~swarm_env.wrappers.SafetyModel` (Δt, motion bound, range,
+            margin).
         **dvc: the parameters of :class:`~baselines.policies.AdaptedRPSODVC`.
 
     ``last_scale`` and ``last_flag`` keep the last call's λ per robot and whether it was
-    scaled (1) or had no safe scale (2, not expected; the robot then brakes).
+    scaled (1) or had no safe scale (2, not expected; the robot then brakes). The safe
+    scaling is one compiled call (plain Python without numba, the same numbers).
     """
 
     name: str = "adapted_rpso_dvc_safe"
@@ -99,9 +165,21 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
             raise ValueError(f"model must be a SafetyModel, got {type(model).__name__}")
         self.model = model
         lay = self.layout
-        self._velocity = lay["velocity"]
-        self._distance = lay["sector_distance"]
-        self._present = lay["sector_present"]
+        robot = lay.get(ROBOT_FIELD)
+        if robot is not None and robot.stop - robot.start != self.n_sectors:
+            raise ValueError(f"layout field {ROBOT_FIELD!r} must have {self.n_sectors} values "
+                             f"(one per sector), got {robot.stop - robot.start}")
+        self.robot_ranges = robot is not None
+        self._index = np.array([lay["velocity"].start, lay["sector_distance"].start,
+                                lay["sector_present"].start,
+                                -1 if robot is None else robot.start, self.n_sectors],
+                               dtype=np.int64)
+        self._arcs = sector_arcs(self.n_sectors)
+        self._params = model.params()
+        self._limits = np.array([model.sensor_range, model.margin])
+        self._cons = np.empty((self.n_sectors, 6))  # scratch of the kernel
+        self._sb = np.empty(self.n_sectors)
+        self._order = np.empty(self.n_sectors, dtype=np.int64)
         self.last_scale = np.ones(0)
         self.last_flag = np.zeros(0, dtype=np.int64)
 
@@ -110,7 +188,8 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
         cls, env: Any, *, desired_speed: float | None = None, margin: float = 1e-3,
         **params: Any,
     ) -> AdaptedRPSODVCSafe:
-        """Build from the env (layout, Δt, range, max speed, dynamics, max_accel)."""
+        """Build from the env (layout, Δt, range, max speed, the robot model's motion bound;
+        a model without one gets the holonomic bound of its limits, assumed)."""
         info = _env_info(env)
         base = AdaptedRPSODVC.from_env(env, desired_speed=desired_speed, **params)
         kw: dict[str, Any] = {
@@ -119,14 +198,20 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
             "epsilon": base.epsilon, "squash": base.squash, "tanh_scale": base.tanh_scale,
             "sensor_range": info.sensor_range, "name": params.get("name"),
         }
-        return cls(info.layout, model=SafetyModel.from_env(env, margin), **kw)
+        model = SafetyModel.from_env(env, margin, assume_holonomic=True)
+        return cls(info.layout, model=model, **kw)
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """(n, obs_dim) observations → (n, 2) safe commands (DVC's, scaled)."""
         commands = super().__call__(observations)
-        obs = np.asarray(observations, dtype=np.float64)
-        distance = np.where(obs[:, self._present] > 0.5, obs[:, self._distance],
-                            self.model.sensor_range)
-        scale, flag = safe_sector_scale(self.model, commands, obs[:, self._velocity], distance)
+        obs = np.ascontiguousarray(observations, dtype=np.float64)
+        n = obs.shape[0]
+        out = np.empty((n, 2))
+        scale = np.empty(n)
+        flag = np.empty(n, dtype=np.int64)
+        (_safe_dvc_kernel or _safe_dvc)(
+            obs, self._index, self._arcs, self._params, self._limits,
+            np.ascontiguousarray(commands, dtype=np.float64), self._cons, self._sb,
+            self._order, out, scale, flag)
         self.last_scale, self.last_flag = scale, flag
-        return saturate(commands, self.model.max_speed) * scale[:, None]
+        return out

@@ -44,6 +44,16 @@ def _default(name: str) -> Any:
     return getattr(getattr(defaults, target), name)
 
 
+def _flag(text: str) -> bool:
+    """A switch option's value: 1/true/yes/on or 0/false/no/off."""
+    value = text.strip().lower()
+    if value in ("1", "true", "yes", "on"):
+        return True
+    if value in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected 1 or 0 (true/false), got {text!r}")
+
+
 def add_env_options(parser: argparse.ArgumentParser) -> None:
     """Add one option per env keyword to ``parser`` (default None: the env's own value)."""
     group = parser.add_argument_group("environment (defaults: the env's)")
@@ -53,6 +63,10 @@ def add_env_options(parser: argparse.ArgumentParser) -> None:
         if choices is not None:
             group.add_argument(option_name(name), choices=list(choices()), default=None,
                                help=f"default {value}")
+            continue
+        if isinstance(value, bool):  # e.g. robot_ranges: --robot-ranges 1
+            group.add_argument(option_name(name), type=_flag, default=None,
+                               help=f"default {int(value)} (1 on, 0 off)")
             continue
         if isinstance(value, tuple):  # e.g. gap_widths: one or more numbers
             group.add_argument(option_name(name), type=float, nargs="+", default=None,

@@ -141,6 +141,9 @@ class SensorConfig:
             Odometry`); 0 is off.
         cost_noise: σ (cost units, m) of Gaussian noise on each cost reading, which feeds the
             memory (:class:`~swarm_env.sensors.CostSensor`, e.g. olfaction); 0 is off.
+        robot_ranges: add the observation field ``sector_robot_distance`` (the closest
+            active robot per sector, beside the closest body; what the safe DVC needs to give
+            static bodies their whole gap); off by default (the layout and episodes unchanged).
 
     Every noise kind draws from its own stream of the episode seed (:mod:`swarm_env.streams`),
     so turning one on never changes another's draws or the start positions, and at 0 it draws
@@ -154,9 +157,13 @@ class SensorConfig:
     sector_dropout: float = 0.0
     position_noise: float = 0.0
     cost_noise: float = 0.0
+    robot_ranges: bool = False
 
     def __post_init__(self) -> None:
         _positive("SensorConfig", "range", self.range)
+        if not isinstance(self.robot_ranges, bool):
+            raise ConfigError(f"SensorConfig.robot_ranges must be True or False, "
+                              f"got {self.robot_ranges!r}")
         _integer("SensorConfig", "n_sectors", self.n_sectors, 1)
         for name in ("range_noise", "sector_dropout", "position_noise", "cost_noise"):
             _non_negative("SensorConfig", name, getattr(self, name))
@@ -583,6 +590,7 @@ class SwarmConfig:
         "sector_dropout": "sensor",
         "position_noise": "sensor",
         "cost_noise": "sensor",
+        "robot_ranges": "sensor",
         # the forest and gap_course scenarios
         "forest_density": ("forest", "density"),
         "forest_min_gap": ("forest", "min_gap"),

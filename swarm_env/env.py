@@ -142,7 +142,8 @@ class SwarmEnv(ParallelEnv):
             ``memory``, ``memory_decay``, ``comm_range``, ``comm_delay``, the source's
             ``source_motion``, ``source_speed``, ``source_heading``, ``source_radius``,
             ``arrival_radius``, the sensing noise ``range_noise``, ``sector_dropout``,
-            ``position_noise``, ``cost_noise`` (0: off), the scenarios' ``forest_density``,
+            ``position_noise``, ``cost_noise`` (0: off), ``robot_ranges`` (the
+            ``sector_robot_distance`` field), the scenarios' ``forest_density``,
             ``forest_min_gap``, ``gap_widths``, ``gap_wall_x``, and every
             :class:`~swarm_env.config.CourseConfig` field.
     """
@@ -196,7 +197,8 @@ class SwarmEnv(ParallelEnv):
         self.cost_sensor: Sensor = CostSensor(noise=sc.cost_noise)
         if sensors is None:
             sensors = [SectorRangeSensor(sc.range, sc.n_sectors, range_noise=sc.range_noise,
-                                         sector_dropout=sc.sector_dropout)]
+                                         sector_dropout=sc.sector_dropout,
+                                         robot_ranges=sc.robot_ranges)]
         self.sensors: tuple[Sensor, ...] = tuple(sensors)
         self._all_sensors = (self.odometry, self.cost_sensor, *self.sensors)
         names = [s.name for s in self._all_sensors]

@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_env import _jit
-from swarm_env.robots import RobotModel
+from swarm_env.robots import HolonomicModel, RobotModel
 from swarm_env.robots.holonomic import (
     brake_distance,
     brake_distance_kernel,
@@ -29,7 +29,8 @@ from swarm_env.robots.holonomic import (
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.tuning import Tuning, from_guideline
 
-__all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "safe_scale", "sector_arcs"]
+__all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "brake_factor", "plan_scale",
+           "plan_scale_kernel", "safe_scale", "sector_arcs"]
 
 # Relative slack when comparing a given tuning with the env (dt, physical limits).
 _RTOL = 1e-9
@@ -380,12 +381,16 @@ class SafetyModel:
     robot_model: str = "holonomic"
 
     @classmethod
-    def from_env(cls, env: Any, margin: float = 1e-3) -> SafetyModel:
+    def from_env(cls, env: Any, margin: float = 1e-3,
+                 assume_holonomic: bool = False) -> SafetyModel:
         """The model of a SwarmEnv (or a wrapper of it), its motion from the env's robot model.
 
         Raises ValueError if the robot model exposes no :class:`~swarm_env.robots.MotionBound`
         (naming it: the force models ``mecanum`` and ``diff_drive``), or if the bound cannot
-        hold (bad margin, range too short for the braking reserve).
+        hold (bad margin, range too short for the braking reserve). With
+        ``assume_holonomic`` such a model gets the holonomic controller's bound of the same
+        limits instead, as an *assumption* the proof does not cover (``robot_model`` then says
+        so): what the safe DVC runs on the force models, to measure the mismatch.
         """
         base = getattr(env, "unwrapped", env)
         robot = getattr(base, "model", None)
@@ -395,14 +400,23 @@ class SafetyModel:
         margin = float(margin)
         if not math.isfinite(margin) or margin <= 0.0:
             raise ValueError(f"margin must be a finite distance > 0 (m), got {margin!r}")
-        bound = robot.motion_bound()  # ValueError naming a model it cannot bound
+        name = robot.name
+        try:
+            bound = robot.motion_bound()  # ValueError naming a model it cannot bound
+        except ValueError:
+            if not assume_holonomic:
+                raise
+            cfg = base.config
+            bound = HolonomicModel.bound_for(cfg.episode.dt, cfg.episode.substeps,
+                                             cfg.robot.max_accel, cfg.robot.max_speed)
+            name = f"{robot.name} (holonomic bound assumed)"
         ideal = math.isinf(bound.max_dv)
         sensor_range = float(base.config.sensor.range)
         factor = 0.0 if ideal else brake_factor(bound.max_speed, bound.max_dv, bound.h,
                                                 bound.substeps)
         model = cls(float(bound.dt), ideal, int(bound.substeps), float(bound.h),
                     float(bound.max_dv), float(bound.max_speed), sensor_range, margin, factor,
-                    robot.name)
+                    name)
         # the brake's rule value from max speed at the next step (proof, step 3)
         rho = 0.0 if ideal else (factor - 2.0) / (2.0 * factor - 2.0)
         worst = model.brake_distance(model.max_speed) * (1.0 + (factor - 1.0) * rho)
@@ -522,10 +536,11 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):  # noqa:
     return True
 
 
-def _plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, ANN202
-    """``(λ, flag)`` of one robot: the largest λ in [0, 1] whose command λ·w (w saturated as
-    the env does) meets the first k rows of ``cons`` (flag 0: λ = 1, unchanged; 1: scaled;
-    2: not even λ = 0 is feasible, the robot brakes with λ = 0). ``sb``/``order``: scratch."""
+def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, ANN201
+    """The rule for one robot (``plan_scale_kernel`` is its compiled copy): ``(λ, flag)``, the
+    largest λ in [0, 1] whose command λ·w (w saturated as the env does) meets the first k rows
+    of ``cons`` (flag 0: λ = 1, unchanged; 1: scaled; 2: not even λ = 0 is feasible, the robot
+    brakes with λ = 0). ``sb``/``order``: scratch."""
     max_speed = params[6]
     speed = math.hypot(wx, wy)
     if speed > max_speed:  # the env's saturation, by magnitude
@@ -564,11 +579,11 @@ def _plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, AN
 
 
 def _safe_scale(commands, velocities, cons, n_cons, params, scale, flag):  # noqa: ANN001
-    """:func:`_plan_scale` for every robot i over its constraints ``cons[i, :n_cons[i]]``."""
+    """:func:`plan_scale` for every robot i over its constraints ``cons[i, :n_cons[i]]``."""
     sb = np.empty(cons.shape[1])
     order = np.empty(cons.shape[1], dtype=np.int64)
     for i in range(commands.shape[0]):
-        lam, f = _plan_scale(commands[i, 0], commands[i, 1], velocities[i, 0],
+        lam, f = plan_scale(commands[i, 0], commands[i, 1], velocities[i, 0],
                              velocities[i, 1], cons[i], n_cons[i], params, sb, order)
         scale[i] = lam
         flag[i] = f
@@ -579,7 +594,7 @@ def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, o
     """The shield's whole step for the live robots ``index`` (env rows) and their
     ``commands``: per robot its constraints (per sector k the whole gap dist − m over the arc;
     per other live robot j half the free gap along the exact direction, unless no plan can
-    approach that far: ``geo`` = radius, margin, reach), its λ and flag (:func:`_plan_scale`),
+    approach that far: ``geo`` = radius, margin, reach), its λ and flag (:func:`plan_scale`),
     the command it sends (``safe``: the saturated command times λ, as :func:`saturate` and the
     NumPy product compute it) and the change |w − λ·w| (m/s; 0 when unchanged). Returns how
     many robots were scaled, or −1 if a command is not finite (nothing computed)."""
@@ -620,7 +635,7 @@ def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, o
             k += 1
         x = commands[i, 0]
         y = commands[i, 1]
-        lam, f = _plan_scale(x, y, vel[r, 0], vel[r, 1], cons, k, params, sb, order)
+        lam, f = plan_scale(x, y, vel[r, 0], vel[r, 1], cons, k, params, sb, order)
         scale[i] = lam
         flag[i] = f
         if f == 0:
@@ -644,13 +659,13 @@ if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tes
         _plan_feasible, _sup_arc=_sup_arc_kernel, walk_velocity=walk_velocity_kernel,
         brake_distance=brake_distance_kernel)
     plan_scale_kernel = _jit.compile_with(
-        _plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
+        plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
         _sort_bounds=_jit.compile_with(_sort_bounds, _slack_bound=_slack_bound_kernel),
         _plan_feasible=_plan_feasible_kernel)
-    safe_scale_kernel = _jit.compile_with(_safe_scale, _plan_scale=plan_scale_kernel)
-    shield_kernel = _jit.compile_with(_shield_step, _plan_scale=plan_scale_kernel)
+    safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
+    shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel)
 else:  # pragma: no cover - without numba
-    plan_scale_kernel = _plan_scale
+    plan_scale_kernel = plan_scale
     safe_scale_kernel = _safe_scale
     shield_kernel = _shield_step
 

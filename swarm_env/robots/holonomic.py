@@ -32,7 +32,8 @@ class HolonomicModel(RobotModel):
 
     def __init__(self, config: SwarmConfig) -> None:
         super().__init__(config)
-        self.max_dv = config.robot.max_accel * self.h
+        self.max_accel = config.robot.max_accel
+        self.max_dv = self.max_accel * self.h
         self._flags = np.empty(max(self.substeps - 1, 0), dtype=np.bool_)
 
     def motion(self, u: np.ndarray, velocity: np.ndarray, position: np.ndarray,
@@ -53,8 +54,16 @@ class HolonomicModel(RobotModel):
     def motion_bound(self) -> MotionBound:
         """This controller as a :class:`~swarm_env.robots.base.MotionBound`."""
         self._own_motion(HolonomicModel)
-        return MotionBound(dt=self.dt, substeps=self.substeps, h=self.h,
-                           max_dv=float(self.max_dv), max_speed=float(self.max_speed))
+        return self.bound_for(self.dt, self.substeps, self.max_accel, self.max_speed)
+
+    @staticmethod
+    def bound_for(dt: float, substeps: int, max_accel: float, max_speed: float) -> MotionBound:
+        """The :class:`~swarm_env.robots.base.MotionBound` of this controller for these limits
+        (also what a caller may *assume* for a model that exposes none, knowing the proof
+        then does not cover it)."""
+        h = dt / substeps
+        return MotionBound(dt=float(dt), substeps=int(substeps), h=h,
+                           max_dv=float(max_accel * h), max_speed=float(max_speed))
 
     def profile(self, u: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """(substeps, N, 2) sub-step velocities of the controller from ``velocity`` toward

@@ -486,6 +486,36 @@ _robot_grid = _jit.jit(_robot_grid) or _robot_grid
 _sense_kernel = _jit.jit(_sense_dense)
 
 
+def _robot_sectors(positions, active, radius, sensor_range, n_sectors, edge_eps,
+                   out):  # noqa: ANN001, ANN202
+    """``out[i, k]``: the free distance from robot i to the closest *active* robot whose
+    centre direction lies in sector k, within range; inf if none. Each pair's offset, free
+    distance, angle and sector are computed as the scanner's :func:`_offer` does, so a robot
+    that is a sector's closest body reads the same distance in both."""
+    n = positions.shape[0]
+    scale = n_sectors / (2.0 * np.pi)
+    for i in range(n):
+        for k in range(n_sectors):
+            out[i, k] = np.inf
+        px = positions[i, 0]
+        py = positions[i, 1]
+        for j in range(n):
+            if j == i or not active[j]:
+                continue
+            dx = positions[j, 0] - px
+            dy = positions[j, 1] - py
+            free = math.hypot(dx, dy) - 2.0 * radius
+            if not free <= sensor_range:
+                continue
+            angle = math.atan2(dy, dx) % (2.0 * np.pi)
+            sector = int(angle * scale + edge_eps) % n_sectors
+            if free < out[i, sector]:
+                out[i, sector] = free
+
+
+_robot_sectors_kernel = _jit.jit(_robot_sectors)
+
+
 class SectorRangeSensor(Sensor):
     """The paper's range sensor as observation fields (S = ``n_sectors``):
 
@@ -497,9 +527,20 @@ class SectorRangeSensor(Sensor):
     sector_present        S      1 if the sector holds a body within range, else 0
     ====================  =====  ==============================================================
 
-    and the group ``sectors`` (the three blocks). The last readings the robots saw are kept
-    as :attr:`readings` (with the body each sector saw), the exact scan they came from as
-    :attr:`exact_readings`.
+    and the group ``sectors`` (the three blocks). With ``robot_ranges=True`` one more field
+    follows them (off by default: the layout and every episode are then exactly as without it):
+
+    =====================  =====  =============================================================
+    sector_robot_distance  S      free distance to the closest *active* (moving) robot per
+                                  sector, m; the range if none. Beside sector_distance (the
+                                  closest body of any kind) it tells a robot from a static body
+                                  (obstacle, wall, disabled robot): the sector's closest body is
+                                  static when sector_distance < sector_robot_distance
+    =====================  =====  =============================================================
+
+    The last readings the robots saw are kept as :attr:`readings` (with the body each sector
+    saw), the exact scan they came from as :attr:`exact_readings`, and the robot field as
+    :attr:`robot_readings` (None when off).
 
     Imperfect sensing (the paper's α exists to absorb measurement error, Section 4.1), applied
     after the exact scan, in this order, each kind drawn from its own child of this sensor's
@@ -519,20 +560,24 @@ class SectorRangeSensor(Sensor):
     ==================  =========  ==============================================================
 
     At 0 a kind draws nothing, so the default episodes are reproduced bit for bit, at the
-    noiseless cost.
+    noiseless cost. The robot field takes the same corruption as its sector's reading (the
+    same noise draw; a lost sector reads the range in both), so a robot that is the sector's
+    closest body still reads the same in both fields.
 
     Args:
         range: detection range on the free distance, m (default 3).
         n_sectors: equal world-frame sectors (default 6).
         range_noise: σ of the range noise, m (default 0).
         sector_dropout: per-sector dropout probability (default 0).
+        robot_ranges: add the ``sector_robot_distance`` field (default False).
     """
 
     name = "sectors"
     groups = {"sectors": ("sector_distance", "sector_direction", "sector_present")}
 
     def __init__(self, range: float = 3.0, n_sectors: int = 6,  # noqa: A002
-                 range_noise: float = 0.0, sector_dropout: float = 0.0) -> None:
+                 range_noise: float = 0.0, sector_dropout: float = 0.0,
+                 robot_ranges: bool = False) -> None:
         if not (isinstance(range, int | float) and math.isfinite(range) and range > 0):
             raise ValueError(f"SectorRangeSensor.range must be a number > 0, got {range!r}")
         if isinstance(n_sectors, bool) or not isinstance(n_sectors, int) or n_sectors < 1:
@@ -543,15 +588,23 @@ class SectorRangeSensor(Sensor):
         self.range_noise = _noise_level("SectorRangeSensor.range_noise", range_noise)
         self.sector_dropout = _noise_level("SectorRangeSensor.sector_dropout", sector_dropout,
                                            probability=True)
+        if not isinstance(robot_ranges, bool):
+            raise ValueError(f"SectorRangeSensor.robot_ranges must be True or False, "
+                             f"got {robot_ranges!r}")
+        self.robot_ranges = robot_ranges
         s = n_sectors
         self._fields = (
             Field("sector_distance", s, "free distance to the closest body per sector, m"),
             Field("sector_direction", 2 * s, "unit vector toward that body per sector"),
             Field("sector_present", s, "1 if the sector holds a body within range"),
         )
+        if robot_ranges:
+            self._fields += (Field("sector_robot_distance", s, "free distance to the closest "
+                                   "active robot per sector, m; the range if none"),)
         self.scanner: SectorScanner | None = None
         self.readings: SectorReadings | None = None
         self.exact_readings: SectorReadings | None = None
+        self.robot_readings: np.ndarray | None = None
 
     @property
     def fields(self) -> tuple[Field, ...]:
@@ -561,6 +614,8 @@ class SectorRangeSensor(Sensor):
         out: dict[str, Any] = {"range": self.range, "n_sectors": self.n_sectors}
         if self.range_noise or self.sector_dropout:
             out.update(range_noise=self.range_noise, sector_dropout=self.sector_dropout)
+        if self.robot_ranges:
+            out["robot_ranges"] = True
         return out
 
     def attach(self, env: SwarmEnv) -> None:
@@ -570,19 +625,41 @@ class SectorRangeSensor(Sensor):
     def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         rd = self.scanner.sense(env.world.positions)
         self.exact_readings = rd
+        robot = self.robot_distances(env.world.positions, env.world.active) \
+            if self.robot_ranges else None
         if self.range_noise > 0.0 or self.sector_dropout > 0.0:
-            rd = self._corrupt(rd, rng)
+            rd, robot = self._corrupt(rd, rng, robot)
         self.readings = rd
         n = len(rd.distance)
-        return rd.distance, rd.direction.reshape(n, -1), rd.present.astype(np.float64)
+        blocks = (rd.distance, rd.direction.reshape(n, -1), rd.present.astype(np.float64))
+        if robot is None:
+            return blocks
+        robot = np.where(np.isfinite(robot), robot, self.range)
+        self.robot_readings = robot
+        return (*blocks, robot)
 
-    def _corrupt(self, rd: SectorReadings, rng: np.random.Generator) -> SectorReadings:
-        """The exact readings ``rd`` with range noise, then dropout (the class docstring)."""
+    def robot_distances(self, positions: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """(N, S) exact free distance to the closest active robot per sector within range
+        (inf if none): the ``sector_robot_distance`` field before noise and filling."""
+        positions = np.ascontiguousarray(positions, dtype=np.float64)
+        out = np.empty((len(positions), self.n_sectors))
+        (_robot_sectors_kernel or _robot_sectors)(
+            positions, np.ascontiguousarray(active, dtype=np.bool_), self.scanner.radius,
+            self.range, self.n_sectors, _EDGE_EPS, out)
+        return out
+
+    def _corrupt(self, rd: SectorReadings, rng: np.random.Generator,
+                 robot: np.ndarray | None = None) -> tuple[SectorReadings, np.ndarray | None]:
+        """The exact readings ``rd`` with range noise, then dropout (the class docstring); the
+        robot field ``robot`` (inf where none) with the same draws."""
         distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
         if self.range_noise > 0.0:
             noise = self.kind_rng(rng, "range_noise").normal(0.0, self.range_noise,
                                                               distance.shape)
             distance = np.where(present, np.clip(distance + noise, 0.0, self.range), distance)
+            if robot is not None:
+                robot = np.where(np.isfinite(robot), np.clip(robot + noise, 0.0, self.range),
+                                 robot)
         if self.sector_dropout > 0.0:
             lost = self.kind_rng(rng, "dropout").random(distance.shape) < self.sector_dropout
             lost &= present
@@ -590,4 +667,7 @@ class SectorRangeSensor(Sensor):
             direction = np.where(lost[..., None], 0.0, direction)
             present = present & ~lost
             body = np.where(lost, -1, body)
-        return SectorReadings(distance=distance, direction=direction, present=present, body=body)
+            if robot is not None:
+                robot = np.where(lost, np.inf, robot)
+        return (SectorReadings(distance=distance, direction=direction, present=present,
+                               body=body), robot)
