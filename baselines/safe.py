@@ -61,7 +61,6 @@ breaks it (``python -m baselines.safety`` measures how much).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -133,7 +132,7 @@ def _safe_dvc(obs, index, arcs, params, limits, commands, cons, sb, order, out, 
                             order)
         scale[i] = lam
         flag[i] = f
-        sat = min(1.0, max_speed / max(math.hypot(x, y), 1e-300))
+        sat = min(1.0, max_speed / max(np.hypot(x, y), 1e-300))  # C hypot, as compiled
         out[i, 0] = x * sat * lam
         out[i, 1] = y * sat * lam
 

@@ -1,7 +1,7 @@
 """Step-rate benchmark of swarm_env against its pymunk floor and PettingZoo peers.
 
 ``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile] [--models-only]
-[--scenarios-only]``
+[--scenarios-only] [--safety-only]``
 
 Every timed variant is set up (and warmed up) first, then the variants run **interleaved**:
 R rounds, each round one chunk of every variant in turn (the starting variant rotates), so
@@ -36,6 +36,9 @@ Sections:
                memory decay, limited communication, all sensing noise), N = 6, random actions and
                the small command, each ÷ the default scenario's step per round, against the
                1.5× budget (``--scenarios-only`` alone: ``DIR/scenarios.json``/``.md``)
+``safety``     the SafetyShield's overhead per step and DVC-safe ÷ DVC per step, both dynamics
+               (:mod:`benchmarks.safety_block`; ``--safety-only`` alone: ``DIR/safety.json``/
+               ``.md``; the default run writes them too)
 =============  ==================================================================================
 
 Resets in the timed loops pass start positions drawn once from the env's own sampler
@@ -1019,6 +1022,10 @@ def render_markdown(report: dict[str, Any]) -> str:
         lines += ["", models_markdown(report["models"]).rstrip("\n")]
     if report.get("scenarios"):
         lines += ["", scenarios_markdown(report["scenarios"]).rstrip("\n")]
+    if report.get("safety"):
+        from benchmarks.safety_block import safety_markdown
+
+        lines += ["", safety_markdown(report["safety"]).rstrip("\n")]
     rs = report["reset"]
     if "sampled_us" in rs:
         lines += ["", f"`env.reset(seed)` with the env's start sampler: {_med(rs['sampled_us'])} "
@@ -1051,6 +1058,12 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
     scenario_loops = scenario_variants(settings, starts)
     run_interleaved(scenario_loops, settings, log)
     scenarios = scenarios_section({v.name: v.result() for v in scenario_loops})
+    log("safety block, interleaved")
+    from benchmarks.safety_block import safety_markdown, safety_section, safety_variants
+
+    safety_loops = safety_variants(settings, starts)
+    run_interleaved(safety_loops, settings, log)
+    safety = safety_section({v.name: v.result() for v in safety_loops})
     res = {v.name: v.result() for v in variants + scaling}
     log("reset cost")
     reset = reset_section(settings, starts)
@@ -1074,6 +1087,7 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
         "reset": reset,
         "models": models,
         "scenarios": scenarios,
+        "safety": safety,
     }
     if settings.profile:
         log("profiling the default env loop")
@@ -1081,6 +1095,12 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
         report["profile"] = "step_profile.txt" if text else "skipped: pyinstrument missing"
     report["wall_seconds"] = _perf() - t_start
     (out_dir / "step_rate.json").write_text(json.dumps(report, indent=1))
+    (out_dir / "safety.json").write_text(json.dumps(
+        {"command": report["command"], "machine": machine, "settings": settings.__dict__,
+         "safety": safety}, indent=1))
+    (out_dir / "safety.md").write_text(f"`{report['command']}` (the safety block) — "
+                                       f"{machine['date']}, {settings.repeats} interleaved "
+                                       "rounds.\n\n" + safety_markdown(safety))
     markdown = render_markdown(report)
     (out_dir / "step_rate.md").write_text(markdown)
     return report
@@ -1101,6 +1121,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only the robot-model block (writes models.json and models.md)")
     p.add_argument("--scenarios-only", action="store_true",
                    help="only the scenario block (writes scenarios.json and scenarios.md)")
+    p.add_argument("--safety-only", action="store_true",
+                   help="only the safety block (writes safety.json and safety.md)")
     p.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -1120,6 +1142,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     blocks = {"scenarios": (args.scenarios_only, scenario_variants, scenarios_section,
                             scenarios_markdown),
               "models": (args.models_only, models_variants, models_section, models_markdown)}
+    if args.safety_only:
+        from benchmarks.safety_block import safety_markdown, safety_section, safety_variants
+
+        blocks["safety"] = (True, safety_variants, safety_section, safety_markdown)
     for name, (only, variants_of, section_of, markdown_of) in blocks.items():
         if only:
             report = run_block(settings, args.out, name, variants_of, section_of, markdown_of,

@@ -462,6 +462,8 @@ def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> fl
 
 
 # --- the rule's kernels: plain Python, compiled below when numba is installed ------------------
+# (np.hypot, not math.hypot: numba compiles both to the C library's hypot, which np.hypot is in
+# plain Python too, while CPython's math.hypot rounds differently in ~0.6 % of cases)
 def _slack_bound(bound):  # noqa: ANN001, ANN202
     """A bound the last step left within :data:`ROUNDING` below 0 (its gap rounded to just
     under the margin) is 0: the robot may stand still. The margin stays 10⁶ times larger."""
@@ -472,9 +474,9 @@ def _sup_arc(px, py, c):  # noqa: ANN001, ANN202
     """max over directions n of the arc c of p·n; c = (e0x, e0y, e1x, e1y, width, bound)."""
     width = c[4]
     if width >= math.pi:  # an arc of half a turn or more: every direction is near enough
-        return math.hypot(px, py)
+        return np.hypot(px, py)
     if width > 0.0 and c[0] * py - c[1] * px >= 0.0 and px * c[3] - py * c[2] >= 0.0:
-        return math.hypot(px, py)  # p points into the arc
+        return np.hypot(px, py)  # p points into the arc
     return max(px * c[0] + py * c[1], px * c[2] + py * c[3])
 
 
@@ -504,7 +506,7 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):  # noqa:
     n_sub, h, max_dv, factor = int(params[2]), params[3], params[4], params[5]
     gx = wx - vx
     gy = wy - vy
-    distance = math.hypot(gx, gy)
+    distance = np.hypot(gx, gy)
     scale = max(distance, 1e-300)
     dx = gx / scale
     dy = gy / scale
@@ -518,7 +520,7 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):  # noqa:
         sy += uy
         px[s] = h * sx
         py[s] = h * sy
-    brake = factor * brake_distance(math.hypot(ux, uy), max_dv, h)
+    brake = factor * brake_distance(np.hypot(ux, uy), max_dv, h)
     if k > 0 and brake > sb[order[0]]:  # the start vertex (approach 0)
         return False
     for t in range(n_sub):
@@ -542,7 +544,7 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, ANN
     of ``cons`` (flag 0: λ = 1, unchanged; 1: scaled; 2: not even λ = 0 is feasible, the robot
     brakes with λ = 0). ``sb``/``order``: scratch."""
     max_speed = params[6]
-    speed = math.hypot(wx, wy)
+    speed = np.hypot(wx, wy)
     if speed > max_speed:  # the env's saturation, by magnitude
         wx = wx * (max_speed / speed)
         wy = wy * (max_speed / speed)
@@ -620,7 +622,7 @@ def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, o
                 continue
             dx = pos[index[j], 0] - pos[r, 0]
             dy = pos[index[j], 1] - pos[r, 1]
-            centre = math.hypot(dx, dy)
+            centre = np.hypot(dx, dy)
             bound = 0.5 * (centre - 2.0 * radius - margin)
             if bound >= reach:  # no plan can approach that far: the constraint never binds
                 continue
@@ -644,7 +646,7 @@ def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, o
             change[i] = 0.0
         else:
             flagged += 1
-            speed = math.hypot(x, y)
+            speed = np.hypot(x, y)
             sat = min(1.0, max_speed / max(speed, 1e-300))
             safe[i, 0] = x * sat * lam
             safe[i, 1] = y * sat * lam

@@ -13,20 +13,23 @@ name           model                                           selected by
 =============  ==============================================  =========================
 
 :func:`register_robot_model` adds a model under a new name; ``robot_model=NAME`` selects it.
+A model whose motion a safety bound can predict states it as a :class:`MotionBound`
+(:meth:`RobotModel.motion_bound`: ``ideal`` and ``holonomic``); the force models expose none,
+so :class:`~swarm_env.wrappers.SafetyShield` refuses them by name.
 """
 
 from __future__ import annotations
 
 from swarm_env.config import ConfigError, SwarmConfig
-from swarm_env.robots.base import ForceModel, Motion, RobotModel, saturate
+from swarm_env.robots.base import ForceModel, Motion, MotionBound, RobotModel, saturate
 from swarm_env.robots.diff_drive import DiffDriveModel
 from swarm_env.robots.holonomic import HolonomicModel
 from swarm_env.robots.kinematic import IdealModel
 from swarm_env.robots.mecanum import MecanumModel
 
 __all__ = ["DiffDriveModel", "ForceModel", "HolonomicModel", "IdealModel", "MecanumModel",
-           "Motion", "RobotModel", "make_robot_model", "register_robot_model", "robot_models",
-           "saturate"]
+           "Motion", "MotionBound", "RobotModel", "make_robot_model", "register_robot_model",
+           "robot_models", "saturate"]
 
 _REGISTRY: dict[str, type[RobotModel]] = {}
 

@@ -504,7 +504,7 @@ def _robot_sectors(positions, active, radius, sensor_range, n_sectors, edge_eps,
                 continue
             dx = positions[j, 0] - px
             dy = positions[j, 1] - py
-            free = math.hypot(dx, dy) - 2.0 * radius
+            free = np.hypot(dx, dy) - 2.0 * radius  # C hypot, as compiled
             if not free <= sensor_range:
                 continue
             angle = math.atan2(dy, dx) % (2.0 * np.pi)

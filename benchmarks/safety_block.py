@@ -1,0 +1,199 @@
+"""The safety block of ``benchmarks.step_rate``: what collision-free control costs per step.
+
+``python -m benchmarks.step_rate --safety-only [--quick] [--out DIR]`` runs it alone (writes
+``DIR/safety.json`` and ``DIR/safety.md``); the default run includes it. Two measurements, both
+on the default course with 6 robots, in both dynamics, interleaved with the rest of the block:
+
+=================  ===========================================================================
+``shield``         :class:`~swarm_env.wrappers.SafetyShield`'s own cost per step: the shielded
+                   env stepped with pre-sampled random actions (most robots scaled, the worst
+                   case) and with DVC's commands (most robots untouched); per round the time of
+                   ``shield.step`` minus the time of the inner ``env.step`` it calls, on the very
+                   same steps (so the episodes and the env's work are identical on both sides),
+                   against the issue's budget of 10 µs per step (:data:`SHIELD_BUDGET_US`)
+``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
+                   of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
+                   (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
+                   env with the sensor's robot field (``robot_ranges=True``, the rule that gives
+                   static bodies the whole gap), against the budget of 1.2× (:data:`SAFE_BUDGET`)
+=================  ===========================================================================
+
+The inner ``env.step`` is timed through a closure on the env instance; its call costs
+(~0.1 µs) fall on the shield's side, so the overhead is slightly overstated, never understated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from benchmarks.step_rate import (
+    DVCLoop,
+    ParallelLoop,
+    Settings,
+    Variant,
+    _fmt,
+    _iqr,
+    _med,
+    _perf,
+    _swarm_factory,
+    ratio_markdown,
+    ratio_section,
+    summarize,
+)
+
+__all__ = ["SAFE_BUDGET", "SHIELD_BUDGET_US", "safety_markdown", "safety_section",
+           "safety_variants"]
+
+SHIELD_BUDGET_US = 10.0  # issue 13: the shield adds at most 10 µs per step for 6 robots
+SAFE_BUDGET = 1.2  # issue 13: DVC-safe costs at most 1.2x DVC per step
+MODES = ("ideal", "physics")
+
+
+def _shielded(**kw: Any) -> Callable[[], Any]:
+    def make() -> Any:
+        import swarm_env
+        from swarm_env.wrappers import SafetyShield
+
+        return SafetyShield(swarm_env.parallel_env(**kw))
+
+    return make
+
+
+def _time_inner(shield: Any) -> list[float]:
+    """Wrap the inner env's ``step`` (an instance attribute) so its seconds accumulate in the
+    returned one-element list."""
+    inner = shield.env
+    step = inner.step
+    spent = [0.0]
+
+    def timed(actions: Any) -> Any:
+        t0 = _perf()
+        out = step(actions)
+        spent[0] += _perf() - t0
+        return out
+
+    inner.step = timed
+    return spent
+
+
+class ShieldRandomLoop(ParallelLoop):
+    """The shielded env with pre-sampled random actions: shield.step and its inner env.step."""
+
+    def setup(self) -> None:
+        super().setup()
+        self.inner = _time_inner(self.env)
+
+    def run(self, steps: int) -> dict[str, float]:
+        before = self.inner[0]
+        out = super().run(steps)
+        out["env_seconds"] = self.inner[0] - before
+        out["shield_seconds"] = out["seconds"] - out["env_seconds"]
+        return out
+
+
+class ShieldDVCLoop(DVCLoop):
+    """The shielded env driven by DVC: shield.step and its inner env.step."""
+
+    def setup(self) -> None:
+        super().setup()
+        self.inner = _time_inner(self.env)
+
+    def run(self, steps: int) -> dict[str, float]:
+        before = self.inner[0]
+        out = super().run(steps)
+        out["env_seconds"] = self.inner[0] - before
+        out["shield_seconds"] = out["seconds"] - out["env_seconds"]
+        return out
+
+
+class CaseLoop(DVCLoop):
+    """A scripted case (``adapted_rpso_dvc`` or ``adapted_rpso_dvc_safe``) in full episodes;
+    ``seconds`` is the whole loop (observations stacked, policy, env.step)."""
+
+    def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, case: str,
+                 start_positions: Sequence[np.ndarray], label: str = "") -> None:
+        super().__init__(name, group, make_env, start_positions=start_positions, label=label)
+        self.case = case
+
+    def setup(self) -> None:
+        from baselines.cases import make_policy
+
+        self.env = self.make_env()
+        self.policy = make_policy(self.case, self.env)
+        self._reset()
+
+    def run(self, steps: int) -> dict[str, float]:
+        out = super().run(steps)
+        return {"seconds": out["loop_seconds"], "steps": out["steps"],
+                "env_seconds": out["seconds"], "policy_seconds": out["policy_seconds"]}
+
+
+def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]:
+    """The shield (random actions, DVC) and DVC / DVC-safe loops, both dynamics."""
+    out: list[Variant] = []
+    for mode in MODES:
+        out.append(ShieldRandomLoop(f"shield_{mode}_random", "safety", _shielded(dynamics=mode),
+                                    start_positions=starts,
+                                    label=f"{mode}, shield, random actions"))
+        out.append(ShieldDVCLoop(f"shield_{mode}_dvc", "safety", _shielded(dynamics=mode),
+                                 start_positions=starts, label=f"{mode}, shield, DVC"))
+        for prefix, case, kw in (("dvc", "adapted_rpso_dvc", {}),
+                                 ("dvcsafe", "adapted_rpso_dvc_safe", {}),
+                                 ("dvcsaferobots", "adapted_rpso_dvc_safe",
+                                  {"robot_ranges": True})):
+            out.append(CaseLoop(f"{prefix}_{mode}", "safety",
+                                _swarm_factory(dynamics=mode, **kw), case=case,
+                                start_positions=starts, label=f"{mode}, {case}"
+                                + (" (robot field)" if kw else "")))
+    return out
+
+
+def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The shield's overhead per step (µs, per round) and DVC-safe ÷ DVC per round."""
+    shield: dict[str, Any] = {}
+    for mode in MODES:
+        for actions in ("random", "dvc"):
+            r = res.get(f"shield_{mode}_{actions}", {})
+            over = r.get("shield_us_per_step")
+            shield[f"{mode}_{actions}"] = {
+                "mode": mode, "actions": actions, "error": r.get("error"),
+                "step_us": r.get("us_per_step"), "env_us": r.get("env_us_per_step"),
+                "overhead_us": over,
+                "within_budget": (over["median"] <= SHIELD_BUDGET_US
+                                  if over and "median" in over else None),
+                "mean_episode_steps": r.get("mean_episode_steps"),
+            }
+    # ratio_section pairs f"{prefix}_{loop}" with f"{base}_{loop}": the loop is the mode
+    names = {"dvc": "DVC", "dvcsafe": "DVC-safe (every body half)",
+             "dvcsaferobots": "DVC-safe with the robot field (static bodies whole)"}
+    ratios = ratio_section(res, names, MODES, "dvc", SAFE_BUDGET)
+    policy = {k: summarize(v.get("policy_us_per_step_rounds", []))
+              for k, v in res.items() if k.startswith("dvc")}
+    return {"shield_budget_us": SHIELD_BUDGET_US, "shield": shield, "dvc_safe": ratios,
+            "policy_us": policy}
+
+
+def safety_markdown(section: dict[str, Any]) -> str:
+    """The two tables of :func:`safety_section`."""
+    lines = ["## Collision-free control: the shield's overhead (6 robots)", "",
+             "| dynamics | actions | shielded step µs | inner env.step µs | shield overhead µs "
+             "(median of rounds) | IQR | within "
+             f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---|"]
+    for row in section["shield"].values():
+        if row["overhead_us"] is None:
+            lines.append(f"| {row['mode']} | {row['actions']} | error: {row['error']} | | | | |")
+            continue
+        ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
+        lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['step_us'])} | "
+                     f"{_med(row['env_us'])} | {_med(row['overhead_us'])} | "
+                     f"{_iqr(row['overhead_us'])} | {ok} |")
+    lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
+                                 "(observations, policy, env.step)", "case").rstrip("\n")]
+    pol = section.get("policy_us", {})
+    if pol:
+        parts = [f"{k} {_med(v)} µs" for k, v in pol.items() if v.get("n")]
+        lines += ["", "Policy call alone (median of rounds): " + "; ".join(parts) + "."]
+    return "\n".join(lines) + "\n"

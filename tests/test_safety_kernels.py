@@ -1,0 +1,308 @@
+"""The compiled safety kernels against their plain paths, the sensor's robot field, the
+robot-model seam of the safe bound (one walk for motion and plan, refusal of models without a
+MotionBound) and the safe DVC's per-sector rule with the robot field."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import swarm_env
+from baselines import safe
+from baselines.cases import make_policy
+from swarm_env import ConfigError
+from swarm_env.config import SwarmConfig
+from swarm_env.policy import act, rollout
+from swarm_env.robots import HolonomicModel, IdealModel, MotionBound, holonomic
+from swarm_env.sensors import SectorRangeSensor, sectors
+from swarm_env.wrappers import (
+    SafetyModel,
+    SafetyShield,
+    _shield_step,
+    plan_scale,
+    plan_scale_kernel,
+    sector_arcs,
+    shield_kernel,
+)
+from tests.golden import fingerprint
+
+MODES = ("ideal", "physics")
+needs_numba = pytest.mark.skipif(not swarm_env._jit.AVAILABLE, reason="numba not installed")
+
+
+def _states(mode: str, seed: int, steps: int = 40, **kw: object):  # noqa: ANN202
+    """(env, live index, positions, velocities, distances) along a random shielded episode."""
+    env = SafetyShield(swarm_env.parallel_env(dynamics=mode, max_steps=steps, **kw))
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    while env.agents:
+        base = env.unwrapped
+        index = np.array([base.agent_name_mapping[a] for a in env.agents], dtype=np.int64)
+        yield (env, index, base.world.positions.copy(), base.world.velocities.copy(),
+               base.readings.distance.copy())
+        env.step({a: rng.uniform(-3.0, 3.0, 2) for a in env.agents})
+
+
+# --- compiled == plain ---------------------------------------------------------------------
+@needs_numba
+@pytest.mark.parametrize("mode", MODES)
+def test_compiled_shield_step_matches_plain_python_bit_for_bit(mode: str) -> None:
+    rng = np.random.default_rng(7)
+    checked = scaled = 0
+    for env, index, pos, vel, dist in _states(mode, seed=3):
+        n = len(index)
+        commands = rng.uniform(-4.0, 4.0, (n, 2))
+        args = (commands, index, pos, vel, dist, env._arcs, env._geo, env._params)
+        outs = []
+        for kernel in (shield_kernel, _shield_step):
+            rows = len(env._arcs) + 6
+            buf = (np.empty((rows, 6)), np.empty(rows), np.empty(rows, dtype=np.int64))
+            res = (np.empty(n), np.empty(n, dtype=np.int64), np.empty((n, 2)), np.empty(n))
+            flagged = kernel(*args, *buf, *res)
+            outs.append((flagged, *res))
+        for a, b in zip(outs[0], outs[1], strict=True):
+            assert np.array_equal(a, b)
+        checked += 1
+        scaled += outs[0][0]
+    assert checked >= 10 and scaled > 0  # the scaled path (bisection in physics) ran
+
+
+@needs_numba
+def test_compiled_plan_scale_matches_plain_python() -> None:
+    env = swarm_env.parallel_env(dynamics="physics")
+    model = SafetyModel.from_env(env)
+    arcs = sector_arcs(6)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        cons = np.empty((6, 6))
+        cons[:, :5] = arcs
+        cons[:, 5] = rng.uniform(-1e-9, 3.0, 6)
+        w, v = rng.uniform(-3.5, 3.5, 2), rng.uniform(-2.0, 2.0, 2)
+        a = plan_scale_kernel(w[0], w[1], v[0], v[1], cons, 6, model.params(), np.empty(6),
+                              np.empty(6, dtype=np.int64))
+        b = plan_scale(w[0], w[1], v[0], v[1], cons, 6, model.params(), np.empty(6),
+                       np.empty(6, dtype=np.int64))
+        assert a == b
+
+
+@needs_numba
+@pytest.mark.parametrize("robots", [False, True])
+def test_compiled_safe_dvc_matches_plain_python(robots: bool) -> None:
+    env = swarm_env.parallel_env(dynamics="physics", robot_ranges=robots, max_steps=60)
+    policy = make_policy("adapted_rpso_dvc_safe", env)
+    assert policy.robot_ranges is robots
+    obs, _ = env.reset(seed=5)
+    policy.reset(5)
+    rng = np.random.default_rng(1)
+    while env.agents:
+        batch = np.ascontiguousarray(np.stack([obs[a] for a in env.agents]), dtype=np.float64)
+        commands = rng.uniform(-3.5, 3.5, (len(batch), 2))
+        outs = []
+        for kernel in (safe._safe_dvc_kernel, safe._safe_dvc):
+            n = len(batch)
+            res = (np.empty((n, 2)), np.empty(n), np.empty(n, dtype=np.int64))
+            kernel(batch, policy._index, policy._arcs, policy._params, policy._limits,
+                   commands, np.empty((6, 6)), np.empty(6), np.empty(6, dtype=np.int64), *res)
+            outs.append(res)
+        for a, b in zip(*outs, strict=True):
+            assert np.array_equal(a, b)
+        obs, *_ = env.step(act(policy, obs, list(env.agents)))
+
+
+@needs_numba
+def test_compiled_robot_sectors_match_plain_python() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        pos = rng.uniform(-5.0, 5.0, (9, 2))
+        active = rng.random(9) < 0.7
+        out_a, out_b = np.empty((9, 6)), np.empty((9, 6))
+        sectors._robot_sectors_kernel(pos, active, 0.5, 3.0, 6, sectors._EDGE_EPS, out_a)
+        sectors._robot_sectors(pos, active, 0.5, 3.0, 6, sectors._EDGE_EPS, out_b)
+        assert np.array_equal(out_a, out_b)
+
+
+# --- the sensor's robot field ----------------------------------------------------------------
+def test_robot_field_is_off_by_default_and_leaves_episodes_unchanged() -> None:
+    default = swarm_env.parallel_env()
+    assert "sector_robot_distance" not in default.unwrapped.obs_layout
+    assert default.unwrapped.obs_dim == 37
+    with_field = swarm_env.parallel_env(robot_ranges=True)
+    lay = with_field.unwrapped.obs_layout
+    assert lay["sector_robot_distance"] == slice(37, 43)
+    for name, part in default.unwrapped.obs_layout.items():
+        assert lay[name] == part  # the new field only appends
+    # DVC reads by name: its episodes are the same with the field requested or not
+    assert fingerprint("physics", "dvc", 1, steps=120) == fingerprint(
+        "physics", "dvc", 1, steps=120, robot_ranges=False)
+    env_a = swarm_env.parallel_env(max_steps=120)
+    env_b = swarm_env.parallel_env(max_steps=120, robot_ranges=True)
+    ra = rollout(env_a, make_policy("adapted_rpso_dvc", env_a), 1)
+    rb = rollout(env_b, make_policy("adapted_rpso_dvc", env_b), 1)
+    assert ra.fitness == rb.fitness and np.array_equal(env_a.unwrapped.world.positions,
+                                                      env_b.unwrapped.world.positions)
+
+
+@pytest.mark.parametrize("noise", [{}, {"range_noise": 0.05, "sector_dropout": 0.2}])
+def test_robot_field_reads_the_closest_active_robot_per_sector(noise: dict) -> None:
+    env = swarm_env.parallel_env(robot_ranges=True, max_steps=80, **noise)
+    base = env.unwrapped
+    lay = base.obs_layout
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(2)
+    seen_robot = seen_static = 0
+    while env.agents:
+        n = base.n_robots
+        rd = base.readings
+        field = np.stack([obs[a] for a in env.agents])[:, lay["sector_robot_distance"]]
+        live = [base.agent_name_mapping[a] for a in env.agents]
+        body = rd.body[live]
+        is_robot = (body >= 0) & (body < n)
+        robot_active = np.zeros_like(is_robot)
+        robot_active[is_robot] = base.world.active[body[is_robot]]
+        dist = np.stack([obs[a] for a in env.agents])[:, lay["sector_distance"]]
+        # a sector whose closest body is an active robot reads the same in both fields
+        assert np.array_equal(field[robot_active], dist[robot_active])
+        # otherwise the robot field is at least the sector's distance (never nearer)
+        assert (field >= dist - 1e-6).all()
+        assert (field <= base.config.sensor.range + 1e-6).all()
+        seen_robot += robot_active.sum()
+        seen_static += ((field > dist) & rd.present[live]).sum()
+        obs, *_ = env.step({a: rng.uniform(-1.0, 3.0, 2) for a in env.agents})
+    assert seen_robot > 0 and seen_static > 0
+
+
+def test_robot_field_exact_values() -> None:
+    sensor = SectorRangeSensor(robot_ranges=True)
+    env = swarm_env.parallel_env(n_robots=3, course=[], sensors=[sensor])
+    env.reset(seed=0, options={"positions": np.array([[0.0, 0.0], [2.0, 0.0], [0.0, -1.6]])})
+    base = env.unwrapped
+    out = sensor.robot_distances(base.world.positions, base.world.active)
+    assert out[0, 0] == pytest.approx(1.0)  # robot 1 at +x, 2 m between centres
+    assert out[0, 4] == pytest.approx(0.6)  # robot 2 at −y: sector 4 (240°–300°)
+    assert np.isinf(out[0, [1, 2, 3, 5]]).all()
+    inactive = sensor.robot_distances(base.world.positions, np.array([True, False, True]))
+    assert np.isinf(inactive[0, 0])  # a disabled robot is a static body, not in the field
+
+
+def test_robot_field_bad_value_is_an_error() -> None:
+    with pytest.raises(ValueError, match="robot_ranges"):
+        SectorRangeSensor(robot_ranges=1)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="robot_ranges"):
+        swarm_env.parallel_env(robot_ranges="yes")
+
+
+# --- the robot-model seam ------------------------------------------------------------------
+@pytest.mark.parametrize("model", ["mecanum", "diff_drive"])
+def test_shield_refuses_a_model_it_cannot_bound(model: str) -> None:
+    env = swarm_env.parallel_env(robot_model=model)
+    with pytest.raises(ValueError, match=f"robot model '{model}'.*MotionBound"):
+        SafetyShield(env)
+    with pytest.raises(ValueError, match=model):
+        SafetyModel.from_env(env)
+    # the safe DVC still runs there, on the holonomic bound *assumed* (not proven)
+    assumed = SafetyModel.from_env(env, assume_holonomic=True)
+    assert "assumed" in assumed.robot_model
+    assert make_policy("adapted_rpso_dvc_safe", env).model.robot_model == assumed.robot_model
+
+
+def test_a_model_that_changes_the_motion_loses_its_bound() -> None:
+    class Drifting(HolonomicModel):
+        name = "drifting"
+
+        def motion(self, u, velocity, position, records):  # noqa: ANN001, ANN201
+            return super().motion(u * 1.1, velocity, position, records)
+
+    with pytest.raises(ValueError, match="'drifting'.*overrides HolonomicModel"):
+        Drifting(SwarmConfig()).motion_bound()
+
+
+def test_motion_bounds_of_the_models() -> None:
+    cfg = SwarmConfig()
+    hol = HolonomicModel(cfg).motion_bound()
+    assert hol == MotionBound(dt=1.0, substeps=10, h=0.1, max_dv=cfg.robot.max_accel * 0.1,
+                              max_speed=3.0)
+    ideal = IdealModel(cfg.with_overrides(dynamics="ideal")).motion_bound()
+    assert math.isinf(ideal.max_dv) and ideal.substeps == 1 and ideal.h == ideal.dt
+    model = SafetyModel.from_env(swarm_env.parallel_env(dynamics="ideal"))
+    assert model.ideal and model.brake_factor == 0.0 and model.brake_distance(3.0) == 0.0
+
+
+def test_the_plan_walks_exactly_as_the_holonomic_model_moves() -> None:
+    """One source of truth: the vertices the bound checks are the path the model drives."""
+    env = swarm_env.parallel_env(dynamics="physics")
+    model = env.unwrapped.model
+    world = env.unwrapped.world
+    env.reset(seed=0)
+    rng = np.random.default_rng(9)
+    for _ in range(30):
+        u = rng.uniform(-3.0, 3.0, (6, 2))
+        v = rng.uniform(-3.0, 3.0, (6, 2))
+        path = model.motion(u, v, np.zeros((6, 2)), world._sub_velocity.copy()).path
+        for i in range(6):
+            gx, gy = u[i] - v[i]
+            dist = float(np.hypot(gx, gy))  # the C hypot the compiled walk uses
+            dx, dy = gx / max(dist, 1e-300), gy / max(dist, 1e-300)
+            sx = sy = 0.0
+            for s in range(model.substeps):
+                ux, uy = holonomic.walk_velocity(u[i, 0], u[i, 1], v[i, 0], v[i, 1], dx, dy,
+                                                 dist, (s + 1) * model.max_dv)
+                sx, sy = sx + ux, sy + uy
+                assert (model.h * sx, model.h * sy) == (path[s + 1, i, 0], path[s + 1, i, 1])
+
+
+# --- the safe DVC with the robot field ---------------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+def test_dvc_safe_with_the_robot_field_loses_no_robot_where_dvc_does(mode: str) -> None:
+    env = swarm_env.parallel_env(dynamics=mode, max_steps=750, robot_ranges=True)
+    dvc = make_policy("adapted_rpso_dvc", env)
+    safe_dvc = make_policy("adapted_rpso_dvc_safe", env)
+    assert safe_dvc.robot_ranges
+    seeds = {"ideal": (1, 4, 81), "physics": (23, 32, 41)}[mode]
+    assert sum(rollout(env, dvc, s).final_collided for s in seeds) > 0
+    assert sum(rollout(env, safe_dvc, s).final_collided for s in seeds) == 0
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("gap", [2.0, 0.5, 0.05, 0.002])
+def test_robot_field_rule_head_on_and_at_a_wall(mode: str, gap: float) -> None:
+    """Two robots driven at each other, and one at a wall, under the robot-field rule."""
+    for n, positions, commands in (
+            (2, [[-(gap + 1.0) / 2, 0.0], [(gap + 1.0) / 2, 0.0]], [[3.0, 0.0], [-3.0, 0.0]]),
+            (1, [[None, 0.3]], [[3.0, 0.4]])):
+        env = swarm_env.parallel_env(n_robots=n, course=[], dynamics=mode, max_steps=40,
+                                     robot_ranges=True)
+        base = env.unwrapped
+        if n == 1:
+            positions = [[base.course.x_max - 0.5 - gap, 0.3]]
+        model = SafetyModel.from_env(env)
+        lay = base.obs_layout
+        obs, _ = env.reset(seed=0, options={"positions": np.array(positions)})
+        for _ in range(30):
+            if not env.agents:
+                break
+            batch = np.stack([obs[a] for a in env.agents]).astype(np.float64)
+            dist = np.where(batch[:, lay["sector_present"]] > 0.5,
+                            batch[:, lay["sector_distance"]], model.sensor_range)
+            cmd = np.array(commands[:len(batch)], dtype=np.float64)
+            scale, _ = safe.safe_sector_scale(model, cmd, batch[:, lay["velocity"]], dist,
+                                              robot_distances=batch[:, lay[
+                                                  "sector_robot_distance"]])
+            sat = swarm_env.robots.saturate(cmd, model.max_speed)
+            obs, *_ = env.step({a: sat[i] * scale[i] for i, a in enumerate(env.agents)})
+        assert base.swarm_metrics().n_collided == 0, (n, gap)
+
+
+def test_static_bodies_get_the_whole_gap() -> None:
+    """Toward a wall 1 m away the robot-field rule allows twice the approach (ideal mode)."""
+    env = swarm_env.parallel_env(n_robots=1, course=[], dynamics="ideal")
+    model = SafetyModel.from_env(env)
+    dist = np.full((1, 6), 3.0)
+    dist[0, 0] = 1.0  # a static body 1 m away along +x
+    cmd, vel = np.array([[3.0, 0.0]]), np.zeros((1, 2))
+    half, _ = safe.safe_sector_scale(model, cmd, vel, dist)
+    whole, _ = safe.safe_sector_scale(model, cmd, vel, dist, robot_distances=np.full((1, 6),
+                                                                                    3.0))
+    assert 3.0 * half[0] == pytest.approx((1.0 - model.margin) / 2)
+    assert 3.0 * whole[0] == pytest.approx(1.0 - model.margin)
