@@ -16,6 +16,7 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
                    env with the sensor's robot field (``robot_ranges=True``, the rule that gives
                    static bodies the whole gap), against the budget of 1.2× (:data:`SAFE_BUDGET`)
+                   (``--quick``: physics only)
 =================  ===========================================================================
 
 The inner ``env.step`` is timed through a closure on the env instance; its call costs
@@ -132,9 +133,10 @@ class CaseLoop(DVCLoop):
 
 
 def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]:
-    """The shield (random actions, DVC) and DVC / DVC-safe loops, both dynamics."""
+    """The shield (random actions, DVC) and DVC / DVC-safe loops, both dynamics (``--quick``:
+    physics only, keeping the default run's test fast)."""
     out: list[Variant] = []
-    for mode in MODES:
+    for mode in (("physics",) if settings.quick else MODES):
         out.append(ShieldRandomLoop(f"shield_{mode}_random", "safety", _shielded(dynamics=mode),
                                     start_positions=starts,
                                     label=f"{mode}, shield, random actions"))
@@ -154,7 +156,8 @@ def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varian
 def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The shield's overhead per step (µs, per round) and DVC-safe ÷ DVC per round."""
     shield: dict[str, Any] = {}
-    for mode in MODES:
+    modes = tuple(m for m in MODES if f"dvc_{m}" in res)
+    for mode in modes:
         for actions in ("random", "dvc"):
             r = res.get(f"shield_{mode}_{actions}", {})
             over = r.get("shield_us_per_step")
@@ -169,7 +172,7 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     # ratio_section pairs f"{prefix}_{loop}" with f"{base}_{loop}": the loop is the mode
     names = {"dvc": "DVC", "dvcsafe": "DVC-safe (every body half)",
              "dvcsaferobots": "DVC-safe with the robot field (static bodies whole)"}
-    ratios = ratio_section(res, names, MODES, "dvc", SAFE_BUDGET)
+    ratios = ratio_section(res, names, modes, "dvc", SAFE_BUDGET)
     policy = {k: summarize(v.get("policy_us_per_step_rounds", []))
               for k, v in res.items() if k.startswith("dvc")}
     return {"shield_budget_us": SHIELD_BUDGET_US, "shield": shield, "dvc_safe": ratios,

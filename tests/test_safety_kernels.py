@@ -306,3 +306,27 @@ def test_static_bodies_get_the_whole_gap() -> None:
                                                                                     3.0))
     assert 3.0 * half[0] == pytest.approx((1.0 - model.margin) / 2)
     assert 3.0 * whole[0] == pytest.approx(1.0 - model.margin)
+
+
+# --- the benchmark block -------------------------------------------------------------------
+def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> None:
+    from dataclasses import replace
+
+    from benchmarks.safety_block import safety_markdown, safety_section, safety_variants
+    from benchmarks.step_rate import Settings, default_start_positions, run_interleaved
+
+    settings = replace(Settings.make(quick=True, repeats=1), chunk_seconds=0.01, min_chunk=3,
+                       max_chunk=20)
+    variants = safety_variants(settings, default_start_positions(1))
+    run_interleaved(variants, settings, log=lambda _: None)
+    section = safety_section({v.name: v.result() for v in variants})
+    for key in ("physics_random", "physics_dvc"):
+        row = section["shield"][key]
+        assert row["error"] is None
+        step, inner = row["step_us"]["median"], row["env_us"]["median"]
+        assert 0 < inner < step and row["overhead_us"]["n"] == 1
+    ratios = section["dvc_safe"]["rows"]
+    assert ratios["dvcsafe_physics"]["ratio"]["n"] == 1
+    assert ratios["dvcsaferobots_physics"]["ratio"]["n"] == 1
+    text = safety_markdown(section)
+    assert "shield overhead" in text and "DVC-safe ÷ DVC" in text
