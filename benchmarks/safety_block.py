@@ -19,12 +19,16 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    (``--quick``: physics only)
 =================  ===========================================================================
 
-The inner ``env.step`` is timed through a closure on the env instance; its call costs
-(~0.1 µs) fall on the shield's side, so the overhead is slightly overstated, never understated.
+Both are timed on two clocks: wall time (``perf_counter``, the rest of ``step_rate``'s) and
+this thread's CPU time (``time.thread_time``), which the load of other processes on a shared
+machine does not stretch; the budgets are checked on CPU time. The inner ``env.step`` is timed
+through a closure on the env instance; the closure and one timer call (~0.5 µs) fall on the
+shield's side, so the overhead is slightly overstated, never understated.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -63,24 +67,47 @@ def _shielded(**kw: Any) -> Callable[[], Any]:
     return make
 
 
+_cpu = time.thread_time  # this thread's CPU seconds: not stretched by other processes' load
+
+
 def _time_inner(shield: Any) -> list[float]:
-    """Wrap the inner env's ``step`` (an instance attribute) so its seconds accumulate in the
-    returned one-element list."""
+    """Wrap the inner env's ``step`` (an instance attribute) so its wall and CPU seconds
+    accumulate in the returned list ``[wall, cpu]``."""
     inner = shield.env
     step = inner.step
-    spent = [0.0]
+    spent = [0.0, 0.0]
 
     def timed(actions: Any) -> Any:
+        c0 = _cpu()
         t0 = _perf()
         out = step(actions)
         spent[0] += _perf() - t0
+        spent[1] += _cpu() - c0
         return out
 
     inner.step = timed
     return spent
 
 
-class ShieldRandomLoop(ParallelLoop):
+class _ShieldTimes:
+    """Both clocks around ``shield.step``, the inner env.step's alongside (``_time_inner``)."""
+
+    def _timed_step(self, env: Any, actions: Any, acc: list[float]) -> Any:
+        c0 = _cpu()
+        t0 = _perf()
+        out = env.step(actions)
+        acc[0] += _perf() - t0
+        acc[1] += _cpu() - c0
+        return out
+
+    @staticmethod
+    def _times(steps: int, outer: list[float], inner: list[float]) -> dict[str, float]:
+        return {"seconds": outer[0], "steps": steps, "env_seconds": inner[0],
+                "shield_seconds": outer[0] - inner[0], "cpu_seconds": outer[1],
+                "env_cpu_seconds": inner[1], "shield_cpu_seconds": outer[1] - inner[1]}
+
+
+class ShieldRandomLoop(ParallelLoop, _ShieldTimes):
     """The shielded env with pre-sampled random actions: shield.step and its inner env.step."""
 
     def setup(self) -> None:
@@ -88,14 +115,23 @@ class ShieldRandomLoop(ParallelLoop):
         self.inner = _time_inner(self.env)
 
     def run(self, steps: int) -> dict[str, float]:
-        before = self.inner[0]
-        out = super().run(steps)
-        out["env_seconds"] = self.inner[0] - before
-        out["shield_seconds"] = out["seconds"] - out["env_seconds"]
-        return out
+        env, pool = self.env, self.pool
+        before = list(self.inner)
+        outer = [0.0, 0.0]
+        for _ in range(steps):
+            actions = pool[self._t % len(pool)]
+            self._t += 1
+            if len(env.agents) != self.n_agents:
+                actions = {a: actions[a] for a in env.agents}
+            self._timed_step(env, actions, outer)
+            if self.stats.step(not env.agents):
+                self._reset()
+        self.meta.update(self.stats.meta())
+        inner = [self.inner[0] - before[0], self.inner[1] - before[1]]
+        return self._times(steps, outer, inner)
 
 
-class ShieldDVCLoop(DVCLoop):
+class ShieldDVCLoop(DVCLoop, _ShieldTimes):
     """The shielded env driven by DVC: shield.step and its inner env.step."""
 
     def setup(self) -> None:
@@ -103,16 +139,25 @@ class ShieldDVCLoop(DVCLoop):
         self.inner = _time_inner(self.env)
 
     def run(self, steps: int) -> dict[str, float]:
-        before = self.inner[0]
-        out = super().run(steps)
-        out["env_seconds"] = self.inner[0] - before
-        out["shield_seconds"] = out["seconds"] - out["env_seconds"]
-        return out
+        env, policy = self.env, self.policy
+        before = list(self.inner)
+        outer = [0.0, 0.0]
+        for _ in range(steps):
+            agents = env.agents
+            commands = policy(np.stack([self.obs[a] for a in agents]))
+            actions = {a: commands[i] for i, a in enumerate(agents)}
+            self.obs = self._timed_step(env, actions, outer)[0]
+            if self.stats.step(not env.agents):
+                self._reset()
+        self.meta.update(self.stats.meta())
+        inner = [self.inner[0] - before[0], self.inner[1] - before[1]]
+        return self._times(steps, outer, inner)
 
 
 class CaseLoop(DVCLoop):
     """A scripted case (``adapted_rpso_dvc`` or ``adapted_rpso_dvc_safe``) in full episodes;
-    ``seconds`` is the whole loop (observations stacked, policy, env.step)."""
+    ``seconds`` is the whole loop's CPU time (observations stacked, policy, env.step),
+    ``wall_seconds`` its wall time, ``policy_seconds`` the policy's CPU time."""
 
     def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, case: str,
                  start_positions: Sequence[np.ndarray], label: str = "") -> None:
@@ -127,9 +172,25 @@ class CaseLoop(DVCLoop):
         self._reset()
 
     def run(self, steps: int) -> dict[str, float]:
-        out = super().run(steps)
-        return {"seconds": out["loop_seconds"], "steps": out["steps"],
-                "env_seconds": out["seconds"], "policy_seconds": out["policy_seconds"]}
+        env, policy = self.env, self.policy
+        cpu = wall = pol = 0.0
+        for _ in range(steps):
+            c0 = _cpu()
+            t0 = _perf()
+            agents = env.agents
+            batch = np.stack([self.obs[a] for a in agents])
+            c1 = _cpu()
+            commands = policy(batch)
+            c2 = _cpu()
+            self.obs = env.step({a: commands[i] for i, a in enumerate(agents)})[0]
+            wall += _perf() - t0
+            c3 = _cpu()
+            cpu += c3 - c0
+            pol += c2 - c1
+            if self.stats.step(not env.agents):
+                self._reset()
+        self.meta.update(self.stats.meta())
+        return {"seconds": cpu, "steps": steps, "wall_seconds": wall, "policy_seconds": pol}
 
 
 def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Variant]:
@@ -160,10 +221,12 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     for mode in modes:
         for actions in ("random", "dvc"):
             r = res.get(f"shield_{mode}_{actions}", {})
-            over = r.get("shield_us_per_step")
+            over = r.get("shield_cpu_us_per_step")
             shield[f"{mode}_{actions}"] = {
                 "mode": mode, "actions": actions, "error": r.get("error"),
                 "step_us": r.get("us_per_step"), "env_us": r.get("env_us_per_step"),
+                "overhead_wall_us": r.get("shield_us_per_step"),
+                "step_cpu_us": r.get("cpu_us_per_step"), "env_cpu_us": r.get("env_cpu_us_per_step"),
                 "overhead_us": over,
                 "within_budget": (over["median"] <= SHIELD_BUDGET_US
                                   if over and "median" in over else None),
@@ -182,21 +245,27 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
 def safety_markdown(section: dict[str, Any]) -> str:
     """The two tables of :func:`safety_section`."""
     lines = ["## Collision-free control: the shield's overhead (6 robots)", "",
-             "| dynamics | actions | shielded step µs | inner env.step µs | shield overhead µs "
-             "(median of rounds) | IQR | within "
-             f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---|"]
+             "CPU µs are this thread's CPU time (`time.thread_time`), which other processes' "
+             "load does not stretch; wall µs the usual `perf_counter`. Each timer call (~0.5 µs) "
+             "adds to the overhead, never to the inner step.", "",
+             "| dynamics | actions | shielded step CPU µs | inner env.step CPU µs | shield "
+             "overhead CPU µs (median of rounds) | IQR | overhead wall µs | within "
+             f"{_fmt(section['shield_budget_us'])} µs (CPU) |",
+             "|---|---|---:|---:|---:|---:|---:|---|"]
     for row in section["shield"].values():
         if row["overhead_us"] is None:
-            lines.append(f"| {row['mode']} | {row['actions']} | error: {row['error']} | | | | |")
+            lines.append(f"| {row['mode']} | {row['actions']} | error: {row['error']} "
+                         "| | | | | |")
             continue
         ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
-        lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['step_us'])} | "
-                     f"{_med(row['env_us'])} | {_med(row['overhead_us'])} | "
-                     f"{_iqr(row['overhead_us'])} | {ok} |")
+        lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['step_cpu_us'])} | "
+                     f"{_med(row['env_cpu_us'])} | {_med(row['overhead_us'])} | "
+                     f"{_iqr(row['overhead_us'])} | {_med(row['overhead_wall_us'])} | {ok} |")
     lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
-                                 "(observations, policy, env.step)", "case").rstrip("\n")]
+                                 "(observations, policy, env.step), CPU µs per step",
+                                 "case").rstrip("\n")]
     pol = section.get("policy_us", {})
     if pol:
         parts = [f"{k} {_med(v)} µs" for k, v in pol.items() if v.get("n")]
-        lines += ["", "Policy call alone (median of rounds): " + "; ".join(parts) + "."]
+        lines += ["", "Policy call alone, CPU (median of rounds): " + "; ".join(parts) + "."]
     return "\n".join(lines) + "\n"
