@@ -106,22 +106,26 @@ def safe_sector_scale(
     return safe_scale(model, commands, velocities, cons)
 
 
-def _safe_dvc(obs, index, arcs, params, limits, commands, cons, sb, order, out, scale,
-              flag):  # noqa: ANN001, ANN202
+def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
     """The safe scaling of DVC's ``commands`` from the observation rows: per robot its S
-    sector constraints (module docstring), its λ and flag (``plan_scale``) and the command it
-    sends, ``out`` = saturate(w)·λ (the operations of :func:`~swarm_env.robots.saturate` and
-    the NumPy product). ``index``: the layout starts of velocity, sector_distance,
-    sector_present, the robot field (−1: none) and S; ``limits``: range R, margin m."""
+    sector constraints (module docstring), its λ and flag (``plan_scale``: ``info[i]`` =
+    (λ, flag)) and the command it sends, ``out[i]`` = saturate(w)·λ (the operations of
+    :func:`~swarm_env.robots.saturate` and the NumPy product). ``index``: the layout starts of
+    velocity, sector_distance, sector_present, the robot field (−1: none) and S; ``consts``:
+    the rule's 7 params, range R, margin m, then the S arcs (5 values each)."""
     i_v, i_s, i_p, i_r, n_sectors = index[0], index[1], index[2], index[3], index[4]
-    sensor_range = limits[0]
-    margin = limits[1]
+    params = consts[:7]
+    sensor_range = consts[7]
+    margin = consts[8]
     max_speed = params[6]
+    cons = np.empty((n_sectors, 6))
+    sb = np.empty(n_sectors)
+    order = np.empty(n_sectors, dtype=np.int64)
     for i in range(obs.shape[0]):
         for k in range(n_sectors):
             s = obs[i, i_s + k] if obs[i, i_p + k] > 0.5 else sensor_range
             for q in range(5):
-                cons[k, q] = arcs[k, q]
+                cons[k, q] = consts[9 + 5 * k + q]
             if i_r >= 0:
                 cons[k, 5] = min(s - margin, 0.5 * (obs[i, i_r + k] - margin))
             else:
@@ -130,8 +134,8 @@ def _safe_dvc(obs, index, arcs, params, limits, commands, cons, sb, order, out, 
         y = commands[i, 1]
         lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_sectors, params, sb,
                             order)
-        scale[i] = lam
-        flag[i] = f
+        info[i, 0] = lam
+        info[i, 1] = f
         sat = min(1.0, max_speed / max(np.hypot(x, y), 1e-300))  # C hypot, as compiled
         out[i, 0] = x * sat * lam
         out[i, 1] = y * sat * lam
@@ -173,12 +177,9 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
                                 lay["sector_present"].start,
                                 -1 if robot is None else robot.start, self.n_sectors],
                                dtype=np.int64)
-        self._arcs = sector_arcs(self.n_sectors)
-        self._params = model.params()
-        self._limits = np.array([model.sensor_range, model.margin])
-        self._cons = np.empty((self.n_sectors, 6))  # scratch of the kernel
-        self._sb = np.empty(self.n_sectors)
-        self._order = np.empty(self.n_sectors, dtype=np.int64)
+        # the kernel's constants in one vector (a compiled call pays per argument)
+        self._consts = np.concatenate([model.params(), [model.sensor_range, model.margin],
+                                       sector_arcs(self.n_sectors).ravel()])
         self.last_scale = np.ones(0)
         self.last_flag = np.zeros(0, dtype=np.int64)
 
@@ -206,11 +207,8 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
         obs = np.ascontiguousarray(observations, dtype=np.float64)
         n = obs.shape[0]
         out = np.empty((n, 2))
-        scale = np.empty(n)
-        flag = np.empty(n, dtype=np.int64)
-        (_safe_dvc_kernel or _safe_dvc)(
-            obs, self._index, self._arcs, self._params, self._limits,
-            np.ascontiguousarray(commands, dtype=np.float64), self._cons, self._sb,
-            self._order, out, scale, flag)
-        self.last_scale, self.last_flag = scale, flag
+        info = np.empty((n, 2))
+        (_safe_dvc_kernel or _safe_dvc)(obs, np.ascontiguousarray(commands, dtype=np.float64),
+                                        self._index, self._consts, out, info)
+        self.last_scale, self.last_flag = info[:, 0], info[:, 1].astype(np.int64)
         return out

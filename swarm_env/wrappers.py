@@ -591,30 +591,42 @@ def _safe_scale(commands, velocities, cons, n_cons, params, scale, flag):  # noq
         flag[i] = f
 
 
-def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, order,
-                 scale, flag, safe, change):  # noqa: ANN001, ANN202
+# layout of the shield kernel's constant vector: the rule's params, then these, then the arcs
+_PARAMS = 7  # SafetyModel.params()
+_RADIUS, _MARGIN, _REACH, _ARCS = _PARAMS, _PARAMS + 1, _PARAMS + 2, _PARAMS + 3
+# columns of the shield kernel's output rows
+SCALE, FLAG, SAFE_X, SAFE_Y, CHANGE = range(5)
+
+
+def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001, ANN202
     """The shield's whole step for the live robots ``index`` (env rows) and their
     ``commands``: per robot its constraints (per sector k the whole gap dist − m over the arc;
     per other live robot j half the free gap along the exact direction, unless no plan can
-    approach that far: ``geo`` = radius, margin, reach), its λ and flag (:func:`plan_scale`),
-    the command it sends (``safe``: the saturated command times λ, as :func:`saturate` and the
-    NumPy product compute it) and the change |w − λ·w| (m/s; 0 when unchanged). Returns how
-    many robots were scaled, or −1 if a command is not finite (nothing computed)."""
+    approach that far), its λ and flag (:func:`plan_scale`), the command it sends (the
+    saturated command times λ, as :func:`saturate` and the NumPy product compute it) and the
+    change |w − λ·w| (m/s; 0 when unchanged), written to the row ``out[i]`` = (λ, flag, sent
+    x, sent y, change). ``consts``: the rule's params, radius, margin, reach, the S arcs (5
+    values each), packed so one call takes few arguments. Returns how many robots were scaled,
+    or −1 if a command is not finite (nothing computed)."""
     n = commands.shape[0]
     for i in range(n):
         if not (math.isfinite(commands[i, 0]) and math.isfinite(commands[i, 1])):
             return -1
-    n_sectors = arcs.shape[0]
-    radius = geo[0]
-    margin = geo[1]
-    reach = geo[2]
+    params = consts[:_PARAMS]
+    radius = consts[_RADIUS]
+    margin = consts[_MARGIN]
+    reach = consts[_REACH]
+    n_sectors = (consts.shape[0] - _ARCS) // 5
     max_speed = params[6]
+    cons = np.empty((n_sectors + n, 6))
+    sb = np.empty(n_sectors + n)
+    order = np.empty(n_sectors + n, dtype=np.int64)
     flagged = 0
     for i in range(n):
         r = index[i]
         for k in range(n_sectors):
             for q in range(5):
-                cons[k, q] = arcs[k, q]
+                cons[k, q] = consts[_ARCS + 5 * k + q]
             cons[k, 5] = dist[r, k] - margin
         k = n_sectors
         for j in range(n):
@@ -638,19 +650,19 @@ def _shield_step(commands, index, pos, vel, dist, arcs, geo, params, cons, sb, o
         x = commands[i, 0]
         y = commands[i, 1]
         lam, f = plan_scale(x, y, vel[r, 0], vel[r, 1], cons, k, params, sb, order)
-        scale[i] = lam
-        flag[i] = f
+        out[i, 0] = lam
+        out[i, 1] = f
         if f == 0:
-            safe[i, 0] = x
-            safe[i, 1] = y
-            change[i] = 0.0
+            out[i, 2] = x
+            out[i, 3] = y
+            out[i, 4] = 0.0
         else:
             flagged += 1
             speed = np.hypot(x, y)
             sat = min(1.0, max_speed / max(speed, 1e-300))
-            safe[i, 0] = x * sat * lam
-            safe[i, 1] = y * sat * lam
-            change[i] = (1.0 - lam) * min(speed, max_speed)
+            out[i, 2] = x * sat * lam
+            out[i, 3] = y * sat * lam
+            out[i, 4] = (1.0 - lam) * min(speed, max_speed)
     return flagged
 
 
@@ -830,31 +842,22 @@ class SafetyShield(BaseParallelWrapper):
                        + self.model.brake_factor * self.model.brake_distance(
                            self.model.max_speed) + 1.0)
         self._params = self.model.params()
-        self._geo = np.array([self.radius, self.margin, self._reach])
-        rows = len(self._arcs) + len(base.possible_agents)
-        self._cons = np.empty((rows, 6))  # scratch of the kernel: one robot's constraints
-        self._sb = np.empty(rows)
-        self._order = np.empty(rows, dtype=np.int64)
+        # the kernel's constants in one vector (a compiled call pays per argument)
+        self._consts = np.concatenate([self._params, [self.radius, self.margin, self._reach],
+                                       self._arcs.ravel()])
         self._agents_seen: list[str] | None = None  # env.agents of the cached index
         self._index = np.zeros(0, dtype=np.int64)
         self.last_scale: NDArray[np.float64] = np.ones(0)
         self.last_flag: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
 
     def _run(self, index: NDArray[np.int64], commands: NDArray[np.float64]
-             ) -> tuple[int, NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
-                        NDArray[np.float64]]:
-        """One kernel call: (flagged or −1, scale, flag, safe commands, change)."""
+             ) -> tuple[int, NDArray[np.float64]]:
+        """One kernel call: (flagged or −1, rows λ, flag, sent x, sent y, change)."""
         base = self._base
-        n = len(index)
-        scale = np.empty(n)
-        flag = np.empty(n, dtype=np.int64)
-        safe = np.empty((n, 2))
-        change = np.empty(n)
+        out = np.empty((len(index), 5))
         flagged = shield_kernel(commands, index, base.world.positions, base.world.velocities,
-                                self._sensor.readings.distance, self._arcs, self._geo,
-                                self._params, self._cons, self._sb, self._order, scale, flag,
-                                safe, change)
-        return flagged, scale, flag, safe, change
+                                self._sensor.readings.distance, self._consts, out)
+        return flagged, out
 
     def shield(self, agents: list[str], commands: NDArray[np.float64]
                ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -866,8 +869,8 @@ class SafetyShield(BaseParallelWrapper):
         if commands.shape != (len(index), 2) or not np.isfinite(commands).all():
             raise ValueError(f"commands must be finite, of shape ({len(index)}, 2), got "
                              f"{commands.shape}")
-        _, scale, flag, _, _ = self._run(index, commands)
-        return scale, flag
+        _, out = self._run(index, commands)
+        return out[:, SCALE].copy(), out[:, FLAG].astype(np.int64)
 
     def step(
         self, actions: Mapping[str, Any]
@@ -903,24 +906,25 @@ class SafetyShield(BaseParallelWrapper):
             return env.step(actions)
         if commands.shape != (len(keys), 2):
             return env.step(actions)
-        flagged, scale, flag, safe, change = self._run(index, commands)
+        flagged, out = self._run(index, commands)
         if flagged < 0:  # a non-finite command
             return env.step(actions)
-        self.last_scale, self.last_flag = scale, flag
+        self.last_scale, self.last_flag = out[:, SCALE].copy(), out[:, FLAG].astype(np.int64)
+        rows = out.tolist()
         sent = actions
         if flagged:  # λ scales the command as the env saturates it; the rest pass as given
             sent = dict(actions)
-            for i in np.flatnonzero(flag).tolist():
-                sent[keys[i]] = safe[i]
+            for i, row in enumerate(rows):
+                if row[FLAG] != 0.0:
+                    sent[keys[i]] = out[i, SAFE_X:SAFE_Y + 1]
         observations, rewards, terminations, truncations, infos = env.step(sent)
         fresh = env is self._base  # the env builds new info dicts every step
         if not fresh:
             infos = dict(infos)
-        flags, scales, changes = flag.tolist(), scale.tolist(), change.tolist()
-        for i, a in enumerate(keys):
-            f = flags[i]
-            report = {"intervened": f != 0, "scale": scales[i], "change": changes[i],
-                      "infeasible": f == 2}
+        for a, row in zip(keys, rows, strict=True):
+            f = row[FLAG]
+            report = {"intervened": f != 0.0, "scale": row[SCALE], "change": row[CHANGE],
+                      "infeasible": f == 2.0}
             info = infos.get(a)
             if info is None:
                 infos[a] = {"safety_shield": report}

@@ -54,16 +54,13 @@ def test_compiled_shield_step_matches_plain_python_bit_for_bit(mode: str) -> Non
     for env, index, pos, vel, dist in _states(mode, seed=3):
         n = len(index)
         commands = rng.uniform(-4.0, 4.0, (n, 2))
-        args = (commands, index, pos, vel, dist, env._arcs, env._geo, env._params)
         outs = []
         for kernel in (shield_kernel, _shield_step):
-            rows = len(env._arcs) + 6
-            buf = (np.empty((rows, 6)), np.empty(rows), np.empty(rows, dtype=np.int64))
-            res = (np.empty(n), np.empty(n, dtype=np.int64), np.empty((n, 2)), np.empty(n))
-            flagged = kernel(*args, *buf, *res)
-            outs.append((flagged, *res))
-        for a, b in zip(outs[0], outs[1], strict=True):
-            assert np.array_equal(a, b)
+            out = np.empty((n, 5))
+            flagged = kernel(commands, index, pos, vel, dist, env._consts, out)
+            outs.append((flagged, out))
+        assert outs[0][0] == outs[1][0]
+        assert np.array_equal(outs[0][1], outs[1][1])
         checked += 1
         scaled += outs[0][0]
     assert checked >= 10 and scaled > 0  # the scaled path (bisection in physics) ran
@@ -102,9 +99,8 @@ def test_compiled_safe_dvc_matches_plain_python(robots: bool) -> None:
         outs = []
         for kernel in (safe._safe_dvc_kernel, safe._safe_dvc):
             n = len(batch)
-            res = (np.empty((n, 2)), np.empty(n), np.empty(n, dtype=np.int64))
-            kernel(batch, policy._index, policy._arcs, policy._params, policy._limits,
-                   commands, np.empty((6, 6)), np.empty(6), np.empty(6, dtype=np.int64), *res)
+            res = (np.empty((n, 2)), np.empty((n, 2)))
+            kernel(batch, commands, policy._index, policy._consts, *res)
             outs.append(res)
         for a, b in zip(*outs, strict=True):
             assert np.array_equal(a, b)
