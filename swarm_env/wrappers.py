@@ -811,8 +811,11 @@ class SafetyShield(BaseParallelWrapper):
     Each step adds ``infos[agent]["safety_shield"] = {"intervened": bool, "scale": λ,
     "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
     adds none). Observations, rewards and spaces pass through unchanged. The per-step work is
-    one compiled call (:func:`_shield_step`; plain Python without numba, the same numbers),
-    about 5-10 µs for 6 robots (``python -m benchmarks.step_rate --safety-only``).
+    one compiled call (:func:`_shield_step`; plain Python without numba, the same numbers)
+    plus the dict handling around it: for 6 robots about 8 µs of CPU per step when few robots
+    need scaling (DVC's commands), ~9 µs (ideal) and ~20 µs (physics: a 24-step bisection for
+    each of ~5 scaled robots) with random actions, measured on a heavily loaded machine
+    (``python -m benchmarks.step_rate --safety-only`` times it in the loop).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the

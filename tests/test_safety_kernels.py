@@ -114,8 +114,9 @@ def test_compiled_robot_sectors_match_plain_python() -> None:
         pos = rng.uniform(-5.0, 5.0, (9, 2))
         active = rng.random(9) < 0.7
         out_a, out_b = np.empty((9, 6)), np.empty((9, 6))
-        sectors._robot_sectors_kernel(pos, active, 0.5, 3.0, 6, sectors._EDGE_EPS, out_a)
-        sectors._robot_sectors(pos, active, 0.5, 3.0, 6, sectors._EDGE_EPS, out_b)
+        sectors._robot_sectors_kernel(pos, active, 0.5, 3.0, 6, sectors._EDGE_EPS, np.inf,
+                                      out_a)
+        sectors._robot_sectors(pos, active, 0.5, 3.0, 6, sectors._EDGE_EPS, np.inf, out_b)
         assert np.array_equal(out_a, out_b)
 
 

@@ -486,12 +486,13 @@ _robot_grid = _jit.jit(_robot_grid) or _robot_grid
 _sense_kernel = _jit.jit(_sense_dense)
 
 
-def _robot_sectors(positions, active, radius, sensor_range, n_sectors, edge_eps,
+def _robot_sectors(positions, active, radius, sensor_range, n_sectors, edge_eps, none,
                    out):  # noqa: ANN001, ANN202
     """``out[i, k]``: the free distance from robot i to the closest *active* robot whose
-    centre direction lies in sector k, within range; inf if none. Each pair's offset, free
-    distance, angle and sector are computed as the scanner's :func:`_offer` does, so a robot
-    that is a sector's closest body reads the same distance in both."""
+    centre direction lies in sector k, within range; ``none`` (inf, or the range) if none.
+    Each pair's offset, free distance, angle and sector are computed as the scanner's
+    :func:`_offer` does, so a robot that is a sector's closest body reads the same distance
+    in both."""
     n = positions.shape[0]
     scale = n_sectors / (2.0 * np.pi)
     for i in range(n):
@@ -511,6 +512,9 @@ def _robot_sectors(positions, active, radius, sensor_range, n_sectors, edge_eps,
             sector = int(angle * scale + edge_eps) % n_sectors
             if free < out[i, sector]:
                 out[i, sector] = free
+        for k in range(n_sectors):
+            if out[i, k] == np.inf:
+                out[i, k] = none
 
 
 _robot_sectors_kernel = _jit.jit(_robot_sectors)
@@ -625,27 +629,32 @@ class SectorRangeSensor(Sensor):
     def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         rd = self.scanner.sense(env.world.positions)
         self.exact_readings = rd
-        robot = self.robot_distances(env.world.positions, env.world.active) \
-            if self.robot_ranges else None
-        if self.range_noise > 0.0 or self.sector_dropout > 0.0:
+        noisy = self.range_noise > 0.0 or self.sector_dropout > 0.0
+        robot = None
+        if self.robot_ranges:  # inf marks "no robot" for the corruption, else the range
+            robot = self.robot_distances(env.world.positions, env.world.active,
+                                         none=np.inf if noisy else self.range)
+        if noisy:
             rd, robot = self._corrupt(rd, rng, robot)
+            if robot is not None:
+                robot = np.where(np.isfinite(robot), robot, self.range)
         self.readings = rd
         n = len(rd.distance)
         blocks = (rd.distance, rd.direction.reshape(n, -1), rd.present.astype(np.float64))
         if robot is None:
             return blocks
-        robot = np.where(np.isfinite(robot), robot, self.range)
         self.robot_readings = robot
         return (*blocks, robot)
 
-    def robot_distances(self, positions: np.ndarray, active: np.ndarray) -> np.ndarray:
-        """(N, S) exact free distance to the closest active robot per sector within range
-        (inf if none): the ``sector_robot_distance`` field before noise and filling."""
+    def robot_distances(self, positions: np.ndarray, active: np.ndarray,
+                        none: float = np.inf) -> np.ndarray:
+        """(N, S) exact free distance to the closest active robot per sector within range,
+        ``none`` where there is none: the ``sector_robot_distance`` field before noise."""
         positions = np.ascontiguousarray(positions, dtype=np.float64)
         out = np.empty((len(positions), self.n_sectors))
         (_robot_sectors_kernel or _robot_sectors)(
             positions, np.ascontiguousarray(active, dtype=np.bool_), self.scanner.radius,
-            self.range, self.n_sectors, _EDGE_EPS, out)
+            self.range, self.n_sectors, _EDGE_EPS, float(none), out)
         return out
 
     def _corrupt(self, rd: SectorReadings, rng: np.random.Generator,
