@@ -7,8 +7,16 @@ evaluated: the :class:`~swarm_env.env.SwarmEnv` wrapped in
 
 :func:`make_vec_env` turns it into the SB3 vector env of parameter sharing through SuperSuit:
 ``black_death`` → ``pettingzoo_env_to_vec_env_v1`` → SuperSuit's ``ConcatVecEnv`` of ``n_envs``
-copies → its SB3 adapter → SB3 ``VecMonitor``. Every robot slot of every copy is one SB3 env
-(``num_envs = n_envs × n_robots``), so SB3 timesteps count *robot* transitions.
+copies → its SB3 adapter → :class:`SwarmEpisodeMonitor`. Every robot slot of every copy is one
+SB3 env (``num_envs = n_envs × n_robots``), so SB3 timesteps count *robot* transitions.
+
+**Episode statistics count episodes, not slots.** SB3's ``VecMonitor`` sees N slots per swarm
+and reports each swarm episode N times, each with one robot's return. :class:`SwarmEpisodeMonitor`
+reports one ``info["episode"]`` per swarm episode instead, on the copy's first slot: ``r`` is
+the team return (the sum of its robots' rewards, what RLlib's ``episode_return_mean`` reports),
+``l`` the episode length in env steps, plus ``robot_r`` (the mean robot return) and the swarm
+metrics at the end (``fitness``, ``n_collided``). So ``rollout/ep_rew_mean`` and the episode
+count in TensorBoard are per episode.
 
 Two defects of SuperSuit 3.11 + gymnasium 1.x are fixed here, in subclasses:
 
@@ -39,12 +47,14 @@ collision (the value of the zero observation learns to be 0).
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from pettingzoo import ParallelEnv
+from stable_baselines3.common.vec_env import VecEnvWrapper
 from supersuit import pettingzoo_env_to_vec_env_v1
 from supersuit.multiagent_wrappers.black_death import black_death_par
 from supersuit.vector import ConcatVecEnv
@@ -107,7 +117,10 @@ class BlackDeath(black_death_par):
     Dead slots get zero observations, zero rewards and empty infos, and their actions are
     dropped, as in SuperSuit. The episode ends when the wrapped env has no live agent left
     (every robot collided or was truncated); then every slot is done, and the slots truncated
-    by the time limit carry ``infos[agent]["TimeLimit.truncated"] = True``.
+    by the time limit carry ``infos[agent]["TimeLimit.truncated"] = True``; every slot's info
+    then holds ``final_swarm``, the env's :meth:`~swarm_env.env.SwarmEnv.swarm_metrics` at the
+    end (SuperSuit's vector env merges the next reset's infos, ``swarm`` included, over the
+    last step's, so the end-of-episode metrics need a key of their own).
     """
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -131,6 +144,9 @@ class BlackDeath(black_death_par):
             if done and truncated:
                 out_infos[agent]["TimeLimit.truncated"] = True
         if done:
+            metrics = self.env.unwrapped.swarm_metrics().to_dict()
+            for agent in self.agents:  # survives SuperSuit's merge of the reset infos
+                out_infos[agent]["final_swarm"] = metrics
             self.agents = []
         return out_obs, out_rewards, out_terms, out_truncs, out_infos
 
@@ -162,10 +178,9 @@ def make_vec_env(env_fn: Callable[[], ParallelEnv], n_envs: int = 1) -> Any:
     """The SB3 vector env of ``n_envs`` copies of ``env_fn()`` with one slot per robot.
 
     The chain is BlackDeath → ``pettingzoo_env_to_vec_env_v1`` → ``ConcatVecEnv`` (in this
-    process) → :class:`SeededSB3VecEnv` → ``VecMonitor``; see the module docstring.
+    process) → :class:`SeededSB3VecEnv` → :class:`SwarmEpisodeMonitor`; see the module
+    docstring.
     """
-    from stable_baselines3.common.vec_env import VecMonitor
-
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
 
@@ -174,4 +189,61 @@ def make_vec_env(env_fn: Callable[[], ParallelEnv], n_envs: int = 1) -> Any:
 
     with warnings.catch_warnings():  # SB3 probes render_mode, which SuperSuit's env lacks
         warnings.filterwarnings("ignore", message="The `render_mode` attribute is not defined")
-        return VecMonitor(SeededSB3VecEnv(ConcatVecEnv([markov] * n_envs)))
+        return SwarmEpisodeMonitor(SeededSB3VecEnv(ConcatVecEnv([markov] * n_envs)), n_envs)
+
+
+class SwarmEpisodeMonitor(VecEnvWrapper):
+    """One ``info["episode"]`` per swarm episode (not per robot slot); see the module docstring.
+
+    The slots of copy c are ``c·N … c·N + N − 1`` (``ConcatVecEnv`` order, N robots), and all
+    of them end together (:class:`BlackDeath`). When copy c's episode ends, its first slot's
+    info gets ``episode = {"r": team return, "l": env steps, "t": seconds since start,
+    "robot_r": mean robot return, "fitness", "n_collided"}``; the other slots get none, so SB3's
+    ``ep_info_buffer`` holds one entry per episode.
+    """
+
+    def __init__(self, venv: Any, n_copies: int) -> None:
+        super().__init__(venv)
+        if venv.num_envs % n_copies:
+            raise ValueError(f"{venv.num_envs} slots do not split into {n_copies} copies")
+        self.n_copies = n_copies
+        self.n_robots = venv.num_envs // n_copies
+        self._returns = np.zeros(venv.num_envs)
+        self._lengths = np.zeros(n_copies, dtype=np.int64)
+        self._start = time.time()
+        self.episodes = 0  # swarm episodes finished so far
+
+    def reset(self) -> np.ndarray:
+        observations = self.venv.reset()
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
+        return observations
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
+        observations, rewards, dones, infos = self.venv.step_wait()
+        self._returns += rewards
+        self._lengths += 1
+        infos = list(infos)
+        for copy in range(self.n_copies):
+            first = copy * self.n_robots
+            slots = slice(first, first + self.n_robots)
+            if not dones[slots].any():
+                continue
+            if not dones[slots].all():
+                raise RuntimeError(f"copy {copy}: only some of its robot slots ended "
+                                   f"({dones[slots].tolist()})")
+            swarm = next((i["final_swarm"] for i in infos[slots] if "final_swarm" in i), {})
+            info = dict(infos[first])
+            info["episode"] = {
+                "r": float(self._returns[slots].sum()),
+                "l": int(self._lengths[copy]),
+                "t": round(time.time() - self._start, 6),
+                "robot_r": float(self._returns[slots].mean()),
+                "fitness": swarm.get("fitness"),
+                "n_collided": swarm.get("n_collided"),
+            }
+            infos[first] = info
+            self._returns[slots] = 0.0
+            self._lengths[copy] = 0
+            self.episodes += 1
+        return observations, rewards, dones, infos

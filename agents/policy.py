@@ -15,6 +15,13 @@ frozen as with ``VecNormalize(training=False)`` — which :class:`ModelPolicy` a
 ``model.predict``, so no vector env is needed. A model without the file (older runs, or
 ``--no-normalize``) takes raw observations; one whose ``config.json`` says ``"normalize": true``
 but whose statistics are missing is an error rather than a silently wrong policy.
+
+**RLlib runs.** The ``--out`` folder of ``agents.train --backend rllib`` (or one of its
+checkpoint folders) is recognised by :func:`is_rllib_run` and loaded by
+:func:`load_rllib_case`: the shared RLModule of the checkpoint, behind an :class:`RLlibPolicy`
+that acts as RLlib's default connectors do at inference (observations divided by the recorded
+scale, the distribution's deterministic action, unsquashed from [-1, 1] to the action space and
+clipped) — without starting Ray.
 """
 
 from __future__ import annotations
@@ -230,6 +237,8 @@ def load_model_case(
     """
     from agents.envs import WRAPPERS, make_env
 
+    if is_rllib_run(path):  # agents.train --backend rllib: its own loader
+        return load_rllib_case(path, env_overrides, wrapper, name=name, shield=shield)
     file = model_file(path)
     config = load_config(file)
     algo = model_algo(file, config)
@@ -265,3 +274,109 @@ def load_model_case(
                          f"the model takes {model.observation_space.shape}")
     key = name or (algo if config else file.stem)
     return env, ModelPolicy(model, key, normalizer)
+
+
+# --- RLlib (agents.train --backend rllib) -------------------------------------------------------
+def is_rllib_run(path: str | Path) -> bool:
+    """True if ``path`` is an ``agents.train --backend rllib`` run folder or checkpoint folder."""
+    from agents.rllib import CHECKPOINT, CHECKPOINT_META
+
+    p = Path(path)
+    if not p.is_dir():
+        return False
+    return ((p / CHECKPOINT_META).is_file() or (p / CHECKPOINT / CHECKPOINT_META).is_file()
+            or any((c / CHECKPOINT_META).is_file() for c in p.glob("checkpoints/ppo_*_steps")))
+
+
+class RLlibPolicy:
+    """An RLlib RLModule behind the swarm policy interface (deterministic actions).
+
+    ``__call__`` maps (n, obs_dim) observations of the live robots to (n, act_dim) actions:
+    divided by ``obs_scale`` (if the run scaled them), ``forward_inference``, the action
+    distribution's deterministic sample (the Gaussian's mean), then RLlib's unsquash from
+    [-1, 1] to ``action_space`` with clipping — what RLlib's ``normalize_actions=True``
+    (its default) does before the env sees the action.
+    """
+
+    def __init__(self, module: Any, action_space: Any, name: str = "rllib_ppo",
+                 obs_scale: np.ndarray | None = None) -> None:
+        self.module = module
+        self.name = name
+        self.obs_scale = obs_scale
+        self.low = np.asarray(action_space.low, dtype=np.float64)
+        self.high = np.asarray(action_space.high, dtype=np.float64)
+        self.obs_dim = int(module.observation_space.shape[0])
+        self.seed: int | None = None
+        self._dist = module.get_inference_action_dist_cls()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Accept the episode seed (the policy is deterministic: nothing to re-seed)."""
+        self.seed = seed
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        import torch
+
+        obs = np.asarray(observations, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(
+                f"policy {self.name!r} expects (n, {self.obs_dim}) observations, got {obs.shape}")
+        if obs.shape[0] == 0:
+            return np.zeros((0, self.low.shape[0]))
+        if self.obs_scale is not None:
+            obs = obs / self.obs_scale
+        with torch.no_grad():
+            out = self.module.forward_inference({"obs": torch.from_numpy(obs.astype(np.float32))})
+            action = self._dist.from_logits(out["action_dist_inputs"]).to_deterministic().sample()
+        a = action.numpy().astype(np.float64).reshape(obs.shape[0], -1)
+        return np.clip(self.low + (a + 1.0) * (self.high - self.low) / 2.0, self.low, self.high)
+
+
+def load_rllib_case(
+    path: str | Path,
+    env_overrides: dict[str, Any] | None = None,
+    wrapper: str = "auto",
+    *,
+    name: str | None = None,
+    shield: bool | None = None,
+) -> tuple[ParallelEnv, RLlibPolicy]:
+    """The env and the policy of an RLlib run, for :func:`~swarm_env.policy.rollout`.
+
+    ``path`` is the run's ``--out`` folder (its newest checkpoint: :func:`agents.rllib.
+    find_checkpoint`) or a checkpoint folder; the other arguments are those of
+    :func:`load_model_case`, read against the ``config.json`` saved in the checkpoint.
+    """
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    from agents.envs import WRAPPERS, make_env
+    from agents.rllib import POLICY_ID, find_checkpoint
+
+    checkpoint = find_checkpoint(path)
+    config = json.loads((checkpoint / "config.json").read_text())
+    recorded = config.get("wrapper") or {}
+    trained = recorded.get("mode", "pso")
+    if wrapper == "auto":
+        wrapper = trained
+    if wrapper not in WRAPPERS:
+        raise ValueError(f"wrapper must be one of {list(WRAPPERS)} or 'auto', got {wrapper!r}")
+    if _ACTION_KIND[trained] != _ACTION_KIND[wrapper]:
+        raise ValueError(f"RLlib run {path} was trained with wrapper {trained!r}; wrapper "
+                         f"{wrapper!r} gives its actions another meaning")
+    env_config = SwarmConfig.from_dict(config["env"]).with_overrides(**(env_overrides or {}))
+    shield_record = config.get("shield") or {}
+    use_shield = bool(shield_record) if shield is None else bool(shield)
+    env = make_env(env_config, wrapper, recorded.get("max_speed"), recorded.get("beta", 0.9),
+                   shield=use_shield, shield_margin=float(shield_record.get("margin", 1e-3)))
+    module_dir = checkpoint / "learner_group" / "learner" / "rl_module" / POLICY_ID
+    module = RLModule.from_checkpoint(str(module_dir.resolve()))
+    module.eval()
+    agent = env.possible_agents[0]
+    if module.observation_space.shape != env.observation_space(agent).shape:
+        raise ValueError(f"RLlib run {path} takes observations of shape "
+                         f"{module.observation_space.shape}, the env gives "
+                         f"{env.observation_space(agent).shape} (was n_sectors changed?)")
+    scale = config.get("obs_scale")
+    obs_scale = None if scale is None else np.asarray(scale, dtype=np.float64)
+    if obs_scale is not None and obs_scale.shape != module.observation_space.shape:
+        raise ValueError(f"RLlib run {path}: obs_scale has shape {obs_scale.shape}, the module "
+                         f"takes {module.observation_space.shape}")
+    return env, RLlibPolicy(module, module.action_space, name or "rllib_ppo", obs_scale)

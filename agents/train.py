@@ -17,7 +17,8 @@ file                        contents
 ``checkpoints/``            ``ALGO_<timesteps>_steps.zip`` every ``--checkpoint-every`` steps
                             (and ``ALGO_vecnormalize_<timesteps>_steps.pkl`` when normalizing,
                             with a copy of ``config.json`` so a checkpoint evaluates as is)
-``tb/``                     TensorBoard logs, only if ``tensorboard`` is installed
+``tb/ALGO_<k>/``            TensorBoard event files (``--tensorboard``, the default; a resumed
+                            run continues the latest ``ALGO_<k>``), see *Logging* below
 ``replay_buffer.pkl``       SAC/TD3 only, only when interrupted: the replay buffer
                             (``save_replay_buffer``), loaded again by ``--resume``
 ==========================  ==================================================================
@@ -133,6 +134,19 @@ before the model is built with ``seed=None``, then the model's action space (SAC
 warm-up actions) and the vector env (copy i starts from env seed ``seed + i`` at the first
 reset of ``learn``). Two runs with one seed are identical on CPU.
 
+**Logging.** SB3's logger is pointed into ``--out`` (never SB3's default
+``/tmp/SB3-<date>`` folder): TensorBoard event files in ``OUT/tb/ALGO_<k>`` and, with
+``--verbose 1``, the usual table on stdout; ``--no-tensorboard`` keeps only stdout. Episode
+statistics are per swarm episode (:class:`agents.envs.SwarmEpisodeMonitor`): ``rollout/ep_rew_mean``
+is the mean team return (sum over robots) of the last 100 episodes, ``rollout/ep_len_mean`` their
+length in env steps, and :class:`EpisodeStats` adds ``rollout/episodes`` (episodes finished so
+far), ``rollout/ep_robot_rew_mean`` (mean robot return), ``rollout/ep_fitness_mean`` and
+``rollout/ep_collided_mean``.
+
+**Backends.** ``--backend sb3`` (the default) is everything above; ``--backend rllib`` trains
+RLlib PPO (:mod:`agents.rllib`: one shared policy, ``--env-runners``, checkpoints, ``--resume``,
+``--address``); ``baselines.evaluate --model OUT`` takes the ``--out`` folder of either.
+
 Every env keyword is an option spelled with dashes (``--n-robots``, ``--dt``, ``--dynamics``,
 ``--max-steps``, ``--course-seed``, ...), as in ``baselines.evaluate``.
 """
@@ -143,6 +157,7 @@ import argparse
 import contextlib
 import importlib.util
 import json
+import math
 import os
 import platform
 import re
@@ -162,6 +177,7 @@ from typing import Any
 from swarm_env.config import ConfigError, SwarmConfig
 
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
+BACKENDS: tuple[str, ...] = ("sb3", "rllib")
 
 # Hyperparameters exposed as options, per algorithm: name -> default. SB3's defaults except
 # PPO's rollout (n_steps is per slot: 256 × 24 slots = 6144 transitions per update with the
@@ -484,6 +500,63 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
+def tensorboard_run(folder: Path, name: str, resume: bool = False) -> Path:
+    """The TensorBoard folder of a run: ``folder/NAME_<k>``, k one past the latest.
+
+    A resumed run continues the latest ``NAME_<k>`` (its event files go on from the resumed
+    step), as SB3 does with ``reset_num_timesteps=False``.
+    """
+    pattern = re.compile(rf"^{re.escape(name)}_(\d+)$")
+    runs = [int(m[1]) for p in (folder.iterdir() if folder.is_dir() else [])
+            if (m := pattern.match(p.name)) and p.is_dir()]
+    latest = max(runs, default=0)
+    return folder / f"{name}_{latest if resume and latest else latest + 1}"
+
+
+def sb3_logger(out: Path, tb_run: Path | None, verbose: int) -> Any:
+    """SB3's logger for a run in ``out``: TensorBoard in ``tb_run`` (if given), stdout if verbose.
+
+    Set with ``model.set_logger``, so ``learn`` never calls SB3's ``configure()`` with no
+    folder, which creates ``/tmp/SB3-<date>`` on every run.
+    """
+    from stable_baselines3.common.logger import configure
+
+    formats = (["stdout"] if verbose >= 1 else []) + (["tensorboard"] if tb_run else [])
+    return configure(str(tb_run or out), formats)
+
+
+def EpisodeStats() -> Any:  # noqa: N802 - a class factory, used like a class
+    """An SB3 callback logging per-episode swarm statistics at each rollout's end.
+
+    ``rollout/episodes``: swarm episodes finished so far (one per episode, not per robot slot);
+    ``rollout/ep_robot_rew_mean``, ``rollout/ep_fitness_mean``, ``rollout/ep_collided_mean``:
+    means over SB3's episode buffer (the last 100 episodes) of the mean robot return, the final
+    fitness (eq. 42) and the collided robots, from :class:`agents.envs.SwarmEpisodeMonitor`.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _EpisodeStats(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            from agents.envs import SwarmEpisodeMonitor
+
+            env = self.model.get_env()
+            while env is not None and not isinstance(env, SwarmEpisodeMonitor):
+                env = getattr(env, "venv", None)
+            if env is not None:
+                self.logger.record("rollout/episodes", env.episodes)
+            buffer = list(self.model.ep_info_buffer or [])
+            for key, name in (("robot_r", "ep_robot_rew_mean"), ("fitness", "ep_fitness_mean"),
+                              ("n_collided", "ep_collided_mean")):
+                values = [float(e[key]) for e in buffer if e.get(key) is not None]
+                if values:
+                    self.logger.record(f"rollout/{name}", math.fsum(values) / len(values))
+
+    return _EpisodeStats()
+
+
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
@@ -512,6 +585,7 @@ def train(
     clip_obs: float = 10.0,
     resume: str | Path | bool | None = None,
     shield_margin: float | None = None,
+    tensorboard: bool = True,
 ) -> TrainResult:
     """Train ``algo`` with parameter sharing and save ``model.zip`` + ``config.json`` in ``out``.
 
@@ -541,6 +615,8 @@ def train(
             must describe the same run (:func:`check_resume_config`).
         shield_margin: train behind a :class:`~swarm_env.wrappers.SafetyShield` of this margin
             (m); None: no shield. Recorded as ``config.json``'s ``shield``.
+        tensorboard: write TensorBoard event files in ``out/tb/ALGO_<k>`` (module docstring,
+            *Logging*); False: stdout only. Either way nothing is written outside ``out``.
 
     Raises:
         TrainingInterrupted: on KeyboardInterrupt during training, after saving the run
@@ -560,6 +636,9 @@ def train(
     normalize, normalize_reward = bool(normalize), bool(normalize_reward)
     if not clip_obs > 0:
         raise ValueError(f"clip_obs must be > 0, got {clip_obs!r}")
+    if tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise ValueError("tensorboard=True but the tensorboard package is not installed "
+                         "(install the rl extra, or pass --no-tensorboard)")
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
     shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or 1e-3}
@@ -610,8 +689,6 @@ def train(
                 vec_env = VecNormalize(vec_env, norm_obs=normalize, norm_reward=normalize_reward,
                                        clip_obs=clip_obs, gamma=params["gamma"])
 
-    tensorboard = importlib.util.find_spec("tensorboard") is not None
-    tb_dir = str(out / "tb") if tensorboard else None
     start_steps = point.timesteps if point else 0
     run_seed = resume_seed(seed, start_steps) if point else seed
     set_random_seed(run_seed)
@@ -624,16 +701,16 @@ def train(
             seed=None,  # SuperSuit's vec env cannot take SB3's seed; seeded below
             device="cpu",
             verbose=verbose,
-            tensorboard_log=tb_dir,
             **kwargs,
         )
     else:  # weights, optimizer state and num_timesteps; load() forces an env reset
-        model = _algo_class(algo).load(point.model, env=vec_env, device="cpu", verbose=verbose,
-                                       tensorboard_log=tb_dir)
+        model = _algo_class(algo).load(point.model, env=vec_env, device="cpu", verbose=verbose)
         if point.replay_buffer is not None:
             model.load_replay_buffer(point.replay_buffer)
     model.action_space.seed(run_seed)
     vec_env.seed(run_seed)  # applied at learn()'s first reset
+    tb_run = tensorboard_run(out / "tb", algo, resume=point is not None) if tensorboard else None
+    model.set_logger(sb3_logger(out, tb_run, verbose))
 
     record: dict[str, Any] = {
         "algo": algo,
@@ -652,7 +729,8 @@ def train(
         "clip_obs": clip_obs if normalize else None,
         "vecnormalize": stats_file,
         "checkpoint_every": checkpoint_every,
-        "tensorboard": tensorboard,
+        "backend": "sb3",
+        "tensorboard": str(tb_run.relative_to(out)) if tb_run is not None else None,
         "model": "model.zip",
         "status": "running",
         "versions": _versions(),
@@ -676,6 +754,7 @@ def train(
                                               start_steps // vec_env.num_envs,
                                               stats_file is not None))
         _write_json(out / "checkpoints" / "config.json", record)
+    callbacks.append(EpisodeStats())
     bar = ProgressBarCallback() if progress_bar else None  # ours, to close it on interrupt
     if bar is not None:
         callbacks.append(bar)
@@ -700,6 +779,8 @@ def train(
         raise
     finally:
         vec_env.close()
+        with contextlib.suppress(Exception):  # flush the TensorBoard files
+            model.logger.close()
 
     done = int(model.num_timesteps)
     session = max(done - start_steps, 0)
@@ -740,9 +821,6 @@ def _save_run(model: Any, vec_env: Any, out: Path, stats_file: str | None,
     elif not interrupted:
         buffer.unlink(missing_ok=True)
     saved.insert(0, _atomic(out / "model.zip", model.save))
-    if interrupted:
-        with contextlib.suppress(Exception):  # flush TensorBoard; learn() makes a new logger
-            model.logger.close()
     return saved
 
 
@@ -752,7 +830,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split(
         "\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--algo", choices=ALGOS, default="ppo", help="SB3 algorithm")
+    p.add_argument("--backend", choices=BACKENDS, default="sb3",
+                   help="sb3: stable-baselines3 (any --algo); rllib: RLlib PPO (agents.rllib)")
+    p.add_argument("--algo", choices=ALGOS, default="ppo",
+                   help="SB3 algorithm (the rllib backend trains ppo)")
     p.add_argument("--timesteps", type=int, default=100_000,
                    help="SB3 timesteps (robot transitions over every slot)")
     p.add_argument("--seed", type=int, default=0, help="seed of torch/numpy/random and the envs")
@@ -779,6 +860,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(None: on for ppo with --normalize, off for sac/td3)")
     p.add_argument("--clip-obs", type=float, default=10.0,
                    help="VecNormalize's clip of normalized observations")
+    p.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True,
+                   help="TensorBoard event files in OUT/tb")
     p.add_argument("--shield", action="store_true",
                    help="train behind swarm_env.wrappers.SafetyShield (recorded in config.json)")
     p.add_argument("--shield-margin", type=float, default=1e-3,
@@ -800,8 +883,44 @@ def build_parser() -> argparse.ArgumentParser:
         hp.add_argument("--" + name.replace("_", "-"), type=kind, default=None, help=text)
     hp.add_argument("--net-arch", type=int, nargs="+", default=None,
                     help="hidden layer sizes; ppo 64 64, sac 256 256, td3 400 300")
+    for name, kind, text in (
+        ("train_batch_size", int, "rllib: robot transitions per update, 6144"),
+        ("clip_range", float, "rllib: PPO clip, 0.3"),
+        ("vf_clip", float, "rllib: value-loss clip, 10"),
+        ("kl_coeff", float, "rllib: KL penalty coefficient (0: no KL loss), 0.2"),
+    ):
+        hp.add_argument("--" + name.replace("_", "-"), type=kind, default=None, help=text)
+    ray = p.add_argument_group("rllib backend (agents.rllib)")
+    ray.add_argument("--env-runners", type=int, default=1,
+                     help="RLlib env runner actors (0: sample in the driver, to debug)")
+    ray.add_argument("--address", default=None,
+                     help="Ray cluster to join (default: a local Ray with its files in OUT/ray)")
+    ray.add_argument("--num-cpus", type=int, default=None,
+                     help="CPUs of the local Ray (default: every core)")
     add_env_options(p)
     return p
+
+
+def _train_rllib(args: argparse.Namespace, hyperparameters: dict[str, Any]) -> TrainResult:
+    """``--backend rllib``: :func:`agents.rllib.train_rllib` with the command line's options."""
+    from agents.rllib import train_rllib
+    from swarm_env.cli import env_overrides
+
+    if args.algo != "ppo":
+        raise ValueError(f"--backend rllib trains ppo, not --algo {args.algo}")
+    ignored = [name for name, value, default in (
+        ("--n-envs", args.n_envs, 4), ("--threads", args.threads, 1),
+        ("--normalize-reward", args.normalize_reward, None), ("--clip-obs", args.clip_obs, 10.0))
+        if value != default]
+    if ignored:
+        raise ValueError(f"options {ignored} apply to --backend sb3 only")
+    return train_rllib(
+        args.timesteps, args.seed, args.env_runners, args.out, env_overrides(args),
+        wrapper=args.wrapper, wrapper_max_speed=args.wrapper_max_speed, beta=args.beta,
+        hyperparameters=hyperparameters, checkpoint_every=args.checkpoint_every,
+        resume=args.resume, normalize=args.normalize, tensorboard=args.tensorboard,
+        address=args.address, num_cpus=args.num_cpus,
+        shield_margin=args.shield_margin if args.shield else None, verbose=args.verbose)
 
 
 def resume_command(argv: Sequence[str]) -> str:
@@ -826,14 +945,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    names = set(HYPERPARAMETERS[args.algo])
-    given = {k: getattr(args, k) for k in {n for p in HYPERPARAMETERS.values() for n in p}}
+    from agents.rllib import HYPERPARAMETERS as RLLIB_HYPERPARAMETERS
+
+    known = {n for p in HYPERPARAMETERS.values() for n in p} | set(RLLIB_HYPERPARAMETERS)
+    given = {k: getattr(args, k) for k in known}
+    if args.backend == "rllib":
+        names, what = set(RLLIB_HYPERPARAMETERS), "--backend rllib"
+    else:
+        names, what = set(HYPERPARAMETERS[args.algo]), f"--algo {args.algo}"
+    given = {k: v for k, v in given.items() if k in names or v is not None}
     wrong = sorted(k for k, v in given.items() if v is not None and k not in names)
     with interrupt_signals() as caught:
         try:
             if wrong:
-                raise ValueError(f"options {wrong} do not apply to --algo {args.algo}")
-            result = train(
+                raise ValueError(f"options {wrong} do not apply to {what}")
+            if args.backend == "rllib":
+                result = _train_rllib(args, given)
+            else:
+                result = train(
                 args.algo, args.timesteps, args.seed, args.n_envs, args.wrapper, args.out,
                 env_overrides(args), wrapper_max_speed=args.wrapper_max_speed, beta=args.beta,
                 hyperparameters=given, checkpoint_every=args.checkpoint_every,
@@ -842,6 +971,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 normalize_reward=args.normalize_reward, clip_obs=args.clip_obs,
                 resume=args.resume,
                 shield_margin=args.shield_margin if args.shield else None,
+                tensorboard=args.tensorboard,
             )
         except TrainingInterrupted as stop:
             c = stop.result.config

@@ -1,0 +1,456 @@
+"""Train RLlib PPO on the swarm course: ``python -m agents.train --backend rllib``.
+
+One PPO policy (``"shared"``) acts for every robot: RLlib's new API stack (RLModule, Learner,
+EnvRunner) over :class:`agents.rllib_env.SwarmMultiAgentEnv`, the episode-end adapter, with
+every robot mapped to the shared module. ``--timesteps`` counts robot transitions
+(``count_steps_by="agent_steps"``), as SB3's do, and so do the batch sizes. Training runs
+whole ``algo.train()`` iterations until the total reaches ``--timesteps``.
+
+===============================  ===============================================================
+in ``--out``                     contents
+===============================  ===============================================================
+``checkpoint/``                  the final RLlib checkpoint (``Algorithm.save_to_path``) with
+                                 ``swarm_checkpoint.json`` (its timesteps) and a copy of
+                                 ``config.json``; ``baselines.evaluate --model OUT`` loads it
+``checkpoints/ppo_<n>_steps/``   a checkpoint after the first iteration past every
+                                 ``--checkpoint-every`` timesteps (0: none), named by the
+                                 timesteps it holds
+``config.json``                  ``backend: "rllib"``, timesteps, seed, env runners, wrapper,
+                                 env config, hyperparameters, the observation scale, versions;
+                                 ``status`` running → done / interrupted / failed
+``tb/rllib_ppo_<k>/``            TensorBoard: per-episode statistics and the learner's losses
+``ray/``                         the local Ray's session files and logs (its ``_temp_dir``)
+``rllib/``                       RLlib's (empty) trainable log folder, instead of ~/ray_results
+===============================  ===============================================================
+
+**Ray.** A local Ray is started for the run (``num_cpus``: every core, or ``--num-cpus``) with
+its temp dir in ``OUT/ray``; when that path is too long for Ray's Unix sockets (107 bytes), a
+short symlink in the system temp dir points to it for the run's length and is removed after. With
+``--address`` the run joins that cluster instead (its nodes must import this project: the
+workers get ``PYTHONPATH`` set to it through the job's ``runtime_env``). If Ray is already
+initialized in the process, it is used as is and left running. ``--env-runners 0`` samples in
+the driver (to debug; ``ray.init(local_mode=True)`` no longer exists); N > 0 starts N
+``MultiAgentEnvRunner`` actors.
+
+**Observations.** RLlib's ``MeanStdFilter`` keeps one filter per agent id, which a policy
+evaluated on an unnamed batch of robots cannot reproduce; the adapter instead divides every
+observation by a fixed scale from the env (:func:`agents.rllib_env.observation_scale`: lengths
+by the course extent, speeds by the robot's max speed, sector distances by the sensor range),
+recorded in ``config.json`` and applied again by the evaluation (``--no-normalize``: raw).
+
+**Interrupts and resume** work as for SB3 (:mod:`agents.train`): SIGINT/SIGTERM stops after
+the iteration in progress is cut, saves ``checkpoint/`` with ``status`` ``"interrupted"`` and
+exits 130/143; ``--resume [PATH]`` restores the newest of ``checkpoint/`` and ``checkpoints/*``
+(or PATH) — weights, optimizer, connector and metrics state — and continues to ``--timesteps``,
+after checking that the run is the recorded one (:data:`RESUME_KEYS`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from agents.train import (
+    ResumeError,
+    TrainingInterrupted,
+    TrainResult,
+    _signals_deferred,
+    _versions,
+    _write_json,
+    check_resume_config,
+    tensorboard_run,
+)
+from swarm_env.config import SwarmConfig
+
+__all__ = ["HYPERPARAMETERS", "RESUME_KEYS", "find_checkpoint", "ray_session", "train_rllib"]
+
+POLICY_ID = "shared"
+# RLlib PPO's hyperparameters exposed as options, under SB3's names where they mean the same:
+# name -> default. The rollout (6144 robot transitions per update), minibatch, epochs, lr, γ, λ
+# and network are agents.train's SB3 PPO defaults; clip_range, vf_clip and kl_coeff are RLlib's.
+HYPERPARAMETERS: dict[str, Any] = {
+    "learning_rate": 3e-4,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "train_batch_size": 6144,
+    "batch_size": 512,
+    "n_epochs": 10,
+    "clip_range": 0.3,
+    "vf_clip": 10.0,
+    "kl_coeff": 0.2,
+    "ent_coef": 0.0,
+    "net_arch": [64, 64],
+}
+RESUME_KEYS: tuple[str, ...] = ("backend", "algo", "wrapper", "env", "hyperparameters",
+                                "normalize", "obs_scale", "shield")
+CHECKPOINT = "checkpoint"
+CHECKPOINT_META = "swarm_checkpoint.json"
+_SOCKET_PATH_MAX = 107  # bytes of sun_path; Ray's longest socket is …/session_<…>/sockets/…
+_RAY_SOCKET_SUFFIX = 64  # "/session_2026-12-15_07-43-29_814405_2307/sockets/plasma_store" + slack
+
+
+def resolve_hyperparameters(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """:data:`HYPERPARAMETERS` updated by the non-None ``overrides`` (unknown names: error)."""
+    params = dict(HYPERPARAMETERS)
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        if key not in params:
+            raise ValueError(f"hyperparameter {key!r} does not apply to the rllib backend; "
+                             f"known: {sorted(params)}")
+        params[key] = list(value) if key == "net_arch" else value
+    for key in ("train_batch_size", "batch_size", "n_epochs"):
+        if not isinstance(params[key], int) or params[key] < 1:
+            raise ValueError(f"{key} must be an integer >= 1, got {params[key]!r}")
+    if params["batch_size"] > params["train_batch_size"]:
+        raise ValueError(f"batch_size {params['batch_size']} exceeds train_batch_size "
+                         f"{params['train_batch_size']}")
+    return params
+
+
+def _project_root() -> str:
+    return str(Path(__file__).resolve().parents[1])
+
+
+@contextlib.contextmanager
+def ray_session(out: Path, address: str | None = None, num_cpus: int | None = None,
+                verbose: int = 1) -> Iterator[None]:
+    """Ray for one run: a local instance with its files in ``out/ray`` (module docstring).
+
+    With ``address``, join that cluster. Workers import this project (``PYTHONPATH``).
+    RLlib's trainable log folder goes to ``out/rllib`` instead of ``~/ray_results``.
+    """
+    import ray
+    import ray.tune.trainable.trainable as trainable
+
+    previous_storage = trainable.DEFAULT_STORAGE_PATH
+    trainable.DEFAULT_STORAGE_PATH = str((out / "rllib").resolve())
+    if ray.is_initialized():
+        try:
+            yield
+        finally:
+            trainable.DEFAULT_STORAGE_PATH = previous_storage
+        return
+    root = _project_root()
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)
+    kwargs: dict[str, Any] = {
+        "runtime_env": {"env_vars": {"PYTHONPATH": path, "OMP_NUM_THREADS": "1",
+                                     "MKL_NUM_THREADS": "1"}},
+        "include_dashboard": False,
+        "log_to_driver": verbose >= 1,
+        "logging_level": "WARNING",
+    }
+    link_dir = None
+    if address is None:
+        temp = (out / "ray").resolve()
+        temp.mkdir(parents=True, exist_ok=True)
+        if len(str(temp).encode()) + _RAY_SOCKET_SUFFIX > _SOCKET_PATH_MAX:
+            link_dir = Path(tempfile.mkdtemp(prefix="swarm-ray-"))
+            (link_dir / "r").symlink_to(temp, target_is_directory=True)
+            temp = link_dir / "r"
+        kwargs.update(_temp_dir=str(temp), num_cpus=num_cpus)
+    else:
+        kwargs["address"] = address
+    try:
+        ray.init(**kwargs)
+        yield
+    finally:
+        with contextlib.suppress(Exception):
+            ray.shutdown()
+        trainable.DEFAULT_STORAGE_PATH = previous_storage
+        if link_dir is not None:
+            (link_dir / "r").unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                link_dir.rmdir()
+
+
+def build_config(spec: dict[str, Any], params: dict[str, Any], seed: int,
+                 env_runners: int) -> Any:
+    """The ``PPOConfig`` of a run: one shared module, agent-step counting, our env adapter."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    from agents.rllib_env import SwarmMultiAgentEnv
+
+    def to_shared(agent_id: str, episode: Any, **kwargs: Any) -> str:
+        return POLICY_ID
+
+    return (
+        PPOConfig()
+        .environment(SwarmMultiAgentEnv, env_config=spec)
+        .env_runners(num_env_runners=env_runners, num_envs_per_env_runner=1,
+                     num_cpus_per_env_runner=1)
+        .learners(num_learners=0)
+        .multi_agent(policies={POLICY_ID}, policy_mapping_fn=to_shared,
+                     count_steps_by="agent_steps")
+        .training(lr=params["learning_rate"], gamma=params["gamma"],
+                  lambda_=params["gae_lambda"],
+                  train_batch_size_per_learner=params["train_batch_size"],
+                  minibatch_size=params["batch_size"], num_epochs=params["n_epochs"],
+                  clip_param=params["clip_range"], vf_clip_param=params["vf_clip"],
+                  kl_coeff=params["kl_coeff"], use_kl_loss=params["kl_coeff"] > 0,
+                  entropy_coeff=params["ent_coef"])
+        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=list(params["net_arch"]),
+                                                   fcnet_activation="tanh",
+                                                   vf_share_layers=False))
+        .debugging(seed=seed, log_level="ERROR")
+    )
+
+
+def _checkpoint_steps(folder: Path) -> int:
+    meta = folder / CHECKPOINT_META
+    if not meta.is_file():
+        raise ResumeError(f"--resume: {folder} is not a checkpoint of agents.train --backend "
+                          f"rllib (no {CHECKPOINT_META})")
+    return int(json.loads(meta.read_text())["timesteps"])
+
+
+def find_checkpoint(path: str | Path) -> Path:
+    """The RLlib checkpoint at ``path``: itself, or the newest of ``checkpoint/`` and
+    ``checkpoints/ppo_<n>_steps/`` in a run folder (last written, then most timesteps)."""
+    p = Path(path)
+    if (p / CHECKPOINT_META).is_file():
+        return p
+    candidates = [c for c in [p / CHECKPOINT, *sorted((p / "checkpoints").glob("ppo_*_steps"))]
+                  if (c / CHECKPOINT_META).is_file()]
+    if not candidates:
+        raise ResumeError(f"no RLlib checkpoint in {p} (no {CHECKPOINT}/ or "
+                          "checkpoints/ppo_<n>_steps/ with a swarm_checkpoint.json)")
+    return max(candidates, key=lambda c: ((c / CHECKPOINT_META).stat().st_mtime_ns,
+                                          _checkpoint_steps(c)))
+
+
+def _save_checkpoint(algo: Any, folder: Path, timesteps: int, iteration: int,
+                     record: dict[str, Any]) -> Path:
+    """``algo.save_to_path`` into ``folder`` atomically (a temporary folder, then renames)."""
+    tmp = folder.with_name(f".{folder.name}.tmp")
+    old = folder.with_name(f".{folder.name}.old")
+    for stale in (tmp, old):
+        shutil.rmtree(stale, ignore_errors=True)
+    algo.save_to_path(str(tmp.resolve()))
+    _write_json(tmp / "config.json", record)
+    _write_json(tmp / CHECKPOINT_META, {"timesteps": timesteps, "iteration": iteration})
+    if folder.exists():
+        os.replace(folder, old)
+    os.replace(tmp, folder)
+    shutil.rmtree(old, ignore_errors=True)
+    return folder
+
+
+def _agent_steps(result: dict[str, Any]) -> int:
+    """Robot transitions sampled in one ``algo.train()`` iteration (summed over robots)."""
+    steps = result.get("env_runners", {}).get("num_agent_steps_sampled", {})
+    return int(sum(steps.values())) if isinstance(steps, dict) else int(steps)
+
+
+def _log_iteration(writer: Any, result: dict[str, Any], step: int) -> None:
+    """TensorBoard scalars of one iteration, under SB3's names where they mean the same.
+
+    ``rollout/ep_rew_mean`` is RLlib's ``episode_return_mean``: the team return (sum over
+    robots) per episode, as :class:`agents.envs.SwarmEpisodeMonitor` logs it for SB3.
+    """
+    runners = result.get("env_runners", {})
+    scalars = {
+        "rollout/ep_rew_mean": runners.get("episode_return_mean"),
+        "rollout/ep_len_mean": runners.get("episode_len_mean"),
+        "rollout/episodes": runners.get("num_episodes_lifetime"),
+        "rollout/episodes_this_iter": runners.get("num_episodes"),
+    }
+    robot = runners.get("agent_episode_returns_mean")
+    if isinstance(robot, dict) and robot:
+        scalars["rollout/ep_robot_rew_mean"] = math.fsum(robot.values()) / len(robot)
+    learner = result.get("learners", {}).get(POLICY_ID, {})
+    for key, name in (("policy_loss", "train/policy_loss"), ("vf_loss", "train/value_loss"),
+                      ("entropy", "train/entropy"), ("mean_kl_loss", "train/approx_kl"),
+                      ("vf_explained_var", "train/explained_variance")):
+        scalars[name] = learner.get(key)
+    scalars["time/iteration_s"] = result.get("time_this_iter_s")
+    for name, value in scalars.items():
+        if value is not None and math.isfinite(float(value)):
+            writer.add_scalar(name, float(value), step)
+    writer.flush()
+
+
+def train_rllib(
+    timesteps: int = 100_000,
+    seed: int = 0,
+    env_runners: int = 1,
+    out: str | Path = "runs/rllib",
+    env: dict[str, Any] | None = None,
+    *,
+    wrapper: str = "pso",
+    wrapper_max_speed: float | None = None,
+    beta: float = 0.9,
+    hyperparameters: dict[str, Any] | None = None,
+    checkpoint_every: int = 0,
+    resume: str | Path | bool | None = None,
+    normalize: bool = True,
+    tensorboard: bool = True,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    shield_margin: float | None = None,
+    verbose: int = 1,
+) -> TrainResult:
+    """Train RLlib PPO with one shared policy and save ``checkpoint/`` + ``config.json``.
+
+    Args:
+        timesteps: robot transitions in total (counting those before a resume point); the
+            last iteration may go past it (whole ``train_batch_size`` rollouts).
+        seed: RLlib's ``debugging(seed=...)`` (torch, numpy, the env runners' envs).
+        env_runners: remote env runners (0: sample in the driver).
+        out: output folder (module docstring).
+        env: flat env keywords; wrapper, wrapper_max_speed, beta, shield_margin: as in
+            :func:`agents.train.train`.
+        hyperparameters: overrides of :data:`HYPERPARAMETERS` (None values ignored).
+        checkpoint_every: a checkpoint every this many timesteps (0: none).
+        resume: continue from a checkpoint folder or a run folder (True: ``out``).
+        normalize: divide observations by :func:`~agents.rllib_env.observation_scale`.
+        tensorboard: write ``out/tb/rllib_ppo_<k>``.
+        address: a Ray cluster to join (None: a local Ray); num_cpus: the local Ray's CPUs.
+        verbose: 1 prints one line per iteration.
+
+    Raises:
+        TrainingInterrupted: after saving an interrupted run (``status`` ``"interrupted"``).
+        ResumeError: nothing to resume, or a run that differs from these arguments.
+    """
+    from agents.envs import make_env, wrapper_record
+    from agents.rllib_env import env_spec, observation_scale
+
+    params = resolve_hyperparameters(hyperparameters)
+    if not isinstance(timesteps, int) or timesteps < 1:
+        raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
+    if not isinstance(env_runners, int) or env_runners < 0:
+        raise ValueError(f"env_runners must be an integer >= 0, got {env_runners!r}")
+    if checkpoint_every < 0:
+        raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every!r}")
+    env_overrides = dict(env or {})
+    config = SwarmConfig().with_overrides(**env_overrides)
+    probe = make_env(config, wrapper, wrapper_max_speed, beta, shield=shield_margin is not None,
+                     shield_margin=shield_margin or 1e-3)
+    scale = observation_scale(probe) if normalize else None
+    spec = env_spec(config, wrapper, wrapper_max_speed, beta, shield_margin,
+                    obs_scale=None if scale is None else scale.tolist())
+    out = Path(out)
+    record: dict[str, Any] = {
+        "backend": "rllib",
+        "algo": "ppo",
+        "timesteps": timesteps,
+        "seed": seed,
+        "env_runners": env_runners,
+        "address": address,
+        "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
+        "shield": {"margin": shield_margin} if shield_margin is not None else None,
+        "env": config.to_dict(),
+        "env_overrides": {k: list(v) if isinstance(v, tuple) else v
+                          for k, v in env_overrides.items()},
+        "hyperparameters": params,
+        "normalize": "scale" if normalize else None,
+        "obs_scale": spec["obs_scale"],
+        "checkpoint_every": checkpoint_every,
+        "checkpoint": CHECKPOINT,
+        "status": "running",
+        "versions": {**_versions(), "ray": _ray_version()},
+        "command": list(sys.argv),
+    }
+    point, start_steps = None, 0
+    if resume is not None and resume is not False:
+        point = find_checkpoint(out if resume is True else resume)
+        recorded = json.loads((point / "config.json").read_text())
+        check_resume_config({k: recorded.get(k) for k in RESUME_KEYS},
+                            {k: record.get(k) for k in RESUME_KEYS}, point)
+        start_steps = _checkpoint_steps(point)
+        if start_steps >= timesteps:
+            raise ResumeError(f"--resume: {point} is already at {start_steps} timesteps >= "
+                              f"--timesteps {timesteps}; ask for a larger total")
+        record["resumed_from"] = {"path": str(point), "timesteps": start_steps,
+                                  "status": recorded.get("status"),
+                                  "previous": recorded.get("resumed_from")}
+    out.mkdir(parents=True, exist_ok=True)
+    tb_run = tensorboard_run(out / "tb", "rllib_ppo", resume=point is not None) if tensorboard \
+        else None
+    record["tensorboard"] = str(tb_run.relative_to(out)) if tb_run is not None else None
+    _write_json(out / "config.json", record)
+
+    done, iteration, saved = start_steps, 0, []
+    interrupted, wall = False, 0.0
+    writer = None
+    with ray_session(out, address, num_cpus, verbose):
+        algo = build_config(spec, params, seed, env_runners).build_algo()
+        try:
+            if point is not None:
+                algo.restore_from_path(str(point.resolve()))
+                iteration = int(json.loads((point / CHECKPOINT_META).read_text())["iteration"])
+            if tb_run is not None:
+                from torch.utils.tensorboard import SummaryWriter
+
+                writer = SummaryWriter(log_dir=str(tb_run))
+            next_checkpoint = ((done // checkpoint_every + 1) * checkpoint_every
+                               if checkpoint_every else None)
+            start = time.perf_counter()
+            try:
+                while done < timesteps:
+                    result = algo.train()
+                    iteration += 1
+                    done += _agent_steps(result)
+                    if writer is not None:
+                        _log_iteration(writer, result, done)
+                    if verbose:
+                        ret = result.get("env_runners", {}).get("episode_return_mean", math.nan)
+                        print(f"rllib ppo: iteration {iteration}, {done}/{timesteps} timesteps, "
+                              f"episode return {ret:.2f}, "
+                              f"{result.get('time_this_iter_s', 0):.1f} s", flush=True)
+                    if next_checkpoint is not None and done >= next_checkpoint:
+                        record["timesteps_done"] = done
+                        _save_checkpoint(algo, out / "checkpoints" / f"ppo_{done}_steps", done,
+                                         iteration, record)
+                        next_checkpoint = (done // checkpoint_every + 1) * checkpoint_every
+            except KeyboardInterrupt:
+                interrupted = True
+            wall = time.perf_counter() - start
+            session = done - start_steps
+            record.update(
+                status="interrupted" if interrupted else "done",
+                timesteps_done=done,
+                iterations=iteration,
+                wall_time_s=round(wall, 3),
+                robot_steps_per_s=round(session / wall, 1) if wall > 0 else None,
+                env_steps_per_s=(round(session / config.n_robots / wall, 1) if wall > 0
+                                 else None),
+                saved=[CHECKPOINT],
+            )
+            if point is not None:
+                record["timesteps_this_run"] = session
+            with _signals_deferred():
+                saved.append(_save_checkpoint(algo, out / CHECKPOINT, done, iteration, record))
+                _write_json(out / "config.json", record)
+        except Exception as err:
+            record.update(status="failed", error=f"{type(err).__name__}: {err}")
+            _write_json(out / "config.json", record)
+            raise
+        finally:
+            if writer is not None:
+                writer.close()
+            with contextlib.suppress(Exception):
+                algo.stop()
+    result = TrainResult(model=None, model_path=out / CHECKPOINT, config=record, saved=saved)
+    if interrupted:
+        raise TrainingInterrupted(result)
+    return result
+
+
+def _ray_version() -> str | None:
+    try:
+        import ray
+
+        return str(ray.__version__)
+    except ImportError:
+        return None
