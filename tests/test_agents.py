@@ -259,9 +259,10 @@ def test_vec_env_time_limit_is_a_truncation_sb3_bootstraps():
     for step in range(3):
         obs, _, dones, infos = vec.step(np.zeros((4, 2), dtype=np.float32))
         assert dones.tolist() == [step == 2] * 4
-    for info in infos:  # what SB3 needs to bootstrap the value at the time limit
+    for slot, info in enumerate(infos):  # what SB3 needs to bootstrap the value at the time limit
         assert info["TimeLimit.truncated"] is True and info["terminal_observation"].shape == (37,)
-        assert info["episode"]["l"] == 3
+        assert ("episode" in info) == (slot % 2 == 0)  # one per swarm episode, on its 1st slot
+    assert [infos[s]["episode"]["l"] for s in (0, 2)] == [3, 3]
     assert not np.array_equal(obs, np.stack([i["terminal_observation"] for i in infos]))
     vec.close()
 
@@ -283,13 +284,15 @@ def test_black_death_zero_slot_ignored_action_and_episode_end():
         nan = np.full(2, np.nan)
         obs, rew, terms, truncs, infos = env.step(
             {"robot_0": nan, "robot_1": nan, "robot_2": np.zeros(2)})
-        for dead in ("robot_0", "robot_1"):
-            assert np.all(obs[dead] == 0) and rew[dead] == 0.0 and infos[dead] == {}
         last = step == 2
+        for dead in ("robot_0", "robot_1"):  # at the end only the swarm's final metrics
+            assert np.all(obs[dead] == 0) and rew[dead] == 0.0
+            assert set(infos[dead]) == ({"final_swarm"} if last else set())
         assert terms == {"robot_0": last, "robot_1": last, "robot_2": False}
         assert truncs == {"robot_0": False, "robot_1": False, "robot_2": last}
     assert infos["robot_2"]["TimeLimit.truncated"] is True
     assert env.agents == []
+    assert all(infos[a]["final_swarm"]["n_collided"] == 2 for a in env.possible_agents)
 
 
 def test_sac_trains_briefly_and_loads_as_a_case(tmp_path: Path):
