@@ -86,8 +86,14 @@ class CompareConfig:
     workers: int = 0
     env_runners: int = 0
     env: dict[str, Any] = field(default_factory=dict)
+    algo_seeds: dict[str, int] = field(default_factory=dict)  # fewer (or more) seeds for some
 
     def __post_init__(self) -> None:
+        for algo, n in self.algo_seeds.items():
+            if algo not in self.algos:
+                raise ConfigError(f"algo_seeds: {algo!r} is not one of algos {list(self.algos)}")
+            if not isinstance(n, int) or n < 1:
+                raise ConfigError(f"algo_seeds: {algo}={n!r} must be an integer >= 1")
         unknown = [a for a in self.algos if a not in ALGORITHMS]
         if unknown:
             raise ConfigError(f"algos: unknown {unknown}; known: {list(ALGORITHMS)}")
@@ -107,8 +113,14 @@ class CompareConfig:
             raise ConfigError(f"cases: unknown {bad}; known: {list(ALL_CASES)}")
         SwarmConfig().with_overrides(**self.env)
 
+    def n_seeds(self, algo: str) -> int:
+        """Training seeds of ``algo``: ``algo_seeds[algo]``, else ``seeds``."""
+        return self.algo_seeds.get(algo, self.seeds)
+
     def to_dict(self) -> dict[str, Any]:
-        return {"algos": list(self.algos), "seeds": self.seeds, "timesteps": self.timesteps,
+        return {"algos": list(self.algos), "seeds": self.seeds,
+                "algo_seeds": {a: self.n_seeds(a) for a in self.algos},
+                "timesteps": self.timesteps,
                 "cases": list(self.cases), "repeats": self.repeats, "eval_seed": self.eval_seed,
                 "eval_seeds": [self.eval_seed + i for i in range(self.repeats)],
                 "env_runners": self.env_runners, "env": SwarmConfig().with_overrides(
@@ -217,13 +229,16 @@ def compare(cfg: CompareConfig, out: str | Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     records: dict[str, list[dict[str, Any]]] = {a: [] for a in cfg.algos}
-    needs_ray = any(ALGORITHMS[a][0] == "rllib" for a in cfg.algos)
+    needs_ray = any(ALGORITHMS[a][0] == "rllib" and _run_state(
+        run_dir(out, a, s), _expected_record(cfg, a, s)) != "done"
+        for a in cfg.algos for s in range(cfg.n_seeds(a)))  # a Ray only to train
     from agents.rllib import ray_session
 
     with ray_session(out, verbose=0) if needs_ray else nullcontext():
-        for seed in range(cfg.seeds):  # seed-major: a stop leaves whole seeds of each algo
+        for seed in range(max(cfg.n_seeds(a) for a in cfg.algos)):  # seed-major
             for algo in cfg.algos:
-                records[algo].append(train_one(cfg, out, algo, seed))
+                if seed < cfg.n_seeds(algo):
+                    records[algo].append(train_one(cfg, out, algo, seed))
     seeds = [cfg.eval_seed + i for i in range(cfg.repeats)]
     _note(f"evaluating {list(cfg.cases)} on seeds {seeds[0]}..{seeds[-1]}")
     base_summary = _evaluate(cfg, out / "eval" / "baselines", tuple(cfg.cases), {})
@@ -233,7 +248,7 @@ def compare(cfg: CompareConfig, out: str | Path) -> dict[str, Any]:
     eval_wall: dict[str, float] = {}
     for algo in cfg.algos:
         wall = 0.0
-        for seed in range(cfg.seeds):
+        for seed in range(cfg.n_seeds(algo)):
             key = f"{algo}_s{seed}"
             folder = out / "eval" / algo / f"seed_{seed}"
             _note(f"evaluating {key}")
@@ -280,9 +295,10 @@ def markdown(result: dict[str, Any]) -> str:
     cfg = result["config"]
     n = result["n_robots"]
     rows = sorted(result["cases"].items(), key=lambda kv: -kv[1]["final_fitness"]["iqm"])
+    seeds = ", ".join(f"{ALGORITHM_LABELS[a]} 0–{n - 1}" for a, n in cfg["algo_seeds"].items())
     lines = [
-        f"Training budget: {cfg['timesteps']:,} robot transitions per seed, seeds "
-        f"0–{cfg['seeds'] - 1} per algorithm; evaluation seeds {cfg['eval_seeds'][0]}–"
+        f"Training budget: {cfg['timesteps']:,} robot transitions per seed; training seeds "
+        f"{seeds}; evaluation seeds {cfg['eval_seeds'][0]}–"
         f"{cfg['eval_seeds'][-1]} for every case. IQM and 95 % stratified-bootstrap interval "
         f"({cfg['bootstrap']['reps']:,} replicates, bootstrap seed {cfg['bootstrap']['seed']}); "
         "RL: runs = training seeds, resampled within each evaluation seed; scripted: one run, "
@@ -313,6 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"algorithms, of {list(ALGORITHMS)}")
     p.add_argument("--seeds", type=int, default=d.seeds,
                    help="training seeds per algorithm (0 … N-1)")
+    p.add_argument("--algo-seeds", nargs="*", default=[], metavar="ALGO=N",
+                   help="a different number of training seeds for some algorithms")
     p.add_argument("--timesteps", type=int, default=d.timesteps,
                    help="robot transitions per training run")
     p.add_argument("--cases", nargs="+", default=list(d.cases), metavar="CASE[,CASE]",
@@ -326,6 +344,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="RLlib env runners (0: sample in the driver, fastest on 2 cores)")
     add_env_options(p)
     return p
+
+
+def _parse_algo_seeds(specs: Sequence[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for spec in specs:
+        algo, sep, n = spec.partition("=")
+        if not sep or not n.strip().isdigit():
+            raise ConfigError(f"--algo-seeds {spec!r}: expected ALGO=N (e.g. rllib_ppo=3)")
+        out[algo.strip()] = int(n)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -342,7 +370,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 timesteps=args.timesteps, cases=tuple(split_cases(args.cases)),
                                 repeats=args.repeats, eval_seed=args.eval_seed,
                                 workers=args.workers, env_runners=args.env_runners,
-                                env=env_overrides(args))
+                                env=env_overrides(args),
+                                algo_seeds=_parse_algo_seeds(args.algo_seeds))
             result = compare(cfg, args.out)
         except (ConfigError, ValueError) as err:
             print(f"error: {err}", file=sys.stderr)

@@ -1,0 +1,89 @@
+"""agents.compare: real tiny trainings and evaluations, the statistics wired to the episodes,
+resuming (kept runs and evaluations are skipped), and a run of other settings refused."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.compare import CompareConfig, compare, main  # noqa: E402
+from agents.stats import iqm  # noqa: E402
+from swarm_env.config import ConfigError  # noqa: E402
+
+SMALL_ENV = {"n_robots": 2, "max_steps": 20}
+
+
+def _cfg(**kw: object) -> CompareConfig:
+    base = dict(algos=("sb3_ppo",), seeds=2, timesteps=128, cases=("adapted_rpso_dvc",),
+                repeats=3, workers=1, env=dict(SMALL_ENV))
+    base.update(kw)
+    return CompareConfig(**base)  # type: ignore[arg-type]
+
+
+def _final_fitness(folder: Path, case: str) -> list[float]:
+    with open(folder / "episodes.csv", newline="") as fh:
+        return [float(r["final_fitness"]) for r in csv.DictReader(fh) if r["case"] == case]
+
+
+def test_compare_trains_evaluates_and_resumes(tmp_path: Path):
+    out = tmp_path / "cmp"
+    first = compare(_cfg(), out)
+    case = first["cases"]["sb3_ppo"]
+    f = case["final_fitness"]
+    assert (f["n_runs"], f["n_tasks"], f["resampled"]) == (2, 3, "runs")
+    scores = np.array([_final_fitness(out / "eval" / "sb3_ppo" / f"seed_{s}", f"sb3_ppo_s{s}")
+                       for s in (0, 1)])
+    assert f["iqm"] == pytest.approx(iqm(scores))
+    assert f["ci_low"] <= f["iqm"] <= f["ci_high"]
+    dvc = first["cases"]["adapted_rpso_dvc"]["final_fitness"]
+    assert (dvc["n_runs"], dvc["n_tasks"], dvc["resampled"]) == (1, 3, "episodes")
+    assert dvc["iqm"] == pytest.approx(iqm(np.array(
+        _final_fitness(out / "eval" / "baselines", "adapted_rpso_dvc"))))
+    assert [s["seed"] for s in case["per_seed"]] == [0, 1]
+    md = (out / "compare.md").read_text()
+    assert "128 robot transitions per seed" in md
+    assert "`sb3_ppo`" in md and "`adapted_rpso_dvc`" in md
+    assert json.loads((out / "compare.json").read_text())["cases"] == first["cases"]
+    # the same command again: training and evaluations are kept, the numbers identical
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*")
+              if p.name in ("model.zip", "summary.json")}
+    assert len(stamps) == 2 + 3  # two models; two model evaluations and the baselines'
+    again = compare(_cfg(), out)
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert again["cases"] == first["cases"]
+    # one more seed trains and evaluates only that one
+    third = compare(_cfg(seeds=3), out)
+    assert third["cases"]["sb3_ppo"]["final_fitness"]["n_runs"] == 3
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    # a kept run of other settings is refused, naming the field
+    with pytest.raises(ConfigError, match="timesteps"):
+        compare(_cfg(timesteps=256), out)
+
+
+def test_compare_cli_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture):
+    assert main(["--out", str(tmp_path / "x"), "--algos", "sb3_ppo,nope"]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path / "x"), "--algo-seeds", "rllib_ppo=2",
+                 "--algos", "sb3_ppo"]) == 2
+    assert "algo_seeds" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path / "x"), "--algo-seeds", "sb3_ppo"]) == 2
+    assert "ALGO=N" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_compare_both_backends(tmp_path: Path):
+    """SB3 and RLlib PPO side by side (a real local Ray), RLlib with fewer seeds."""
+    pytest.importorskip("ray.rllib")
+    out = tmp_path / "both"
+    result = compare(_cfg(algos=("sb3_ppo", "rllib_ppo"), timesteps=256,
+                          algo_seeds={"rllib_ppo": 1}), out)
+    assert result["cases"]["rllib_ppo"]["final_fitness"]["n_runs"] == 1
+    assert result["cases"]["sb3_ppo"]["final_fitness"]["n_runs"] == 2
+    assert (out / "runs" / "rllib_ppo" / "seed_0" / "checkpoint").is_dir()
+    assert "PPO (RLlib) 0–0" in (out / "compare.md").read_text()
