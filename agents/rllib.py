@@ -52,8 +52,10 @@ import json
 import math
 import os
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -160,8 +162,12 @@ def ray_session(out: Path, address: str | None = None, num_cpus: int | None = No
         kwargs.update(_temp_dir=str(temp), num_cpus=num_cpus)
     else:
         kwargs["address"] = address
+    main_thread = threading.current_thread() is threading.main_thread()
+    sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
     try:
         ray.init(**kwargs)
+        if main_thread:  # ray.init installs its own SIGTERM handler; keep the caller's
+            signal.signal(signal.SIGTERM, sigterm)
         yield
     finally:
         with contextlib.suppress(Exception):

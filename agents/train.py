@@ -997,4 +997,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # Run the imported module's main, so agents.rllib and this CLI share one TrainingInterrupted
+    # class (under ``python -m`` this file is also ``__main__``, a second copy of the module).
+    from agents.train import main as _main
+
+    raise SystemExit(_main())
