@@ -29,10 +29,12 @@ field (use another ``--out``). Evaluations resume through ``baselines.evaluate``
 are skipped once their ``summary.json`` exists. Ctrl-C stops with what is saved so far; the same
 command finishes it.
 
-**What the numbers are.** Scores form a matrix ``[run, evaluation seed]``: a run is a training
-seed (RL) and each evaluation seed a stratum; the bootstrap resamples runs within each
-evaluation seed (rliable's stratified bootstrap). A scripted case is one run, so its interval
-resamples its episodes instead (:func:`agents.stats.interval_estimate`).
+**What the numbers are.** Scores are ``[run, task, episode]``: one task (this course), a run
+per training seed (RL) with its 100 evaluation episodes. The IQM is over all run × episode
+scores; the bootstrap resamples whole runs (rliable's stratified bootstrap with one stratum),
+so the interval shows how much the result depends on the training seed. A scripted case is
+one run, so its interval resamples its episodes instead
+(:func:`agents.stats.interval_estimate`).
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, interval_estimate
+from agents.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, interval_estimate, iqm
 from swarm_env.config import ConfigError, SwarmConfig
 
 __all__ = ["ALGORITHMS", "CompareConfig", "compare", "main"]
@@ -220,7 +222,8 @@ def _episodes(folder: Path) -> dict[str, dict[int, tuple[float, int]]]:
 
 def _matrix(rows: list[dict[int, tuple[float, int]]], seeds: list[int],
             index: int) -> np.ndarray:
-    return np.array([[row[s][index] for s in seeds] for row in rows], dtype=np.float64)
+    """``scores[run, task, episode]``: one task, one row of evaluation episodes per run."""
+    return np.array([[[row[s][index] for s in seeds]] for row in rows], dtype=np.float64)
 
 
 def compare(cfg: CompareConfig, out: str | Path) -> dict[str, Any]:
@@ -265,7 +268,8 @@ def compare(cfg: CompareConfig, out: str | Path) -> dict[str, Any]:
             "final_fitness": interval_estimate(_matrix(rows, seeds, 0)).to_dict(),
             "robots_lost": interval_estimate(_matrix(rows, seeds, 1)).to_dict(),
             "per_seed": [{"seed": s, "final_fitness_median": float(np.median(
-                _matrix([row], seeds, 0))), "robots_lost_mean": float(np.mean(
+                _matrix([row], seeds, 0))), "final_fitness_iqm": iqm(_matrix([row], seeds, 0)),
+                "robots_lost_mean": float(np.mean(
                     _matrix([row], seeds, 1))), "train_wall_time_s": w,
                 "timesteps_done": r.get("timesteps_done")}
                 for s, (row, w, r) in enumerate(zip(rows, train_wall, records[algo],
@@ -301,20 +305,23 @@ def markdown(result: dict[str, Any]) -> str:
         f"{seeds}; evaluation seeds {cfg['eval_seeds'][0]}–"
         f"{cfg['eval_seeds'][-1]} for every case. IQM and 95 % stratified-bootstrap interval "
         f"({cfg['bootstrap']['reps']:,} replicates, bootstrap seed {cfg['bootstrap']['seed']}); "
-        "RL: runs = training seeds, resampled within each evaluation seed; scripted: one run, "
-        "episodes resampled.",
+        "With several training seeds the interval resamples the seeds (each with its "
+        "episodes); a single run (a scripted case, or one seed) can only resample its "
+        "episodes, which says nothing of the seed-to-seed spread.",
         "",
         f"| case | runs × episodes | final fitness IQM [95 % CI] (m) | robots lost IQM "
-        f"[95 % CI] of {n} | training per seed (s) |",
-        "|---|---|---|---|---|",
+        f"[95 % CI] (mean) of {n} | interval resamples | training per seed (s) |",
+        "|---|---|---|---|---|---|",
     ]
     for key, case in rows:
         f, lost = case["final_fitness"], case["robots_lost"]
         train = (f"{case['train_wall_time_s_mean']:.0f}" if case["kind"] == "rl" else "—")
         lines.append(
-            f"| {case['label']} (`{key}`) | {f['n_runs']} × {f['n_tasks']} | "
+            f"| {case['label']} (`{key}`) | {f['n_runs']} × {f['n_episodes']} | "
             f"{f['iqm']:.1f} [{f['ci_low']:.1f}, {f['ci_high']:.1f}] | "
-            f"{lost['iqm']:.2f} [{lost['ci_low']:.2f}, {lost['ci_high']:.2f}] | {train} |")
+            f"{lost['iqm']:.2f} [{lost['ci_low']:.2f}, {lost['ci_high']:.2f}] "
+            f"({lost['mean']:.2f}) | {'seeds' if f['resampled'] == 'runs' else 'episodes'} | "
+            f"{train} |")
     return "\n".join(lines) + "\n"
 
 

@@ -3,20 +3,22 @@
 Agarwal et al., *Deep RL at the edge of the statistical precipice* (NeurIPS 2021), recommend
 reporting the **interquartile mean** (IQM) of all run × task scores with a **stratified
 bootstrap** confidence interval instead of a mean over a handful of seeds. Both are
-implemented here (NumPy only), for a score matrix ``scores[run, task]``:
+implemented here (NumPy only), for scores ``scores[run, task]`` or, keeping every evaluation
+episode, ``scores[run, task, episode]``:
 
 * :func:`iqm` — the mean of the middle 50 %: sort the n scores, drop ``⌊n/4⌋`` from each end
   (``scipy.stats.trim_mean(x, 0.25)``), average the rest.
 * :func:`stratified_bootstrap_ci` — each of ``reps`` replicates resamples, **independently for
-  every task (column)**, ``n_runs`` runs with replacement, and applies the statistic to the
-  resampled matrix; the interval is the (α/2, 1 − α/2) percentile of the replicates. The tasks
-  are kept fixed (they are strata); only the runs vary. A fixed ``seed`` makes the interval
-  reproducible.
+  every task (column)**, ``n_runs`` runs with replacement (a run's episodes stay together), and
+  applies the statistic to the resampled scores; the interval is the (α/2, 1 − α/2) percentile
+  of the replicates. The tasks are kept fixed (they are strata); only the runs vary. A fixed
+  ``seed`` makes the interval reproducible.
 
-In :mod:`agents.compare`, a run is one training seed and a task one evaluation seed (the same
-seeds for every case). A scripted controller is one run per evaluation seed, so there the
-resampling unit is the episode instead: :func:`interval_estimate` treats a one-row matrix as
-``n`` runs of one task.
+In :mod:`agents.compare` there is one task (the course), a run is one training seed and its
+100 evaluation episodes stay together, so the interval reflects how much the result depends on
+the training seed. A scripted controller is a single run, so :func:`interval_estimate`
+resamples its episodes instead (each is an independent draw of the start and of the
+controller's noise).
 """
 
 from __future__ import annotations
@@ -58,20 +60,22 @@ def stratified_bootstrap_ci(
     """Percentile interval of ``statistic`` under the stratified bootstrap (module docstring).
 
     Args:
-        scores: ``(n_runs, n_tasks)``; each column is a stratum whose runs are resampled.
-        statistic: maps a resampled ``(n_runs, n_tasks)`` matrix to a number (default IQM).
+        scores: ``(n_runs, n_tasks)`` or ``(n_runs, n_tasks, n_episodes)``; each task is a
+            stratum whose runs are resampled (with all their episodes).
+        statistic: maps resampled scores of the same shape to a number (default IQM).
         reps: bootstrap replicates.
         confidence: the interval's coverage (0.95: the 2.5 and 97.5 percentiles).
         seed: the bootstrap's random seed (a ``numpy.random.default_rng`` stream).
     """
     x = np.asarray(scores, dtype=np.float64)
-    if x.ndim != 2 or x.size == 0:
-        raise ValueError(f"scores must be a non-empty (n_runs, n_tasks) matrix, got {x.shape}")
+    if x.ndim not in (2, 3) or x.size == 0:
+        raise ValueError("scores must be a non-empty (n_runs, n_tasks) or (n_runs, n_tasks, "
+                         f"n_episodes) array, got shape {x.shape}")
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     if reps < 1:
         raise ValueError(f"reps must be >= 1, got {reps!r}")
-    n_runs, n_tasks = x.shape
+    n_runs, n_tasks = x.shape[:2]
     rng = np.random.default_rng(seed)
     columns = np.arange(n_tasks)
     values = np.empty(reps)
@@ -94,6 +98,7 @@ class Estimate:
     median: float
     n_runs: int
     n_tasks: int
+    n_episodes: int  # evaluation episodes per run and task
     resampled: str  # "runs" (stratified by task) or "episodes" (one run)
 
     def to_dict(self) -> dict[str, float | int | str]:
@@ -102,19 +107,22 @@ class Estimate:
 
 def interval_estimate(scores: np.ndarray, *, reps: int = BOOTSTRAP_REPS,
                       confidence: float = 0.95, seed: int = BOOTSTRAP_SEED) -> Estimate:
-    """IQM, its stratified-bootstrap interval, mean and median of ``scores[run, task]``.
+    """IQM, its stratified-bootstrap interval, mean and median of ``scores[run, task, episode]``.
 
-    A matrix of one run (a scripted controller: one episode per evaluation seed) has no run to
-    resample; it is read as ``n_tasks`` runs of one task, so the interval resamples episodes.
+    A 2-D ``scores[run, task]`` is one episode per run and task. With a single run (a scripted
+    controller) there is no run to resample: its episodes are read as runs of one task, so
+    the interval resamples episodes.
     """
     x = np.asarray(scores, dtype=np.float64)
-    if x.ndim != 2:
-        raise ValueError(f"scores must be (n_runs, n_tasks), got shape {x.shape}")
+    if x.ndim == 2:
+        x = x[:, :, None]
+    if x.ndim != 3:
+        raise ValueError(f"scores must be (n_runs, n_tasks[, n_episodes]), got {x.shape}")
     resampled = "runs"
-    matrix = x
+    units = x
     if x.shape[0] == 1:
-        matrix, resampled = x.reshape(-1, 1), "episodes"
-    low, high = stratified_bootstrap_ci(matrix, iqm, reps=reps, confidence=confidence, seed=seed)
+        units, resampled = x.reshape(-1, 1), "episodes"
+    low, high = stratified_bootstrap_ci(units, iqm, reps=reps, confidence=confidence, seed=seed)
     return Estimate(iqm=iqm(x), ci_low=low, ci_high=high, mean=float(x.mean()),
                     median=float(np.median(x)), n_runs=int(x.shape[0]), n_tasks=int(x.shape[1]),
-                    resampled=resampled)
+                    n_episodes=int(x.shape[2]), resampled=resampled)

@@ -36,13 +36,13 @@ def test_compare_trains_evaluates_and_resumes(tmp_path: Path):
     first = compare(_cfg(), out)
     case = first["cases"]["sb3_ppo"]
     f = case["final_fitness"]
-    assert (f["n_runs"], f["n_tasks"], f["resampled"]) == (2, 3, "runs")
+    assert (f["n_runs"], f["n_tasks"], f["n_episodes"], f["resampled"]) == (2, 1, 3, "runs")
     scores = np.array([_final_fitness(out / "eval" / "sb3_ppo" / f"seed_{s}", f"sb3_ppo_s{s}")
                        for s in (0, 1)])
     assert f["iqm"] == pytest.approx(iqm(scores))
     assert f["ci_low"] <= f["iqm"] <= f["ci_high"]
     dvc = first["cases"]["adapted_rpso_dvc"]["final_fitness"]
-    assert (dvc["n_runs"], dvc["n_tasks"], dvc["resampled"]) == (1, 3, "episodes")
+    assert (dvc["n_runs"], dvc["n_episodes"], dvc["resampled"]) == (1, 3, "episodes")
     assert dvc["iqm"] == pytest.approx(iqm(np.array(
         _final_fitness(out / "eval" / "baselines", "adapted_rpso_dvc"))))
     assert [s["seed"] for s in case["per_seed"]] == [0, 1]

@@ -52,6 +52,17 @@ def test_stratified_bootstrap_resamples_runs_within_each_task():
     # resampling whole runs (not stratified) would put 1/4 of the mass on 5 and give low = 5
 
 
+def test_a_runs_episodes_are_resampled_together():
+    # 2 runs x 1 task x 2 episodes, statistic = mean: whole runs are drawn, so the outcomes are
+    # (run 0, run 0) = 1, mixed = 6, (run 1, run 1) = 11 with p = 1/4, 1/2, 1/4 (by hand);
+    # the 10th and 90th percentiles are 1 and 11 (episodes drawn apart would give 1.5, 10.5)
+    scores = np.array([[[0.0, 2.0]], [[10.0, 12.0]]])
+    assert stratified_bootstrap_ci(scores, np.mean, reps=20_000, confidence=0.8) == (1.0, 11.0)
+    est = interval_estimate(scores, reps=2000)
+    assert (est.n_runs, est.n_tasks, est.n_episodes, est.resampled) == (2, 1, 2, "runs")
+    assert est.iqm == iqm(np.array([0.0, 2.0, 10.0, 12.0])) == 6.0
+
+
 def test_bootstrap_is_reproducible_with_its_fixed_seed():
     rng = np.random.default_rng(0)
     scores = rng.normal(size=(5, 40))
@@ -72,7 +83,7 @@ def test_one_run_resamples_episodes():
 
 
 def test_bad_input_is_named():
-    with pytest.raises(ValueError, match="n_runs, n_tasks"):
+    with pytest.raises(ValueError, match="n_runs, n_tasks"):  # 1-D: runs of what?
         stratified_bootstrap_ci(np.ones(3))
     with pytest.raises(ValueError, match="confidence"):
         stratified_bootstrap_ci(np.ones((2, 2)), confidence=1.5)
