@@ -867,7 +867,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shield-margin", type=float, default=1e-3,
                    help="the shield's margin, m (with --shield)")
     hp = p.add_argument_group(
-        "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS)")
+        "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS; "
+        "--backend rllib: agents.rllib.HYPERPARAMETERS, SB3's PPO values under the same names)")
     for name, kind, text in (
         ("learning_rate", float, "ppo 3e-4, sac 3e-4, td3 1e-3"),
         ("gamma", float, "discount, 0.99"),
