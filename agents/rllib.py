@@ -38,9 +38,9 @@ observation by a fixed scale from the env (:func:`agents.rllib_env.observation_s
 by the course extent, speeds by the robot's max speed, sector distances by the sensor range),
 recorded in ``config.json`` and applied again by the evaluation (``--no-normalize``: raw).
 
-**Interrupts and resume** work as for SB3 (:mod:`agents.train`): SIGINT/SIGTERM stops after
-the iteration in progress is cut, saves ``checkpoint/`` with ``status`` ``"interrupted"`` and
-exits 130/143; ``--resume [PATH]`` restores the newest of ``checkpoint/`` and ``checkpoints/*``
+**Interrupts and resume** work as for SB3 (:mod:`agents.train`): SIGINT/SIGTERM cuts the
+iteration in progress (its samples are lost), saves ``checkpoint/`` with ``status``
+``"interrupted"`` and exits 130/143; ``--resume [PATH]`` restores the newest of ``checkpoint/`` and ``checkpoints/*``
 (or PATH) — weights, optimizer, connector and metrics state — and continues to ``--timesteps``,
 after checking that the run is the recorded one (:data:`RESUME_KEYS`).
 """
