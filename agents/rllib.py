@@ -40,7 +40,8 @@ recorded in ``config.json`` and applied again by the evaluation (``--no-normaliz
 
 **Interrupts and resume** work as for SB3 (:mod:`agents.train`): SIGINT/SIGTERM cuts the
 iteration in progress (its samples are lost), saves ``checkpoint/`` with ``status``
-``"interrupted"`` and exits 130/143; ``--resume [PATH]`` restores the newest of ``checkpoint/`` and ``checkpoints/*``
+``"interrupted"`` and exits 130/143; ``--resume [PATH]`` restores the newest of
+``checkpoint/`` and ``checkpoints/*``
 (or PATH) — weights, optimizer, connector and metrics state — and continues to ``--timesteps``,
 after checking that the run is the recorded one (:data:`RESUME_KEYS`).
 """
