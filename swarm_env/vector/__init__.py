@@ -1,0 +1,17 @@
+"""Batched swarms: B envs of one configuration stepped together on (B, N, ·) arrays.
+
+:class:`BatchedSwarmEnv` (see :mod:`swarm_env.vector.batched`) is episode-identical to
+``swarm_env.parallel_env``: env b reset with seed s + b runs the single env's episode for
+seed s, bit for bit.
+"""
+
+from swarm_env.vector.batched import (
+    AUTORESET_MODES,
+    SWARM_KEYS,
+    BatchedFallbackWarning,
+    BatchedSwarmEnv,
+    fallback_reason,
+)
+
+__all__ = ["AUTORESET_MODES", "SWARM_KEYS", "BatchedFallbackWarning", "BatchedSwarmEnv",
+           "fallback_reason"]

@@ -1,0 +1,644 @@
+"""``BatchedSwarmEnv``: B swarms of the same env stepped together on (B, N, ·) arrays.
+
+Env b reset with seed s + b runs exactly the single env's episode for seed s
+(``swarm_env.parallel_env(**env_kwargs)``): the same positions, collisions, observations,
+rewards and metrics, bit for bit, in both modes. The speed comes from doing each step for all
+B·N robots in a few compiled passes (:mod:`swarm_env.vector.kernels`) instead of B Python
+objects and their dicts; pymunk is not used: for the kinematic models the single env's
+positions are the robot model's path re-anchored every step and its contacts are decided by
+the exact contact pass, so pymunk only ever chooses which pairs that pass looks at, and here
+a broad phase of our own hands it a superset.
+
+============================  ==================================================================
+``reset(seed, options)``      ``seed``: an int s (env b gets s + b), a sequence of B ints, or
+                              None (a fresh base from the OS). ``options``: ``positions``
+                              (B, N, 2) start positions; ``reset_mask`` (B,) bool: reset only
+                              those envs. Returns observations (B, N, obs_dim) float32, infos
+``step(actions)``             ``actions`` (B, N, 2) world-frame velocity commands (m/s),
+                              saturated as the single env does. Rows of robots that are not
+                              live are ignored (any value); a live robot's row must be finite.
+                              Returns observations (B, N, obs_dim), rewards (B, N),
+                              terminations (B, N), truncations (B, N), infos
+infos                         ``live`` (B, N): robots that act in the next step (the single
+                              env's ``agents``); ``acted`` (B, N): robots that acted in this
+                              step (rewards, terminations, truncations are theirs; 0/False
+                              elsewhere); ``collided`` (B, N); ``cost`` (B, N); ``swarm``: the
+                              swarm metrics (eq. 42), each a (B,) array; ``step`` (B,);
+                              ``seed`` (B,): each env's episode seed; ``reset`` (B,): envs
+                              that started a new episode in this call; ``episode_over`` (B,):
+                              envs whose episode ended in this call
+============================  ==================================================================
+
+**Automatic reset** (``autoreset_mode``, Gymnasium's :class:`~gymnasium.vector.AutoresetMode`
+names). After ``reset(seed=s)`` the k-th automatic reset of env b (k = 1, 2, …) uses seed
+s + b + k·B, so the envs run the seeds s, s + 1, … without overlap, deterministically.
+
+* ``"next_step"`` (default, Gymnasium's default): the step that ends an env's episode returns
+  its last observation (``episode_over[b]``); the next ``step`` ignores env b's actions and
+  returns the first observation of its next episode with rewards 0, terminations and
+  truncations False, ``reset[b]`` True and ``acted[b]`` all False.
+* ``"same_step"`` (SB3's convention): the step that ends an episode returns the next episode's
+  first observation at once; the last one is kept in ``infos["final_obs"]`` (B, N, obs_dim),
+  its metrics in ``infos["final_swarm"]``, with ``infos["_final"]`` (B,) marking the envs.
+* ``"disabled"``: a finished env stays finished (its actions ignored, rewards 0, nothing live)
+  until ``reset``; what an evaluation of a fixed list of seeds needs.
+
+**Fast path and fallback.** The compiled step covers the kinematic models (``dynamics`` ideal
+and physics: ``robot_model`` ``ideal`` and ``holonomic``), the static-field scenarios
+(``obstacle_course``, ``forest``, ``gap_course``, any course), the static and decaying memory
+with unlimited, instantaneous communication, the default sector sensor of any range and sector
+count, and no sensing noise. Anything else (force models, a moving source or a goal, limited
+or delayed communication, noise, custom sensors, rendering) runs as B single envs in a loop —
+the same episodes, without the speed — and the env says so: a
+:class:`BatchedFallbackWarning` at construction and ``env.fallback_reason``. Without numba
+(``SWARM_ENV_NO_NUMBA=1``) the fast path runs on NumPy with the same numbers.
+
+Bad input raises naming the env and the robot: a wrong action shape, a non-finite action of a
+live robot (``actions[b, i]``), start positions outside the walls or overlapping a body.
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from swarm_env import _jit, contacts, streams
+from swarm_env.env import SwarmEnv
+from swarm_env.robots import HolonomicModel, IdealModel, saturate
+from swarm_env.scenario import Forest, GapCourse, ObstacleCourse
+from swarm_env.sensors import SectorRangeSensor
+from swarm_env.sensors.sectors import _DENSE_ROBOTS, _EDGE_EPS, _KERNEL_ROBOTS
+from swarm_env.vector import kernels
+
+__all__ = ["AUTORESET_MODES", "BatchedFallbackWarning", "BatchedSwarmEnv", "fallback_reason"]
+
+AUTORESET_MODES: tuple[str, ...] = ("next_step", "same_step", "disabled")
+_FAST_SCENARIOS = (ObstacleCourse, Forest, GapCourse)  # static cost field, default rules
+_FAST_MODELS = (IdealModel, HolonomicModel)
+SWARM_KEYS: tuple[str, ...] = ("fitness", "n_collided", "n_operational", "collided_fraction",
+                               "layers_passed")
+
+
+class BatchedFallbackWarning(UserWarning):
+    """A :class:`BatchedSwarmEnv` runs its envs one by one (exact, not fast), and why."""
+
+
+def fallback_reason(env: SwarmEnv) -> str | None:
+    """Why the compiled batched step cannot run ``env``'s configuration, or None if it can."""
+    if type(env.model) not in _FAST_MODELS:
+        return f"robot_model={env.model.name!r} (the fast path has 'ideal' and 'holonomic')"
+    if type(env.scenario) not in _FAST_SCENARIOS:
+        return (f"scenario={env.scenario.name!r} (the fast path has "
+                f"{[c.name for c in _FAST_SCENARIOS]})")
+    mem = env.config.memory
+    if mem.comm_range is not None or mem.comm_delay or env.scenario.pinned_global_best:
+        return "a limited comm_range, a comm_delay or a pinned global best"
+    if env.odometry.position_noise or env.cost_sensor.noise:
+        return "position_noise or cost_noise"
+    if len(env.sensors) != 1 or type(env.sensors[0]) is not SectorRangeSensor:
+        return "sensors other than the one default SectorRangeSensor"
+    sensor = env.sensors[0]
+    if sensor.range_noise or sensor.sector_dropout:
+        return "range_noise or sector_dropout"
+    if env.render_mode is not None:
+        return "render_mode"
+    if _jit.AVAILABLE and env.n_robots > _KERNEL_ROBOTS:
+        return f"n_robots > {_KERNEL_ROBOTS} (the compiled sector scan's limit)"
+    return None
+
+
+def _autoreset_name(mode: Any) -> str:
+    name = getattr(mode, "value", mode)
+    if name not in AUTORESET_MODES:
+        raise ValueError(f"autoreset_mode must be one of {AUTORESET_MODES} (or a gymnasium "
+                         f"AutoresetMode), got {mode!r}")
+    return str(name)
+
+
+class BatchedSwarmEnv:
+    """``num_envs`` copies of ``swarm_env.parallel_env(**env_kwargs)`` on (B, N, ·) arrays
+    (see the module docstring for the API, the automatic reset and the fallback).
+
+    Args:
+        num_envs: B ≥ 1.
+        autoreset_mode: ``"next_step"`` (default), ``"same_step"`` or ``"disabled"``.
+        **env_kwargs: the single env's keywords (``config``, ``course``, ``sensors`` and every
+            flat config keyword).
+
+    Attributes:
+        num_envs, n_robots, obs_dim, obs_layout, config, course, dt, max_steps: as named.
+        single_observation_space, single_action_space: one robot's spaces.
+        observation_space, action_space: (B, N, ·) boxes.
+        fast: whether the compiled batched step runs (else B single envs in a loop).
+        fallback_reason: why not, or None.
+    """
+
+    metadata = {"name": "swarm_v0_batched", "autoreset_modes": AUTORESET_MODES}
+
+    def __init__(self, num_envs: int, *, autoreset_mode: Any = "next_step",
+                 **env_kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = _autoreset_name(autoreset_mode)
+        self._env_kwargs = dict(env_kwargs)
+        template = SwarmEnv(**env_kwargs)
+        self.template = template
+        self.config = template.config
+        self.course = template.course
+        self.n_robots = template.n_robots
+        self.obs_layout = template.obs_layout
+        self.obs_dim = template.obs_dim
+        self.dt = template.dt
+        self.max_steps = template.max_steps
+        self.possible_agents = list(template.possible_agents)
+        self.single_observation_space = template.observation_space(self.possible_agents[0])
+        self.single_action_space = template.action_space(self.possible_agents[0])
+        b, n = self.num_envs, self.n_robots
+        speed = self.single_action_space.high[0]
+        self.observation_space = spaces.Box(-np.inf, np.inf, (b, n, self.obs_dim), np.float32)
+        self.action_space = spaces.Box(-speed, speed, (b, n, 2), np.float32)
+        self.fallback_reason = fallback_reason(template)
+        self.fast = self.fallback_reason is None
+        if self.fast:
+            self._backend: _FastBackend | _LoopBackend = _FastBackend(template, b)
+        else:
+            warnings.warn(f"BatchedSwarmEnv: {self.fallback_reason} is not on the compiled "
+                          f"batched step; stepping {b} single envs in a loop (the same "
+                          "episodes, not faster)", BatchedFallbackWarning, stacklevel=2)
+            self._backend = _LoopBackend(template, b, env_kwargs)
+        self.live = np.zeros((b, n), dtype=bool)
+        self.episode_seeds = np.zeros(b, dtype=np.int64)
+        self._base_seeds = np.zeros(b, dtype=np.int64)
+        self._episodes = np.zeros(b, dtype=np.int64)  # automatic resets since reset()
+        self._needs_reset = np.zeros(b, dtype=bool)
+        self._over = np.ones(b, dtype=bool)  # finished (disabled mode) or never reset
+        self._started = False
+
+    # --- state ------------------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        """(B, N, 2) robot centres (a view; do not write)."""
+        return self._backend.positions
+
+    @property
+    def active(self) -> np.ndarray:
+        """(B, N) False once a robot has collided (a view)."""
+        return self._backend.active
+
+    @property
+    def observations(self) -> np.ndarray:
+        """(B, N, obs_dim) the current observations of every robot, live or not (a view)."""
+        return self._backend.obs
+
+    def swarm_metrics(self) -> dict[str, np.ndarray]:
+        """The swarm metrics now, each a fresh (B,) array (the single env's
+        ``swarm_metrics().to_dict()`` per env)."""
+        return self._backend.metrics()
+
+    # --- episode ----------------------------------------------------------------------------
+    def reset(self, seed: int | Sequence[int] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode in every env (or in ``options["reset_mask"]``'s); see the module
+        docstring for ``seed`` and ``options``."""
+        b = self.num_envs
+        options = dict(options or {})
+        unknown = set(options) - {"positions", "reset_mask"}
+        if unknown:
+            raise ValueError(f"reset options must be 'positions' and/or 'reset_mask', got "
+                             f"unknown {sorted(unknown)}")
+        mask = np.ones(b, dtype=bool)
+        if "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"])
+            if mask.shape != (b,) or mask.dtype != bool:
+                raise ValueError(f"options['reset_mask'] must be a ({b},) bool array, got "
+                                 f"{mask.dtype} {mask.shape}")
+        if not self._started and not mask.all():
+            raise ValueError("the first reset must reset every env (no reset_mask)")
+        self._base_seeds[mask] = self._seeds(seed)[mask]
+        self._episodes[mask] = 0
+        positions = None
+        if "positions" in options:
+            positions = np.asarray(options["positions"], dtype=np.float64)
+            if positions.shape != (b, self.n_robots, 2):
+                raise ValueError(f"options['positions'] must have shape "
+                                 f"({b}, {self.n_robots}, 2), got {positions.shape}")
+        self._reset_envs(mask, positions)
+        self._started = True
+        return self._backend.obs.copy(), self._infos(mask, np.zeros((b, self.n_robots), bool),
+                                                     np.zeros(b, dtype=bool))
+
+    def _seeds(self, seed: int | Sequence[int] | None) -> np.ndarray:
+        b = self.num_envs
+        if seed is None:
+            base = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(2))
+            return base + np.arange(b, dtype=np.int64)
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            streams.root(int(seed))  # the single env's check: a non-negative integer
+            return int(seed) + np.arange(b, dtype=np.int64)
+        seeds = list(seed)
+        if len(seeds) != b:
+            raise ValueError(f"seed must be an int, None or {b} ints (one per env), got "
+                             f"{len(seeds)} values")
+        for i, s in enumerate(seeds):
+            try:
+                streams.root(s)
+            except ValueError:
+                raise ValueError(f"seed[{i}] (env {i}) must be a non-negative integer, "
+                                 f"got {s!r}") from None
+        return np.array(seeds, dtype=np.int64)
+
+    def _reset_envs(self, mask: np.ndarray, positions: np.ndarray | None) -> None:
+        self.episode_seeds[mask] = (self._base_seeds[mask]
+                                    + self._episodes[mask] * self.num_envs)
+        self._backend.reset(mask, self.episode_seeds, positions)
+        self.live[mask] = True
+        self._needs_reset[mask] = False
+        self._over[mask] = False
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, Any]]:
+        """Advance every running env by one controller step (module docstring)."""
+        if not self._started:
+            raise RuntimeError("step() called before reset()")
+        b, n = self.num_envs, self.n_robots
+        resetting = self._needs_reset.copy()
+        stepping = ~self._over & ~resetting
+        acted = self.live & stepping[:, None]
+        commands = self._check_actions(actions, acted)
+        backend = self._backend
+        reward, collided = backend.step(commands, stepping, acted)
+        truncated = stepping & (backend.step_count >= self.max_steps)
+        terminations = acted & ~backend.active
+        truncations = acted & backend.active & truncated[:, None]
+        rewards = np.where(acted, reward, 0.0)
+        self.live &= backend.active
+        self.live[truncated] = False
+        ended = stepping & ~self.live.any(axis=1)
+        infos_extra: dict[str, Any] = {}
+        if resetting.any():  # next_step: the envs that ended last step start again now
+            self._episodes[resetting] += 1
+            self._reset_envs(resetting, None)
+        if ended.any():
+            if self.autoreset_mode == "next_step":
+                self._needs_reset |= ended
+            elif self.autoreset_mode == "disabled":
+                self._over |= ended
+            else:  # same_step
+                infos_extra["final_obs"] = backend.obs.copy()
+                infos_extra["final_swarm"] = backend.metrics()
+                infos_extra["_final"] = ended.copy()
+                self._episodes[ended] += 1
+                self._reset_envs(ended, None)
+        infos = self._infos(resetting | (ended if self.autoreset_mode == "same_step"
+                                         else np.zeros(b, bool)), acted, ended)
+        infos["collided"] = terminations
+        infos.update(infos_extra)
+        return backend.obs.copy(), rewards, terminations, truncations, infos
+
+    def _check_actions(self, actions: Any, acted: np.ndarray) -> np.ndarray:
+        """(B, N, 2) float64 commands of the robots that act (0 elsewhere), saturated."""
+        b, n = self.num_envs, self.n_robots
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be a numeric ({b}, {n}, 2) array, got "
+                             f"{type(actions).__name__}") from None
+        if a.shape != (b, n, 2):
+            raise ValueError(f"actions must have shape ({b}, {n}, 2) (num_envs, n_robots, 2), "
+                             f"got {a.shape}")
+        finite = np.isfinite(a).all(axis=2)
+        bad = acted & ~finite
+        if bad.any():
+            e, i = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(f"actions[{e}, {i}] (env {e}, robot_{i}) must be finite, got "
+                             f"{a[e, i].tolist()}")
+        a = np.where(acted[..., None], a, 0.0)
+        return saturate(a.reshape(b * n, 2), self.template.model.max_speed).reshape(b, n, 2)
+
+    def _infos(self, reset: np.ndarray, acted: np.ndarray, ended: np.ndarray) -> dict[str, Any]:
+        backend = self._backend
+        return {
+            "live": self.live.copy(),
+            "acted": acted,
+            "collided": np.zeros_like(acted),
+            "cost": backend.cost.copy(),
+            "swarm": backend.metrics(),
+            "step": backend.step_count.copy(),
+            "seed": self.episode_seeds.copy(),
+            "reset": reset.copy(),
+            "episode_over": ended.copy(),
+        }
+
+    def close(self) -> None:
+        """Release the envs (the fallback's single envs)."""
+        self._backend.close()
+
+    def __repr__(self) -> str:
+        path = "fast" if self.fast else f"fallback: {self.fallback_reason}"
+        return (f"BatchedSwarmEnv(num_envs={self.num_envs}, n_robots={self.n_robots}, "
+                f"autoreset_mode={self.autoreset_mode!r}, {path})")
+
+
+class _FastBackend:
+    """The compiled (or NumPy) batched step on the envs' state arrays."""
+
+    def __init__(self, env: SwarmEnv, num_envs: int) -> None:
+        b, n = num_envs, env.n_robots
+        cfg, model = env.config, env.model
+        self.env, self.num_envs, self.n = env, b, n
+        self.ideal = isinstance(model, IdealModel)
+        self.substeps = 1 if self.ideal else model.substeps
+        self.max_dv = 0.0 if self.ideal else float(model.max_dv)
+        self.h = float(model.h)
+        self.radius = float(cfg.robot.radius)
+        self.obstacles = np.ascontiguousarray(self.env.course.obstacles, dtype=np.float64)
+        self.walls = np.ascontiguousarray(self.env.course.walls, dtype=np.float64)
+        self.source = np.array(self.env.course.source, dtype=np.float64)
+        self.layer_x = np.asarray(self.env.course.layer_x, dtype=np.float64)
+        self.decay = env.memory._decay
+        self.growth = float(env.memory._growth)
+        self.progress_weight = float(cfg.reward.progress_weight)
+        self.collision_penalty = float(cfg.reward.collision_penalty)
+        sensor = env.sensors[0]
+        self.scanner = sensor.scanner
+        self.s = s = sensor.n_sectors
+        self.positions = np.zeros((b, n, 2))
+        self.velocities = np.zeros((b, n, 2))
+        self.active = np.zeros((b, n), dtype=bool)
+        self.last_command = np.zeros((b, n, 2))
+        self.personal_best = np.zeros((b, n, 2))
+        self.personal_best_cost = np.zeros((b, n))
+        self.received = np.zeros((b, n, 2))
+        self.received_cost = np.zeros((b, n))
+        self.cost = np.zeros((b, n))
+        self.previous_cost = np.zeros((b, n))
+        self.reward = np.zeros((b, n))
+        self.collided = np.zeros((b, n), dtype=bool)
+        self.distance = np.zeros((b, n, s))
+        self.direction = np.zeros((b, n, s, 2))
+        self.present = np.zeros((b, n, s), dtype=bool)
+        self.body = np.zeros((b, n, s), dtype=np.intp)
+        self.step_count = np.zeros(b, dtype=np.int64)
+        self.fitness = np.zeros(b)
+        self.n_active = np.zeros(b, dtype=np.int64)
+        self.obs = np.zeros((b, n, env.obs_dim), dtype=np.float32)
+        self._no = np.zeros(b, dtype=bool)
+        flat = b * n
+        blocks = {
+            "position": self.positions.reshape(flat, 2),
+            "velocity": self.velocities.reshape(flat, 2),
+            "last_command": self.last_command.reshape(flat, 2),
+            "cost": self.cost.reshape(flat, 1),
+            "personal_best": self.personal_best.reshape(flat, 2),
+            "personal_best_cost": self.personal_best_cost.reshape(flat, 1),
+            "global_best": self.received.reshape(flat, 2),
+            "global_best_cost": self.received_cost.reshape(flat, 1),
+            "sector_distance": self.distance.reshape(flat, s),
+            "sector_direction": self.direction.reshape(flat, 2 * s),
+        }
+        self._present_f64 = np.zeros((flat, s))
+        blocks["sector_present"] = self._present_f64
+        names = [f.name for f in env.obs_layout.fields]
+        if sorted(names) != sorted(blocks):  # pragma: no cover - fallback_reason excludes it
+            raise RuntimeError(f"unexpected observation fields {names}")
+        self._blocks = [blocks[name] for name in names]
+        sc = self.scanner
+        self._scan_args = (sc._cand_table, sc._obstacles_padded, sc._wall_a, sc._wall_d,
+                           sc._wall_len2, sc._origin, float(sc._cell), int(sc._cell_max[0]),
+                           int(sc._cell_max[1]), int(sc._ny), len(sc.obstacles), sc.radius,
+                           sc.range, s, _EDGE_EPS, sc._robot_cell if n > _DENSE_ROBOTS else 0.0)
+
+    def reset(self, mask: np.ndarray, seeds: np.ndarray, positions: np.ndarray | None) -> None:
+        env = self.env
+        for b in np.flatnonzero(mask).tolist():
+            rng = streams.generator(streams.root(int(seeds[b])))
+            env.scenario.reset(rng)
+            if positions is not None:
+                try:
+                    start = env._check_positions(positions[b])
+                except ValueError as err:
+                    raise ValueError(f"env {b}: {err}") from None
+            else:
+                start = env.scenario.sample_start(rng)
+            self.positions[b] = start
+        self.velocities[mask] = 0.0
+        self.active[mask] = True
+        self.last_command[mask] = 0.0
+        self.step_count[mask] = 0
+        self.collided[mask] = False
+        self._measure(mask, mask)
+        self._fill()
+
+    def step(self, commands: np.ndarray, stepping: np.ndarray,
+             acted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        np.copyto(self.last_command, commands, where=acted[..., None])
+        self.collided[:] = False
+        args = (commands, stepping, self.ideal, self.substeps, self.dt_step, self.max_dv,
+                self.h, self.positions, self.velocities, self.active, self.obstacles,
+                self.walls, self.radius, kernels.BROAD_PHASE_MARGIN, self.collided)
+        if kernels.advance_kernel is not None:
+            kernels.advance_kernel(*args)
+        else:
+            _advance_numpy(self, *args)
+        self.step_count[stepping] += 1
+        np.copyto(self.previous_cost, self.cost)
+        self._measure(stepping, self._no)
+        self._fill()
+        return self.reward, self.collided
+
+    @property
+    def dt_step(self) -> float:
+        return float(self.env.dt)
+
+    def _measure(self, stepping: np.ndarray, first: np.ndarray) -> None:
+        args = (stepping, first, self.positions, self.active, self.source, self.decay,
+                self.growth, self.personal_best, self.personal_best_cost, self.received,
+                self.received_cost, self.previous_cost, self.cost, self.collided,
+                self.progress_weight, self.collision_penalty, self.reward, self.fitness,
+                self.n_active, *self._scan_args, self.distance, self.direction, self.present,
+                self.body)
+        if kernels.measure_kernel is not None:
+            kernels.measure_kernel(*args)
+        else:
+            _measure_numpy(self, stepping, first)
+        self._present_f64[:] = self.present.reshape(self._present_f64.shape)
+
+    def _fill(self) -> None:
+        self.env.obs_layout.fill(self.obs.reshape(-1, self.obs.shape[2]), self._blocks)
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        n = self.n
+        n_collided = n - self.n_active
+        return {
+            "fitness": self.fitness.copy(),
+            "n_collided": n_collided,
+            "n_operational": self.n_active.copy(),
+            "collided_fraction": n_collided / n,
+            "layers_passed": np.searchsorted(self.layer_x, self.fitness, side="left"),
+        }
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def _advance_numpy(backend: _FastBackend, commands: np.ndarray, stepping: np.ndarray,
+                   ideal: bool, substeps: int, dt: float, max_dv: float, h: float,
+                   positions: np.ndarray, velocities: np.ndarray, active: np.ndarray,
+                   obstacles: np.ndarray, walls: np.ndarray, radius: float, margin: float,
+                   collided: np.ndarray) -> None:
+    """:func:`swarm_env.vector.kernels.advance` on NumPy: the single env's NumPy motion on the
+    flattened rows, the broad phase vectorised, the list contact pass per env."""
+    b, n = active.shape
+    u = np.where(active[..., None], commands, 0.0).reshape(b * n, 2)
+    start = positions.reshape(b * n, 2)
+    if ideal:
+        path = np.stack([start, start + dt * u])
+        final = u
+    else:
+        profile = backend.env.model.profile(u, velocities.reshape(b * n, 2))
+        path = np.concatenate([start[None], start + h * np.cumsum(profile, axis=0)])
+        final = profile[-1]
+    path = path.reshape(len(path), b, n, 2)
+    final = final.reshape(b, n, 2)
+    reach = np.where(active, np.hypot(*np.moveaxis(path - path[:1], -1, 0)).max(axis=0), 0.0)
+    p0 = path[0]
+    d = p0[:, None, :, :] - p0[:, :, None, :]
+    near_r = np.hypot(d[..., 0], d[..., 1]) - 2.0 * radius <= (reach[:, :, None]
+                                                              + reach[:, None, :] + margin)
+    d = obstacles[None, None, :, :2] - p0[:, :, None, :]
+    near_o = (np.hypot(d[..., 0], d[..., 1]) - radius - obstacles[None, None, :, 2]
+              <= reach[..., None] + margin)
+    a, w = walls[:, :2], walls[:, 2:] - walls[:, :2]
+    len2 = (w * w).sum(axis=1)
+    rel = p0[:, :, None, :] - a
+    t = np.clip((rel * w).sum(axis=-1) / np.where(len2 > 0, len2, 1.0), 0.0, 1.0)
+    d = a + t[..., None] * w - p0[:, :, None, :]
+    near_w = np.hypot(d[..., 0], d[..., 1]) - radius <= reach[..., None] + margin
+    m = len(obstacles)
+    obstacle_list = [tuple(o) for o in obstacles.tolist()]
+    wall_list = [tuple(x) for x in walls.tolist()]
+    end = path[-1].copy()
+    for e in np.flatnonzero(stepping).tolist():
+        moving = active[e].tolist()
+        pairs = []
+        for i in range(n):
+            if not moving[i]:
+                continue
+            pairs += [(i, j) for j in range(n) if j != i and not (moving[j] and j < i)
+                      and near_r[e, i, j]]
+            pairs += [(i, n + k) for k in np.flatnonzero(near_o[e, i]).tolist()]
+            pairs += [(i, n + m + k) for k in np.flatnonzero(near_w[e, i]).tolist()]
+        hit = 0
+        if pairs:
+            order, points = [0] * n, end[e].tolist()
+            hit = contacts.resolve_contacts(path[:, e].tolist(), pairs, moving, [False] * n,
+                                            points, obstacle_list, wall_list, n, radius, order)
+            if hit:
+                active[e] = moving
+                end[e] = points
+                collided[e, order[:hit]] = True
+        positions[e] = end[e]
+        velocities[e] = np.where(active[e][:, None], final[e], 0.0) if hit else final[e]
+
+
+def _measure_numpy(backend: _FastBackend, stepping: np.ndarray, first: np.ndarray) -> None:
+    """:func:`swarm_env.vector.kernels.measure` on NumPy (the single env's NumPy path)."""
+    bk = backend
+    rows = np.flatnonzero(stepping)
+    p = bk.positions[rows]
+    d = p - bk.source
+    cost = np.hypot(d[..., 0], d[..., 1])
+    bk.cost[rows] = cost
+    pb, pbc = bk.personal_best[rows], bk.personal_best_cost[rows]
+    new = first[rows]
+    if bk.decay:
+        pbc[~new] *= bk.growth
+    pbc[new] = np.inf
+    better = (bk.active[rows] | new[:, None]) & (cost < pbc)
+    pb[better] = p[better]
+    pbc[better] = cost[better]
+    g = np.argmin(pbc, axis=1)
+    idx = np.arange(len(rows))
+    bk.personal_best[rows], bk.personal_best_cost[rows] = pb, pbc
+    bk.received[rows] = pb[idx, g][:, None, :]
+    bk.received_cost[rows] = pbc[idx, g][:, None]
+    reward = bk.progress_weight * (bk.previous_cost[rows] - cost)
+    reward = np.where(bk.collided[rows], reward - bk.collision_penalty, reward)
+    bk.reward[rows] = np.where(new[:, None], 0.0, reward)
+    for k, e in enumerate(rows.tolist()):
+        rd = bk.scanner.sense(p[k])
+        bk.distance[e], bk.direction[e] = rd.distance, rd.direction
+        bk.present[e], bk.body[e] = rd.present, rd.body
+        bk.fitness[e] = p[k, :, 0].sum() / bk.n
+    bk.n_active[rows] = bk.active[rows].sum(axis=1)
+
+
+class _LoopBackend:
+    """The exact fallback: B single envs, stepped one after another."""
+
+    def __init__(self, template: SwarmEnv, num_envs: int, env_kwargs: dict[str, Any]) -> None:
+        self.envs = [template]
+        for _ in range(num_envs - 1):  # sensors hold per-env state: each env its own copies
+            kwargs = dict(env_kwargs)
+            if kwargs.get("sensors") is not None:
+                kwargs["sensors"] = copy.deepcopy(list(kwargs["sensors"]))
+            self.envs.append(SwarmEnv(**kwargs))
+        b, n = num_envs, template.n_robots
+        self.n = n
+        self.positions = np.zeros((b, n, 2))
+        self.active = np.zeros((b, n), dtype=bool)
+        self.cost = np.zeros((b, n))
+        self.obs = np.zeros((b, n, template.obs_dim), dtype=np.float32)
+        self.step_count = np.zeros(b, dtype=np.int64)
+        self._metrics: list[dict[str, Any]] = [{} for _ in range(b)]
+
+    def _read(self, e: int) -> None:
+        env = self.envs[e]
+        self.positions[e] = env.world.positions
+        self.active[e] = env.world.active
+        self.cost[e] = env.cost
+        self.obs[e] = env.observation_array()
+        self.step_count[e] = env.step_count
+        self._metrics[e] = env.swarm_metrics().to_dict()
+
+    def reset(self, mask: np.ndarray, seeds: np.ndarray, positions: np.ndarray | None) -> None:
+        for e in np.flatnonzero(mask).tolist():
+            options = None if positions is None else {"positions": positions[e]}
+            try:
+                self.envs[e].reset(seed=int(seeds[e]), options=options)
+            except ValueError as err:
+                raise ValueError(f"env {e}: {err}") from None
+            self._read(e)
+
+    def step(self, commands: np.ndarray, stepping: np.ndarray,
+             acted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b = len(self.envs)
+        reward = np.zeros((b, self.n))
+        collided = np.zeros((b, self.n), dtype=bool)
+        for e in np.flatnonzero(stepping).tolist():
+            env = self.envs[e]
+            names = env.possible_agents
+            _, rewards, terms, _, _ = env.step(
+                {names[i]: commands[e, i] for i in np.flatnonzero(acted[e]).tolist()})
+            for agent, r in rewards.items():
+                i = env.agent_name_mapping[agent]
+                reward[e, i] = r
+                collided[e, i] = terms[agent]
+            self._read(e)
+        return reward, collided
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        keys = list(self._metrics[0])
+        return {k: np.array([np.nan if m[k] is None else m[k] for m in self._metrics])
+                for k in keys}
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()

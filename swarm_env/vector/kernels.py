@@ -1,0 +1,273 @@
+"""The batched step: B swarms' motion, broad phase, contacts, cost, memory, sensing, rewards
+and metrics in a few passes over (B, N, ·) arrays.
+
+Each pass loops over the envs and, inside, calls the single env's own kernels on that env's
+rows — the holonomic controller (:mod:`swarm_env.robots.holonomic`), the saturation
+(:mod:`swarm_env.robots.base`), the contact pass (:mod:`swarm_env.contacts`), the memory update
+(:mod:`swarm_env.memory`) and the sector scan (:mod:`swarm_env.sensors.sectors`) — so an env's
+numbers are the single env's by construction, not by a second copy of the arithmetic. What is
+new here is only what the single env leaves to pymunk or to NumPy's reductions:
+
+* the **broad phase** (:func:`candidate_pairs`): the single env asks pymunk which pairs came
+  near during the step and hands them to the exact contact pass; here every pair that *could*
+  touch is a candidate — robot i within D_i (+ D_j) + 1e-6 m of contact at the step's start,
+  D = the farthest the robot gets from its start along the step's path. A contact along the
+  path implies that bound (triangle inequality), so the exact pass sees every pair that
+  touches and gives the single env's answer; extra candidates cost a test and change nothing
+  (their exact contact time is inf, and events are ordered by value, not by insertion);
+* **NumPy's pairwise summation** (:func:`pairwise_sum`) for the fitness (eq. 42), the mean
+  x as ``positions[:, 0].sum() / N`` sums it, bit for bit.
+
+Two implementations of every pass, the same numbers: compiled (numba, via
+:mod:`swarm_env._jit`) and NumPy (``SWARM_ENV_NO_NUMBA=1``: the single env's NumPy functions on
+the flattened (B·N, ·) rows, with a loop over envs where the single env works per swarm).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarm_env import _jit, contacts
+from swarm_env.memory import _update as _memory_update
+from swarm_env.memory import _update_kernel as _memory_update_kernel
+from swarm_env.robots.holonomic import _controller, _controller_kernel
+from swarm_env.sensors.sectors import _sense_dense, _sense_kernel
+
+__all__ = ["BROAD_PHASE_MARGIN", "candidate_pairs", "pairwise_sum"]
+
+BROAD_PHASE_MARGIN = 1e-6  # m: slack of the broad phase, far above the contact test's 1e-9
+
+
+def pairwise_sum(a, lo, n):  # noqa: ANN001, ANN201
+    """a[lo:lo + n].sum() as NumPy computes it (its pairwise summation: sequential below 8
+    values, eight running sums up to 128, halves beyond), so a compiled fitness equals
+    ``positions[:, 0].sum()`` bit for bit."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0 = a[lo]
+        r1 = a[lo + 1]
+        r2 = a[lo + 2]
+        r3 = a[lo + 3]
+        r4 = a[lo + 4]
+        r5 = a[lo + 5]
+        r6 = a[lo + 6]
+        r7 = a[lo + 7]
+        i = 8
+        stop = n - (n % 8)
+        while i < stop:
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return pairwise_sum(a, lo, n2) + pairwise_sum(a, lo + n2, n - n2)
+
+
+def candidate_pairs(path, active, obstacles, walls, radius, margin, pairs):  # noqa: ANN001, ANN201
+    """Write into ``pairs`` every (robot i, body k) pair, i moving, that may touch along
+    ``path`` (the (segments + 1, N, 2) sub-step boundaries of one env); return how many.
+
+    Bodies as in the contact pass: robots 0..N−1 (a pair of moving robots once, as (i, j),
+    i < j), obstacles N.., walls after. The test (module docstring): the start distance to
+    contact is at most D_i (+ D_j for a robot) + ``margin``.
+    """
+    n = active.shape[0]
+    m = obstacles.shape[0]
+    w = walls.shape[0]
+    segments = path.shape[0] - 1
+    reach = np.zeros(n)
+    for i in range(n):
+        if not active[i]:
+            continue
+        x0 = path[0, i, 0]
+        y0 = path[0, i, 1]
+        far = 0.0
+        for s in range(1, segments + 1):
+            d = math.hypot(path[s, i, 0] - x0, path[s, i, 1] - y0)
+            if d > far:
+                far = d
+        reach[i] = far
+    count = 0
+    for i in range(n):
+        if not active[i]:
+            continue
+        x0 = path[0, i, 0]
+        y0 = path[0, i, 1]
+        for j in range(n):
+            if j == i or (active[j] and j < i):
+                continue
+            gap = math.hypot(path[0, j, 0] - x0, path[0, j, 1] - y0) - 2.0 * radius
+            if gap <= reach[i] + reach[j] + margin:
+                pairs[count, 0] = i
+                pairs[count, 1] = j
+                count += 1
+        limit = reach[i] + margin
+        for k in range(m):
+            gap = math.hypot(obstacles[k, 0] - x0, obstacles[k, 1] - y0) - radius - obstacles[k, 2]
+            if gap <= limit:
+                pairs[count, 0] = i
+                pairs[count, 1] = n + k
+                count += 1
+        for k in range(w):
+            dx = walls[k, 2] - walls[k, 0]
+            dy = walls[k, 3] - walls[k, 1]
+            length2 = dx * dx + dy * dy
+            t = 0.0
+            if length2 > 0.0:
+                t = ((x0 - walls[k, 0]) * dx + (y0 - walls[k, 1]) * dy) / length2
+                t = min(max(t, 0.0), 1.0)
+            gap = math.hypot(walls[k, 0] + t * dx - x0, walls[k, 1] + t * dy - y0) - radius
+            if gap <= limit:
+                pairs[count, 0] = i
+                pairs[count, 1] = n + m + k
+                count += 1
+    return count
+
+
+def advance(commands, stepping, ideal, n_sub, dt, max_dv, h, positions, velocities,  # noqa: ANN001
+            active, obstacles, walls, radius, margin, collided):
+    """Move every stepping env b by one controller step under its saturated ``commands[b]``
+    (0 for frozen robots): the robot model's path (``ideal``: one segment x + Δt·u;
+    holonomic: :func:`~swarm_env.robots.holonomic._controller`), then the broad phase and the
+    exact contact pass of :mod:`swarm_env.contacts`; ``positions``, ``velocities``,
+    ``active`` are updated in place, ``collided[b, i]`` set for the robots frozen now."""
+    n_envs = positions.shape[0]
+    n = positions.shape[1]
+    rows = 2 if ideal else n_sub + 1
+    path = np.empty((rows, n, 2))
+    sub_velocity = np.empty((n_sub, n, 2))
+    changed = np.empty(max(n_sub - 1, 0), dtype=np.bool_)
+    m = obstacles.shape[0]
+    pairs = np.empty((n * (n + m + walls.shape[0]), 2), dtype=np.intp)
+    frozen = np.zeros(n, dtype=np.bool_)
+    order = np.empty(n, dtype=np.intp)
+    end = np.empty((n, 2))
+    u = np.empty((n, 2))
+    for b in range(n_envs):
+        if not stepping[b]:
+            continue
+        for i in range(n):
+            if active[b, i]:
+                u[i, 0] = commands[b, i, 0]
+                u[i, 1] = commands[b, i, 1]
+            else:
+                u[i, 0] = 0.0
+                u[i, 1] = 0.0
+        start = positions[b]
+        if ideal:
+            for i in range(n):
+                path[0, i, 0] = start[i, 0]
+                path[0, i, 1] = start[i, 1]
+                path[1, i, 0] = start[i, 0] + dt * u[i, 0]
+                path[1, i, 1] = start[i, 1] + dt * u[i, 1]
+            final = u
+        else:
+            _controller(u, velocities[b], start, max_dv, h, sub_velocity, path, changed)
+            final = sub_velocity[n_sub - 1]
+        for i in range(n):
+            end[i, 0] = path[rows - 1, i, 0]
+            end[i, 1] = path[rows - 1, i, 1]
+        count = candidate_pairs(path, active[b], obstacles, walls, radius, margin, pairs)
+        hit = 0
+        if count > 0:
+            for i in range(n):
+                frozen[i] = False
+            hit = _resolve(path, pairs[:count], active[b], frozen, end,
+                                            obstacles, walls, n, radius, order)
+        for i in range(n):
+            positions[b, i, 0] = end[i, 0]
+            positions[b, i, 1] = end[i, 1]
+            if hit > 0 and not active[b, i]:
+                velocities[b, i, 0] = 0.0
+                velocities[b, i, 1] = 0.0
+            else:
+                velocities[b, i, 0] = final[i, 0]
+                velocities[b, i, 1] = final[i, 1]
+        for q in range(hit):
+            collided[b, order[q]] = True
+
+
+def measure(stepping, first, positions, active, source, decay, growth, personal_best,  # noqa: ANN001
+            personal_best_cost, received, received_cost, previous_cost, cost, collided,
+            progress_weight, collision_penalty, reward, fitness, n_active, cand_table,
+            obstacles_padded, wall_a, wall_d, wall_len2, origin, cell, cell_max_x, cell_max_y,
+            ny, n_obstacles, radius, sensor_range, n_sectors, edge_eps, robot_cell, distance,
+            direction, present, body):
+    """After the motion, for every stepping env b: the cost field at the robots (the distance
+    to ``source``), the memory (eqs. 4–5: :func:`swarm_env.memory._update`; ``first``: the
+    episode's first measurement), the sector scan
+    (:func:`swarm_env.sensors.sectors._sense_dense`), the reward
+    (progress_weight · (cost[k] − cost[k+1]) − collision_penalty on the collision step), the
+    fitness (eq. 42) and the operational count."""
+    n_envs = positions.shape[0]
+    n = positions.shape[1]
+    xs = np.empty(n)
+    for b in range(n_envs):
+        if not stepping[b]:
+            continue
+        for i in range(n):
+            cost[b, i] = math.hypot(positions[b, i, 0] - source[0],
+                                    positions[b, i, 1] - source[1])
+        if first[b]:
+            for i in range(n):
+                personal_best_cost[b, i] = np.inf
+        elif decay:
+            for i in range(n):
+                personal_best_cost[b, i] *= growth
+        g = _memory_update(positions[b], cost[b], active[b], personal_best[b],
+                           personal_best_cost[b])
+        for i in range(n):
+            received[b, i, 0] = personal_best[b, g, 0]
+            received[b, i, 1] = personal_best[b, g, 1]
+            received_cost[b, i] = personal_best_cost[b, g]
+        _sense_dense(positions[b], cand_table, obstacles_padded, wall_a, wall_d, wall_len2,
+                     origin, cell, cell_max_x, cell_max_y, ny, n_obstacles, radius,
+                     sensor_range, n_sectors, edge_eps, robot_cell, distance[b], direction[b],
+                     present[b], body[b])
+        live = 0
+        for i in range(n):
+            if first[b]:
+                reward[b, i] = 0.0
+            else:
+                r = progress_weight * (previous_cost[b, i] - cost[b, i])
+                if collided[b, i]:
+                    r -= collision_penalty
+                reward[b, i] = r
+            xs[i] = positions[b, i, 0]
+            if active[b, i]:
+                live += 1
+        fitness[b] = pairwise_sum(xs, 0, n) / n
+        n_active[b] = live
+
+
+# --- compiled ------------------------------------------------------------------------------
+_resolve = contacts.resolve_contacts  # plain: the list version, which also reads arrays
+if _jit.AVAILABLE:
+    pairwise_sum_kernel = _jit.compile_with(pairwise_sum)
+    pairwise_sum_kernel.py_func.__globals__["pairwise_sum"] = pairwise_sum_kernel  # recursion
+    candidate_pairs_kernel = _jit.compile_with(candidate_pairs)
+    advance_kernel = _jit.compile_with(advance, _controller=_controller_kernel,
+                                       candidate_pairs=candidate_pairs_kernel,
+                                       _resolve=contacts.resolve_kernel)
+    measure_kernel = _jit.compile_with(measure, _memory_update=_memory_update_kernel,
+                                       _sense_dense=_sense_kernel,
+                                       pairwise_sum=pairwise_sum_kernel)
+else:  # pragma: no cover - exercised with SWARM_ENV_NO_NUMBA=1
+    pairwise_sum_kernel = candidate_pairs_kernel = advance_kernel = measure_kernel = None
