@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import _jit
 from swarm_env.config import ConfigError, CourseConfig
 
 
@@ -231,6 +232,11 @@ def sample_start(
         # try); each accepted point then strikes out, at once, every later candidate too
         # close to it, and the next acceptance is the first candidate left.
         candidates = lo + rng.uniform(0.0, size, (tries, 2))
+        if _greedy_kernel is not None:  # the same choice, compiled
+            chosen_array = np.empty(n, dtype=np.intp)
+            if _greedy_kernel(candidates, n, float(min_separation), chosen_array) == n:
+                return candidates[chosen_array]
+            continue
         allowed = np.ones(tries, dtype=bool)
         chosen: list[int] = []
         start = 0
@@ -256,3 +262,28 @@ def sample_start(
     if jitter > 0.0:
         points = np.clip(points + rng.uniform(-jitter, jitter, (n, 2)), lo, lo + size)
     return points
+
+
+def _greedy(candidates, n, min_separation, chosen):  # noqa: ANN001, ANN202
+    """:func:`sample_start`'s choice among one attempt's candidates: in order, each candidate
+    at least ``min_separation`` (hypot of candidate − chosen) from every one chosen before is
+    chosen, until n are; returns how many (the NumPy loop's strike-outs, one at a time)."""
+    count = 0
+    for j in range(candidates.shape[0]):
+        x = candidates[j, 0]
+        y = candidates[j, 1]
+        ok = True
+        for q in range(count):
+            c = chosen[q]
+            if not math.hypot(x - candidates[c, 0], y - candidates[c, 1]) >= min_separation:
+                ok = False
+                break
+        if ok:
+            chosen[count] = j
+            count += 1
+            if count == n:
+                return count
+    return count
+
+
+_greedy_kernel = _jit.jit(_greedy)

@@ -368,11 +368,17 @@ class SectorScanner:
         )
 
 
-def _offer(i, dx, dy, free, key, sensor_range, scale, n_sectors, edge_eps, distance, body,
-           best_dx, best_dy):  # noqa: ANN001, ANN202
-    """Body ``key`` at offset (dx, dy), free distance ``free``, for robot i: it takes its
-    sector if in range and closer than the sector's body so far (on a tie, the lower key:
-    the first column of the NumPy pass, whatever order the candidates come in)."""
+def _offer(i, dx, dy, sub1, sub2, key, sensor_range, scale, n_sectors, edge_eps, distance,
+           body, best_dx, best_dy):  # noqa: ANN001, ANN202
+    """Body ``key`` at offset (dx, dy), free distance (hypot(dx, dy) − ``sub1``) − ``sub2``,
+    for robot i: it takes its sector if in range and closer than the sector's body so far (on
+    a tie, the lower key: the first column of the NumPy pass, whatever order the candidates
+    come in). A body certainly out of range by the rough distance √(dx² + dy²) (within 1e-12
+    relative of hypot's) is dropped before the exact hypot and atan2: the same readings."""
+    rough = (math.sqrt(dx * dx + dy * dy) - sub1) - sub2
+    if rough > sensor_range + 1e-12 * (abs(rough) + sub1 + sub2 + 1.0):
+        return
+    free = (math.hypot(dx, dy) - sub1) - sub2
     if not free <= sensor_range:
         return
     angle = math.atan2(dy, dx) % (2.0 * np.pi)
@@ -451,8 +457,8 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
                         continue
                     dx = positions[j, 0] - px
                     dy = positions[j, 1] - py
-                    _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range,
-                           scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+                    _offer(i, dx, dy, 2.0 * radius, 0.0, j, sensor_range, scale,
+                           n_sectors, edge_eps, distance, body, best_dx, best_dy)
         cx = int(math.floor((px - origin[0]) / cell))
         cy = int(math.floor((py - origin[1]) / cell))
         row = min(max(cx, 0), cell_max_x) * ny + min(max(cy, 0), cell_max_y)
@@ -460,16 +466,16 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
             o = cand_table[row, col]
             dx = obstacles[o, 0] - px
             dy = obstacles[o, 1] - py
-            _offer(i, dx, dy, math.hypot(dx, dy) - radius - obstacles[o, 2], n + o,
-                   sensor_range, scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+            _offer(i, dx, dy, radius, obstacles[o, 2], n + o, sensor_range, scale,
+                   n_sectors, edge_eps, distance, body, best_dx, best_dy)
         for j in range(w):
             t = ((px - wall_a[j, 0]) * wall_d[j, 0]
                  + (py - wall_a[j, 1]) * wall_d[j, 1]) / wall_len2[j]
             t = min(max(t, 0.0), 1.0)
             dx = (wall_a[j, 0] + t * wall_d[j, 0]) - px
             dy = (wall_a[j, 1] + t * wall_d[j, 1]) - py
-            _offer(i, dx, dy, math.hypot(dx, dy) - radius, n + n_obstacles + j, sensor_range,
-                   scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+            _offer(i, dx, dy, radius, 0.0, n + n_obstacles + j, sensor_range, scale,
+                   n_sectors, edge_eps, distance, body, best_dx, best_dy)
         for s in range(n_sectors):
             if distance[i, s] < np.inf:
                 present[i, s] = True

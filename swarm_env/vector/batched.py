@@ -267,7 +267,7 @@ class BatchedSwarmEnv:
         """Advance every running env by one controller step (module docstring)."""
         if not self._started:
             raise RuntimeError("step() called before reset()")
-        b, n = self.num_envs, self.n_robots
+        b = self.num_envs
         resetting = self._needs_reset.copy()
         stepping = ~self._over & ~resetting
         acted = self.live & stepping[:, None]

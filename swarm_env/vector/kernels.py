@@ -40,44 +40,82 @@ __all__ = ["BROAD_PHASE_MARGIN", "candidate_pairs", "pairwise_sum"]
 BROAD_PHASE_MARGIN = 1e-6  # m: slack of the broad phase, far above the contact test's 1e-9
 
 
-def pairwise_sum(a, lo, n):  # noqa: ANN001, ANN201
-    """a[lo:lo + n].sum() as NumPy computes it (its pairwise summation: sequential below 8
-    values, eight running sums up to 128, halves beyond), so a compiled fitness equals
-    ``positions[:, 0].sum()`` bit for bit."""
+def _block_sum(a, lo, n):  # noqa: ANN001, ANN202
+    """NumPy's pairwise sum of a[lo:lo + n] for n <= 128: sequential below 8 values, else
+    eight running sums combined as a tree, then the rest in order."""
     if n < 8:
         res = 0.0
         for i in range(n):
             res += a[lo + i]
         return res
+    r0 = a[lo]
+    r1 = a[lo + 1]
+    r2 = a[lo + 2]
+    r3 = a[lo + 3]
+    r4 = a[lo + 4]
+    r5 = a[lo + 5]
+    r6 = a[lo + 6]
+    r7 = a[lo + 7]
+    i = 8
+    stop = n - (n % 8)
+    while i < stop:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+def pairwise_sum(a, lo, n):  # noqa: ANN001, ANN201
+    """a[lo:lo + n].sum() as NumPy computes it (its pairwise summation: :func:`_block_sum`
+    up to 128 values, beyond that the sum of two halves, the first a multiple of 8 long), so
+    a compiled fitness equals ``positions[:, 0].sum()`` bit for bit. The halving runs on an
+    explicit stack (post-order), not by recursion."""
     if n <= 128:
-        r0 = a[lo]
-        r1 = a[lo + 1]
-        r2 = a[lo + 2]
-        r3 = a[lo + 3]
-        r4 = a[lo + 4]
-        r5 = a[lo + 5]
-        r6 = a[lo + 6]
-        r7 = a[lo + 7]
-        i = 8
-        stop = n - (n % 8)
-        while i < stop:
-            r0 += a[lo + i]
-            r1 += a[lo + i + 1]
-            r2 += a[lo + i + 2]
-            r3 += a[lo + i + 3]
-            r4 += a[lo + i + 4]
-            r5 += a[lo + i + 5]
-            r6 += a[lo + i + 6]
-            r7 += a[lo + i + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[lo + i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return pairwise_sum(a, lo, n2) + pairwise_sum(a, lo + n2, n - n2)
+        return _block_sum(a, lo, n)
+    t_lo = np.empty(64, dtype=np.int64)
+    t_n = np.empty(64, dtype=np.int64)
+    t_state = np.empty(64, dtype=np.int64)
+    values = np.empty(64)
+    top = 0
+    n_values = 0
+    t_lo[0] = lo
+    t_n[0] = n
+    t_state[0] = 0
+    while top >= 0:
+        m = t_n[top]
+        if m <= 128:
+            values[n_values] = _block_sum(a, t_lo[top], m)
+            n_values += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if t_state[top] == 0:
+            t_state[top] = 1
+            t_lo[top + 1] = t_lo[top]
+            t_n[top + 1] = half
+        elif t_state[top] == 1:
+            t_state[top] = 2
+            t_lo[top + 1] = t_lo[top] + half
+            t_n[top + 1] = m - half
+        else:
+            n_values -= 1
+            values[n_values - 1] = values[n_values - 1] + values[n_values]
+            top -= 1
+            continue
+        top += 1
+        t_state[top] = 0
+    return values[0]
 
 
 def candidate_pairs(path, active, obstacles, walls, radius, margin, pairs):  # noqa: ANN001, ANN201
@@ -98,12 +136,14 @@ def candidate_pairs(path, active, obstacles, walls, radius, margin, pairs):  # n
             continue
         x0 = path[0, i, 0]
         y0 = path[0, i, 1]
-        far = 0.0
+        far2 = 0.0
         for s in range(1, segments + 1):
-            d = math.hypot(path[s, i, 0] - x0, path[s, i, 1] - y0)
-            if d > far:
-                far = d
-        reach[i] = far
+            dx = path[s, i, 0] - x0
+            dy = path[s, i, 1] - y0
+            far2 = max(far2, dx * dx + dy * dy)
+        reach[i] = math.sqrt(far2)
+    # squared distances against squared bounds: the bounds carry ``margin`` (1e-6 m), far
+    # above the rounding of either side, so the test stays a superset of the exact one
     count = 0
     for i in range(n):
         if not active[i]:
@@ -113,28 +153,33 @@ def candidate_pairs(path, active, obstacles, walls, radius, margin, pairs):  # n
         for j in range(n):
             if j == i or (active[j] and j < i):
                 continue
-            gap = math.hypot(path[0, j, 0] - x0, path[0, j, 1] - y0) - 2.0 * radius
-            if gap <= reach[i] + reach[j] + margin:
+            dx = path[0, j, 0] - x0
+            dy = path[0, j, 1] - y0
+            bound = reach[i] + reach[j] + margin + 2.0 * radius
+            if dx * dx + dy * dy <= bound * bound:
                 pairs[count, 0] = i
                 pairs[count, 1] = j
                 count += 1
-        limit = reach[i] + margin
+        limit = reach[i] + margin + radius
         for k in range(m):
-            gap = math.hypot(obstacles[k, 0] - x0, obstacles[k, 1] - y0) - radius - obstacles[k, 2]
-            if gap <= limit:
+            dx = obstacles[k, 0] - x0
+            dy = obstacles[k, 1] - y0
+            bound = limit + obstacles[k, 2]
+            if dx * dx + dy * dy <= bound * bound:
                 pairs[count, 0] = i
                 pairs[count, 1] = n + k
                 count += 1
         for k in range(w):
-            dx = walls[k, 2] - walls[k, 0]
-            dy = walls[k, 3] - walls[k, 1]
-            length2 = dx * dx + dy * dy
+            ex = walls[k, 2] - walls[k, 0]
+            ey = walls[k, 3] - walls[k, 1]
+            length2 = ex * ex + ey * ey
             t = 0.0
             if length2 > 0.0:
-                t = ((x0 - walls[k, 0]) * dx + (y0 - walls[k, 1]) * dy) / length2
+                t = ((x0 - walls[k, 0]) * ex + (y0 - walls[k, 1]) * ey) / length2
                 t = min(max(t, 0.0), 1.0)
-            gap = math.hypot(walls[k, 0] + t * dx - x0, walls[k, 1] + t * dy - y0) - radius
-            if gap <= limit:
+            dx = walls[k, 0] + t * ex - x0
+            dy = walls[k, 1] + t * ey - y0
+            if dx * dx + dy * dy <= limit * limit:
                 pairs[count, 0] = i
                 pairs[count, 1] = n + m + k
                 count += 1
@@ -260,8 +305,7 @@ def measure(stepping, first, positions, active, source, decay, growth, personal_
 # --- compiled ------------------------------------------------------------------------------
 _resolve = contacts.resolve_contacts  # plain: the list version, which also reads arrays
 if _jit.AVAILABLE:
-    pairwise_sum_kernel = _jit.compile_with(pairwise_sum)
-    pairwise_sum_kernel.py_func.__globals__["pairwise_sum"] = pairwise_sum_kernel  # recursion
+    pairwise_sum_kernel = _jit.compile_with(pairwise_sum, _block_sum=_jit.jit(_block_sum))
     candidate_pairs_kernel = _jit.compile_with(candidate_pairs)
     advance_kernel = _jit.compile_with(advance, _controller=_controller_kernel,
                                        candidate_pairs=candidate_pairs_kernel,
