@@ -54,7 +54,7 @@ max speed), ``beta`` and, for the RPSO variants, ``rho`` go through
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -401,6 +401,14 @@ def _desired_speed(desired_speed: float | None, max_speed: float) -> float:
     return speed
 
 
+def _draw(rng: np.random.Generator, n: int) -> np.ndarray:
+    """One step's r1, r2, r3 (eq. 3) for n robots: ``rng.random((3, n, 2))``."""
+    r = np.asarray(rng.random((3, n, 2)), dtype=np.float64)
+    if r.shape != (3, n, 2):
+        raise ValueError(f"rng.random((3, {n}, 2)) returned shape {r.shape}")
+    return r
+
+
 class _ScriptedPolicy:
     """Shared machinery: layout, seeded generator, input parsing and the per-step draw."""
 
@@ -424,11 +432,60 @@ class _ScriptedPolicy:
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """(n, obs_dim) observations → (n, 2) float64 commands."""
         obs = _parse(observations, self.layout, self.n_sectors, self.obs_dim)
-        n = obs.x.shape[0]
-        r = np.asarray(self.rng.random((3, n, 2)), dtype=np.float64)  # r1, r2, r3 (eq. 3)
-        if r.shape != (3, n, 2):
-            raise ValueError(f"rng.random((3, {n}, 2)) returned shape {r.shape}")
-        return self._update(obs, r)
+        return self._update(obs, _draw(self.rng, obs.x.shape[0]))
+
+    # --- batched: B envs at once, each with its own stream -----------------------------------
+    def reset_envs(self, seeds: Sequence[int | None]) -> None:
+        """One generator per env: env b's is the policy stream of its episode seed
+        ``seeds[b]`` (what :meth:`reset` gives a single env's policy)."""
+        self.env_rngs = [streams.policy_generator(s) for s in seeds]
+
+    def act_envs(self, observations: np.ndarray, live: np.ndarray) -> np.ndarray:
+        """(B, N, obs_dim) observations and the (B, N) live mask → (B, N, 2) commands, 0 where
+        not live: env b's live rows, in robot order, get exactly what this policy called on
+        them alone with env b's generator gives (:meth:`reset_envs`; an env without a live
+        robot draws nothing, as a single env's rollout does not call its policy then).
+
+        The rows of all envs go through the arithmetic at once (:meth:`_rows`, the code of
+        :meth:`__call__`); a subclass that overrides ``__call__`` without ``_rows`` is run
+        env by env instead, with the same numbers."""
+        obs = np.asarray(observations)
+        live = np.asarray(live)
+        rngs = getattr(self, "env_rngs", None)
+        if obs.ndim != 3 or obs.shape[2] != self.obs_dim:
+            raise ValueError(f"observations must have shape (B, N, {self.obs_dim}), got "
+                             f"{obs.shape}")
+        if live.shape != obs.shape[:2] or live.dtype != bool:
+            raise ValueError(f"live must be a {obs.shape[:2]} bool array, got {live.dtype} "
+                             f"{live.shape}")
+        if rngs is None or len(rngs) != obs.shape[0]:
+            raise ValueError(f"call reset_envs with {obs.shape[0]} seeds first (have "
+                             f"{None if rngs is None else len(rngs)})")
+        bad = live & ~np.isfinite(obs).all(axis=2)
+        if bad.any():
+            b, i = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(f"observations[{b}, {i}] (env {b}, robot_{i}) must be finite")
+        out = np.zeros((*obs.shape[:2], 2))
+        counts = live.sum(axis=1).tolist()
+        if type(self).__call__ not in _BATCHED_CALLS:  # a subclass's own __call__
+            saved = self.rng
+            try:
+                for b, count in enumerate(counts):
+                    if count:
+                        self.rng = rngs[b]
+                        out[b, live[b]] = self(obs[b, live[b]])
+            finally:
+                self.rng = saved
+            return out
+        draws = [_draw(rngs[b], c) for b, c in enumerate(counts) if c]
+        if draws:
+            r = np.concatenate(draws, axis=1) if len(draws) > 1 else draws[0]
+            out[live] = self._rows(obs[live], r)
+        return out
+
+    def _rows(self, observations: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The commands of checked (n, obs_dim) rows under the draws ``r`` (3, n, 2)."""
+        return self._update(_parse(observations, self.layout, self.n_sectors, self.obs_dim), r)
 
     def _update(self, obs: SwarmObservation, r: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -743,10 +800,16 @@ class AdaptedRPSODVC(_ScriptedPolicy):
             )
         if not np.isfinite(obs).all():
             raise ValueError("observations must be finite")
+        return self._rows(obs, _draw(self.rng, obs.shape[0]))
+
+    def _rows(self, observations: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The commands of checked rows under the draws ``r``: the compiled step
+        (:func:`_dvc`) where it applies, else :meth:`_update`."""
+        if _dvc_kernel is None or self.squash != "sign":
+            return super()._rows(observations, r)
+        obs = np.ascontiguousarray(observations, dtype=np.float64)
         n = obs.shape[0]
-        r = np.ascontiguousarray(self.rng.random((3, n, 2)), dtype=np.float64)  # r1, r2, r3
-        if r.shape != (3, n, 2):
-            raise ValueError(f"rng.random((3, {n}, 2)) returned shape {r.shape}")
+        r = np.ascontiguousarray(r, dtype=np.float64)  # r1, r2, r3
         out = np.empty((n, 6))
         _dvc_kernel(obs, self._kernel_index, self._kernel_params, r, out)
         omega, c1, c2, c3 = out[:, 2].copy(), out[:, 3].copy(), out[:, 4].copy(), out[:, 5].copy()
@@ -842,3 +905,6 @@ def _dvc(obs, index, params, r, out):  # noqa: ANN001
 
 _sign = _jit.jit(_sign, inline=True) or _sign
 _dvc_kernel = _jit.jit(_dvc)
+
+
+_BATCHED_CALLS = (_ScriptedPolicy.__call__, AdaptedRPSODVC.__call__)  # calls that are _rows

@@ -1,0 +1,207 @@
+"""The evaluation's episodes through the batched env: one :class:`BatchedSwarmEnv` per case.
+
+:func:`run_case` runs a case's episodes (a list of seeds) as the envs of one
+:class:`~swarm_env.vector.BatchedSwarmEnv` (``autoreset_mode="disabled"``: env b runs seed
+``seeds[b]`` once), the case's policy acting on every live robot of every env at once
+(:meth:`~baselines.policies._ScriptedPolicy.act_envs`, env b's stream seeded with its seed),
+and returns the :class:`~swarm_env.policy.EpisodeResult` of each seed — exactly what
+:func:`swarm_env.policy.rollout` gives, field for field (the fitness curve padded with its
+last value once every robot is disabled, ``steps`` the steps run).
+
+:func:`batched_backend` is a drop-in backend for :mod:`baselines.evaluate` (the same signature
+as :func:`~baselines.evaluate.local_backend`): ``evaluate(cfg, out, backend=batched_backend)``
+gives the same journal, CSVs and summary. It groups the tasks by case, splits each case's
+seeds into one chunk per worker, and runs the chunks in this process (``workers == 1``) or on
+a pool. Cases it cannot batch — a learned model (``cfg.models``), a policy without
+``act_envs`` — run through ``local_backend``'s episode function instead, one by one (said on
+stderr once per case).
+
+``python -m baselines.batched_eval --compare results`` times the paper's reproduction
+(7 cases × 100 repeats × 2 modes) through it and checks its ``episodes.csv`` and
+``fitness_curves.csv.gz`` against the committed ones byte for byte.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import multiprocessing as mp
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from baselines.cases import TABLE1_CASES, make_policy
+from baselines.evaluate import (
+    EvalConfig,
+    Finished,
+    Task,
+    _init_pool_worker,
+    _init_worker,
+    _run_one,
+    run_episodes,
+    summarize,
+    write_outputs,
+)
+from swarm_env.policy import EpisodeResult
+from swarm_env.vector import BatchedSwarmEnv
+
+__all__ = ["batched_backend", "run_case"]
+
+
+def run_case(case: str, seeds: Sequence[int], cfg: EvalConfig) -> list[EpisodeResult]:
+    """The episodes of ``case`` for ``seeds`` (env and policy seeded with each), in order."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+    venv = BatchedSwarmEnv(len(seeds), autoreset_mode="disabled", **cfg.env)
+    policy = make_policy(case, venv.template, cfg.policy)
+    if not hasattr(policy, "act_envs"):
+        raise TypeError(f"case {case!r}: its policy has no act_envs (not batchable)")
+    obs, info = venv.reset(seed=seeds)
+    policy.reset_envs(seeds)
+    horizon = venv.max_steps
+    fitness = np.empty((horizon + 1, len(seeds)))
+    collided = np.empty((horizon + 1, len(seeds)), dtype=np.int64)
+    steps = np.zeros(len(seeds), dtype=np.int64)
+    fitness[0], collided[0] = info["swarm"]["fitness"], info["swarm"]["n_collided"]
+    live = info["live"]
+    layers = info["swarm"]["layers_passed"]
+    for k in range(1, horizon + 1):
+        if not live.any():  # every episode over: the rest of each curve repeats
+            fitness[k:] = fitness[k - 1]
+            collided[k:] = collided[k - 1]
+            break
+        obs, _, _, _, info = venv.step(policy.act_envs(obs, live))
+        steps += info["acted"].any(axis=1)
+        metrics = info["swarm"]
+        fitness[k], collided[k] = metrics["fitness"], metrics["n_collided"]
+        layers = metrics["layers_passed"]
+        live = info["live"]
+    venv.close()
+    out = []
+    for b, seed in enumerate(seeds):
+        curve = fitness[:, b].tolist()
+        hits = collided[:, b].tolist()
+        out.append(EpisodeResult(seed=seed, fitness=curve, collided=hits,
+                                 final_fitness=curve[-1], final_collided=hits[-1],
+                                 layers_passed=int(layers[b]), steps=int(steps[b])))
+    return out
+
+
+def _batchable(case: str, cfg: EvalConfig) -> bool:
+    return case not in cfg.models
+
+
+def _run_chunk(job: tuple[str, list[int], EvalConfig]) -> list[Finished]:
+    case, seeds, cfg = job
+    return [(case, r) for r in run_case(case, seeds, cfg)]
+
+
+def _warm_up(cfg: EvalConfig, case: str) -> None:
+    """Compile (or load) the kernels once, before a pool forks, so no worker repeats it."""
+    run_case(case, [0], EvalConfig(cases=(case,), repeats=1, env={**cfg.env, "max_steps": 2},
+                                   policy=cfg.policy))
+
+
+def batched_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
+    """The tasks through the batched env (module docstring); the results of a chunk come
+    back when the chunk finishes."""
+    if not tasks:
+        return
+    groups: dict[tuple[str, int], tuple[EvalConfig, list[int]]] = {}
+    single: list[Task] = []
+    for case, seed, cfg in tasks:
+        if _batchable(case, cfg):
+            groups.setdefault((case, id(cfg)), (cfg, []))[1].append(seed)
+        else:
+            single.append((case, seed, cfg))
+    for case in sorted({t[0] for t in single}):
+        print(f"batched_backend: case {case!r} is not batchable; its episodes run one by one",
+              file=sys.stderr)
+    jobs = []
+    parts = max(1, workers)
+    for (case, _), (cfg, seeds) in groups.items():
+        size = -(-len(seeds) // parts)
+        jobs += [(case, seeds[i:i + size], cfg) for i in range(0, len(seeds), size)]
+    if workers <= 1 or len(jobs) + len(single) <= 1:
+        _init_worker()
+        for job in jobs:
+            yield from _run_chunk(job)
+        for task in single:
+            yield _run_one(task)
+        return
+    if jobs:
+        _warm_up(jobs[0][2], jobs[0][0])
+    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    pool = ctx.Pool(min(workers, len(jobs) + len(single)), initializer=_init_pool_worker)
+    try:
+        for chunk in pool.imap_unordered(_run_chunk, jobs, chunksize=1):
+            yield from chunk
+        yield from pool.imap_unordered(_run_one, single, chunksize=1)
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    pool.close()
+    pool.join()
+
+
+# --- the reproduction through the batched env --------------------------------------------
+def _csv_texts(out: Path) -> tuple[str, str]:
+    with gzip.open(out / "fitness_curves.csv.gz", "rt", newline="") as fh:
+        curves = fh.read()
+    return (out / "episodes.csv").read_text(), curves
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Time the reproduction through :func:`batched_backend`; compare with stored CSVs."""
+    p = argparse.ArgumentParser(prog="python -m baselines.batched_eval",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=int, default=100)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--modes", nargs="+", default=["ideal", "physics"])
+    p.add_argument("--compare", type=Path, default=None,
+                   help="a reproduction folder: <mode>/episodes.csv and fitness_curves.csv.gz "
+                        "must be identical")
+    p.add_argument("--json", type=Path, default=None, help="write the timings here")
+    args = p.parse_args(argv)
+    rows, ok = [], True
+    total = 0.0
+    for mode in args.modes:
+        cfg = EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers,
+                         env={"dynamics": mode})
+        start = time.perf_counter()
+        results = run_episodes(cfg, progress=False, backend=batched_backend)
+        wall = time.perf_counter() - start
+        total += wall
+        same: bool | None = None
+        if args.compare is not None:
+            with tempfile.TemporaryDirectory() as tmp:
+                write_outputs(Path(tmp), cfg, results, summarize(cfg, results, wall),
+                              plots=False)
+                same = _csv_texts(Path(tmp)) == _csv_texts(args.compare / mode)
+            ok &= same
+        episodes = sum(len(v) for v in results.values())
+        n_robots = cfg.swarm_config().n_robots
+        robot_steps = sum(e.steps for v in results.values() for e in v) * n_robots
+        rows.append({"mode": mode, "workers": args.workers, "episodes": episodes,
+                     "wall_s": round(wall, 2), "identical_csvs": same,
+                     "robot_steps": robot_steps})
+        print(f"{mode:8s} {episodes} episodes, workers={args.workers}: {wall:6.2f} s"
+              + ("" if same is None else f"  CSVs identical to {args.compare / mode}: {same}"),
+              flush=True)
+    print(f"total {total:.2f} s (load average {os.getloadavg()[0]:.2f})")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"runs": rows, "total_s": round(total, 2),
+                                         "load_average": os.getloadavg()}, indent=1))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
