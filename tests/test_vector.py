@@ -197,7 +197,7 @@ def test_next_step_autoreset() -> None:
     venv = BatchedSwarmEnv(2, max_steps=3)
     venv.reset(seed=5)
     zero = np.zeros((2, 6, 2))
-    for k in range(3):
+    for _ in range(3):
         obs, r, te, tr, info = venv.step(zero)
     assert info["episode_over"].all() and tr.all() and not info["live"].any()
     obs, r, te, tr, info = venv.step(np.full((2, 6, 2), np.nan))  # ignored: nothing acts

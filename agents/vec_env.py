@@ -1,0 +1,119 @@
+"""An SB3 ``VecEnv`` over the batched env: one slot per robot, parameter sharing without
+SuperSuit.
+
+:class:`BatchedVecEnv` steps ``n_envs`` swarms of N robots as one
+:class:`~swarm_env.vector.BatchedSwarmEnv` and shows SB3 ``n_envs × N`` slots (slot
+``b·N + i`` is robot i of swarm b), so SB3 timesteps count robot transitions, as
+:func:`agents.envs.make_vec_env` does. Finished robots are handled as there (its
+``BlackDeath``): a robot that collides gets its real observation and the collision penalty on
+that step, then an all-zero observation and reward 0 until its swarm's episode ends (the
+action SB3 samples for it is dropped); a slot is ``done`` only when the whole episode of its
+swarm ends, then ``infos[slot]["terminal_observation"]`` holds the slot's last observation
+(zeros for a robot disabled before the end) and the slots truncated at ``max_steps`` carry
+``TimeLimit.truncated = True`` (so SB3 bootstraps their value). The swarm restarts in the same
+step (SB3's convention: the batched env's ``autoreset_mode="same_step"``).
+
+Seeds: ``seed(s)`` (what ``PPO(seed=s)`` calls) applies at the next ``reset``, which resets
+swarm b with seed s + b; later episodes of swarm b use s + b + k·n_envs (the batched env's
+rule), so a run is a pure function of the seed. Actions are the env's own (velocity commands
+in m/s, saturated by the env); the ``"pso"``/``"clip"`` action wrappers of
+:func:`agents.envs.make_env` are not applied here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
+
+from swarm_env.vector import BatchedSwarmEnv
+
+__all__ = ["BatchedVecEnv"]
+
+
+class BatchedVecEnv(VecEnv):
+    """``n_envs`` swarms of ``swarm_env.parallel_env(**env_kwargs)`` as ``n_envs × N`` SB3
+    slots (see the module docstring).
+
+    Args:
+        n_envs: swarms stepped together (≥ 1).
+        **env_kwargs: the single env's keywords.
+    """
+
+    def __init__(self, n_envs: int = 1, **env_kwargs: Any) -> None:
+        self.venv = BatchedSwarmEnv(n_envs, autoreset_mode="same_step", **env_kwargs)
+        self.n_swarms, self.n_robots = self.venv.num_envs, self.venv.n_robots
+        self.render_mode = None
+        super().__init__(self.n_swarms * self.n_robots, self.venv.single_observation_space,
+                         self.venv.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    def _flat(self, a: np.ndarray) -> np.ndarray:
+        return a.reshape(self.num_envs, *a.shape[2:])
+
+    def reset(self) -> np.ndarray:
+        """Reset every swarm (with the pending seed: swarm b gets seed + b)."""
+        seed = self._seeds[0]
+        obs, info = self.venv.reset(seed=seed)
+        self._reset_seeds()
+        self._reset_options()
+        seeds = np.repeat(info["seed"], self.n_robots).tolist()
+        self.reset_infos = [{"seed": s} for s in seeds]
+        return self._flat(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2) (one per robot "
+                             f"slot), got {a.shape}")
+        self._actions = a.reshape(self.n_swarms, self.n_robots, 2)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        obs, rewards, terms, truncs, info = self.venv.step(self._actions)
+        self._actions = None
+        acted = info["acted"]
+        ended = info["episode_over"]
+        final = info.get("_final", np.zeros(self.n_swarms, dtype=bool))
+        step_obs = obs.copy()
+        if final.any():
+            step_obs[final] = info["final_obs"][final]
+        step_obs[~acted] = 0.0  # dead slots see zeros (black death)
+        out = np.where(ended[:, None, None], obs, step_obs)  # a finished swarm restarted
+        dones = np.repeat(ended, self.n_robots)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        flat_final = self._flat(step_obs)
+        flat_trunc = truncs.reshape(-1)
+        for slot in np.flatnonzero(dones).tolist():
+            infos[slot]["terminal_observation"] = flat_final[slot]
+            if flat_trunc[slot]:
+                infos[slot]["TimeLimit.truncated"] = True
+        return (self._flat(out), rewards.reshape(-1).astype(np.float32), dones, infos)
+
+    def close(self) -> None:
+        self.venv.close()
+
+    # --- the VecEnv plumbing (one process: every slot shares the batched env) ---------------
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._get_indices(indices)]
+        value = getattr(self.venv, attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        method = getattr(self.venv, method_name)
+        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]

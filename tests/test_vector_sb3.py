@@ -1,0 +1,74 @@
+"""The SB3 adapter over the batched env (agents.vec_env): the SuperSuit chain's slots, seeds
+and episode ends, and a short real PPO run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import PPO  # noqa: E402
+
+from agents.envs import make_env, make_vec_env  # noqa: E402
+from agents.vec_env import BatchedVecEnv  # noqa: E402
+from swarm_env.config import SwarmConfig  # noqa: E402
+
+
+def test_slots_equal_the_supersuit_chain_over_a_first_episode() -> None:
+    """Same seeds, same actions: the SuperSuit/black-death chain of agents.envs and the
+    adapter give the same observations, rewards, dones, terminal observations and
+    TimeLimit flags, slot for slot, through the first episode (collisions included)."""
+    config = SwarmConfig().with_overrides(max_steps=25)
+    ours = BatchedVecEnv(2, max_steps=25)
+    theirs = make_vec_env(lambda: make_env(config, wrapper="none"), n_envs=2)
+    ours.seed(4)
+    theirs.seed(4)
+    a, b = ours.reset(), theirs.reset()
+    np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(0)
+    saw_dead = saw_truncated = False
+    first = np.ones(12, dtype=bool)  # slots still in their first episode
+    for _ in range(25):
+        actions = rng.uniform(-3, 3, (12, 2)).astype(np.float32)
+        actions[:, 0] += 1.0
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = theirs.step(actions)
+        np.testing.assert_array_equal(d1[first], d2[first])
+        np.testing.assert_array_equal(r1[first], r2[first])
+        for s in np.flatnonzero(d1 & first):
+            np.testing.assert_array_equal(i1[s]["terminal_observation"],
+                                          i2[s]["terminal_observation"])
+            assert i1[s].get("TimeLimit.truncated", False) == \
+                i2[s].get("TimeLimit.truncated", False)
+            saw_truncated |= i1[s].get("TimeLimit.truncated", False)
+        first &= ~d1
+        np.testing.assert_array_equal(o1[first], o2[first])
+        saw_dead |= bool((o1[first] == 0).all(axis=1).any())
+        if not first.any():
+            break
+    assert not first.any() and saw_dead and saw_truncated
+
+
+def test_seed_applies_at_the_next_reset_per_swarm() -> None:
+    vec = BatchedVecEnv(2)
+    vec.seed(7)
+    first = vec.reset()
+    again = BatchedVecEnv(2)
+    again.seed(7)
+    np.testing.assert_array_equal(again.reset(), first)
+    assert [info["seed"] for info in vec.reset_infos[::6]] == [7, 8]
+    with pytest.raises(ValueError, match=r"shape \(12, 2\)"):
+        vec.step(np.zeros((6, 2)))
+
+
+def test_ppo_trains_briefly_on_the_adapter() -> None:
+    vec = BatchedVecEnv(2, max_steps=20)
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=48, n_epochs=1, seed=0,
+                device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(total_timesteps=2 * 12 * 16)
+    assert model.num_timesteps >= 2 * 12 * 16
+    after = list(model.policy.parameters())
+    assert any(not np.array_equal(x.numpy(), y.detach().numpy())
+               for x, y in zip(before, after, strict=True))
