@@ -31,7 +31,8 @@ def test_slots_equal_the_supersuit_chain_over_a_first_episode() -> None:
     first = np.ones(12, dtype=bool)  # slots still in their first episode
     for _ in range(25):
         actions = rng.uniform(-3, 3, (12, 2)).astype(np.float32)
-        actions[:, 0] += 1.0
+        actions[:6] *= 0.05  # swarm 0 crawls to the time limit, swarm 1 crashes
+        actions[6:, 0] += 1.0
         o1, r1, d1, i1 = ours.step(actions)
         o2, r2, d2, i2 = theirs.step(actions)
         np.testing.assert_array_equal(d1[first], d2[first])
