@@ -1,7 +1,7 @@
 """Step-rate benchmark of swarm_env against its pymunk floor and PettingZoo peers.
 
 ``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile] [--models-only]
-[--scenarios-only]``
+[--scenarios-only] [--batched-only]``
 
 Every timed variant is set up (and warmed up) first, then the variants run **interleaved**:
 R rounds, each round one chunk of every variant in turn (the starting variant rotates), so
@@ -36,6 +36,10 @@ Sections:
                memory decay, limited communication, all sensing noise), N = 6, random actions and
                the small command, each ÷ the default scenario's step per round, against the
                1.5× budget (``--scenarios-only`` alone: ``DIR/scenarios.json``/``.md``)
+``batched``    the batched env (:mod:`swarm_env.vector`) at B = 1, 32, 256, 1024 beside the
+               single env and VMAS ``navigation`` (6 agents, CPU, one thread), robot-steps/s and
+               the ratio to VMAS (:mod:`benchmarks.batched_block`; ``--batched-only`` alone;
+               both write ``DIR/batched.json``/``.md``)
 =============  ==================================================================================
 
 Resets in the timed loops pass start positions drawn once from the env's own sampler
@@ -1019,6 +1023,10 @@ def render_markdown(report: dict[str, Any]) -> str:
         lines += ["", models_markdown(report["models"]).rstrip("\n")]
     if report.get("scenarios"):
         lines += ["", scenarios_markdown(report["scenarios"]).rstrip("\n")]
+    if report.get("batched"):
+        from benchmarks.batched_block import batched_markdown
+
+        lines += ["", batched_markdown(report["batched"]).rstrip("\n")]
     rs = report["reset"]
     if "sampled_us" in rs:
         lines += ["", f"`env.reset(seed)` with the env's start sampler: {_med(rs['sampled_us'])} "
@@ -1051,6 +1059,12 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
     scenario_loops = scenario_variants(settings, starts)
     run_interleaved(scenario_loops, settings, log)
     scenarios = scenarios_section({v.name: v.result() for v in scenario_loops})
+    from benchmarks.batched_block import batched_markdown, batched_section, batched_variants
+
+    log("batched block (batched env, single env, VMAS), interleaved")
+    batched_loops = batched_variants(settings, starts)
+    run_interleaved(batched_loops, settings, log)
+    batched = batched_section({v.name: v.result() for v in batched_loops})
     res = {v.name: v.result() for v in variants + scaling}
     log("reset cost")
     reset = reset_section(settings, starts)
@@ -1074,7 +1088,13 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
         "reset": reset,
         "models": models,
         "scenarios": scenarios,
+        "batched": batched,
     }
+    (out_dir / "batched.json").write_text(json.dumps({"command": report["command"],
+                                                      "machine": machine,
+                                                      "batched": batched}, indent=1))
+    (out_dir / "batched.md").write_text(f"`{report['command']}`\n\n"
+                                        + batched_markdown(batched))
     if settings.profile:
         log("profiling the default env loop")
         text = profile_default_loop(out_dir, 400 if settings.quick else 3000)
@@ -1101,6 +1121,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only the robot-model block (writes models.json and models.md)")
     p.add_argument("--scenarios-only", action="store_true",
                    help="only the scenario block (writes scenarios.json and scenarios.md)")
+    p.add_argument("--batched-only", action="store_true",
+                   help="only the batched block (writes batched.json and batched.md)")
     p.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -1117,7 +1139,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = Settings.make(args.quick, args.repeats, args.profile)
     command = "python -m benchmarks.step_rate " + " ".join(
         sys.argv[1:] if argv is None else list(argv))
-    blocks = {"scenarios": (args.scenarios_only, scenario_variants, scenarios_section,
+    from benchmarks.batched_block import batched_markdown, batched_section, batched_variants
+
+    blocks = {"batched": (args.batched_only, batched_variants, batched_section,
+                          batched_markdown),
+              "scenarios": (args.scenarios_only, scenario_variants, scenarios_section,
                             scenarios_markdown),
               "models": (args.models_only, models_variants, models_section, models_markdown)}
     for name, (only, variants_of, section_of, markdown_of) in blocks.items():
