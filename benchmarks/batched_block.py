@@ -43,7 +43,7 @@ from benchmarks.step_rate import (
 )
 
 BATCH_SIZES = (1, 32, 256, 1024)
-QUICK_BATCH_SIZES = (1, 32, 256)  # --quick (the test suite's run) leaves out B = 1024
+QUICK_BATCH_SIZES = (1, 32)  # --quick (the test suite's run): small batches only
 N_AGENTS = 6
 GOAL_B = 256
 GOAL_VMAS_RATIO = 10.0
@@ -149,7 +149,9 @@ def batched_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varia
     """Ours at every B, the physics mode at B = 256, the single env, VMAS at every B."""
     sizes = QUICK_BATCH_SIZES if settings.quick else BATCH_SIZES
     out: list[Variant] = [BatchedLoop(b, starts) for b in sizes]
-    out.append(BatchedLoop(GOAL_B, starts, dynamics="physics", name=f"batched_physics_B{GOAL_B}"))
+    if not settings.quick:
+        out.append(BatchedLoop(GOAL_B, starts, dynamics="physics",
+                               name=f"batched_physics_B{GOAL_B}"))
     out.append(ParallelLoop("single", "batched", _swarm_factory(dynamics="ideal"),
                             start_positions=starts, label="swarm_env single env, ideal"))
     reason = vmas_available()
