@@ -383,3 +383,57 @@ def test_sector_kernel_equals_the_numpy_pass_far_and_near() -> None:
         for x, y in zip((a.distance, a.direction, a.present, a.body),
                         (b.distance, b.direction, b.present, b.body), strict=True):
             np.testing.assert_array_equal(x, y)
+
+
+# --- batched controllers and the batched evaluation -----------------------------------------
+from baselines.cases import ALL_CASES  # noqa: E402
+
+
+@pytest.mark.parametrize("case", ALL_CASES)
+def test_every_policy_batched_equals_unbatched(case: str) -> None:
+    """act_envs on (B, N, obs_dim) rows with a partial live mask equals the policy called on
+    each env's live rows with that env's stream; then whole episodes: run_case == rollout."""
+    from baselines.batched_eval import run_case
+    from baselines.evaluate import EvalConfig, make_case
+    from swarm_env.policy import rollout
+
+    venv = BatchedSwarmEnv(3, dynamics="physics")
+    obs, _ = venv.reset(seed=2)
+    live = np.ones((3, 6), dtype=bool)
+    live[0, [1, 4]] = False
+    live[2] = False
+    live[1, 5] = False
+    batched = make_policy(case, venv.template)
+    batched.reset_envs([2, 3, 4])
+    got = batched.act_envs(obs, live)
+    for b in range(3):
+        single = make_policy(case, venv.template)
+        single.reset(2 + b)
+        if live[b].any():
+            np.testing.assert_array_equal(got[b, live[b]], single(obs[b, live[b]]))
+        assert not got[b, ~live[b]].any()
+    cfg = EvalConfig(cases=(case,), repeats=2, env={"dynamics": "ideal", "max_steps": 60})
+    env, policy = make_case(case, cfg)
+    assert run_case(case, [5, 6], cfg) == [rollout(env, policy, s) for s in (5, 6)]
+
+
+def test_act_envs_names_bad_rows() -> None:
+    venv = BatchedSwarmEnv(2)
+    obs, info = venv.reset(seed=0)
+    policy = make_policy("adapted_rpso_dvc", venv.template)
+    with pytest.raises(ValueError, match="reset_envs"):
+        policy.act_envs(obs, info["live"])
+    policy.reset_envs([0, 1])
+    obs[1, 3, 0] = np.nan
+    with pytest.raises(ValueError, match=r"env 1, robot_3"):
+        policy.act_envs(obs, info["live"])
+
+
+def test_batched_backend_is_a_drop_in_for_evaluate() -> None:
+    from baselines.batched_eval import batched_backend
+    from baselines.evaluate import EvalConfig, run_episodes
+
+    cfg = EvalConfig(cases=("adapted_rpso_dvc", "adapted_rpso_rho0.5"), repeats=3,
+                     env={"max_steps": 40}, workers=1)
+    assert run_episodes(cfg, progress=False, backend=batched_backend) == \
+        run_episodes(cfg, progress=False)
