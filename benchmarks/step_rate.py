@@ -39,7 +39,8 @@ Sections:
 ``batched``    the batched env (:mod:`swarm_env.vector`) at B = 1, 32, 256, 1024 beside the
                single env and VMAS ``navigation`` (6 agents, CPU, one thread), robot-steps/s and
                the ratio to VMAS (:mod:`benchmarks.batched_block`; ``--batched-only`` alone;
-               both write ``DIR/batched.json``/``.md``)
+               both write ``DIR/batched.json``/``.md``; the default ``--quick`` run leaves it
+               out, ``--batched-only --quick`` measures B = 1 and 32)
 =============  ==================================================================================
 
 Resets in the timed loops pass start positions drawn once from the env's own sampler
@@ -1061,10 +1062,12 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
     scenarios = scenarios_section({v.name: v.result() for v in scenario_loops})
     from benchmarks.batched_block import batched_markdown, batched_section, batched_variants
 
-    log("batched block (batched env, single env, VMAS), interleaved")
-    batched_loops = batched_variants(settings, starts)
-    run_interleaved(batched_loops, settings, log)
-    batched = batched_section({v.name: v.result() for v in batched_loops})
+    batched: dict[str, Any] = {}
+    if not settings.quick:  # --quick keeps the suite's smoke run short; --batched-only --quick
+        log("batched block (batched env, single env, VMAS), interleaved")
+        batched_loops = batched_variants(settings, starts)
+        run_interleaved(batched_loops, settings, log)
+        batched = batched_section({v.name: v.result() for v in batched_loops})
     res = {v.name: v.result() for v in variants + scaling}
     log("reset cost")
     reset = reset_section(settings, starts)
@@ -1090,11 +1093,12 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
         "scenarios": scenarios,
         "batched": batched,
     }
-    (out_dir / "batched.json").write_text(json.dumps({"command": report["command"],
-                                                      "machine": machine,
-                                                      "batched": batched}, indent=1))
-    (out_dir / "batched.md").write_text(f"`{report['command']}`\n\n"
-                                        + batched_markdown(batched))
+    if batched:
+        (out_dir / "batched.json").write_text(json.dumps({"command": report["command"],
+                                                          "machine": machine,
+                                                          "batched": batched}, indent=1))
+        (out_dir / "batched.md").write_text(f"`{report['command']}`\n\n"
+                                            + batched_markdown(batched))
     if settings.profile:
         log("profiling the default env loop")
         text = profile_default_loop(out_dir, 400 if settings.quick else 3000)

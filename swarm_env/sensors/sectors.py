@@ -381,7 +381,9 @@ def _offer(i, dx, dy, sub1, sub2, key, sensor_range, scale, n_sectors, edge_eps,
     free = (math.hypot(dx, dy) - sub1) - sub2
     if not free <= sensor_range:
         return
-    angle = math.atan2(dy, dx) % (2.0 * np.pi)
+    angle = math.atan2(dy, dx)
+    if angle < 0.0:  # Python's % (2π) on atan2's (−π, π]: one rounded addition, −0.0 kept
+        angle += 2.0 * np.pi  # (its sector is the same as +0.0's)
     sector = int(angle * scale + edge_eps) % n_sectors
     if free < distance[i, sector] or (free == distance[i, sector] and key < body[i, sector]):
         distance[i, sector] = free
@@ -435,7 +437,9 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
     k = cand_table.shape[1]
     w = wall_a.shape[0]
     scale = n_sectors / (2.0 * np.pi)
-    grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
+    gridded = robot_cell > 0.0 and n > 1  # else every other robot, in index order
+    if gridded:
+        grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
     best_dx = np.zeros(n_sectors)
     best_dy = np.zeros(n_sectors)
     for i in range(n):
@@ -448,17 +452,26 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
             direction[i, s, 1] = 0.0
             best_dx[s] = 0.0
             best_dy[s] = 0.0
-        for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
-            for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
-                c = gx * grid_ny + gy
-                for q in range(start[c], start[c + 1]):
-                    j = order[q]
-                    if j == i:
-                        continue
-                    dx = positions[j, 0] - px
-                    dy = positions[j, 1] - py
-                    _offer(i, dx, dy, 2.0 * radius, 0.0, j, sensor_range, scale,
-                           n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        if not gridded:
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = positions[j, 0] - px
+                dy = positions[j, 1] - py
+                _offer(i, dx, dy, 2.0 * radius, 0.0, j, sensor_range, scale, n_sectors,
+                       edge_eps, distance, body, best_dx, best_dy)
+        else:
+            for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
+                for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
+                    c = gx * grid_ny + gy
+                    for q in range(start[c], start[c + 1]):
+                        j = order[q]
+                        if j == i:
+                            continue
+                        dx = positions[j, 0] - px
+                        dy = positions[j, 1] - py
+                        _offer(i, dx, dy, 2.0 * radius, 0.0, j, sensor_range, scale,
+                               n_sectors, edge_eps, distance, body, best_dx, best_dy)
         cx = int(math.floor((px - origin[0]) / cell))
         cy = int(math.floor((py - origin[1]) / cell))
         row = min(max(cx, 0), cell_max_x) * ny + min(max(cy, 0), cell_max_y)
