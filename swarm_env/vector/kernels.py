@@ -2,11 +2,13 @@
 and metrics in a few passes over (B, N, ·) arrays.
 
 Each pass loops over the envs and, inside, calls the single env's own kernels on that env's
-rows — the holonomic controller (:mod:`swarm_env.robots.holonomic`), the saturation
-(:mod:`swarm_env.robots.base`), the contact pass (:mod:`swarm_env.contacts`), the memory update
-(:mod:`swarm_env.memory`) and the sector scan (:mod:`swarm_env.sensors.sectors`) — so an env's
-numbers are the single env's by construction, not by a second copy of the arithmetic. What is
-new here is only what the single env leaves to pymunk or to NumPy's reductions:
+rows — the holonomic controller (:mod:`swarm_env.robots.holonomic`), the contact pass
+(:mod:`swarm_env.contacts`), the memory update (:mod:`swarm_env.memory`) and the sector scan
+(:mod:`swarm_env.sensors.sectors`); the saturation (:func:`swarm_env.robots.saturate`) and the
+observation fill (:meth:`swarm_env.layout.ObservationLayout.fill`) run on the flattened
+(B·N, ·) rows — so an env's numbers are the single env's by construction, not by a second copy
+of the arithmetic. What is new here is only what the single env leaves to pymunk or to NumPy's
+reductions:
 
 * the **broad phase** (:func:`candidate_pairs`): the single env asks pymunk which pairs came
   near during the step and hands them to the exact contact pass; here every pair that *could*
