@@ -304,9 +304,12 @@ def test_dead_robots_actions_are_ignored() -> None:
             break
     dead = ~info["live"][0]
     assert dead.any()
+    assert venv.observations[0, dead].any()  # the step they collided on: their real rows
     a = np.zeros((1, 6, 2))
     a[0, dead] = np.nan
-    venv.step(a)
+    obs, *_ = venv.step(a)
+    assert not obs[0, dead].any()  # then zeros (not scanned), as black death shows them
+    assert obs[0, ~dead].any(axis=1).all()
 
 
 # --- the pieces the batched step adds -------------------------------------------------------

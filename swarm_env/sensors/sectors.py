@@ -266,6 +266,13 @@ class SectorScanner:
             return self._sense_dense(positions)
         return self._sense_sparse(positions)
 
+    def _every_robot(self, n: int) -> np.ndarray:
+        """(n,) all True: the compiled pass scans every robot (cached per swarm size)."""
+        rows = self.__dict__.get("_all_rows")
+        if rows is None or len(rows) != n:
+            rows = self._all_rows = np.ones(n, dtype=np.bool_)
+        return rows
+
     def _sense_kernel(self, positions: np.ndarray) -> SectorReadings:
         """The dense pass compiled (:func:`_sense_dense`); the same readings."""
         n, s = len(positions), self.n_sectors
@@ -278,7 +285,8 @@ class SectorScanner:
             self._wall_a, self._wall_d, self._wall_len2, self._origin, self._cell,
             int(self._cell_max[0]), int(self._cell_max[1]), self._ny, len(self.obstacles),
             self.radius, self.range, s, _EDGE_EPS,
-            self._robot_cell if n > _DENSE_ROBOTS else 0.0, distance, direction, present, body,
+            self._robot_cell if n > _DENSE_ROBOTS else 0.0, self._every_robot(n), distance,
+            direction, present, body,
         )
         return SectorReadings(distance=distance, direction=direction, present=present,
                               body=body)
@@ -428,11 +436,13 @@ def _robot_grid(positions, cell):  # noqa: ANN001, ANN202
 
 def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, origin,
                         cell, cell_max_x, cell_max_y, ny, n_obstacles, radius, sensor_range,
-                        n_sectors, edge_eps, robot_cell, distance, direction, present,
-                        body):  # noqa: ANN001
+                        n_sectors, edge_eps, robot_cell, sensing, distance, direction,
+                        present, body):  # noqa: ANN001
     """The dense pass: every other robot, the obstacles the static grid lists for the robot's
     cell, every wall. With ``robot_cell`` > 0 (large swarms) the other robots come from a grid
-    of that side (≥ the farthest sensed centre distance, range + 2·radius) instead of all."""
+    of that side (≥ the farthest sensed centre distance, range + 2·radius) instead of all.
+    Only the robots i with ``sensing[i]`` are scanned (every robot stays a body); the other
+    rows of the outputs are left as they were (the single env scans them all)."""
     n = positions.shape[0]
     k = cand_table.shape[1]
     w = wall_a.shape[0]
@@ -443,6 +453,8 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
     best_dx = np.zeros(n_sectors)
     best_dy = np.zeros(n_sectors)
     for i in range(n):
+        if not sensing[i]:
+            continue
         px = positions[i, 0]
         py = positions[i, 1]
         for s in range(n_sectors):

@@ -18,7 +18,10 @@ a broad phase of our own hands it a superset.
                               saturated as the single env does. Rows of robots that are not
                               live are ignored (any value); a live robot's row must be finite.
                               Returns observations (B, N, obs_dim), rewards (B, N),
-                              terminations (B, N), truncations (B, N), infos
+                              terminations (B, N), truncations (B, N), infos. The rows of
+                              robots disabled before the step are zeros (they are not
+                              scanned: what SuperSuit's black death shows too); every row the
+                              single env returns is its observation, bit for bit
 infos                         ``live`` (B, N): robots that act in the next step (the single
                               env's ``agents``); ``acted`` (B, N): robots that acted in this
                               step (rewards, terminations, truncations are theirs; 0/False
@@ -194,7 +197,8 @@ class BatchedSwarmEnv:
 
     @property
     def observations(self) -> np.ndarray:
-        """(B, N, obs_dim) the current observations of every robot, live or not (a view)."""
+        """(B, N, obs_dim) the current observations (a view): the robots that acted in the
+        last step (or all, after a reset); zeros for robots disabled before it."""
         return self._backend.obs
 
     def swarm_metrics(self) -> dict[str, np.ndarray]:
@@ -372,6 +376,7 @@ class _FastBackend:
         self.positions = np.zeros((b, n, 2))
         self.velocities = np.zeros((b, n, 2))
         self.active = np.zeros((b, n), dtype=bool)
+        self.sensing = np.zeros((b, n), dtype=bool)  # rows scanned (and observed) last
         self.last_command = np.zeros((b, n, 2))
         self.personal_best = np.zeros((b, n, 2))
         self.personal_best_cost = np.zeros((b, n))
@@ -433,6 +438,7 @@ class _FastBackend:
         self.last_command[mask] = 0.0
         self.step_count[mask] = 0
         self.collided[mask] = False
+        self.sensing[mask] = True
         self._measure(mask, mask)
         self._fill()
 
@@ -448,6 +454,7 @@ class _FastBackend:
         else:
             _advance_numpy(self, *args)
         self.step_count[stepping] += 1
+        self.sensing[stepping] = acted[stepping]  # robots disabled before the step: not scanned
         np.copyto(self.previous_cost, self.cost)
         self._measure(stepping, self._no)
         self._fill()
@@ -462,8 +469,8 @@ class _FastBackend:
                 self.growth, self.personal_best, self.personal_best_cost, self.received,
                 self.received_cost, self.previous_cost, self.cost, self.collided,
                 self.progress_weight, self.collision_penalty, self.reward, self.fitness,
-                self.n_active, *self._scan_args, self.distance, self.direction, self.present,
-                self.body)
+                self.n_active, *self._scan_args, self.sensing, self.distance, self.direction,
+                self.present, self.body)
         if kernels.measure_kernel is not None:
             kernels.measure_kernel(*args)
         else:
@@ -472,6 +479,7 @@ class _FastBackend:
 
     def _fill(self) -> None:
         self.env.obs_layout.fill(self.obs.reshape(-1, self.obs.shape[2]), self._blocks)
+        self.obs[~self.sensing] = 0.0  # not scanned: zeros (black death), never a stale row
 
     def metrics(self) -> dict[str, np.ndarray]:
         n = self.n
@@ -632,6 +640,7 @@ class _LoopBackend:
                 reward[e, i] = r
                 collided[e, i] = terms[agent]
             self._read(e)
+            self.obs[e, ~acted[e]] = 0.0  # as the fast path: disabled before the step
         return reward, collided
 
     def metrics(self) -> dict[str, np.ndarray]:

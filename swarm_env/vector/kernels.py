@@ -255,11 +255,11 @@ def measure(stepping, first, positions, active, source, decay, growth, personal_
             personal_best_cost, received, received_cost, previous_cost, cost, collided,
             progress_weight, collision_penalty, reward, fitness, n_active, cand_table,
             obstacles_padded, wall_a, wall_d, wall_len2, origin, cell, cell_max_x, cell_max_y,
-            ny, n_obstacles, radius, sensor_range, n_sectors, edge_eps, robot_cell, distance,
-            direction, present, body):
+            ny, n_obstacles, radius, sensor_range, n_sectors, edge_eps, robot_cell, sensing,
+            distance, direction, present, body):
     """After the motion, for every stepping env b: the cost field at the robots (the distance
     to ``source``), the memory (eqs. 4–5: :func:`swarm_env.memory._update`; ``first``: the
-    episode's first measurement), the sector scan
+    episode's first measurement), the sector scan of the robots with ``sensing[b]``
     (:func:`swarm_env.sensors.sectors._sense_dense`), the reward
     (progress_weight · (cost[k] − cost[k+1]) − collision_penalty on the collision step), the
     fitness (eq. 42) and the operational count."""
@@ -286,8 +286,8 @@ def measure(stepping, first, positions, active, source, decay, growth, personal_
             received_cost[b, i] = personal_best_cost[b, g]
         _sense_dense(positions[b], cand_table, obstacles_padded, wall_a, wall_d, wall_len2,
                      origin, cell, cell_max_x, cell_max_y, ny, n_obstacles, radius,
-                     sensor_range, n_sectors, edge_eps, robot_cell, distance[b], direction[b],
-                     present[b], body[b])
+                     sensor_range, n_sectors, edge_eps, robot_cell, sensing[b], distance[b],
+                     direction[b], present[b], body[b])
         live = 0
         for i in range(n):
             if first[b]:
