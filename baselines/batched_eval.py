@@ -28,6 +28,7 @@ import gzip
 import json
 import multiprocessing as mp
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -159,6 +160,13 @@ def _csv_texts(out: Path) -> tuple[str, str]:
     return (out / "episodes.csv").read_text(), curves
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and its finished children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Time the reproduction through :func:`batched_backend`; compare with stored CSVs."""
     p = argparse.ArgumentParser(prog="python -m baselines.batched_eval",
@@ -173,6 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     rows, ok = [], True
     total = 0.0
+    cpu_start = _cpu_seconds()
     for mode in args.modes:
         cfg = EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers,
                          env={"dynamics": mode})
@@ -196,9 +205,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{mode:8s} {episodes} episodes, workers={args.workers}: {wall:6.2f} s"
               + ("" if same is None else f"  CSVs identical to {args.compare / mode}: {same}"),
               flush=True)
-    print(f"total {total:.2f} s (load average {os.getloadavg()[0]:.2f})")
+    cpu = _cpu_seconds() - cpu_start
+    print(f"total {total:.2f} s wall, {cpu:.2f} s CPU (this process and its workers; load "
+          f"average {os.getloadavg()[0]:.2f})")
     if args.json is not None:
         args.json.write_text(json.dumps({"runs": rows, "total_s": round(total, 2),
+                                         "cpu_s": round(cpu, 2),
                                          "load_average": os.getloadavg()}, indent=1))
     return 0 if ok else 1
 
