@@ -14,6 +14,10 @@ loop                         what is timed
                              finished envs restart between steps from the start-position pool,
                              untimed (as the single env's loop does)
 ``batched_physics_B256``     the same, holonomic model (``dynamics="physics"``), B = 256
+``batched_small_B256``       the same (ideal), B = 256, every robot commanding step_rate's
+                             ``SMALL_COMMAND`` (nothing collides: every robot is scanned every
+                             step — random actions disable most robots within a few steps,
+                             and a disabled robot is not scanned)
 ``single``                   the single env (``swarm_env.parallel_env(dynamics="ideal")``),
                              PettingZoo dict actions, ``step`` only (step_rate's loop)
 ``vmas_B{B}``                VMAS ``navigation`` with 6 agents, B envs on CPU, torch on one
@@ -32,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.step_rate import (
+    SMALL_COMMAND,
     ParallelLoop,
     Settings,
     Variant,
@@ -55,11 +60,14 @@ class BatchedLoop(Variant):
     """B swarms in one :class:`~swarm_env.vector.BatchedSwarmEnv`, random actions."""
 
     def __init__(self, num_envs: int, starts: list[np.ndarray], dynamics: str = "ideal",
-                 name: str | None = None) -> None:
+                 name: str | None = None, command: tuple[float, float] | None = None) -> None:
         super().__init__(name=name or f"batched_B{num_envs}", group="batched",
                          label=f"swarm_env batched, B = {num_envs}, {dynamics}")
         self.num_envs, self.starts, self.dynamics = num_envs, starts, dynamics
         self.meta = {"num_envs": num_envs, "robots": num_envs * N_AGENTS, "dynamics": dynamics}
+        self.command = command
+        if command is not None:
+            self.label += f", fixed command {command}"
         self.episodes = 0
 
     def setup(self) -> None:
@@ -73,6 +81,9 @@ class BatchedLoop(Variant):
         rng = np.random.default_rng(12345)
         self.pool = [rng.uniform(space.low, space.high, (b, N_AGENTS, 2)).astype(np.float32)
                      for _ in range(_POOL)]
+        if self.command is not None:
+            self.pool = [np.broadcast_to(np.asarray(self.command, dtype=np.float32),
+                                         (b, N_AGENTS, 2)).copy()]
         self._t = 0
         self._reset(np.ones(b, dtype=bool))
 
@@ -87,7 +98,7 @@ class BatchedLoop(Variant):
     def run(self, steps: int) -> dict[str, float]:
         env, total = self.env, 0.0
         for _ in range(steps):
-            actions = self.pool[self._t % _POOL]
+            actions = self.pool[self._t % len(self.pool)]
             self._t += 1
             t0 = _perf()
             _, _, _, _, info = env.step(actions)
@@ -152,6 +163,8 @@ def batched_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varia
     if not settings.quick:
         out.append(BatchedLoop(GOAL_B, starts, dynamics="physics",
                                name=f"batched_physics_B{GOAL_B}"))
+        out.append(BatchedLoop(GOAL_B, starts, name=f"batched_small_B{GOAL_B}",
+                               command=SMALL_COMMAND))
     out.append(ParallelLoop("single", "batched", _swarm_factory(dynamics="ideal"),
                             start_positions=starts, label="swarm_env single env, ideal"))
     reason = vmas_available()
@@ -188,6 +201,8 @@ def batched_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
             "ratio_to_single": per_round_ratio(ours_rate, single),
         })
     physics = res.get(f"batched_physics_B{GOAL_B}", {})
+    small = res.get(f"batched_small_B{GOAL_B}", {})
+    small_rate = _robot_rate(small, GOAL_B * N_AGENTS)
     goal_row = next((r for r in rows if r["num_envs"] == GOAL_B), None)
     goals: dict[str, Any] = {}
     if goal_row is not None:
@@ -202,7 +217,11 @@ def batched_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return {"rows": rows, "single_robot_steps_per_s": summarize(single),
             "physics_B256_robot_steps_per_s": summarize(_robot_rate(physics,
                                                                     GOAL_B * N_AGENTS)),
-            "physics_error": physics.get("error"), "goals": goals}
+            "physics_error": physics.get("error"),
+            "small_B256_robot_steps_per_s": summarize(small_rate),
+            "small_B256_ratio_to_vmas": per_round_ratio(
+                small_rate, _robot_rate(res.get(f"vmas_B{GOAL_B}", {}), GOAL_B * N_AGENTS)),
+            "goals": goals}
 
 
 def _rate(s: dict[str, Any] | None) -> str:
@@ -239,7 +258,12 @@ def batched_markdown(section: dict[str, Any]) -> str:
     lines += ["", f"Single env (PettingZoo dicts, ideal): "
                   f"{_rate(section['single_robot_steps_per_s'])} robot-steps/s. Batched, "
                   f"physics mode (holonomic model), B = {GOAL_B}: "
-                  f"{_rate(section['physics_B256_robot_steps_per_s'])} robot-steps/s."]
+                  f"{_rate(section['physics_B256_robot_steps_per_s'])} robot-steps/s. "
+                  f"Batched, B = {GOAL_B}, the small command (nothing collides, every robot "
+                  f"scanned every step): {_rate(section.get('small_B256_robot_steps_per_s'))} "
+                  f"robot-steps/s, {_x(section.get('small_B256_ratio_to_vmas'))} VMAS. With "
+                  "random actions most robots collide within a few steps, and a disabled "
+                  "robot is not scanned (its observation row is zeros)."]
     g = section.get("goals") or {}
     if g:
         verdict = {True: "met", False: "**not met**", None: "not measured"}
