@@ -377,6 +377,7 @@ class _FastBackend:
         self.velocities = np.zeros((b, n, 2))
         self.active = np.zeros((b, n), dtype=bool)
         self.sensing = np.zeros((b, n), dtype=bool)  # rows scanned (and observed) last
+        self._unsensed = np.zeros((b, n), dtype=bool)
         self.last_command = np.zeros((b, n, 2))
         self.personal_best = np.zeros((b, n, 2))
         self.personal_best_cost = np.zeros((b, n))
@@ -479,7 +480,9 @@ class _FastBackend:
 
     def _fill(self) -> None:
         self.env.obs_layout.fill(self.obs.reshape(-1, self.obs.shape[2]), self._blocks)
-        self.obs[~self.sensing] = 0.0  # not scanned: zeros (black death), never a stale row
+        np.logical_not(self.sensing, out=self._unsensed)
+        np.copyto(self.obs, 0.0, where=self._unsensed[..., None])  # not scanned: zeros
+        # (black death), never a stale row
 
     def metrics(self) -> dict[str, np.ndarray]:
         n = self.n
