@@ -1,7 +1,7 @@
 """Step-rate benchmark of swarm_env against its pymunk floor and PettingZoo peers.
 
 ``python -m benchmarks.step_rate [--out DIR] [--quick] [--repeats R] [--profile] [--models-only]
-[--scenarios-only] [--safety-only]``
+[--scenarios-only] [--safety-only] [--batched-only]``
 
 Every timed variant is set up (and warmed up) first, then the variants run **interleaved**:
 R rounds, each round one chunk of every variant in turn (the starting variant rotates), so
@@ -39,6 +39,11 @@ Sections:
 ``safety``     the SafetyShield's overhead per step and DVC-safe ÷ DVC per step, both dynamics
                (:mod:`benchmarks.safety_block`; ``--safety-only`` alone: ``DIR/safety.json``/
                ``.md``; the default run writes them too)
+``batched``    the batched env (:mod:`swarm_env.vector`) at B = 1, 32, 256, 1024 beside the
+               single env and VMAS ``navigation`` (6 agents, CPU, one thread), robot-steps/s and
+               the ratio to VMAS (:mod:`benchmarks.batched_block`; ``--batched-only`` alone;
+               both write ``DIR/batched.json``/``.md``; the default ``--quick`` run leaves it
+               out, ``--batched-only --quick`` measures B = 1 and 32)
 =============  ==================================================================================
 
 Resets in the timed loops pass start positions drawn once from the env's own sampler
@@ -1026,6 +1031,10 @@ def render_markdown(report: dict[str, Any]) -> str:
         from benchmarks.safety_block import safety_markdown
 
         lines += ["", safety_markdown(report["safety"]).rstrip("\n")]
+    if report.get("batched"):
+        from benchmarks.batched_block import batched_markdown
+
+        lines += ["", batched_markdown(report["batched"]).rstrip("\n")]
     rs = report["reset"]
     if "sampled_us" in rs:
         lines += ["", f"`env.reset(seed)` with the env's start sampler: {_med(rs['sampled_us'])} "
@@ -1064,6 +1073,14 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
     safety_loops = safety_variants(settings, starts)
     run_interleaved(safety_loops, settings, log)
     safety = safety_section({v.name: v.result() for v in safety_loops})
+    from benchmarks.batched_block import batched_markdown, batched_section, batched_variants
+
+    batched: dict[str, Any] = {}
+    if not settings.quick:  # --quick keeps the suite's smoke run short; --batched-only --quick
+        log("batched block (batched env, single env, VMAS), interleaved")
+        batched_loops = batched_variants(settings, starts)
+        run_interleaved(batched_loops, settings, log)
+        batched = batched_section({v.name: v.result() for v in batched_loops})
     res = {v.name: v.result() for v in variants + scaling}
     log("reset cost")
     reset = reset_section(settings, starts)
@@ -1088,7 +1105,14 @@ def run_benchmark(settings: Settings, out_dir: Path, command: str = "",
         "models": models,
         "scenarios": scenarios,
         "safety": safety,
+        "batched": batched,
     }
+    if batched:
+        (out_dir / "batched.json").write_text(json.dumps({"command": report["command"],
+                                                          "machine": machine,
+                                                          "batched": batched}, indent=1))
+        (out_dir / "batched.md").write_text(f"`{report['command']}`\n\n"
+                                            + batched_markdown(batched))
     if settings.profile:
         log("profiling the default env loop")
         text = profile_default_loop(out_dir, 400 if settings.quick else 3000)
@@ -1123,6 +1147,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only the scenario block (writes scenarios.json and scenarios.md)")
     p.add_argument("--safety-only", action="store_true",
                    help="only the safety block (writes safety.json and safety.md)")
+    p.add_argument("--batched-only", action="store_true",
+                   help="only the batched block (writes batched.json and batched.md)")
     p.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -1139,7 +1165,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = Settings.make(args.quick, args.repeats, args.profile)
     command = "python -m benchmarks.step_rate " + " ".join(
         sys.argv[1:] if argv is None else list(argv))
-    blocks = {"scenarios": (args.scenarios_only, scenario_variants, scenarios_section,
+    from benchmarks.batched_block import batched_markdown, batched_section, batched_variants
+
+    blocks = {"batched": (args.batched_only, batched_variants, batched_section,
+                          batched_markdown),
+              "scenarios": (args.scenarios_only, scenario_variants, scenarios_section,
                             scenarios_markdown),
               "models": (args.models_only, models_variants, models_section, models_markdown)}
     if args.safety_only:

@@ -266,6 +266,13 @@ class SectorScanner:
             return self._sense_dense(positions)
         return self._sense_sparse(positions)
 
+    def _every_robot(self, n: int) -> np.ndarray:
+        """(n,) all True: the compiled pass scans every robot (cached per swarm size)."""
+        rows = self.__dict__.get("_all_rows")
+        if rows is None or len(rows) != n:
+            rows = self._all_rows = np.ones(n, dtype=np.bool_)
+        return rows
+
     def _sense_kernel(self, positions: np.ndarray) -> SectorReadings:
         """The dense pass compiled (:func:`_sense_dense`); the same readings."""
         n, s = len(positions), self.n_sectors
@@ -278,7 +285,8 @@ class SectorScanner:
             self._wall_a, self._wall_d, self._wall_len2, self._origin, self._cell,
             int(self._cell_max[0]), int(self._cell_max[1]), self._ny, len(self.obstacles),
             self.radius, self.range, s, _EDGE_EPS,
-            self._robot_cell if n > _DENSE_ROBOTS else 0.0, distance, direction, present, body,
+            self._robot_cell if n > _DENSE_ROBOTS else 0.0, self._every_robot(n), distance,
+            direction, present, body,
         )
         return SectorReadings(distance=distance, direction=direction, present=present,
                               body=body)
@@ -368,14 +376,22 @@ class SectorScanner:
         )
 
 
-def _offer(i, dx, dy, free, key, sensor_range, scale, n_sectors, edge_eps, distance, body,
-           best_dx, best_dy):  # noqa: ANN001, ANN202
-    """Body ``key`` at offset (dx, dy), free distance ``free``, for robot i: it takes its
-    sector if in range and closer than the sector's body so far (on a tie, the lower key:
-    the first column of the NumPy pass, whatever order the candidates come in)."""
+def _offer(i, dx, dy, sub1, sub2, key, sensor_range, scale, n_sectors, edge_eps, distance,
+           body, best_dx, best_dy):  # noqa: ANN001, ANN202
+    """Body ``key`` at offset (dx, dy), free distance (hypot(dx, dy) − ``sub1``) − ``sub2``,
+    for robot i: it takes its sector if in range and closer than the sector's body so far (on
+    a tie, the lower key: the first column of the NumPy pass, whatever order the candidates
+    come in). A body certainly out of range by the rough distance √(dx² + dy²) (within 1e-12
+    relative of hypot's) is dropped before the exact hypot and atan2: the same readings."""
+    rough = (math.sqrt(dx * dx + dy * dy) - sub1) - sub2
+    if rough > sensor_range + 1e-12 * (abs(rough) + sub1 + sub2 + 1.0):
+        return
+    free = (math.hypot(dx, dy) - sub1) - sub2
     if not free <= sensor_range:
         return
-    angle = math.atan2(dy, dx) % (2.0 * np.pi)
+    angle = math.atan2(dy, dx)
+    if angle < 0.0:  # Python's % (2π) on atan2's (−π, π]: one rounded addition, −0.0 kept
+        angle += 2.0 * np.pi  # (its sector is the same as +0.0's)
     sector = int(angle * scale + edge_eps) % n_sectors
     if free < distance[i, sector] or (free == distance[i, sector] and key < body[i, sector]):
         distance[i, sector] = free
@@ -420,19 +436,25 @@ def _robot_grid(positions, cell):  # noqa: ANN001, ANN202
 
 def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, origin,
                         cell, cell_max_x, cell_max_y, ny, n_obstacles, radius, sensor_range,
-                        n_sectors, edge_eps, robot_cell, distance, direction, present,
-                        body):  # noqa: ANN001
+                        n_sectors, edge_eps, robot_cell, sensing, distance, direction,
+                        present, body):  # noqa: ANN001
     """The dense pass: every other robot, the obstacles the static grid lists for the robot's
     cell, every wall. With ``robot_cell`` > 0 (large swarms) the other robots come from a grid
-    of that side (≥ the farthest sensed centre distance, range + 2·radius) instead of all."""
+    of that side (≥ the farthest sensed centre distance, range + 2·radius) instead of all.
+    Only the robots i with ``sensing[i]`` are scanned (every robot stays a body); the other
+    rows of the outputs are left as they were (the single env scans them all)."""
     n = positions.shape[0]
     k = cand_table.shape[1]
     w = wall_a.shape[0]
     scale = n_sectors / (2.0 * np.pi)
-    grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
+    gridded = robot_cell > 0.0 and n > 1  # else every other robot, in index order
+    if gridded:
+        grid_nx, grid_ny, start, order, gcx, gcy = _robot_grid(positions, robot_cell)
     best_dx = np.zeros(n_sectors)
     best_dy = np.zeros(n_sectors)
     for i in range(n):
+        if not sensing[i]:
+            continue
         px = positions[i, 0]
         py = positions[i, 1]
         for s in range(n_sectors):
@@ -442,17 +464,26 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
             direction[i, s, 1] = 0.0
             best_dx[s] = 0.0
             best_dy[s] = 0.0
-        for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
-            for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
-                c = gx * grid_ny + gy
-                for q in range(start[c], start[c + 1]):
-                    j = order[q]
-                    if j == i:
-                        continue
-                    dx = positions[j, 0] - px
-                    dy = positions[j, 1] - py
-                    _offer(i, dx, dy, math.hypot(dx, dy) - 2.0 * radius, j, sensor_range,
-                           scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+        if not gridded:
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = positions[j, 0] - px
+                dy = positions[j, 1] - py
+                _offer(i, dx, dy, 2.0 * radius, 0.0, j, sensor_range, scale, n_sectors,
+                       edge_eps, distance, body, best_dx, best_dy)
+        else:
+            for gx in range(max(gcx[i] - 1, 0), min(gcx[i] + 2, grid_nx)):
+                for gy in range(max(gcy[i] - 1, 0), min(gcy[i] + 2, grid_ny)):
+                    c = gx * grid_ny + gy
+                    for q in range(start[c], start[c + 1]):
+                        j = order[q]
+                        if j == i:
+                            continue
+                        dx = positions[j, 0] - px
+                        dy = positions[j, 1] - py
+                        _offer(i, dx, dy, 2.0 * radius, 0.0, j, sensor_range, scale,
+                               n_sectors, edge_eps, distance, body, best_dx, best_dy)
         cx = int(math.floor((px - origin[0]) / cell))
         cy = int(math.floor((py - origin[1]) / cell))
         row = min(max(cx, 0), cell_max_x) * ny + min(max(cy, 0), cell_max_y)
@@ -460,16 +491,16 @@ def _sense_dense(positions, cand_table, obstacles, wall_a, wall_d, wall_len2, or
             o = cand_table[row, col]
             dx = obstacles[o, 0] - px
             dy = obstacles[o, 1] - py
-            _offer(i, dx, dy, math.hypot(dx, dy) - radius - obstacles[o, 2], n + o,
-                   sensor_range, scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+            _offer(i, dx, dy, radius, obstacles[o, 2], n + o, sensor_range, scale,
+                   n_sectors, edge_eps, distance, body, best_dx, best_dy)
         for j in range(w):
             t = ((px - wall_a[j, 0]) * wall_d[j, 0]
                  + (py - wall_a[j, 1]) * wall_d[j, 1]) / wall_len2[j]
             t = min(max(t, 0.0), 1.0)
             dx = (wall_a[j, 0] + t * wall_d[j, 0]) - px
             dy = (wall_a[j, 1] + t * wall_d[j, 1]) - py
-            _offer(i, dx, dy, math.hypot(dx, dy) - radius, n + n_obstacles + j, sensor_range,
-                   scale, n_sectors, edge_eps, distance, body, best_dx, best_dy)
+            _offer(i, dx, dy, radius, 0.0, n + n_obstacles + j, sensor_range, scale,
+                   n_sectors, edge_eps, distance, body, best_dx, best_dy)
         for s in range(n_sectors):
             if distance[i, s] < np.inf:
                 present[i, s] = True
