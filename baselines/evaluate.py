@@ -169,11 +169,18 @@ On an exception in the consumer the iterator is closed (``GeneratorExit``); on o
 before returning: the journal, the progress bar and the summaries are the caller's."""
 
 
+_CACHE_SIZE = 16  # (case, config) pairs a worker keeps built
+
+
 def _run_one(task: Task) -> Finished:
     case, seed, cfg = task
-    if case not in _WORKER_CACHE:
-        _WORKER_CACHE[case] = make_case(case, cfg)
-    env, policy = _WORKER_CACHE[case]
+    # keyed by the config too: a Ray worker outlives one evaluation (a sweep's cells)
+    key = f"{case}\0{cfg!r}"
+    if key not in _WORKER_CACHE:
+        if len(_WORKER_CACHE) >= _CACHE_SIZE:
+            _WORKER_CACHE.clear()
+        _WORKER_CACHE[key] = make_case(case, cfg)
+    env, policy = _WORKER_CACHE[key]
     return case, rollout(env, policy, seed)
 
 
@@ -221,7 +228,31 @@ def local_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
     pool.join()
 
 
-BACKENDS: dict[str, Backend] = {"local": local_backend}
+def ray_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
+    """The tasks as Ray tasks on a local Ray of ``workers`` CPUs (:mod:`baselines.ray_backend`,
+    imported only here: the local path never imports ray)."""
+    from baselines.ray_backend import RayBackend
+
+    yield from RayBackend()(tasks, workers)
+
+
+BACKENDS: dict[str, Backend] = {"local": local_backend, "ray": ray_backend}
+
+
+def get_backend(name: str, address: str | None = None) -> Backend:
+    """The backend called ``name`` (a key of :data:`BACKENDS`); ``address``: a Ray cluster's.
+
+    ``ConfigError`` for an unknown name, or an address given to a backend that takes none.
+    """
+    if name not in BACKENDS:
+        raise ConfigError(f"unknown backend {name!r}; known: {', '.join(BACKENDS)}")
+    if address is None:
+        return BACKENDS[name]
+    if name != "ray":
+        raise ConfigError(f"--address {address!r} needs --backend ray, got --backend {name}")
+    from baselines.ray_backend import RayBackend
+
+    return RayBackend(address)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -659,7 +690,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{', '.join(ALL_CASES)} (and model cases)")
     p.add_argument("--repeats", type=int, default=100, help="episodes per case")
     p.add_argument("--seed", type=int, default=0, help="base seed: repeat i uses seed + i")
-    p.add_argument("--workers", type=int, default=0, help="processes (0: every core)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="processes, or a local Ray's CPUs (0: every core)")
+    add_backend_options(p)
     p.add_argument("--model", action="append", default=[], metavar="[CASE=]PATH",
                    help="a trained SB3 model as one more case (default key: its algorithm)")
     p.add_argument("--model-wrapper", choices=["pso", "clip", "none"], default=None,
@@ -680,6 +713,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="adapted terms' bounding function (eq. 14 or its smooth form)")
     add_env_options(p)
     return p
+
+
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--address ADDR`` (for ``evaluate``, ``reproduce``,
+    ``sweep``)."""
+    parser.add_argument("--backend", choices=list(BACKENDS), default="local",
+                        help="where the episodes run: a local process pool, or Ray tasks")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="with --backend ray: the Ray cluster to join (e.g. "
+                             "ray://head:10001, head:6379 or auto; --workers is then unused); "
+                             "default: start a local Ray of --workers CPUs")
 
 
 def _parse_models(specs: Sequence[str]) -> dict[str, str]:
@@ -744,6 +788,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
+        backend = get_backend(args.backend, args.address)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -752,7 +797,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with signals:
             summary = evaluate(cfg, args.out, progress=not args.quiet,
-                               plots=not args.no_plots, resume=args.resume)
+                               plots=not args.no_plots, resume=args.resume,
+                               backend=backend)
     except Interrupted as err:
         print(err, file=sys.stderr)
         return err.exit_code

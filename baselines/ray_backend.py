@@ -1,0 +1,198 @@
+"""The evaluation's Ray backend: the episodes of ``baselines.evaluate`` as Ray tasks.
+
+``python -m baselines.evaluate --backend ray`` runs each (case, seed) episode as one Ray task
+through :class:`RayBackend`, a :data:`baselines.evaluate.Backend` like the local pool: the
+journal, ``--resume``, the interrupt handling and the outputs stay the driver's, so the results
+are those of the local backend for the same seeds (an episode depends on its seed only, never on
+the process that runs it).
+
+=====================  ======================================================================
+where Ray runs         what this module does
+=====================  ======================================================================
+no address (default)   starts a local Ray with ``num_cpus = workers``, no dashboard, its
+                       session, sockets and logs in a fresh short folder under the system temp
+                       dir (never ``/tmp/ray``; Unix socket paths are limited to 107 bytes, so
+                       not inside a deep run folder), and removes that folder after
+                       ``ray.shutdown()``
+``address=ADDR``       ``ray.init(address=ADDR)`` (a cluster, or ``"auto"``): the cluster's own
+                       CPUs run the tasks, ``workers`` is not used; this project's packages are
+                       shipped to it (``runtime_env`` ``py_modules``) so its workers run the
+                       driver's code; disconnects afterwards
+Ray already running    (``ray.is_initialized()``, e.g. inside :func:`ray_session`, as a sweep
+                       holds one session over all its cells) used as it is, left running
+=====================  ======================================================================
+
+Before the first episode the backend checks that Ray's workers import the driver's code (a
+hash of every source file of ``swarm_env``, ``baselines`` and ``agents``): a worker that would
+import another checkout (the editable install's, say) is an error, not silently other results.
+At most ``2 × CPUs`` tasks are in flight, so results stream back to the journal as they finish
+and an interrupt cancels little. This module imports ``ray``; :mod:`baselines.evaluate` imports
+it only when the Ray backend is asked for.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import signal
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import ray
+
+from baselines.evaluate import Finished, Task, _run_one
+
+__all__ = ["PACKAGES", "RayBackend", "code_fingerprint", "ray_session"]
+
+PACKAGES: tuple[str, ...] = ("swarm_env", "baselines", "agents")
+"""The project's packages: what a Ray worker must import from the driver's checkout."""
+
+OBJECT_STORE_BYTES = 100 * 2**20  # episode results are small (inlined); leave the RAM to others
+_TEMP_PREFIX = "rayev-"  # with the session folder Ray adds, well under the socket path limit
+_MAX_TEMP_BASE = 40  # characters of the temp base: longer ones fall back to /tmp
+
+
+def project_root() -> Path:
+    """The folder holding this checkout's packages (the parent of ``baselines``)."""
+    return Path(__file__).resolve().parents[1]
+
+
+def code_fingerprint() -> str:
+    """A hash of every ``.py`` file of :data:`PACKAGES` in the importing process's checkout."""
+    import importlib
+
+    digest = hashlib.sha256()
+    for name in PACKAGES:
+        package = Path(importlib.import_module(name).__file__ or "").parent
+        for file in sorted(package.rglob("*.py")):
+            digest.update(f"{name}/{file.relative_to(package).as_posix()}\0".encode())
+            digest.update(file.read_bytes())
+    return digest.hexdigest()
+
+
+def _worker_code() -> tuple[str, str]:
+    """(fingerprint, where ``baselines`` was imported from) as a Ray worker sees them."""
+    import baselines
+
+    return code_fingerprint(), str(Path(baselines.__file__).parent)
+
+
+_WORKER_READY = False
+
+
+def _episode(task: Task) -> Finished:
+    """One episode in a Ray worker (the local pool's task function, after a one-time set-up)."""
+    global _WORKER_READY
+    if not _WORKER_READY:
+        # a Ctrl-C is the driver's to handle: it cancels the tasks (as the pool workers do)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _WORKER_READY = True
+    return _run_one(task)
+
+
+def _temp_base() -> str:
+    base = tempfile.gettempdir()
+    return base if len(base) <= _MAX_TEMP_BASE else "/tmp"
+
+
+@contextmanager
+def ray_session(workers: int, address: str | None = None) -> Iterator[int]:
+    """A Ray session for the ``with`` block; yields the CPUs it offers.
+
+    Started here (a local Ray of ``workers`` CPUs, or a connection to ``address``), it is shut
+    down on leaving, and a local Ray's temp folder removed; an already running session is only
+    used.
+    """
+    if ray.is_initialized():
+        yield _cpus()
+        return
+    temp: str | None = None
+    options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.ERROR,
+                               "log_to_driver": False}
+    env_vars = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    if address is None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1 for a local Ray, got {workers}")
+        temp = tempfile.mkdtemp(prefix=_TEMP_PREFIX, dir=_temp_base())
+        # the workers import this checkout first (the driver's cwd alone is not enough when
+        # the driver runs from elsewhere)
+        path = os.pathsep.join(p for p in (str(project_root()), os.environ.get("PYTHONPATH"))
+                               if p)
+        options.update(num_cpus=workers, object_store_memory=OBJECT_STORE_BYTES,
+                       _temp_dir=temp,
+                       runtime_env={"env_vars": {**env_vars, "PYTHONPATH": path}})
+    else:
+        import importlib
+
+        modules = [importlib.import_module(name) for name in PACKAGES]
+        options.update(address=address,
+                       runtime_env={"env_vars": env_vars, "py_modules": modules})
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        ray.init(**options)
+        yield _cpus()
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        if temp is not None:
+            shutil.rmtree(temp, ignore_errors=True)
+
+
+def _cpus() -> int:
+    return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+
+_worker_code_remote = ray.remote(num_cpus=1, max_retries=0)(_worker_code)
+_episode_remote = ray.remote(num_cpus=1, max_retries=0)(_episode)
+_CHECKED: set[str] = set()  # the Ray jobs (driver sessions) whose workers were checked
+
+
+def check_worker_code() -> None:
+    """Raise RuntimeError unless Ray's workers import the driver's code (module docstring);
+    once per Ray session."""
+    job = ray.get_runtime_context().get_job_id()
+    if job in _CHECKED:
+        return
+    theirs, where = ray.get(_worker_code_remote.remote())
+    ours = code_fingerprint()
+    if theirs != ours:
+        raise RuntimeError(
+            f"Ray's workers import other code than this driver: baselines from {where} "
+            f"(fingerprint {theirs[:12]}), the driver from {project_root() / 'baselines'} "
+            f"({ours[:12]}); ship the code to the cluster (ray job submit --working-dir) or "
+            "install the same checkout on every node")
+    _CHECKED.add(job)
+
+
+class RayBackend:
+    """A :data:`baselines.evaluate.Backend` on Ray (module docstring); ``address`` None: local."""
+
+    def __init__(self, address: str | None = None) -> None:
+        self.address = address
+
+    def __repr__(self) -> str:
+        return f"RayBackend(address={self.address!r})"
+
+    def __call__(self, tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
+        if not tasks:
+            return
+        with ray_session(workers, self.address) as cpus:
+            check_worker_code()
+            todo = list(tasks)
+            todo.reverse()  # pop() from the end takes them in the given order
+            window = 2 * cpus
+            pending: list[Any] = []
+            try:
+                while todo or pending:
+                    while todo and len(pending) < window:
+                        pending.append(_episode_remote.remote(todo.pop()))
+                    ready, pending = ray.wait(pending, num_returns=1)
+                    yield ray.get(ready[0])
+            finally:
+                for ref in pending:  # an interrupt or a failed episode: stop the rest now
+                    ray.cancel(ref, force=True)
