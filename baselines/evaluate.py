@@ -185,13 +185,13 @@ def _run_one(task: Task) -> Finished:
 
 
 def _init_worker() -> None:
+    """One thread per worker: torch reads OMP_NUM_THREADS when imported (by a model case);
+    one imported already (a forked parent's) is told directly. Importing torch here would cost
+    every pool seconds."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:
-        pass
 
 
 def _init_pool_worker() -> None:
@@ -600,15 +600,17 @@ def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeRes
 
 def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
              plots: bool = True, resume: bool = False,
-             backend: Backend = local_backend) -> dict[str, Any]:
+             backend: Backend = local_backend, quiet: bool = False) -> dict[str, Any]:
     """Run the evaluation; write the outputs under ``out`` if given; return the summary.
 
     With ``out``, finished episodes go to ``out/episodes.jsonl`` as they come, and ``resume``
     finishes the run that journal records (see the module docstring). Raises
     :class:`ResumeError` for a journal that does not fit, :class:`Interrupted` on SIGINT or
-    SIGTERM (the journal kept).
+    SIGTERM (the journal kept). ``quiet`` leaves out the notes on stderr of what a resume
+    found (a sweep resumes every cell).
     """
     start = time.perf_counter()
+    note = (lambda message: None) if quiet else _note
     done: dict[tuple[str, int], EpisodeResult] = {}
     earlier = 0.0
     journal: Journal | None = None
@@ -624,24 +626,24 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                     f"{path} holds {len(state.episodes)} episodes of an unfinished evaluation: "
                     "add --resume (resume=True) to finish it, or delete it to start over")
             if state is None and resume:
-                stored = _complete_summary(out, cfg)
+                stored = _complete_summary(out, cfg, note)
                 if stored is not None:
                     return stored
-                _note(f"resume: no journal in {out} ({JOURNAL_NAME}); running from scratch")
+                note(f"resume: no journal in {out} ({JOURNAL_NAME}); running from scratch")
             out.mkdir(parents=True, exist_ok=True)
             if state is None or not resume:  # (not resume: a journal without episodes)
                 journal = Journal.new(path, cfg)
             else:
                 _check_same_config(state.config, cfg, path)
                 if state.dropped_partial:
-                    _note(f"resume: dropped a partial last line of {path} (cut mid-write; "
+                    note(f"resume: dropped a partial last line of {path} (cut mid-write; "
                           "that episode runs again)")
                 done, earlier = state.episodes, state.wall_time
                 stray = sorted(set(done) - {(c, s) for c in cfg.cases for s in cfg.seeds})
                 if stray:
                     raise ResumeError(f"{path} holds episodes outside this evaluation "
                                       f"(case, seed): {stray[:5]}; delete it to start over")
-                _note(f"resume: {len(done)} of {total} episodes done in {path}; running "
+                note(f"resume: {len(done)} of {total} episodes done in {path}; running "
                       f"{total - len(done)}")
                 journal = Journal.reopen(path, state)
         try:
@@ -668,14 +670,15 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                           path if state else None) from None
 
 
-def _complete_summary(out: Path, cfg: EvalConfig) -> dict[str, Any] | None:
+def _complete_summary(out: Path, cfg: EvalConfig,
+                      note: Callable[[str], None] = _note) -> dict[str, Any] | None:
     """The ``summary.json`` in ``out`` if it is of this config (ResumeError if of another)."""
     file = out / "summary.json"
     if not file.exists():
         return None
     stored = json.loads(file.read_text())
     _check_same_config(stored.get("config", {}), cfg, file)
-    _note(f"resume: {out} is already complete ({file} of this config, no journal); "
+    note(f"resume: {out} is already complete ({file} of this config, no journal); "
           "nothing to run")
     return stored
 
@@ -713,6 +716,22 @@ def build_parser() -> argparse.ArgumentParser:
                      help="adapted terms' bounding function (eq. 14 or its smooth form)")
     add_env_options(p)
     return p
+
+
+@contextmanager
+def backend_session(name: str, workers: int = 0, address: str | None = None) -> Iterator[None]:
+    """Keep one backend session over several evaluations (a Ray started once, not per call).
+
+    For ``"ray"`` a Ray session (``workers`` CPUs, 0: every core, or ``address``) is open for
+    the block and every Ray backend inside it uses it; other backends need none.
+    """
+    if name != "ray":
+        yield
+        return
+    from baselines.ray_backend import ray_session
+
+    with ray_session(workers or os.cpu_count() or 1, address):
+        yield
 
 
 def add_backend_options(parser: argparse.ArgumentParser) -> None:

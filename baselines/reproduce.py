@@ -29,7 +29,8 @@ Each mode's evaluation journals its episodes as they finish (``<out>/<mode>/epis
 see :mod:`baselines.evaluate`): Ctrl-C or SIGTERM stops it with one line saying what was kept
 (exit 130/143), and ``--resume`` (``make reproduce REPRODUCE_ARGS=--resume``) finishes an
 interrupted run — a mode already complete is kept as it is — with the same results as an
-uninterrupted one.
+uninterrupted one. ``--backend ray`` runs the episodes as Ray tasks (one local Ray for every
+mode, or ``--address`` a cluster's), with the same results (:mod:`baselines.ray_backend`).
 """
 
 from __future__ import annotations
@@ -46,13 +47,17 @@ import numpy as np
 from baselines.cases import CASE_LABELS, TABLE1_CASES, PolicyParams, make_policy
 from baselines.claims import Claim, claims_markdown, physics_claim_markdown
 from baselines.evaluate import (
+    Backend,
     EvalConfig,
     Interrupted,
     ResumeError,
+    add_backend_options,
+    backend_session,
     evaluate,
+    get_backend,
     interrupt_signals,
 )
-from swarm_env.config import RobotConfig
+from swarm_env.config import ConfigError, RobotConfig
 from swarm_env.tuning import from_guideline, mecanum_desired_speed
 
 MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
@@ -284,6 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("results"))
     p.add_argument("--repeats", type=int, default=100)
     p.add_argument("--workers", type=int, default=0)
+    add_backend_options(p)
     p.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=list(MODES))
     p.add_argument("--bounds", type=int, default=0, metavar="EPISODES",
                    help="also measure the executed speed/acceleration against eqs. 25–30 over "
@@ -295,8 +301,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="finish an interrupted reproduction (keep what each mode finished)")
     args = p.parse_args(argv)
     try:
+        backend = get_backend(args.backend, args.address)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    try:
         with interrupt_signals():
-            return _reproduce(args)
+            if args.report_only:
+                return _reproduce(args, backend)
+            with backend_session(args.backend, args.workers, args.address):
+                return _reproduce(args, backend)
     except Interrupted as err:
         print(err, file=sys.stderr)
         return err.exit_code
@@ -308,7 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def _reproduce(args: argparse.Namespace) -> int:
+def _reproduce(args: argparse.Namespace, backend: Backend) -> int:
     """Run (or, with ``--report-only``, re-read) every mode and write the pages."""
     args.out.mkdir(parents=True, exist_ok=True)
     pages = ["# Paper reproduction: Table 1's seven cases\n",
@@ -326,7 +340,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             summary = json.loads((args.out / mode / "summary.json").read_text())
         else:
             print(f"== {mode}: {len(cfg.cases)} cases × {cfg.repeats} repeats", file=sys.stderr)
-            summary = evaluate(cfg, args.out / mode, resume=args.resume)
+            summary = evaluate(cfg, args.out / mode, resume=args.resume, backend=backend)
         summaries[mode] = summary
         pages.append(claims_markdown(summary, TITLES.get(mode)))
         pages.append(f"![Figure 5, {mode}]({mode}/fitness.png)\n\n"
