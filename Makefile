@@ -11,7 +11,7 @@ export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 
-.PHONY: install test test-fast reproduce suite lint bench lock clean
+.PHONY: install test test-fast reproduce suite sweep lint bench lock clean
 
 install: $(STAMP)
 
@@ -35,6 +35,19 @@ reproduce: install
 # studies and cells are kept): see baselines/suite.py and results/suite/README.md.
 suite: install
 	$(BIN)/python -m baselines.suite --out results/suite
+
+# The α × β study of DVC (results/sweep_alpha_beta/README.md): ideal dynamics at Δt = 1 and
+# 0.5 (750 s), then physics; resumable (finished cells are kept). SWEEP_ARGS: e.g.
+# --backend ray --address HEAD:6379.
+SWEEP_GRID := --grid alpha=0.5,0.6,0.7,0.8,0.9,0.95 beta=0.5,0.7,0.8,0.9,1.0 --repeats 100 \
+	--mark alpha=0.9 beta=0.9
+sweep: install
+	$(BIN)/python -m baselines.sweep --out results/sweep_alpha_beta/ideal $(SWEEP_GRID) \
+		--set dynamics=ideal $(SWEEP_ARGS)
+	$(BIN)/python -m baselines.sweep --out results/sweep_alpha_beta/ideal_dt0.5 $(SWEEP_GRID) \
+		--set dynamics=ideal dt=0.5 max_steps=1500 $(SWEEP_ARGS)
+	$(BIN)/python -m baselines.sweep --out results/sweep_alpha_beta/physics $(SWEEP_GRID) \
+		--set dynamics=physics $(SWEEP_ARGS)
 
 lint: install
 	$(BIN)/python -m ruff check .

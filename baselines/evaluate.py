@@ -66,7 +66,11 @@ In Python, ``evaluate(cfg, out, resume=True)`` does the same; Ctrl-C raises
 SIGTERM into the same: a library does not take over a process's signals). The episodes run through a
 *backend*, a function from the task list and a worker count to an iterator of finished
 results (:func:`local_backend`: one process, or a multiprocessing pool), so other executors can
-be plugged in without touching the journal or the summaries.
+be plugged in without touching the journal or the summaries. ``--backend ray`` (:data:`BACKENDS`,
+:func:`get_backend`) runs each episode as a Ray task (:mod:`baselines.ray_backend`, imported only
+then): a local Ray of ``--workers`` CPUs, or with ``--address ADDR`` a running cluster. The
+results are the local backend's byte for byte (an episode depends on its seed alone); the
+journal, ``--resume`` and the interrupt behaviour are the same.
 """
 
 from __future__ import annotations

@@ -54,7 +54,10 @@ PACKAGES: tuple[str, ...] = ("swarm_env", "baselines", "agents")
 
 OBJECT_STORE_BYTES = 100 * 2**20  # episode results are small (inlined); leave the RAM to others
 _TEMP_PREFIX = "rayev-"  # with the session folder Ray adds, well under the socket path limit
-_MAX_TEMP_BASE = 40  # characters of the temp base: longer ones fall back to /tmp
+# Ray puts its sockets at TEMP/rayev-XXXXXXXX/session_<date>_<time>_<µs>_<pid>/sockets/
+# plasma_store (~80 characters past TEMP) and Unix socket paths end at 107 bytes: a temp base
+# longer than this falls back to /tmp.
+_MAX_TEMP_BASE = 26
 
 
 def project_root() -> Path:
@@ -95,18 +98,71 @@ def _episode(task: Task) -> Finished:
     return _run_one(task)
 
 
+_AUTH_VARIABLES = ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+
+
+def _ephemeral_token() -> None:
+    """Give a local Ray a token of this process's own when the user has none configured.
+
+    Ray 2.60 turns token authentication on for a new local cluster and, without a token, writes
+    one to ``~/.ray/auth_token``. Instead the token goes to this process's environment (which
+    Ray's processes inherit), generated once per process: nothing is written to the home
+    folder and authentication stays on. A user's own setting is left as it is.
+    """
+    if any(name in os.environ for name in _AUTH_VARIABLES):
+        return
+    if (Path.home() / ".ray" / "auth_token").exists():
+        return  # the user's token: Ray uses it
+    import secrets
+
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
+
+
 def _temp_base() -> str:
     base = tempfile.gettempdir()
     return base if len(base) <= _MAX_TEMP_BASE else "/tmp"
 
 
+def _processes_using(folder: str) -> list[int]:
+    """The pids whose command line names ``folder`` (the Ray processes of our session)."""
+    pids = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if folder.encode() in cmdline.read_bytes():
+                pids.append(int(cmdline.parent.name))
+        except OSError:
+            continue
+    return pids
+
+
+def _remove_session_folder(folder: str, timeout: float = 10.0) -> None:
+    """Remove a local Ray's temp folder once its processes are gone (Ray's workers outlive
+    ``ray.shutdown()`` by a moment and would write their logs into a removed folder); those
+    still running after ``timeout`` are killed, by pid (they are this session's own)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while Path("/proc").is_dir() and (pids := _processes_using(folder)):
+        if time.monotonic() > deadline:
+            for pid in pids:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+            time.sleep(0.2)
+            break
+        time.sleep(0.05)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
 @contextmanager
-def ray_session(workers: int, address: str | None = None) -> Iterator[int]:
+def ray_session(workers: int, address: str | None = None, *,
+                temp_root: str | Path | None = None) -> Iterator[int]:
     """A Ray session for the ``with`` block; yields the CPUs it offers.
 
     Started here (a local Ray of ``workers`` CPUs, or a connection to ``address``), it is shut
-    down on leaving, and a local Ray's temp folder removed; an already running session is only
-    used.
+    down on leaving, and a local Ray's temp folder (made in ``temp_root``, default the system
+    temp dir) removed; an already running session is only used.
     """
     if ray.is_initialized():
         yield _cpus()
@@ -118,7 +174,12 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[int]:
     if address is None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1 for a local Ray, got {workers}")
-        temp = tempfile.mkdtemp(prefix=_TEMP_PREFIX, dir=_temp_base())
+        _ephemeral_token()
+        root = _temp_base() if temp_root is None else str(temp_root)
+        if len(root) > _MAX_TEMP_BASE:
+            raise ValueError(f"temp_root {root!r} is longer than {_MAX_TEMP_BASE} characters: "
+                             "Ray's socket paths in it would pass the 107-byte limit")
+        temp = tempfile.mkdtemp(prefix=_TEMP_PREFIX, dir=root)
         # the workers import this checkout first (the driver's cwd alone is not enough when
         # the driver runs from elsewhere)
         path = os.pathsep.join(p for p in (str(project_root()), os.environ.get("PYTHONPATH"))
@@ -134,13 +195,38 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[int]:
                        runtime_env={"env_vars": env_vars, "py_modules": modules})
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
+        saved = _signal_handlers()
         ray.init(**options)
+        _restore_signal_handlers(saved)
         yield _cpus()
     finally:
         if ray.is_initialized():
             ray.shutdown()
         if temp is not None:
-            shutil.rmtree(temp, ignore_errors=True)
+            _remove_session_folder(temp)
+
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _signal_handlers() -> dict[int, Any]:
+    return {signum: signal.getsignal(signum) for signum in _SIGNALS}
+
+
+def _restore_signal_handlers(saved: dict[int, Any]) -> None:
+    """Put the SIGINT/SIGTERM handlers from before ``ray.init`` back in force.
+
+    ``ray.init`` replaces the driver's SIGTERM handler (with one that exits 15, below it a
+    C-level one that dumps a stack and aborts): registering the saved handlers again keeps
+    the evaluation's interrupt behaviour (one line, exit 143, the journal kept).
+    """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for signum, handler in saved.items():
+        if handler is not None:
+            signal.signal(signum, handler)
 
 
 def _cpus() -> int:

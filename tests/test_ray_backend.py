@@ -1,0 +1,181 @@
+"""The Ray backend on a real local Ray (2 CPUs): the local backend's results, its code, resume.
+
+One Ray session serves the in-process tests (a Ray start costs seconds); the interrupt tests
+start their own through the command line, as a user does, and check it leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from baselines.evaluate import (  # noqa: E402
+    BACKENDS,
+    JOURNAL_NAME,
+    EvalConfig,
+    evaluate,
+    get_backend,
+    local_backend,
+)
+from baselines.ray_backend import (  # noqa: E402
+    RayBackend,
+    _worker_code_remote,
+    check_worker_code,
+    code_fingerprint,
+    project_root,
+    ray_session,
+)
+from baselines.sweep import Sweep, run_sweep  # noqa: E402
+from swarm_env.config import ConfigError  # noqa: E402
+
+ROOT = Path(__file__).parents[1]
+CFG = EvalConfig(cases=("adapted_rpso_dvc", "adapted_rpso_rho2"), repeats=3, workers=2,
+                 env={"dynamics": "ideal", "max_steps": 80})
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A local Ray of 2 CPUs for this module's in-process tests; shut down after them."""
+    root = Path(_short_temp())
+    assert not ray.is_initialized()
+    with ray_session(2, temp_root=root) as cpus:
+        assert cpus == 2
+        assert len(list(root.iterdir())) == 1  # its session folder, there
+        yield
+    assert not ray.is_initialized()
+    assert list(root.iterdir()) == []  # removed, with everything Ray wrote into it
+    root.rmdir()
+
+
+def _short_temp() -> str:
+    """A temp folder short enough for Ray's socket paths (pytest's tmp_path is not)."""
+    return tempfile.mkdtemp(prefix="rayt-", dir="/tmp")
+
+
+def _same(a: Path, b: Path) -> None:
+    for name in ("episodes.csv", "fitness_curves.csv.gz"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for s in (sa, sb):
+        s.pop("wall_time_s")
+    assert sa == sb
+
+
+def test_ray_backend_equals_the_local_backend(tmp_path, local_ray):
+    evaluate(CFG, tmp_path / "local", progress=False, plots=False, backend=local_backend)
+    evaluate(CFG, tmp_path / "ray", progress=False, plots=False, backend=RayBackend())
+    _same(tmp_path / "local", tmp_path / "ray")
+    assert ray.is_initialized()  # a running session is used, not shut down
+
+
+def test_ray_workers_import_the_drivers_checkout(local_ray):
+    fingerprint, where = ray.get(_worker_code_remote.remote())
+    assert Path(where) == project_root() / "baselines" == ROOT / "baselines"
+    assert fingerprint == code_fingerprint()
+    check_worker_code()  # and the backend's own check passes
+
+
+def test_a_sweep_on_ray_equals_one_on_the_local_backend(tmp_path, local_ray):
+    sweep = Sweep(grid={"alpha": (0.6, 0.9), "course_seed": (0, 3)},
+                  fixed={"dynamics": "ideal", "max_steps": 60}, repeats=2, workers=2)
+    a = run_sweep(sweep, tmp_path / "local", backend=local_backend, progress=False)
+    b = run_sweep(sweep, tmp_path / "ray", backend=RayBackend(), progress=False)
+    assert a == b
+    assert (tmp_path / "local" / "sweep.csv").read_bytes() == (
+        tmp_path / "ray" / "sweep.csv").read_bytes()
+    assert len({r["median_fitness"] for r in a}) == 4  # the cells differ: no stale worker cache
+
+
+def test_backend_names_and_addresses():
+    assert set(BACKENDS) == {"local", "ray"}
+    assert get_backend("local") is local_backend
+    assert isinstance(get_backend("ray", "127.0.0.1:6379"), RayBackend)
+    with pytest.raises(ConfigError, match="unknown backend 'dask'"):
+        get_backend("dask")
+    with pytest.raises(ConfigError, match="--address 'x:1' needs --backend ray"):
+        get_backend("local", "x:1")
+
+
+def test_the_local_path_never_imports_ray():
+    code = ("import sys; from baselines.evaluate import main; "
+            "main(['--out', sys.argv[1], '--cases', 'pso', '--repeats', '1', '--max-steps', "
+            "'5', '--workers', '1', '--no-plots', '--quiet']); "
+            "print('ray' in sys.modules)")
+    with tempfile.TemporaryDirectory() as out:
+        done = subprocess.run([sys.executable, "-c", code, out], cwd=ROOT, capture_output=True,
+                              text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "False"
+
+
+OPTIONS = ["--cases", "adapted_rpso_dvc,adapted_rpso_rho2", "--repeats", "12", "--max-steps",
+           "300", "--dynamics", "ideal", "--no-plots", "--quiet", "--workers", "2"]
+MESSAGE = re.compile(r"^interrupted( \(SIGTERM\))?: kept (\d+) of 24 episodes in (\S+); "
+                     r"finish with --resume$")
+
+
+def _command(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "baselines.evaluate", "--out", str(out), *OPTIONS, *extra]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_an_interrupted_ray_run_resumes_to_the_local_backends_outputs(tmp_path, signum):
+    """SIGINT/SIGTERM on a Ray run: one line, 130/143, the journal kept; --resume on Ray gives
+    the local backend's outputs; the local Ray leaves nothing in the temp dir or the home."""
+    reference = tmp_path / "local"
+    done = subprocess.run(_command(reference), cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    temp, home = Path(_short_temp()), tmp_path / "home"
+    home.mkdir()
+    env = {**os.environ, "TMPDIR": str(temp), "HOME": str(home)}
+    for name in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):
+        env.pop(name, None)  # a fresh user: Ray would write ~/.ray/auth_token
+    out = tmp_path / "ray"
+    journal = out / JOURNAL_NAME
+    proc = subprocess.Popen(_command(out, "--backend", "ray"), cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while (not journal.exists() or journal.read_bytes().count(b'"kind":"episode"') < 2) \
+                and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None, "the run ended before the signal"
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + signum, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    match = MESSAGE.match(lines[0])
+    assert match, lines[0]
+    kept = int(match.group(2))
+    assert 2 <= kept < 24 and Path(match.group(3)) == journal
+    assert journal.read_bytes().count(b'"kind":"episode"') == kept
+    assert not (out / "summary.json").exists()
+    assert list(temp.iterdir()) == []  # the local Ray's folder removed, interrupted or not
+
+    done = subprocess.run(_command(out, "--backend", "ray", "--resume"), cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"resume: {kept} of 24 episodes done" in done.stderr
+    assert not journal.exists()
+    _same(out, reference)
+    assert list(temp.iterdir()) == []
+    assert list(home.iterdir()) == []  # no ~/.ray, no token written
+    temp.rmdir()
