@@ -179,3 +179,40 @@ def test_an_interrupted_ray_run_resumes_to_the_local_backends_outputs(tmp_path, 
     assert list(temp.iterdir()) == []
     assert list(home.iterdir()) == []  # no ~/.ray, no token written
     temp.rmdir()
+
+
+HEAD = """
+import logging, shutil, sys, tempfile
+import ray
+temp = tempfile.mkdtemp(prefix="rayh-", dir="/tmp")
+ray.init(num_cpus=2, include_dashboard=False, _temp_dir=temp, logging_level=logging.ERROR,
+         object_store_memory=100 * 2**20)
+print(ray.get_runtime_context().gcs_address, flush=True)
+sys.stdin.read()  # until the test closes it
+ray.shutdown()
+shutil.rmtree(temp, ignore_errors=True)
+"""
+
+
+@pytest.mark.slow
+def test_address_joins_a_running_ray_and_equals_the_local_backend(tmp_path):
+    """``--address``: a second Ray (a stand-in cluster head in another process, token auth
+    off for both ends) runs the episodes; the code is shipped to it; the outputs equal the
+    local backend's."""
+    options = ["--cases", "adapted_rpso_dvc,pso", "--repeats", "3", "--max-steps", "60",
+               "--dynamics", "ideal", "--no-plots", "--quiet", "--workers", "2"]
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    head = subprocess.Popen([sys.executable, "-c", HEAD], cwd=tmp_path, env=env,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        address = head.stdout.readline().strip()
+        assert address, "the head did not start"
+        for name, extra in (("local", []), ("ray", ["--backend", "ray", "--address", address])):
+            done = subprocess.run([sys.executable, "-m", "baselines.evaluate", "--out",
+                                   str(tmp_path / name), *options, *extra], cwd=ROOT, env=env,
+                                  capture_output=True, text=True, timeout=300)
+            assert done.returncode == 0, done.stderr
+    finally:
+        head.stdin.close()
+        head.wait(timeout=60)
+    _same(tmp_path / "local", tmp_path / "ray")
