@@ -505,14 +505,17 @@ def _grid_panel(ax: Any, fig: Any, rows: Sequence[dict[str, Any]], x: str, y: st
     grid = np.full((len(ys), len(xs)), np.nan)
     for r in rows:
         grid[ys.index(r[y]), xs.index(r[x])] = r[metric]
-    image = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto")
+    finite = grid[np.isfinite(grid)]
+    low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if metric != "median_fitness":  # counts and shares: zero is the bottom of the scale
+        low, high = 0.0, (high if high > 0 else 1.0)
+    image = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", vmin=low, vmax=high)
     fig.colorbar(image, ax=ax, label=label)
     ax.set_xticks(range(len(xs)), [_format(v) for v in xs])
     ax.set_yticks(range(len(ys)), [_format(v) for v in ys])
     ax.set_xlabel(x)
     ax.set_ylabel(y)
-    finite = grid[np.isfinite(grid)]
-    middle = (finite.min() + finite.max()) / 2 if finite.size else 0.0
+    middle = (low + high) / 2
     for (i, j), value in np.ndenumerate(grid):
         if np.isfinite(value):
             text = f"{value:.0%}" if metric.endswith("fraction") else f"{value:.2f}"
