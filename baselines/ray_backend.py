@@ -184,8 +184,10 @@ def ray_session(workers: int, address: str | None = None, *,
         # the driver runs from elsewhere)
         path = os.pathsep.join(p for p in (str(project_root()), os.environ.get("PYTHONPATH"))
                                if p)
+        # worker_niceness 0: Ray renices its workers by +15 by default, which starves the
+        # episodes on a shared machine (the local pool's workers keep the driver's niceness)
         options.update(num_cpus=workers, object_store_memory=OBJECT_STORE_BYTES,
-                       _temp_dir=temp,
+                       _temp_dir=temp, _system_config={"worker_niceness": 0},
                        runtime_env={"env_vars": {**env_vars, "PYTHONPATH": path}})
     else:
         import importlib

@@ -84,7 +84,7 @@ from swarm_env.cli import ENV_OPTIONS
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
 
 __all__ = ["DEFAULT_CASE", "PARAMETERS", "Sweep", "SweepCell", "SweepError", "main",
-           "parse_value", "run_sweep", "write_heatmaps"]
+           "measure_overhead", "parse_value", "run_sweep", "write_heatmaps"]
 
 DEFAULT_CASE = "adapted_rpso_dvc"
 POLICY_PARAMETERS: tuple[str, ...] = tuple(f.name for f in fields(PolicyParams))
@@ -531,6 +531,59 @@ def _grid_panel(ax: Any, fig: Any, rows: Sequence[dict[str, Any]], x: str, y: st
 
 def _order(value: Any) -> tuple[int, Any]:
     return (0, value) if isinstance(value, int | float) else (1, str(value))
+
+
+# --- the per-cell overhead ------------------------------------------------------------------
+def measure_overhead(cells: int = 20, backend: str = "local", workers: int = 1,
+                     case: str = DEFAULT_CASE) -> dict[str, float]:
+    """Seconds a sweep spends per cell beyond its episode: ``cells`` cells of one ideal-mode
+    episode each (α spread over [0.5, 0.95]) run as a sweep, against the same episodes run
+    alone in this process (the mean of a run before and one after the sweep), in wall time and,
+    for the local backend with one worker (all in this process), in CPU time, which a shared
+    machine's load does not inflate. A Ray session is started first and its start reported
+    apart (``ray_start_s``)."""
+    import tempfile
+
+    import swarm_env
+    from baselines.cases import make_policy
+    from swarm_env.policy import rollout
+
+    alphas = tuple(round(float(a), 4) for a in np.linspace(0.5, 0.95, cells))
+    sweep = Sweep(grid={"alpha": alphas}, fixed={"dynamics": "ideal", "case": case},
+                  repeats=1, workers=workers)
+
+    def alone() -> tuple[float, float]:
+        wall = cpu = 0.0
+        for cell in sweep.cells():
+            env = swarm_env.parallel_env(**cell.config.env)
+            policy = make_policy(case, env, cell.config.policy)
+            start, start_cpu = time.perf_counter(), time.process_time()
+            rollout(env, policy, cell.config.seed)
+            wall += time.perf_counter() - start
+            cpu += time.process_time() - start_cpu
+        return wall, cpu
+
+    warm = Sweep(grid={"alpha": (0.55,)}, fixed={"dynamics": "ideal", "case": case},
+                 repeats=1, workers=workers)
+    start = time.perf_counter()
+    with backend_session(backend, workers):
+        ray_start = time.perf_counter() - start
+        runner = get_backend(backend)
+        with tempfile.TemporaryDirectory() as out:
+            run_sweep(warm, Path(out) / "warm", backend=runner, progress=False)  # imports
+            before = alone()
+            start, start_cpu = time.perf_counter(), time.process_time()
+            run_sweep(sweep, Path(out) / "sweep", backend=runner, progress=False)
+            wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+            after = alone()
+    episodes, episodes_cpu = (before[0] + after[0]) / 2, (before[1] + after[1]) / 2
+    out = {"cells": cells, "sweep_s": wall, "episodes_alone_s": episodes,
+           "overhead_per_cell_s": (wall - episodes) / cells,
+           "ray_start_s": ray_start if backend == "ray" else 0.0}
+    if backend == "local" and workers == 1:  # all in this process: CPU time, load-independent
+        out.update(sweep_cpu_s=cpu, episodes_alone_cpu_s=episodes_cpu,
+                   overhead_per_cell_cpu_s=(cpu - episodes_cpu) / cells)
+    return out
 
 
 # --- command line --------------------------------------------------------------------------

@@ -175,3 +175,11 @@ def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupt
     for cell in (reference / "cells").iterdir():
         for name in ("episodes.csv", "fitness_curves.csv.gz"):
             assert (out / "cells" / cell.name / name).read_bytes() == (cell / name).read_bytes()
+
+
+def test_the_overhead_measurement_runs():
+    """The per-cell overhead benchmark (the figures are in the README, not asserted here)."""
+    from baselines.sweep import measure_overhead
+
+    result = measure_overhead(cells=2)
+    assert result["cells"] == 2 and result["sweep_s"] > 0 and result["episodes_alone_s"] > 0
