@@ -145,10 +145,14 @@ def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupt
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 
-    def cut_mid_cell() -> bool:  # one cell finished, the next one's journal holding episodes
-        journals = list(out.glob(f"cells/*/{JOURNAL_NAME}"))
-        return bool(list(out.glob("cells/*/summary.json"))) and any(
-            j.read_bytes().count(b'"kind":"episode"') for j in journals)
+    def cut_mid_cell() -> bool:  # one cell finished, another one's journal holding episodes
+        journals = {j.parent for j in out.glob(f"cells/*/{JOURNAL_NAME}")}
+        finished = {s.parent for s in out.glob("cells/*/summary.json")} - journals
+        try:
+            return bool(finished) and any(
+                (j / JOURNAL_NAME).read_bytes().count(b'"kind":"episode"') for j in journals)
+        except FileNotFoundError:  # a journal deleted as its cell finished
+            return False
 
     try:
         deadline = time.monotonic() + 120
