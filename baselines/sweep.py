@@ -36,7 +36,8 @@ path                   contents
                        fitness, mean robots lost and the share of episodes with a loss over X × Y,
                        one figure per combination of the other swept parameters (a random
                        sample: scatter plots)
-``sweep.json``         the spec, the cells and the wall time of the last session
+``sweep.json``         the spec, the cells, their summed wall times (``cells_wall_time_s``,
+                       over every session) and the last session's
 ``cells/KEY/``         each cell's evaluation folder (``summary.json``, ``episodes.csv``,
                        ``fitness_curves.csv.gz``, ``results.md``)
 =====================  ==========================================================================
@@ -416,6 +417,7 @@ def run_sweep(sweep: Sweep, out: Path, *, backend: Backend = local_backend,
     out.mkdir(parents=True, exist_ok=True)
     bar = _bar(len(cells)) if progress else None
     rows = []
+    cell_times: list[float] = []
     try:
         for done, cell in enumerate(cells):
             try:
@@ -424,6 +426,7 @@ def run_sweep(sweep: Sweep, out: Path, *, backend: Backend = local_backend,
             except Interrupted as err:
                 raise SweepInterrupted(err, done, len(cells), cell.key) from None
             rows.append(cell_row(cell, sweep.swept, summary))
+            cell_times.append(float(summary.get("wall_time_s", 0.0)))
             if bar is not None:
                 bar.update()
     finally:
@@ -434,6 +437,8 @@ def run_sweep(sweep: Sweep, out: Path, *, backend: Backend = local_backend,
         [tuple(sweep.swept[:2])] if len(sweep.swept) >= 2 else [])
     write_heatmaps(out, rows, sweep, pairs, mark=mark)  # type: ignore[arg-type]
     record = {"spec": sweep.to_dict(), "cells": [c.key for c in cells],
+              # the cells' own wall times, summed over every session that ran them
+              "cells_wall_time_s": round(sum(cell_times), 3),
               "wall_time_s_last_session": round(time.perf_counter() - start, 3)}
     (out / "sweep.json").write_text(json.dumps(record, indent=1))
     return rows
@@ -488,7 +493,8 @@ def write_heatmaps(out: Path, rows: Sequence[dict[str, Any]], sweep: Sweep,
                     ax.set_ylabel(y)
                 ax.set_title(label)
             case = members[0]["case"]
-            where = ", ".join(f"{k} = {_format(v)}" for k, v in fixed.items())
+            shown = {**{k: v for k, v in (sweep.fixed or {}).items() if k != "case"}, **fixed}
+            where = ", ".join(f"{k} = {_format(v)}" for k, v in shown.items())
             fig.suptitle(f"{case}, {members[0]['repeats']} repeats per cell"
                          + (f"; {where}" if where else ""))
             fig.tight_layout()
