@@ -66,7 +66,11 @@ In Python, ``evaluate(cfg, out, resume=True)`` does the same; Ctrl-C raises
 SIGTERM into the same: a library does not take over a process's signals). The episodes run through a
 *backend*, a function from the task list and a worker count to an iterator of finished
 results (:func:`local_backend`: one process, or a multiprocessing pool), so other executors can
-be plugged in without touching the journal or the summaries.
+be plugged in without touching the journal or the summaries. ``--backend ray`` (:data:`BACKENDS`,
+:func:`get_backend`) runs each episode as a Ray task (:mod:`baselines.ray_backend`, imported only
+then): a local Ray of ``--workers`` CPUs, or with ``--address ADDR`` a running cluster. The
+results are the local backend's byte for byte (an episode depends on its seed alone); the
+journal, ``--resume`` and the interrupt behaviour are the same.
 """
 
 from __future__ import annotations
@@ -169,22 +173,29 @@ On an exception in the consumer the iterator is closed (``GeneratorExit``); on o
 before returning: the journal, the progress bar and the summaries are the caller's."""
 
 
+_CACHE_SIZE = 16  # (case, config) pairs a worker keeps built
+
+
 def _run_one(task: Task) -> Finished:
     case, seed, cfg = task
-    if case not in _WORKER_CACHE:
-        _WORKER_CACHE[case] = make_case(case, cfg)
-    env, policy = _WORKER_CACHE[case]
+    # keyed by the config too: a Ray worker outlives one evaluation (a sweep's cells)
+    key = f"{case}\0{cfg!r}"
+    if key not in _WORKER_CACHE:
+        if len(_WORKER_CACHE) >= _CACHE_SIZE:
+            _WORKER_CACHE.clear()
+        _WORKER_CACHE[key] = make_case(case, cfg)
+    env, policy = _WORKER_CACHE[key]
     return case, rollout(env, policy, seed)
 
 
 def _init_worker() -> None:
+    """One thread per worker: torch reads OMP_NUM_THREADS when imported (by a model case);
+    one imported already (a forked parent's) is told directly. Importing torch here would cost
+    every pool seconds."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:
-        pass
 
 
 def _init_pool_worker() -> None:
@@ -221,7 +232,31 @@ def local_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
     pool.join()
 
 
-BACKENDS: dict[str, Backend] = {"local": local_backend}
+def ray_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
+    """The tasks as Ray tasks on a local Ray of ``workers`` CPUs (:mod:`baselines.ray_backend`,
+    imported only here: the local path never imports ray)."""
+    from baselines.ray_backend import RayBackend
+
+    yield from RayBackend()(tasks, workers)
+
+
+BACKENDS: dict[str, Backend] = {"local": local_backend, "ray": ray_backend}
+
+
+def get_backend(name: str, address: str | None = None) -> Backend:
+    """The backend called ``name`` (a key of :data:`BACKENDS`); ``address``: a Ray cluster's.
+
+    ``ConfigError`` for an unknown name, or an address given to a backend that takes none.
+    """
+    if name not in BACKENDS:
+        raise ConfigError(f"unknown backend {name!r}; known: {', '.join(BACKENDS)}")
+    if address is None:
+        return BACKENDS[name]
+    if name != "ray":
+        raise ConfigError(f"--address {address!r} needs --backend ray, got --backend {name}")
+    from baselines.ray_backend import RayBackend
+
+    return RayBackend(address)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -569,15 +604,17 @@ def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeRes
 
 def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
              plots: bool = True, resume: bool = False,
-             backend: Backend = local_backend) -> dict[str, Any]:
+             backend: Backend = local_backend, quiet: bool = False) -> dict[str, Any]:
     """Run the evaluation; write the outputs under ``out`` if given; return the summary.
 
     With ``out``, finished episodes go to ``out/episodes.jsonl`` as they come, and ``resume``
     finishes the run that journal records (see the module docstring). Raises
     :class:`ResumeError` for a journal that does not fit, :class:`Interrupted` on SIGINT or
-    SIGTERM (the journal kept).
+    SIGTERM (the journal kept). ``quiet`` leaves out the notes on stderr of what a resume
+    found (a sweep resumes every cell).
     """
     start = time.perf_counter()
+    note = (lambda message: None) if quiet else _note
     done: dict[tuple[str, int], EpisodeResult] = {}
     earlier = 0.0
     journal: Journal | None = None
@@ -593,24 +630,24 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                     f"{path} holds {len(state.episodes)} episodes of an unfinished evaluation: "
                     "add --resume (resume=True) to finish it, or delete it to start over")
             if state is None and resume:
-                stored = _complete_summary(out, cfg)
+                stored = _complete_summary(out, cfg, note)
                 if stored is not None:
                     return stored
-                _note(f"resume: no journal in {out} ({JOURNAL_NAME}); running from scratch")
+                note(f"resume: no journal in {out} ({JOURNAL_NAME}); running from scratch")
             out.mkdir(parents=True, exist_ok=True)
             if state is None or not resume:  # (not resume: a journal without episodes)
                 journal = Journal.new(path, cfg)
             else:
                 _check_same_config(state.config, cfg, path)
                 if state.dropped_partial:
-                    _note(f"resume: dropped a partial last line of {path} (cut mid-write; "
+                    note(f"resume: dropped a partial last line of {path} (cut mid-write; "
                           "that episode runs again)")
                 done, earlier = state.episodes, state.wall_time
                 stray = sorted(set(done) - {(c, s) for c in cfg.cases for s in cfg.seeds})
                 if stray:
                     raise ResumeError(f"{path} holds episodes outside this evaluation "
                                       f"(case, seed): {stray[:5]}; delete it to start over")
-                _note(f"resume: {len(done)} of {total} episodes done in {path}; running "
+                note(f"resume: {len(done)} of {total} episodes done in {path}; running "
                       f"{total - len(done)}")
                 journal = Journal.reopen(path, state)
         try:
@@ -637,14 +674,15 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                           path if state else None) from None
 
 
-def _complete_summary(out: Path, cfg: EvalConfig) -> dict[str, Any] | None:
+def _complete_summary(out: Path, cfg: EvalConfig,
+                      note: Callable[[str], None] = _note) -> dict[str, Any] | None:
     """The ``summary.json`` in ``out`` if it is of this config (ResumeError if of another)."""
     file = out / "summary.json"
     if not file.exists():
         return None
     stored = json.loads(file.read_text())
     _check_same_config(stored.get("config", {}), cfg, file)
-    _note(f"resume: {out} is already complete ({file} of this config, no journal); "
+    note(f"resume: {out} is already complete ({file} of this config, no journal); "
           "nothing to run")
     return stored
 
@@ -659,7 +697,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{', '.join(ALL_CASES)} (and model cases)")
     p.add_argument("--repeats", type=int, default=100, help="episodes per case")
     p.add_argument("--seed", type=int, default=0, help="base seed: repeat i uses seed + i")
-    p.add_argument("--workers", type=int, default=0, help="processes (0: every core)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="processes, or a local Ray's CPUs (0: every core)")
+    add_backend_options(p)
     p.add_argument("--model", action="append", default=[], metavar="[CASE=]PATH",
                    help="a trained SB3 model as one more case (default key: its algorithm)")
     p.add_argument("--model-wrapper", choices=["pso", "clip", "none"], default=None,
@@ -680,6 +720,33 @@ def build_parser() -> argparse.ArgumentParser:
                      help="adapted terms' bounding function (eq. 14 or its smooth form)")
     add_env_options(p)
     return p
+
+
+@contextmanager
+def backend_session(name: str, workers: int = 0, address: str | None = None) -> Iterator[None]:
+    """Keep one backend session over several evaluations (a Ray started once, not per call).
+
+    For ``"ray"`` a Ray session (``workers`` CPUs, 0: every core, or ``address``) is open for
+    the block and every Ray backend inside it uses it; other backends need none.
+    """
+    if name != "ray":
+        yield
+        return
+    from baselines.ray_backend import ray_session
+
+    with ray_session(workers or os.cpu_count() or 1, address):
+        yield
+
+
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--address ADDR`` (for ``evaluate``, ``reproduce``,
+    ``sweep``)."""
+    parser.add_argument("--backend", choices=list(BACKENDS), default="local",
+                        help="where the episodes run: a local process pool, or Ray tasks")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="with --backend ray: the Ray cluster to join (e.g. "
+                             "ray://head:10001, head:6379 or auto; --workers is then unused); "
+                             "default: start a local Ray of --workers CPUs")
 
 
 def _parse_models(specs: Sequence[str]) -> dict[str, str]:
@@ -744,6 +811,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
+        backend = get_backend(args.backend, args.address)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -752,7 +820,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with signals:
             summary = evaluate(cfg, args.out, progress=not args.quiet,
-                               plots=not args.no_plots, resume=args.resume)
+                               plots=not args.no_plots, resume=args.resume,
+                               backend=backend)
     except Interrupted as err:
         print(err, file=sys.stderr)
         return err.exit_code
