@@ -70,7 +70,9 @@ be plugged in without touching the journal or the summaries. ``--backend ray`` (
 :func:`get_backend`) runs each episode as a Ray task (:mod:`baselines.ray_backend`, imported only
 then): a local Ray of ``--workers`` CPUs, or with ``--address ADDR`` a running cluster. The
 results are the local backend's byte for byte (an episode depends on its seed alone); the
-journal, ``--resume`` and the interrupt behaviour are the same.
+journal, ``--resume`` and the interrupt behaviour are the same. ``--backend batched`` runs
+each case's seeds as the envs of one batched env per worker (:mod:`baselines.batched_eval`,
+:mod:`swarm_env.vector`): the same CSVs byte for byte, episodes journaled a chunk at a time.
 """
 
 from __future__ import annotations
@@ -240,7 +242,18 @@ def ray_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
     yield from RayBackend()(tasks, workers)
 
 
-BACKENDS: dict[str, Backend] = {"local": local_backend, "ray": ray_backend}
+def batched_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
+    """The tasks through the batched env (:mod:`baselines.batched_eval`, imported only here):
+    each case's seeds as the envs of one :class:`~swarm_env.vector.BatchedSwarmEnv` per worker
+    chunk, every robot of every env acted on at once; a chunk's episodes are journaled when the
+    chunk ends. Learned models and unbatchable policies run episode by episode."""
+    from baselines.batched_eval import batched_backend as run_batched
+
+    yield from run_batched(tasks, workers)
+
+
+BACKENDS: dict[str, Backend] = {"local": local_backend, "ray": ray_backend,
+                                "batched": batched_backend}
 
 
 def get_backend(name: str, address: str | None = None) -> Backend:
@@ -742,7 +755,9 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
     """``--backend local|ray`` and ``--address ADDR`` (for ``evaluate``, ``reproduce``,
     ``sweep``)."""
     parser.add_argument("--backend", choices=list(BACKENDS), default="local",
-                        help="where the episodes run: a local process pool, or Ray tasks")
+                        help="where the episodes run: a local process pool, Ray tasks, or the "
+                             "batched env (every episode of a case in one BatchedSwarmEnv "
+                             "per worker)")
     parser.add_argument("--address", default=None, metavar="ADDR",
                         help="with --backend ray: the Ray cluster to join (e.g. "
                              "ray://head:10001, head:6379 or auto; --workers is then unused); "

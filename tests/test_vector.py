@@ -440,3 +440,39 @@ def test_batched_backend_is_a_drop_in_for_evaluate() -> None:
                      env={"max_steps": 40}, workers=1)
     assert run_episodes(cfg, progress=False, backend=batched_backend) == \
         run_episodes(cfg, progress=False)
+
+
+def test_evaluate_backend_batched_gives_the_local_files_and_resumes(tmp_path: Path) -> None:
+    """``baselines.evaluate --backend batched``: the local backend's CSVs byte for byte, and a
+    journal cut after three episodes resumes through the batched env to the same files."""
+    from baselines.evaluate import (
+        JOURNAL_NAME,
+        EvalConfig,
+        Journal,
+        evaluate,
+        get_backend,
+        run_episodes,
+    )
+
+    cfg = EvalConfig(cases=("adapted_rpso_dvc", "original_rpso_rho2"), repeats=4, workers=2,
+                     env={"max_steps": 60})
+    batched = get_backend("batched")
+    evaluate(cfg, tmp_path / "local", progress=False, plots=False)
+    evaluate(cfg, tmp_path / "batched", progress=False, plots=False, backend=batched)
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    journal = Journal.new(cut / JOURNAL_NAME, cfg)
+    run_episodes(cfg, progress=False, journal=journal, backend=batched)
+    journal.close()
+    lines = (cut / JOURNAL_NAME).read_bytes().splitlines(keepends=True)  # header, session, …
+    (cut / JOURNAL_NAME).write_bytes(b"".join(lines[:2 + 3]))
+    evaluate(cfg, cut, progress=False, plots=False, resume=True, backend=batched)
+    summaries = []
+    for out in (tmp_path / "local", tmp_path / "batched", cut):
+        for name in ("episodes.csv", "fitness_curves.csv.gz"):
+            assert (out / name).read_bytes() == (tmp_path / "local" / name).read_bytes(), \
+                (out.name, name)
+        summary = json.loads((out / "summary.json").read_text())
+        summary.pop("wall_time_s")
+        summaries.append(summary)
+    assert summaries[0] == summaries[1] == summaries[2]
