@@ -154,6 +154,8 @@ def _run_state(folder: Path, expected: dict[str, Any]) -> str:
     if not file.is_file():
         return "new"
     record = json.loads(file.read_text())
+    if isinstance(record.get("env"), dict):  # a config saved before a field was added: defaults
+        record["env"] = json.loads(json.dumps(SwarmConfig.from_dict(record["env"]).to_dict()))
     for key in _RUN_KEYS:
         if record.get(key) != expected[key]:
             raise ConfigError(

@@ -339,6 +339,9 @@ def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],
     (``env.episode.max_steps``).
     """
     def flat(record: dict[str, Any]) -> dict[str, Any]:
+        record = dict(record)
+        if isinstance(record.get("env"), dict):  # saved before a field was added: its default
+            record["env"] = SwarmConfig.from_dict(record["env"]).to_dict()
         plain = json.loads(json.dumps({k: record.get(k) for k in RESUME_KEYS}))
         return _flatten(plain, "")
 

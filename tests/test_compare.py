@@ -87,3 +87,20 @@ def test_compare_both_backends(tmp_path: Path):
     assert result["cases"]["sb3_ppo"]["final_fitness"]["n_runs"] == 2
     assert (out / "runs" / "rllib_ppo" / "seed_0" / "checkpoint").is_dir()
     assert "PPO (RLlib) 0–0" in (out / "compare.md").read_text()
+
+
+def test_a_run_saved_before_a_config_field_existed_is_the_same_run(tmp_path: Path) -> None:
+    """A ``config.json`` written before a config field was added (its env lacks the key) is the
+    run the comparison asks for, the field at its default; another value is still refused."""
+    from agents.compare import _expected_record, _run_state
+
+    cfg = _cfg()
+    expected = _expected_record(cfg, "sb3_ppo", 0)
+    old = json.loads(json.dumps(expected))
+    del old["env"]["sensor"]["robot_ranges"]  # the field safety-speed added in this milestone
+    (tmp_path / "config.json").write_text(json.dumps({**old, "status": "done"}))
+    assert _run_state(tmp_path, expected) == "done"
+    old["env"]["sensor"]["range"] = 2.0
+    (tmp_path / "config.json").write_text(json.dumps({**old, "status": "done"}))
+    with pytest.raises(ConfigError, match="env="):
+        _run_state(tmp_path, expected)
