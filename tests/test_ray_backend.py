@@ -98,7 +98,7 @@ def test_a_sweep_on_ray_equals_one_on_the_local_backend(tmp_path, local_ray):
 
 
 def test_backend_names_and_addresses():
-    assert set(BACKENDS) == {"local", "ray"}
+    assert set(BACKENDS) == {"local", "ray", "batched"}
     assert get_backend("local") is local_backend
     assert isinstance(get_backend("ray", "127.0.0.1:6379"), RayBackend)
     with pytest.raises(ConfigError, match="unknown backend 'dask'"):
