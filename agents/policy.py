@@ -15,6 +15,19 @@ frozen as with ``VecNormalize(training=False)`` — which :class:`ModelPolicy` a
 ``model.predict``, so no vector env is needed. A model without the file (older runs, or
 ``--no-normalize``) takes raw observations; one whose ``config.json`` says ``"normalize": true``
 but whose statistics are missing is an error rather than a silently wrong policy.
+
+**Inference speed.** ``model.predict`` costs ~350 µs per call for a 64×64 PPO MLP on 6 robots
+(it switches the modules to eval mode, builds a distribution object, converts and checks the
+input), which is more than the physics env's whole step. :class:`DeterministicActor` runs the
+same deterministic forward pass — the mean action through the same ``torch`` kernels on the
+same float32 batch, under ``torch.no_grad`` — with the weights taken out of the modules once,
+so its actions are **bit-equal** to ``predict(deterministic=True)`` at ~40 µs per call (measured
+in ``benchmarks.policy_rate``). NumPy on the same float32 weights is ~1.5× faster still, but its
+matrix products and ``tanh`` round differently (up to ~5e-7 on actions of order 1); since
+episodes are chaotic, that would change which episodes a seed gives, so the exact path is used.
+:class:`ModelPolicy` uses it whenever the model's policy is of a structure it reproduces (an
+``ActorCriticPolicy`` with a flatten extractor, Linear/Tanh/ReLU layers and a Gaussian head:
+SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which.
 """
 
 from __future__ import annotations
@@ -135,6 +148,76 @@ class ObsNormalizer:
         return np.clip(normalized, -self.clip_obs, self.clip_obs).astype(np.float32)
 
 
+_ACTIVATIONS = ("Tanh", "ReLU")
+
+
+class DeterministicActor:
+    """``predict(observations, deterministic=True)`` of an SB3 PPO/A2C MLP policy, bit for bit.
+
+    ``ActorCriticPolicy.predict`` with ``deterministic=True`` returns the Gaussian's mean
+    ``action_net(policy_net(flatten(obs)))``, clipped to the action space's bounds (the policy
+    does not squash). This class computes exactly that: the same ``torch.nn.functional`` kernels
+    (``linear``, ``tanh``/``relu``) on the same float32 batch, without autograd, then the same
+    ``np.clip`` in float32. It holds detached copies of the weights taken at construction, so a
+    model trained further afterwards needs a new actor.
+    """
+
+    def __init__(self, layers: list[tuple[Any, Any, str | None]], low: np.ndarray,
+                 high: np.ndarray, action_shape: tuple[int, ...]) -> None:
+        import torch
+
+        self._torch = torch
+        self.layers = layers  # (weight, bias, activation after it or None)
+        self.low = low
+        self.high = high
+        self.action_shape = action_shape
+
+    @classmethod
+    def from_policy(cls, policy: Any) -> DeterministicActor | None:
+        """The actor of an SB3 policy, or None if its structure is not the one reproduced here."""
+        from gymnasium import spaces
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+        from stable_baselines3.common.policies import ActorCriticPolicy
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        if (type(policy) is not ActorCriticPolicy or policy.squash_output
+                or not isinstance(policy.action_dist, DiagGaussianDistribution)
+                or not isinstance(policy.action_space, spaces.Box)
+                or not isinstance(policy.observation_space, spaces.Box)
+                or not isinstance(policy.pi_features_extractor, FlattenExtractor)
+                or len(policy.observation_space.shape) != 1):
+            return None
+        layers: list[tuple[Any, Any, str | None]] = []
+        for module in [*policy.mlp_extractor.policy_net, policy.action_net]:
+            kind = type(module).__name__
+            if kind == "Linear":
+                layers.append((module.weight.detach().clone(), module.bias.detach().clone(), None))
+            elif kind in _ACTIVATIONS and layers and layers[-1][2] is None:
+                weight, bias, _ = layers[-1]
+                layers[-1] = (weight, bias, kind)
+            else:
+                return None
+        if not layers or layers[-1][2] is not None:  # the action head is linear
+            return None
+        space = policy.action_space
+        return cls(layers, space.low, space.high, tuple(space.shape))
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        """Actions (float32, clipped to the action space) for a float32 (n, obs_dim) batch."""
+        torch = self._torch
+        functional = torch.nn.functional
+        with torch.no_grad():
+            x = torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32))
+            for weight, bias, activation in self.layers:
+                x = functional.linear(x, weight, bias)
+                if activation == "Tanh":
+                    x = torch.tanh(x)
+                elif activation == "ReLU":
+                    x = functional.relu(x)
+            actions = x.numpy().reshape((-1, *self.action_shape))
+        return np.clip(actions, self.low, self.high)
+
+
 class ModelPolicy:
     """An SB3 model behind the swarm policy interface (deterministic actions).
 
@@ -142,16 +225,22 @@ class ModelPolicy:
     model's action space, which is the action space of the env it was trained in (normalized
     terms for VelocityBounds "pso", velocities for "clip" and "none"). With a ``normalizer``
     (the training run's frozen :class:`ObsNormalizer`) the observations are normalized first.
+    With ``fast`` (the default) the actions come from a :class:`DeterministicActor` when the
+    model's policy has a structure it reproduces (the same actions as ``model.predict``, ~9×
+    cheaper); ``self.fast`` tells whether it does.
     """
 
     def __init__(self, model: Any, name: str = "model",
-                 normalizer: ObsNormalizer | None = None) -> None:
+                 normalizer: ObsNormalizer | None = None, fast: bool = True) -> None:
         self.model = model
         self.name = name
         self.normalizer = normalizer
         self.seed: int | None = None
         shape = getattr(model.observation_space, "shape", None)
         self.obs_dim = int(shape[0]) if shape else None
+        self.actor = DeterministicActor.from_policy(model.policy) if fast else None
+        if self.actor is not None:
+            model.policy.set_training_mode(False)  # as predict leaves it
 
     def reset(self, seed: int | None = None) -> None:
         """Accept the episode seed (the policy is deterministic: nothing to re-seed)."""
@@ -165,8 +254,16 @@ class ModelPolicy:
             )
         if obs.shape[0] == 0:
             return np.zeros((0, 2))
-        actions, _ = self.model.predict(self.model_input(obs), deterministic=True)
+        if self.actor is not None:
+            actions = self.actor(self.model_input(obs))
+        else:
+            actions, _ = self.model.predict(self.model_input(obs), deterministic=True)
         return np.asarray(actions, dtype=np.float64).reshape(obs.shape[0], -1)
+
+    @property
+    def fast(self) -> bool:
+        """Whether the actions come from the :class:`DeterministicActor` (else ``predict``)."""
+        return self.actor is not None
 
     def model_input(self, observations: np.ndarray) -> np.ndarray:
         """What the network is fed for ``observations``: normalized if the run normalized."""
@@ -206,6 +303,8 @@ def load_model_case(
     *,
     name: str | None = None,
     shield: bool | None = None,
+    fast: bool = True,
+    beta: float | None = None,
 ) -> tuple[ParallelEnv, ModelPolicy]:
     """The env and the policy of a trained model, for :func:`~swarm_env.policy.rollout`.
 
@@ -223,6 +322,12 @@ def load_model_case(
         shield: put the :class:`~swarm_env.wrappers.SafetyShield` in the loop (True), leave it
             out (False), or None: as ``config.json`` records it (``"shield": {"margin": m}``,
             what ``agents.train --shield`` writes), with the recorded margin.
+        fast: act through :class:`DeterministicActor` where it applies (the same actions as
+            ``predict``); False forces ``model.predict`` (the reference it is tested against).
+        beta: the action wrapper's β (Section 3.5 guideline) instead of the recorded one, for an
+            env the recorded tuning cannot drive (e.g. a shorter Δt in physics, where the
+            recorded β asks for more than the robot's ``max_accel``); the model then acts
+            through a differently scaled wrapper, which the caller must report.
 
     The observation statistics saved beside the model (:func:`vecnormalize_file`) are applied
     by the policy; FileNotFoundError if ``config.json`` records ``"normalize": true`` and they
@@ -243,7 +348,8 @@ def load_model_case(
     env_config = base.with_overrides(**(env_overrides or {}))
     shield_record = (config or {}).get("shield") or {}
     use_shield = bool(shield_record) if shield is None else bool(shield)
-    env = make_env(env_config, wrapper, recorded.get("max_speed"), recorded.get("beta", 0.9),
+    wrapper_beta = float(recorded.get("beta", 0.9)) if beta is None else float(beta)
+    env = make_env(env_config, wrapper, recorded.get("max_speed"), wrapper_beta,
                    shield=use_shield, shield_margin=float(shield_record.get("margin", 1e-3)))
 
     from stable_baselines3 import PPO, SAC, TD3
@@ -264,4 +370,4 @@ def load_model_case(
         raise ValueError(f"normalization statistics {stats} have shape {normalizer.mean.shape}, "
                          f"the model takes {model.observation_space.shape}")
     key = name or (algo if config else file.stem)
-    return env, ModelPolicy(model, key, normalizer)
+    return env, ModelPolicy(model, key, normalizer, fast=fast)

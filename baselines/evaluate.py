@@ -86,7 +86,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -159,7 +159,20 @@ def make_case(case: str, cfg: EvalConfig) -> tuple[Any, Any]:
     return env, make_policy(case, env, cfg.policy)
 
 
-Task = tuple[str, int, EvalConfig]  # (case, seed, config)
+class EpisodeRunner(Protocol):
+    """A study that makes its own episodes but runs them on these backends.
+
+    A task ``(case, seed, runner)`` whose third item is not an :class:`EvalConfig` runs
+    ``runner.run_episode(case, seed)`` in the worker (:mod:`baselines.safety` records shield
+    interventions this way); the runner must pickle, and it caches what it builds itself.
+    """
+
+    def run_episode(self, case: str, seed: int) -> EpisodeResult:
+        """One episode of ``case`` seeded ``seed`` (an :class:`EpisodeResult` or a subclass)."""
+        ...
+
+
+Task = tuple[str, int, "EvalConfig | EpisodeRunner"]  # (case, seed, config or runner)
 Finished = tuple[str, EpisodeResult]  # (case, result)
 Backend = Callable[[Sequence[Task], int], Iterator[Finished]]
 """Runs tasks on ``workers`` workers and yields each result as it finishes, in any order.
@@ -170,6 +183,8 @@ before returning: the journal, the progress bar and the summaries are the caller
 
 
 def _run_one(task: Task) -> Finished:
+    if not isinstance(task[2], EvalConfig):  # a study's own episodes (EpisodeRunner)
+        return task[0], task[2].run_episode(task[0], task[1])
     case, seed, cfg = task
     if case not in _WORKER_CACHE:
         _WORKER_CACHE[case] = make_case(case, cfg)

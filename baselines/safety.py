@@ -8,7 +8,17 @@ robots, Δt = 0.5 s) and writes ``results/safety/``:
   from these: a case whose file holds every requested seed is not run again);
 * ``summary.json`` and ``results.md`` — per setting and case: robots lost (the total over all
   episodes, and the episodes with any loss), median fitness [q1, q3], shield interventions;
-* ``fitness_vs_lost.png`` — median fitness against robots lost per episode, one point per case.
+* ``fitness_vs_lost.png`` — median fitness against robots lost per episode, one point per case;
+* ``failure_modes.md`` — the safe cases under the *failure settings* of :data:`FAILURES`
+  (sensing noise, other robot models), each naming the assumption of the proof it breaks.
+
+The episodes run on :mod:`baselines.evaluate`'s backends (``--backend``, a key of
+:data:`baselines.evaluate.BACKENDS`; ``local`` is a process pool of ``--workers``): a task is
+``(case, seed, StudyRunner)``, and the runner (an :class:`~baselines.evaluate.EpisodeRunner`)
+builds the case in the worker and returns a :class:`SafetyEpisode` (the episode's end values
+and the shield's interventions). The raw files are the journal: they are rewritten every few
+seconds while a case runs and on an interrupt (Ctrl-C or SIGTERM stops the workers, keeps what
+finished and exits 130/143), and the same command later runs only the missing seeds.
 
 Cases (each episode is :func:`swarm_env.policy.rollout`, seeded by its repeat index):
 
@@ -24,21 +34,32 @@ Cases (each episode is :func:`swarm_env.policy.rollout`, seeded by its repeat in
 ``ppo_shield_eval``  the same model with the shield added at evaluation only
 ``ppo_shield``       ``results/ppo_shield`` (``agents.train --shield``), shield in the loop
 ===================  ==========================================================================
+
+The models were trained at Δt = 1 s, where their action wrapper (``VelocityBounds``, β = 0.9)
+asks for A+ = βU/Δt = 2.43 and |A−| = 4.86 m/s². At Δt = 0.5 s the same β asks for twice that,
+above the physics robot's 5 m/s², and ``VelocityBounds`` refuses it (guideline step 3). There
+the PPO cases take the largest β the guideline allows, ``max_accel``·Δt/(2U) (0.463), keeping U
+(:func:`ppo_wrapper_beta`): the same rule with the robot's limit, recorded in the raw file as
+``wrapper_beta``; the policy itself is unchanged. In ``ideal`` mode nothing bounds the
+acceleration, and the recorded β stays.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from baselines.evaluate import BACKENDS, Backend, interrupt_signals, local_backend
+from swarm_env.policy import EpisodeResult
 
 CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "random", "random_shield", "ppo",
                           "ppo_shield_eval", "ppo_shield")
@@ -56,8 +77,38 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "ideal_dt0.5": {"dynamics": "ideal", "dt": 0.5, "max_steps": 1500},
     "physics_dt0.5": {"dynamics": "physics", "dt": 0.5, "max_steps": 1500},
 }
+MAIN_SETTINGS: tuple[str, ...] = tuple(SETTINGS)
+"""The settings of the main tables and the figure (the default course, 30 robots, Δt = 0.5)."""
+
+_PHYSICS: dict[str, Any] = {"dynamics": "physics"}
+FAILURES: dict[str, tuple[dict[str, Any], str]] = {
+    "range_noise_0.01": ({**_PHYSICS, "range_noise": 0.01}, "sensor"),
+    "range_noise_0.05": ({**_PHYSICS, "range_noise": 0.05}, "sensor"),
+    "range_noise_0.2": ({**_PHYSICS, "range_noise": 0.2}, "sensor"),
+    "sector_dropout_0.01": ({**_PHYSICS, "sector_dropout": 0.01}, "sensor"),
+    "sector_dropout_0.1": ({**_PHYSICS, "sector_dropout": 0.1}, "sensor"),
+    "sector_dropout_0.3": ({**_PHYSICS, "sector_dropout": 0.3}, "sensor"),
+    "position_noise_0.1": ({**_PHYSICS, "position_noise": 0.1}, "none"),
+    "position_noise_0.5": ({**_PHYSICS, "position_noise": 0.5}, "none"),
+    "cost_noise_0.1": ({**_PHYSICS, "cost_noise": 0.1}, "none"),
+    "cost_noise_1": ({**_PHYSICS, "cost_noise": 1.0}, "none"),
+    "mecanum": ({**_PHYSICS, "robot_model": "mecanum"}, "motion"),
+    "diff_drive": ({**_PHYSICS, "robot_model": "diff_drive"}, "motion"),
+}
+"""Failure settings (physics mode, default course): env keywords and the proof's assumption
+they break — ``sensor``: the sensor reports the true closest body of every sector; ``motion``:
+the robots move exactly by the holonomic bounded-acceleration controller the bound is computed
+for; ``none``: no assumption (odometry and cost feed only the PSO attraction, never the bound)."""
+ASSUMPTIONS: dict[str, str] = {
+    "sensor": "the sensor reports the true closest body of every sector",
+    "motion": "robots move exactly by the holonomic bounded-acceleration model",
+    "none": "none (odometry and cost do not enter the bound)",
+}
+SETTINGS.update({name: env for name, (env, _) in FAILURES.items()})
+FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "random_shield")
 PPO_MODEL = Path("results/ppo")
 PPO_SHIELD_MODEL = Path("results/ppo_shield")
+SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
 
 
 class RandomPolicy:
@@ -75,8 +126,37 @@ class RandomPolicy:
         return self.rng.uniform(-self.max_speed, self.max_speed, (len(observations), 2))
 
 
-def make_case(case: str, env_kw: dict[str, Any]) -> tuple[Any, Any]:
-    """The env (wrapped or not) and the policy of ``case`` in a setting's env keywords."""
+def ppo_wrapper_beta(path: str | Path, env_kw: dict[str, Any]) -> float | None:
+    """The β the PPO cases' action wrapper takes in ``env_kw``: None keeps the recorded one.
+
+    In physics mode the guideline (Section 3.5, step 3) needs A+ = βU/Δt and |A−| = 2A+ within
+    the robot's ``max_accel``. When the recorded β breaks that (Δt shorter than in training),
+    this is the largest β that meets it, ``max_accel``·Δt/(2U), with the recorded U (default
+    0.9 × the robot's max speed, as ``VelocityBounds``).
+    """
+    from agents.policy import load_config
+    from swarm_env.config import SwarmConfig
+
+    config = load_config(path) or {}
+    base = SwarmConfig.from_dict(config["env"]) if "env" in config else SwarmConfig()
+    cfg = base.with_overrides(**env_kw)
+    if cfg.episode.dynamics != "physics":
+        return None
+    recorded = config.get("wrapper") or {}
+    beta = float(recorded.get("beta", 0.9))
+    speed = recorded.get("max_speed")
+    u = 0.9 * cfg.robot.max_speed if speed is None else float(speed)
+    largest = cfg.robot.max_accel * cfg.episode.dt / (2.0 * u)
+    return None if beta <= largest else largest
+
+
+def make_case(case: str, env_kw: dict[str, Any], models: dict[str, str] | None = None
+              ) -> tuple[Any, Any]:
+    """The env (wrapped or not) and the policy of ``case`` in a setting's env keywords.
+
+    ``models`` maps ``"ppo"`` and ``"ppo_shield"`` to model folders (default
+    :data:`PPO_MODEL`, :data:`PPO_SHIELD_MODEL`).
+    """
     import swarm_env
     from baselines.cases import make_policy
     from swarm_env.wrappers import SafetyShield
@@ -84,9 +164,11 @@ def make_case(case: str, env_kw: dict[str, Any]) -> tuple[Any, Any]:
     if case.startswith("ppo"):
         from agents.policy import load_model_case
 
-        path = PPO_SHIELD_MODEL if case == "ppo_shield" else PPO_MODEL
+        paths = {"ppo": str(PPO_MODEL), "ppo_shield": str(PPO_SHIELD_MODEL), **(models or {})}
+        path = paths["ppo_shield" if case == "ppo_shield" else "ppo"]
         shield = {"ppo": False, "ppo_shield_eval": True, "ppo_shield": True}[case]
-        return load_model_case(path, env_kw, shield=shield, name=case)
+        return load_model_case(path, env_kw, shield=shield, name=case,
+                               beta=ppo_wrapper_beta(path, env_kw))
     env = swarm_env.parallel_env(**env_kw)
     outer = SafetyShield(env) if case.endswith("_shield") else env
     if case.startswith("random"):
@@ -95,34 +177,87 @@ def make_case(case: str, env_kw: dict[str, Any]) -> tuple[Any, Any]:
     return outer, make_policy(name, env)
 
 
+@dataclass
+class SafetyEpisode(EpisodeResult):
+    """An :class:`EpisodeResult` with the shield's counts (the study keeps only end values).
+
+    ``fitness`` and ``collided`` hold the start and the end only; ``interventions`` counts the
+    (robot, step) pairs whose command the shield changed, ``infeasible`` those where no safe
+    scale existed (never seen so far).
+    """
+
+    interventions: int = 0
+    infeasible: int = 0
+
+    def record(self) -> dict[str, Any]:
+        """The raw file's row (``seed, fitness, lost, steps, interventions, infeasible``)."""
+        return {"seed": self.seed, "fitness": self.final_fitness, "lost": self.final_collided,
+                "steps": self.steps, "interventions": self.interventions,
+                "infeasible": self.infeasible}
+
+
 _CACHE: dict[tuple[str, str], tuple[Any, Any]] = {}
 
 
-def _episode(task: tuple[str, str, int]) -> tuple[str, str, dict[str, Any]]:
-    """One episode: its seed, final fitness, robots lost, steps and shield interventions."""
-    from swarm_env.policy import act
+@dataclass(frozen=True)
+class StudyRunner:
+    """The study's :class:`~baselines.evaluate.EpisodeRunner` for one setting.
 
-    setting, case, seed = task
-    key = (setting, case)
-    if key not in _CACHE:
-        _CACHE.clear()  # one case at a time per worker keeps memory small
-        _CACHE[key] = make_case(case, SETTINGS[setting])
-    env, policy = _CACHE[key]
-    base = env.unwrapped
-    observations, _ = env.reset(seed=seed)
-    policy.reset(seed=seed)
-    interventions = infeasible = 0
-    while env.agents:
-        observations, _, _, _, infos = env.step(act(policy, observations, list(env.agents)))
-        for info in infos.values():
-            shield = info.get("safety_shield")
-            if shield is not None:
-                interventions += shield["intervened"]
-                infeasible += shield["infeasible"]
-    metrics = base.swarm_metrics()
-    return setting, case, {"seed": seed, "fitness": metrics.fitness, "lost": metrics.n_collided,
-                           "steps": base.step_count, "interventions": interventions,
-                           "infeasible": infeasible}
+    Pickled into every task; in the worker it builds the case once (cached per setting and
+    case) and runs an episode seeded ``seed`` (env and policy, as
+    :func:`swarm_env.policy.rollout` seeds them).
+    """
+
+    setting: str
+    env: dict[str, Any]
+    models: dict[str, str] = field(default_factory=dict)
+
+    def run_episode(self, case: str, seed: int) -> SafetyEpisode:
+        """One episode of ``case``: end fitness, robots lost, steps and shield counts."""
+        from swarm_env.policy import act
+
+        key = (self.setting, case)
+        if key not in _CACHE:
+            _CACHE.clear()  # one case at a time per worker keeps memory small
+            _CACHE[key] = make_case(case, self.env, self.models)
+        env, policy = _CACHE[key]
+        base = env.unwrapped
+        observations, _ = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        start = base.swarm_metrics()
+        interventions = infeasible = 0
+        while env.agents:
+            observations, _, _, _, infos = env.step(act(policy, observations, list(env.agents)))
+            for info in infos.values():
+                shield = info.get("safety_shield")
+                if shield is not None:
+                    interventions += shield["intervened"]
+                    infeasible += shield["infeasible"]
+        end = base.swarm_metrics()
+        return SafetyEpisode(seed=seed, fitness=[start.fitness, end.fitness],
+                             collided=[start.n_collided, end.n_collided],
+                             final_fitness=end.fitness, final_collided=end.n_collided,
+                             layers_passed=end.layers_passed, steps=base.step_count,
+                             interventions=interventions, infeasible=infeasible)
+
+
+def runner(setting: str, models: dict[str, str] | None = None) -> StudyRunner:
+    """The runner of ``setting`` (model folders made absolute: a worker may run elsewhere)."""
+    paths = {"ppo": PPO_MODEL, "ppo_shield": PPO_SHIELD_MODEL, **(models or {})}
+    return StudyRunner(setting, dict(SETTINGS[setting]),
+                       {k: str(Path(v).resolve()) for k, v in paths.items()})
+
+
+class StudyInterrupted(KeyboardInterrupt):
+    """The study stopped by SIGINT/SIGTERM; the raw files keep every finished episode."""
+
+    def __init__(self, signum: int, where: str, kept: int) -> None:
+        super().__init__(signum, where, kept)
+        self.signum, self.where, self.kept = signum, where, kept
+
+    def __str__(self) -> str:
+        return (f"interrupted in {self.where}: kept {self.kept} episodes of it in the raw file; "
+                "run the same command again to finish")
 
 
 def _load(path: Path) -> dict[int, dict[str, Any]]:
@@ -132,45 +267,73 @@ def _load(path: Path) -> dict[int, dict[str, Any]]:
 
 
 def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
-        workers: int) -> dict[str, Any]:
-    """Run (resuming) every missing episode; returns the timings per (setting, case)."""
+        workers: int, backend: Backend = local_backend,
+        models: dict[str, str] | None = None) -> dict[str, Any]:
+    """Run (resuming) every missing episode on ``backend``; the timings per (setting, case).
+
+    Each (setting, case) is one backend call with tasks ``(case, seed, runner(setting))``.
+    Raises :class:`StudyInterrupted` on Ctrl-C/SIGTERM (under
+    :func:`baselines.evaluate.interrupt_signals`), after saving what finished.
+    """
     timings: dict[str, Any] = {}
     for setting in settings:
+        study = runner(setting, models)
+        extra = _setting_record(setting, cases, study)
         for case in cases:
             path = out / "raw" / setting / f"{case}.json"
             done = _load(path)
-            todo = [(setting, case, s) for s in range(repeats) if s not in done]
+            todo = [(case, s, study) for s in range(repeats) if s not in done]
             if not todo:
                 continue
-            start = time.perf_counter()
-            if workers == 1:
-                results = map(_episode, todo)
-                pool = None
-            else:
-                pool = mp.get_context("fork").Pool(workers)
-                results = pool.imap_unordered(_episode, todo, chunksize=max(1, len(todo) // 64))
+            start = last = time.perf_counter()
+            finished = backend(todo, workers)
+            ran = 0
             try:
-                for i, (_, _, record) in enumerate(results):
-                    done[record["seed"]] = record
-                    if (i + 1) % 100 == 0 or i + 1 == len(todo):
-                        _save(path, setting, case, done)
+                for _, episode in finished:
+                    done[episode.seed] = episode.record()  # type: ignore[attr-defined]
+                    ran += 1
+                    if time.perf_counter() - last > SAVE_EVERY_S:
+                        _save(path, setting, case, done, extra.get(case))
+                        last = time.perf_counter()
+            except KeyboardInterrupt as err:
+                raise StudyInterrupted(int(getattr(err, "signum", 2)), f"{setting}/{case}",
+                                       len(done)) from None
             finally:
-                if pool is not None:
-                    pool.close()
-                    pool.join()
+                close = getattr(finished, "close", None)
+                if close is not None:
+                    close()
+                _save(path, setting, case, done, extra.get(case))
+                _CACHE.clear()
             wall = time.perf_counter() - start
-            timings[f"{setting}/{case}"] = {"episodes": len(todo), "wall_s": round(wall, 1),
+            timings[f"{setting}/{case}"] = {"episodes": ran, "wall_s": round(wall, 1),
                                             "workers": workers}
-            print(f"{setting}/{case}: {len(todo)} episodes in {wall:.1f} s", file=sys.stderr)
-            _CACHE.clear()
+            print(f"{setting}/{case}: {ran} episodes in {wall:.1f} s", file=sys.stderr)
     return timings
 
 
-def _save(path: Path, setting: str, case: str, done: dict[int, dict[str, Any]]) -> None:
+def _setting_record(setting: str, cases: Sequence[str], study: StudyRunner
+                    ) -> dict[str, dict[str, Any]]:
+    """Per case, what the raw file records beyond the setting's env (the PPO wrapper's β)."""
+    out: dict[str, dict[str, Any]] = {}
+    for case in cases:
+        if case.startswith("ppo"):
+            path = study.models["ppo_shield" if case == "ppo_shield" else "ppo"]
+            beta = ppo_wrapper_beta(path, study.env)
+            if beta is not None:
+                out[case] = {"wrapper_beta": beta}
+    return out
+
+
+def _save(path: Path, setting: str, case: str, done: dict[int, dict[str, Any]],
+          extra: dict[str, Any] | None = None) -> None:
+    if not done:
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     episodes = [done[s] for s in sorted(done)]
-    path.write_text(json.dumps({"setting": setting, "case": case, "env": SETTINGS[setting],
-                                "episodes": episodes}) + "\n")
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"setting": setting, "case": case, "env": SETTINGS[setting],
+                               **(extra or {}), "episodes": episodes}) + "\n")
+    tmp.replace(path)  # never a half-written journal
 
 
 def summarize(out: Path) -> dict[str, Any]:
@@ -178,9 +341,11 @@ def summarize(out: Path) -> dict[str, Any]:
     summary: dict[str, Any] = {}
     for setting in SETTINGS:
         for case in CASES:
-            eps = list(_load(out / "raw" / setting / f"{case}.json").values())
+            path = out / "raw" / setting / f"{case}.json"
+            eps = list(_load(path).values())
             if not eps:
                 continue
+            beta = json.loads(path.read_text()).get("wrapper_beta")
             fit = np.array([e["fitness"] for e in eps])
             lost = np.array([e["lost"] for e in eps])
             q1, med, q3 = np.percentile(fit, [25, 50, 75]).tolist()
@@ -191,6 +356,8 @@ def summarize(out: Path) -> dict[str, Any]:
                 "interventions_per_episode": float(np.mean([e["interventions"] for e in eps])),
                 "infeasible_total": int(sum(e["infeasible"] for e in eps)),
             }
+            if beta is not None:
+                summary[setting][case]["wrapper_beta"] = beta
     return summary
 
 
@@ -205,13 +372,16 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
              "Written by `python -m baselines.safety`; one row per case, episodes seeded 0…R−1.",
              ""]
     for setting, cases in summary.items():
+        if setting not in MAIN_SETTINGS:
+            continue
         lines += [f"## {setting} ({SETTINGS[setting]})", "",
                   "| case | episodes | robots lost (total) | episodes with a loss | "
                   "median fitness [q1, q3] | shield interventions / episode |",
                   "|---|---|---|---|---|---|"]
         for case, r in cases.items():
+            beta = f" (wrapper β = {r['wrapper_beta']:.3f})" if "wrapper_beta" in r else ""
             lines.append(
-                f"| {LABELS[case]} | {r['episodes']} | {r['lost_total']} | "
+                f"| {LABELS[case]}{beta} | {r['episodes']} | {r['lost_total']} | "
                 f"{r['episodes_with_loss']} | {r['fitness_median']:.1f} "
                 f"[{r['fitness_q1']:.1f}, {r['fitness_q3']:.1f}] | "
                 f"{r['interventions_per_episode']:.0f} |")
@@ -220,7 +390,42 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
     for key, t in all_timings.items():
         lines.append(f"| {key} | {t['episodes']} | {t['wall_s']} | {t['workers']} |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
-    _figure(out, summary)
+    failures = failure_table(summary)
+    if failures:
+        (out / "failure_modes.md").write_text(failures)
+    _figure(out, {k: v for k, v in summary.items() if k in MAIN_SETTINGS})
+
+
+def failure_table(summary: dict[str, Any]) -> str:
+    """``failure_modes.md``: per failure setting and case, robots lost and median fitness."""
+    rows = [name for name in FAILURES if name in summary]
+    if not rows:
+        return ""
+    cases = [c for c in FAILURE_CASES if any(c in summary[r] for r in rows)]
+    reference = summary.get("physics", {})
+    lines = ["# The safe cases under sensing noise and other robot models", "",
+             "Written by `python -m baselines.safety --settings "
+             + " ".join(rows) + "`; physics mode, default course, seeds 0…R−1. "
+             "Each cell: robots lost in total (episodes with a loss) · median final fitness "
+             "(m). The first row is the noiseless holonomic reference (`physics`, the same "
+             "seeds' first episodes are those of the 1,000-repeat rows).", "",
+             "| setting | breaks the assumption | "
+             + " | ".join(LABELS[c] for c in cases) + " |",
+             "|---|---|" + "---|" * len(cases)]
+
+    def cell(r: dict[str, Any] | None) -> str:
+        if r is None:
+            return "—"
+        return (f"{r['lost_total']} ({r['episodes_with_loss']}) · {r['fitness_median']:.1f}"
+                f" [{r['episodes']}]")
+
+    lines.append("| physics (no noise) | — | "
+                 + " | ".join(cell(reference.get(c)) for c in cases) + " |")
+    for name in rows:
+        lines.append(f"| {name} | {ASSUMPTIONS[FAILURES[name][1]]} | "
+                     + " | ".join(cell(summary[name].get(c)) for c in cases) + " |")
+    lines += ["", "[n]: episodes in the cell."]
+    return "\n".join(lines) + "\n"
 
 
 def _figure(out: Path, summary: dict[str, Any]) -> None:
@@ -250,17 +455,45 @@ def _figure(out: Path, summary: dict[str, Any]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: 0 done, 2 bad options, 130/143 interrupted (the raw files kept)."""
+    import threading
+
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("results/safety"))
-    p.add_argument("--settings", nargs="+", default=["ideal", "physics"], choices=list(SETTINGS))
-    p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    p.add_argument("--settings", nargs="+", default=["ideal", "physics"], choices=list(SETTINGS),
+                   help="settings to run (the failure settings: " + " ".join(FAILURES) + ")")
+    p.add_argument("--failures", action="store_true",
+                   help="run every failure setting (instead of --settings)")
+    p.add_argument("--cases", nargs="+", default=None, choices=list(CASES),
+                   help="default: every case (with --failures: " + " ".join(FAILURE_CASES) + ")")
     p.add_argument("--repeats", type=int, default=1000)
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--backend", choices=list(BACKENDS), default="local",
+                   help="where the episodes run (baselines.evaluate.BACKENDS)")
     p.add_argument("--report-only", action="store_true", help="only rewrite the report")
     args = p.parse_args(argv)
-    timings = {} if args.report_only else run(args.out, args.settings, args.cases,
-                                              args.repeats, args.workers)
+    if args.repeats < 1 or args.workers < 1:
+        print(f"error: --repeats and --workers must be >= 1, got {args.repeats} and "
+              f"{args.workers}", file=sys.stderr)
+        return 2
+    settings = list(FAILURES) if args.failures else args.settings
+    cases = args.cases or list(FAILURE_CASES if args.failures else CASES)
+    timings: dict[str, Any] = {}
+    if not args.report_only:
+        signals = interrupt_signals() if threading.current_thread() is threading.main_thread() \
+            else None
+        try:
+            if signals is None:
+                timings = run(args.out, settings, cases, args.repeats, args.workers,
+                              BACKENDS[args.backend])
+            else:
+                with signals:
+                    timings = run(args.out, settings, cases, args.repeats, args.workers,
+                                  BACKENDS[args.backend])
+        except StudyInterrupted as err:
+            print(err, file=sys.stderr)
+            return 128 + err.signum
     write_report(args.out, summarize(args.out), timings)
     return 0
 
