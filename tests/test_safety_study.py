@@ -1,0 +1,114 @@
+"""``baselines.safety`` on ``baselines.evaluate``'s backend seam: same episodes, resume, interrupt.
+
+Real episodes, real process pools; the committed ``results/safety/raw`` files are the reference
+(their first seeds were run by the study's earlier, own process pool).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import pytest
+
+from baselines import evaluate, safety
+from swarm_env.policy import EpisodeResult
+
+ROOT = Path(__file__).resolve().parents[1]
+RAW = ROOT / "results" / "safety" / "raw"
+
+
+def _committed(setting: str, case: str, n: int) -> list[dict]:
+    return json.loads((RAW / setting / f"{case}.json").read_text())["episodes"][:n]
+
+
+def _stored(out: Path, setting: str, case: str) -> list[dict]:
+    return json.loads((out / "raw" / setting / f"{case}.json").read_text())["episodes"]
+
+
+class Serial:
+    """A real backend of the seam's type: each task pickled (as a pool or Ray would) and run
+    by ``evaluate._run_one`` in this process; it records the tasks it was given."""
+
+    def __init__(self, stop_after: int | None = None) -> None:
+        self.tasks: list[evaluate.Task] = []
+        self.stop_after = stop_after
+
+    def __call__(self, tasks: Sequence[evaluate.Task], workers: int) -> Iterator[evaluate.Finished]:
+        for task in tasks:
+            if self.stop_after is not None and len(self.tasks) == self.stop_after:
+                raise KeyboardInterrupt
+            self.tasks.append(task)
+            yield evaluate._run_one(pickle.loads(pickle.dumps(task)))
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_study_on_the_local_backend_gives_the_committed_episodes(tmp_path: Path,
+                                                                     workers: int):
+    timings = safety.run(tmp_path, ["ideal"], ["dvc", "dvc_shield"], 2, workers,
+                         evaluate.local_backend)
+    assert set(timings) == {"ideal/dvc", "ideal/dvc_shield"}
+    for case in ("dvc", "dvc_shield"):
+        assert _stored(tmp_path, "ideal", case) == _committed("ideal", case, 2)
+    assert _stored(tmp_path, "ideal", "dvc_shield")[0]["interventions"] > 0
+
+
+def test_any_backend_runs_the_study_and_it_resumes(tmp_path: Path):
+    backend = Serial()
+    safety.run(tmp_path, ["physics"], ["dvc_safe"], 2, 1, backend)
+    assert [(c, s) for c, s, _ in backend.tasks] == [("dvc_safe", 0), ("dvc_safe", 1)]
+    runner = backend.tasks[0][2]
+    assert isinstance(runner, safety.StudyRunner) and not isinstance(runner,
+                                                                     evaluate.EvalConfig)
+    assert runner.env == {"dynamics": "physics"}
+    assert all(Path(p).is_absolute() for p in runner.models.values())
+    again = Serial()
+    safety.run(tmp_path, ["physics"], ["dvc_safe"], 3, 1, again)  # only the missing seed
+    assert [s for _, s, _ in again.tasks] == [2]
+    assert _stored(tmp_path, "physics", "dvc_safe") == _committed("physics", "dvc_safe", 3)
+    assert safety.run(tmp_path, ["physics"], ["dvc_safe"], 3, 1, Serial()) == {}
+
+
+def test_an_interrupt_keeps_the_finished_episodes(tmp_path: Path):
+    with pytest.raises(safety.StudyInterrupted) as err:
+        safety.run(tmp_path, ["ideal"], ["random_shield"], 4, 1, Serial(stop_after=2))
+    assert err.value.kept == 2 and err.value.where == "ideal/random_shield"
+    assert "run the same command again" in str(err.value)
+    assert _stored(tmp_path, "ideal", "random_shield") == _committed("ideal", "random_shield", 2)
+    assert not list((tmp_path / "raw" / "ideal").glob("*.tmp"))
+
+
+def test_episode_records_are_safety_episodes():
+    episode = safety.runner("ideal").run_episode("dvc_shield", 0)
+    assert isinstance(episode, safety.SafetyEpisode)
+    assert isinstance(episode, EpisodeResult)
+    assert episode.record() == _committed("ideal", "dvc_shield", 1)[0]
+    assert episode.fitness[-1] == episode.final_fitness and episode.steps == 750
+
+
+def test_ppo_wrapper_beta_is_the_guideline_bound_where_the_recorded_one_fails():
+    path = ROOT / "results" / "ppo"
+    assert safety.ppo_wrapper_beta(path, {"dynamics": "physics"}) is None
+    assert safety.ppo_wrapper_beta(path, {"dynamics": "ideal", "dt": 0.5}) is None
+    beta = safety.ppo_wrapper_beta(path, {"dynamics": "physics", "dt": 0.5})
+    assert beta == pytest.approx(5.0 * 0.5 / (2 * 2.7))  # max_accel Δt / (2U)
+    env, _ = safety.make_case("ppo", safety.SETTINGS["physics_dt0.5"])
+    assert 2 * env.tuning.accel_max <= 5.0 * (1 + 1e-9)  # the robot can follow it
+
+
+def test_failure_table_names_the_broken_assumption(tmp_path: Path):
+    for setting in ("physics", "range_noise_0.2", "mecanum"):
+        safety.run(tmp_path, [setting], ["dvc_shield"], 1, 1, Serial())
+    table = safety.failure_table(safety.summarize(tmp_path))
+    assert "| range_noise_0.2 | the sensor reports the true closest body" in table
+    assert "| mecanum | robots move exactly by the holonomic" in table
+    assert "| physics (no noise) | — |" in table
+    assert safety.SETTINGS["sector_dropout_0.1"] == {"dynamics": "physics",
+                                                      "sector_dropout": 0.1}
+
+
+def test_bad_options_are_refused(capsys: pytest.CaptureFixture[str]):
+    assert safety.main(["--repeats", "0", "--report-only"]) == 2
+    assert "--repeats" in capsys.readouterr().err
