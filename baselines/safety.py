@@ -25,7 +25,9 @@ Cases (each episode is :func:`swarm_env.policy.rollout`, seeded by its repeat in
 ===================  ==========================================================================
 ``dvc``              Adapted RPSO + DVC (Section 4.1), unchanged
 ``dvc_safe``         :class:`baselines.safe.AdaptedRPSODVCSafe`: DVC with the safe bound from its
-                     own observation (every body gets half the gap)
+                     own observation, with the sensor's robot field (``robot_ranges=True``):
+                     static bodies get their whole gap, robots half
+``dvc_safe_half``    the same without the robot field: every body gets half the gap
 ``dvc_shield``       DVC behind :class:`swarm_env.wrappers.SafetyShield` (static bodies get the
                      whole gap: the shield knows which bodies are robots)
 ``random``           uniform random commands in ±max_speed per axis (seeded per episode)
@@ -61,10 +63,11 @@ import numpy as np
 from baselines.evaluate import BACKENDS, Backend, interrupt_signals, local_backend
 from swarm_env.policy import EpisodeResult
 
-CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "random", "random_shield", "ppo",
-                          "ppo_shield_eval", "ppo_shield")
+CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield", "random",
+                          "random_shield", "ppo", "ppo_shield_eval", "ppo_shield")
 LABELS: dict[str, str] = {
-    "dvc": "DVC", "dvc_safe": "DVC-safe", "dvc_shield": "DVC + shield", "random": "random",
+    "dvc": "DVC", "dvc_safe": "DVC-safe", "dvc_safe_half": "DVC-safe (half of every gap)",
+    "dvc_shield": "DVC + shield", "random": "random",
     "random_shield": "random + shield", "ppo": "PPO", "ppo_shield_eval": "PPO + shield (eval)",
     "ppo_shield": "PPO trained + shield",
 }
@@ -105,7 +108,8 @@ ASSUMPTIONS: dict[str, str] = {
     "none": "none (odometry and cost do not enter the bound)",
 }
 SETTINGS.update({name: env for name, (env, _) in FAILURES.items()})
-FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "random_shield")
+FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield",
+                                  "random_shield")
 PPO_MODEL = Path("results/ppo")
 PPO_SHIELD_MODEL = Path("results/ppo_shield")
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
@@ -169,11 +173,13 @@ def make_case(case: str, env_kw: dict[str, Any], models: dict[str, str] | None =
         shield = {"ppo": False, "ppo_shield_eval": True, "ppo_shield": True}[case]
         return load_model_case(path, env_kw, shield=shield, name=case,
                                beta=ppo_wrapper_beta(path, env_kw))
+    if case == "dvc_safe":
+        env_kw = {"robot_ranges": True, **env_kw}  # the field that tells robots from the rest
     env = swarm_env.parallel_env(**env_kw)
     outer = SafetyShield(env) if case.endswith("_shield") else env
     if case.startswith("random"):
         return outer, RandomPolicy(env.config.robot.max_speed, case)
-    name = "adapted_rpso_dvc_safe" if case == "dvc_safe" else "adapted_rpso_dvc"
+    name = "adapted_rpso_dvc_safe" if case.startswith("dvc_safe") else "adapted_rpso_dvc"
     return outer, make_policy(name, env)
 
 
@@ -263,7 +269,10 @@ class StudyInterrupted(KeyboardInterrupt):
 def _load(path: Path) -> dict[int, dict[str, Any]]:
     if not path.is_file():
         return {}
-    return {int(r["seed"]): r for r in json.loads(path.read_text())["episodes"]}
+    data = json.loads(path.read_text())
+    if data.get("refused"):
+        return {}
+    return {int(r["seed"]): r for r in data["episodes"]}
 
 
 def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
@@ -284,6 +293,14 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
             done = _load(path)
             todo = [(case, s, study) for s in range(repeats) if s not in done]
             if not todo:
+                continue
+            reason = refusal(case, study.env, study.models)
+            if reason is not None:  # recorded, and reported in the tables
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps({"setting": setting, "case": case,
+                                            "env": SETTINGS[setting], "refused": reason,
+                                            "episodes": []}) + "\n")
+                print(f"{setting}/{case}: refused: {reason}", file=sys.stderr)
                 continue
             start = last = time.perf_counter()
             finished = backend(todo, workers)
@@ -309,6 +326,21 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
                                             "workers": workers}
             print(f"{setting}/{case}: {ran} episodes in {wall:.1f} s", file=sys.stderr)
     return timings
+
+
+def refusal(case: str, env_kw: dict[str, Any], models: dict[str, str] | None = None
+            ) -> str | None:
+    """Why ``case`` cannot be built in ``env_kw`` (the ``ValueError`` it raises), else None.
+
+    E.g. the shield refuses the force robot models: they expose no motion bound to plan with.
+    """
+    try:
+        make_case(case, env_kw, models)
+    except ValueError as err:
+        return str(err)
+    finally:
+        _CACHE.clear()
+    return None
 
 
 def _setting_record(setting: str, cases: Sequence[str], study: StudyRunner
@@ -342,10 +374,16 @@ def summarize(out: Path) -> dict[str, Any]:
     for setting in SETTINGS:
         for case in CASES:
             path = out / "raw" / setting / f"{case}.json"
+            if not path.is_file():
+                continue
+            data = json.loads(path.read_text())
+            if data.get("refused"):
+                summary.setdefault(setting, {})[case] = {"refused": data["refused"]}
+                continue
             eps = list(_load(path).values())
             if not eps:
                 continue
-            beta = json.loads(path.read_text()).get("wrapper_beta")
+            beta = data.get("wrapper_beta")
             fit = np.array([e["fitness"] for e in eps])
             lost = np.array([e["lost"] for e in eps])
             q1, med, q3 = np.percentile(fit, [25, 50, 75]).tolist()
@@ -379,6 +417,9 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
                   "median fitness [q1, q3] | shield interventions / episode |",
                   "|---|---|---|---|---|---|"]
         for case, r in cases.items():
+            if "refused" in r:
+                lines.append(f"| {LABELS[case]} | refused: {r['refused']} | | | | |")
+                continue
             beta = f" (wrapper β = {r['wrapper_beta']:.3f})" if "wrapper_beta" in r else ""
             lines.append(
                 f"| {LABELS[case]}{beta} | {r['episodes']} | {r['lost_total']} | "
@@ -416,6 +457,8 @@ def failure_table(summary: dict[str, Any]) -> str:
     def cell(r: dict[str, Any] | None) -> str:
         if r is None:
             return "—"
+        if "refused" in r:
+            return "refused (" + r["refused"].split(":")[0] + ")"
         return (f"{r['lost_total']} ({r['episodes_with_loss']}) · {r['fitness_median']:.1f}"
                 f" [{r['episodes']}]")
 
@@ -438,6 +481,8 @@ def _figure(out: Path, summary: dict[str, Any]) -> None:
     fig, axes = plt.subplots(1, len(settings), figsize=(4.2 * len(settings), 3.8), squeeze=False)
     for ax, setting in zip(axes[0], settings, strict=True):
         for case, r in summary[setting].items():
+            if "refused" in r:
+                continue
             lost = r["lost_mean"]
             ax.errorbar(lost, r["fitness_median"],
                         yerr=[[r["fitness_median"] - r["fitness_q1"]],

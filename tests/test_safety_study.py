@@ -57,18 +57,19 @@ def test_the_study_on_the_local_backend_gives_the_committed_episodes(tmp_path: P
 
 def test_any_backend_runs_the_study_and_it_resumes(tmp_path: Path):
     backend = Serial()
-    safety.run(tmp_path, ["physics"], ["dvc_safe"], 2, 1, backend)
-    assert [(c, s) for c, s, _ in backend.tasks] == [("dvc_safe", 0), ("dvc_safe", 1)]
+    safety.run(tmp_path, ["physics"], ["dvc_safe_half"], 2, 1, backend)
+    assert [(c, s) for c, s, _ in backend.tasks] == [("dvc_safe_half", 0), ("dvc_safe_half", 1)]
     runner = backend.tasks[0][2]
     assert isinstance(runner, safety.StudyRunner) and not isinstance(runner,
                                                                      evaluate.EvalConfig)
     assert runner.env == {"dynamics": "physics"}
     assert all(Path(p).is_absolute() for p in runner.models.values())
     again = Serial()
-    safety.run(tmp_path, ["physics"], ["dvc_safe"], 3, 1, again)  # only the missing seed
+    safety.run(tmp_path, ["physics"], ["dvc_safe_half"], 3, 1, again)  # only the missing seed
     assert [s for _, s, _ in again.tasks] == [2]
-    assert _stored(tmp_path, "physics", "dvc_safe") == _committed("physics", "dvc_safe", 3)
-    assert safety.run(tmp_path, ["physics"], ["dvc_safe"], 3, 1, Serial()) == {}
+    assert _stored(tmp_path, "physics", "dvc_safe_half") == _committed("physics", "dvc_safe_half",
+                                                                     3)
+    assert safety.run(tmp_path, ["physics"], ["dvc_safe_half"], 3, 1, Serial()) == {}
 
 
 def test_an_interrupt_keeps_the_finished_episodes(tmp_path: Path):
