@@ -86,14 +86,10 @@ MAIN_SETTINGS: tuple[str, ...] = tuple(SETTINGS)
 _PHYSICS: dict[str, Any] = {"dynamics": "physics"}
 FAILURES: dict[str, tuple[dict[str, Any], str]] = {
     "range_noise_0.01": ({**_PHYSICS, "range_noise": 0.01}, "sensor"),
-    "range_noise_0.05": ({**_PHYSICS, "range_noise": 0.05}, "sensor"),
     "range_noise_0.2": ({**_PHYSICS, "range_noise": 0.2}, "sensor"),
     "sector_dropout_0.01": ({**_PHYSICS, "sector_dropout": 0.01}, "sensor"),
     "sector_dropout_0.1": ({**_PHYSICS, "sector_dropout": 0.1}, "sensor"),
-    "sector_dropout_0.3": ({**_PHYSICS, "sector_dropout": 0.3}, "sensor"),
-    "position_noise_0.1": ({**_PHYSICS, "position_noise": 0.1}, "none"),
     "position_noise_0.5": ({**_PHYSICS, "position_noise": 0.5}, "none"),
-    "cost_noise_0.1": ({**_PHYSICS, "cost_noise": 0.1}, "none"),
     "cost_noise_1": ({**_PHYSICS, "cost_noise": 1.0}, "none"),
     "mecanum": ({**_PHYSICS, "robot_model": "mecanum"}, "motion"),
     "diff_drive": ({**_PHYSICS, "robot_model": "diff_drive"}, "motion"),
@@ -108,8 +104,7 @@ ASSUMPTIONS: dict[str, str] = {
     "none": "none (odometry and cost do not enter the bound)",
 }
 SETTINGS.update({name: env for name, (env, _) in FAILURES.items()})
-FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield",
-                                  "random_shield")
+FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "random_shield")
 PPO_MODEL = Path("results/ppo")
 PPO_SHIELD_MODEL = Path("results/ppo_shield")
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
@@ -202,14 +197,14 @@ class SafetyEpisode(EpisodeResult):
                 "infeasible": self.infeasible}
 
 
-_CACHE: dict[tuple[str, str], tuple[Any, Any]] = {}
+_CACHE: dict[str, tuple[Any, Any]] = {}
 
 
 @dataclass(frozen=True)
 class StudyRunner:
     """The study's :class:`~baselines.evaluate.EpisodeRunner` for one setting.
 
-    Pickled into every task; in the worker it builds the case once (cached per setting and
+    Pickled into every task; in the worker it builds the case once (cached per runner and
     case) and runs an episode seeded ``seed`` (env and policy, as
     :func:`swarm_env.policy.rollout` seeds them).
     """
@@ -222,7 +217,7 @@ class StudyRunner:
         """One episode of ``case``: end fitness, robots lost, steps and shield counts."""
         from swarm_env.policy import act
 
-        key = (self.setting, case)
+        key = f"{case}\0{self!r}"  # a Ray worker outlives one study: key by everything
         if key not in _CACHE:
             _CACHE.clear()  # one case at a time per worker keeps memory small
             _CACHE[key] = make_case(case, self.env, self.models)
