@@ -403,7 +403,8 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
                                                  indent=1) + "\n")
     lines = ["# Collision-free control: robots lost and fitness", "",
              "Written by `python -m baselines.safety`; one row per case, episodes seeded 0…R−1.",
-             ""]
+             "", "## Both modes side by side (default course, 6 robots)", "",
+             main_table(summary), ""]
     for setting, cases in summary.items():
         if setting not in MAIN_SETTINGS:
             continue
@@ -432,6 +433,29 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
     _figure(out, {k: v for k, v in summary.items() if k in MAIN_SETTINGS})
 
 
+def main_table(summary: dict[str, Any], settings: tuple[str, str] = ("ideal", "physics")
+               ) -> str:
+    """One row per case: per setting, episodes, robots lost (episodes with a loss), median
+    fitness [q1, q3]."""
+    head = "| case | " + " | ".join(f"{s}: episodes | {s}: robots lost (episodes with a loss) "
+                                     f"| {s}: median fitness [q1, q3] (m)" for s in settings)
+    lines = [head + " |", "|---|" + "---|---|---|" * len(settings)]
+    for case in CASES:
+        cells = []
+        for setting in settings:
+            r = summary.get(setting, {}).get(case)
+            if r is None or "refused" in r:
+                cells += ["—", "—", "—"]
+                continue
+            lost = f"{r['lost_total']} ({r['episodes_with_loss']})" if r["lost_total"] \
+                else "**0**"
+            cells += [str(r["episodes"]), lost, f"{r['fitness_median']:.1f} "
+                      f"[{r['fitness_q1']:.1f}, {r['fitness_q3']:.1f}]"]
+        if any(c != "—" for c in cells):
+            lines.append(f"| {LABELS[case]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def failure_table(summary: dict[str, Any]) -> str:
     """``failure_modes.md``: per failure setting and case, robots lost and median fitness."""
     rows = [name for name in FAILURES if name in summary]
@@ -440,8 +464,8 @@ def failure_table(summary: dict[str, Any]) -> str:
     cases = [c for c in FAILURE_CASES if any(c in summary[r] for r in rows)]
     reference = summary.get("physics", {})
     lines = ["# The safe cases under sensing noise and other robot models", "",
-             "Written by `python -m baselines.safety --settings "
-             + " ".join(rows) + "`; physics mode, default course, seeds 0…R−1. "
+             "Written by `python -m baselines.safety --failures --repeats 100` (the settings "
+             "of `baselines.safety.FAILURES`); physics mode, default course, seeds 0…R−1. "
              "Each cell: robots lost in total (episodes with a loss) · median final fitness "
              "(m). The first row is the noiseless holonomic reference (`physics`, the same "
              "seeds' first episodes are those of the 1,000-repeat rows).", "",
