@@ -32,6 +32,8 @@ Cases (each episode is :func:`swarm_env.policy.rollout`, seeded by its repeat in
                      whole gap: the shield knows which bodies are robots)
 ``random``           uniform random commands in ±max_speed per axis (seeded per episode)
 ``random_shield``    the same behind the shield
+``dvc_shield_5cm``   DVC behind the shield with a 5 cm margin (instead of 1 mm): the margin
+                     as the knob against range noise (run in the noise settings)
 ``ppo``              ``results/ppo`` (trained without the shield), as trained
 ``ppo_shield_eval``  the same model with the shield added at evaluation only
 ``ppo_shield``       ``results/ppo_shield`` (``agents.train --shield``), shield in the loop
@@ -63,12 +65,13 @@ import numpy as np
 from baselines.evaluate import BACKENDS, Backend, interrupt_signals, local_backend
 from swarm_env.policy import EpisodeResult
 
-CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield", "random",
-                          "random_shield", "ppo", "ppo_shield_eval", "ppo_shield")
+CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield", "dvc_shield_5cm",
+                          "random", "random_shield", "ppo", "ppo_shield_eval", "ppo_shield")
 LABELS: dict[str, str] = {
     "dvc": "DVC", "dvc_safe": "DVC-safe", "dvc_safe_half": "DVC-safe (half of every gap)",
     "dvc_shield": "DVC + shield", "random": "random",
-    "random_shield": "random + shield", "ppo": "PPO", "ppo_shield_eval": "PPO + shield (eval)",
+    "dvc_shield_5cm": "DVC + shield (5 cm margin)", "random_shield": "random + shield",
+    "ppo": "PPO", "ppo_shield_eval": "PPO + shield (eval)",
     "ppo_shield": "PPO trained + shield",
 }
 _BIG: dict[str, Any] = {"n_robots": 30}  # the obstacle course family grows around 30 robots
@@ -104,7 +107,9 @@ ASSUMPTIONS: dict[str, str] = {
     "none": "none (odometry and cost do not enter the bound)",
 }
 SETTINGS.update({name: env for name, (env, _) in FAILURES.items()})
-FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "random_shield")
+FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "dvc_shield_5cm",
+                                  "random_shield")
+WIDE_MARGIN = 0.05  # m: the margin of ``dvc_shield_5cm`` (5 σ of the 1 cm range noise)
 PPO_MODEL = Path("results/ppo")
 PPO_SHIELD_MODEL = Path("results/ppo_shield")
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
@@ -171,7 +176,10 @@ def make_case(case: str, env_kw: dict[str, Any], models: dict[str, str] | None =
     if case == "dvc_safe":
         env_kw = {"robot_ranges": True, **env_kw}  # the field that tells robots from the rest
     env = swarm_env.parallel_env(**env_kw)
-    outer = SafetyShield(env) if case.endswith("_shield") else env
+    if case == "dvc_shield_5cm":
+        outer = SafetyShield(env, margin=WIDE_MARGIN)
+    else:
+        outer = SafetyShield(env) if case.endswith("_shield") else env
     if case.startswith("random"):
         return outer, RandomPolicy(env.config.robot.max_speed, case)
     name = "adapted_rpso_dvc_safe" if case.startswith("dvc_safe") else "adapted_rpso_dvc"
@@ -477,7 +485,7 @@ def failure_table(summary: dict[str, Any]) -> str:
         if r is None:
             return "—"
         if "refused" in r:
-            return "refused (" + r["refused"].split(":")[0] + ")"
+            return "refused*"
         return (f"{r['lost_total']} ({r['episodes_with_loss']}) · {r['fitness_median']:.1f}"
                 f" [{r['episodes']}]")
 
@@ -486,7 +494,10 @@ def failure_table(summary: dict[str, Any]) -> str:
     for name in rows:
         lines.append(f"| {name} | {ASSUMPTIONS[FAILURES[name][1]]} | "
                      + " | ".join(cell(summary[name].get(c)) for c in cases) + " |")
-    lines += ["", "[n]: episodes in the cell."]
+    refused = sorted({r["refused"] for name in rows for r in summary[name].values()
+                      if "refused" in r})
+    lines += ["", "[n]: episodes in the cell; —: not run."]
+    lines += [f"\n\\* refused: {reason}" for reason in refused]
     return "\n".join(lines) + "\n"
 
 

@@ -105,7 +105,7 @@ def test_failure_table_names_the_broken_assumption(tmp_path: Path):
     table = safety.failure_table(safety.summarize(tmp_path))
     assert "| range_noise_0.2 | the sensor reports the true closest body" in table
     assert "| mecanum | robots move exactly by the holonomic" in table
-    assert "refused (robot model 'mecanum' (MecanumModel) exposes no MotionBound" in table
+    assert "refused*" in table and "refused: robot model 'mecanum'" in table
     stored = json.loads((tmp_path / "raw" / "mecanum" / "dvc_shield.json").read_text())
     assert "MotionBound" in stored["refused"] and stored["episodes"] == []
     assert "| physics (no noise) | — |" in table
