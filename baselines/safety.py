@@ -502,29 +502,42 @@ def failure_table(summary: dict[str, Any]) -> str:
 
 
 def _figure(out: Path, summary: dict[str, Any]) -> None:
+    """One panel per setting, one point per case (a colour and marker per case, one legend)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     settings = list(summary)
-    fig, axes = plt.subplots(1, len(settings), figsize=(4.2 * len(settings), 3.8), squeeze=False)
-    for ax, setting in zip(axes[0], settings, strict=True):
+    cols = min(3, max(1, len(settings)))
+    rows = -(-len(settings) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False)
+    colours = plt.get_cmap("tab10")
+    markers = "osD^vP*Xhp"
+    handles: dict[str, Any] = {}
+    for ax, setting in zip(axes.flat, settings, strict=False):
         for case, r in summary[setting].items():
             if "refused" in r:
                 continue
-            lost = r["lost_mean"]
-            ax.errorbar(lost, r["fitness_median"],
-                        yerr=[[r["fitness_median"] - r["fitness_q1"]],
-                              [r["fitness_q3"] - r["fitness_median"]]], fmt="o", capsize=3)
-            ax.annotate(LABELS[case], (lost, r["fitness_median"]), fontsize=7,
-                        xytext=(4, 2), textcoords="offset points")
+            k = CASES.index(case)
+            handle = ax.errorbar(r["lost_mean"], r["fitness_median"],
+                                 yerr=[[r["fitness_median"] - r["fitness_q1"]],
+                                       [r["fitness_q3"] - r["fitness_median"]]],
+                                 fmt=markers[k % len(markers)], color=colours(k % 10),
+                                 capsize=3, alpha=0.85)
+            handles[case] = handle
         ax.set_title(setting)
         ax.set_xlabel("robots lost per episode (mean)")
         ax.set_xscale("symlog", linthresh=0.01)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("final fitness, m (median, q1–q3)")
-    fig.tight_layout()
+    for ax in axes.flat[len(settings):]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("final fitness, m (median, q1–q3)")
+    order = [c for c in CASES if c in handles]
+    fig.legend([handles[c] for c in order], [LABELS[c] for c in order], loc="lower center",
+               ncol=min(5, len(order)), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.08 if rows > 1 else 0.14, 1, 1))
     fig.savefig(out / "fitness_vs_lost.png", dpi=110)
     plt.close(fig)
 
