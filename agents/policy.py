@@ -16,15 +16,16 @@ frozen as with ``VecNormalize(training=False)`` — which :class:`ModelPolicy` a
 ``--no-normalize``) takes raw observations; one whose ``config.json`` says ``"normalize": true``
 but whose statistics are missing is an error rather than a silently wrong policy.
 
-**Inference speed.** ``model.predict`` costs ~350 µs per call for a 64×64 PPO MLP on 6 robots
-(it switches the modules to eval mode, builds a distribution object, converts and checks the
-input), which is more than the physics env's whole step. :class:`DeterministicActor` runs the
-same deterministic forward pass — the mean action through the same ``torch`` kernels on the
-same float32 batch, under ``torch.no_grad`` — with the weights taken out of the modules once,
-so its actions are **bit-equal** to ``predict(deterministic=True)`` at ~40 µs per call (measured
-in ``benchmarks.policy_rate``). NumPy on the same float32 weights is ~1.5× faster still, but its
-matrix products and ``tanh`` round differently (up to ~5e-7 on actions of order 1); since
-episodes are chaotic, that would change which episodes a seed gives, so the exact path is used.
+**Inference speed.** ``model.predict`` costs ~300 µs or more per call for a 64×64 PPO MLP on 6
+robots (it switches the modules to eval mode, builds a distribution object, converts and checks
+the input), more than the physics env's whole step. :class:`DeterministicActor` runs the same
+deterministic forward pass — the mean action through the same ``torch`` kernels on the same
+float32 batch, under ``torch.no_grad`` — with the weights taken out of the modules once, so its
+actions are **bit-equal** to ``predict(deterministic=True)``, at 1/7 of its cost or less
+(``benchmarks.policy_rate``, ``results/safety/policy_rate.md``). NumPy on the same float32
+weights is faster still, but its matrix products and ``tanh`` round differently (up to ~4e-7 on
+actions of order 1); episodes are chaotic, so that would change which episode a seed gives, and
+the exact path is used.
 :class:`ModelPolicy` uses it whenever the model's policy is of a structure it reproduces (an
 ``ActorCriticPolicy`` with a flatten extractor, Linear/Tanh/ReLU layers and a Gaussian head:
 SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which.
@@ -226,8 +227,8 @@ class ModelPolicy:
     terms for VelocityBounds "pso", velocities for "clip" and "none"). With a ``normalizer``
     (the training run's frozen :class:`ObsNormalizer`) the observations are normalized first.
     With ``fast`` (the default) the actions come from a :class:`DeterministicActor` when the
-    model's policy has a structure it reproduces (the same actions as ``model.predict``, ~9×
-    cheaper); ``self.fast`` tells whether it does.
+    model's policy has a structure it reproduces (the same actions as ``model.predict``, several
+    times cheaper); ``self.fast`` tells whether it does.
     """
 
     def __init__(self, model: Any, name: str = "model",
