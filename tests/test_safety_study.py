@@ -116,3 +116,13 @@ def test_failure_table_names_the_broken_assumption(tmp_path: Path):
 def test_bad_options_are_refused(capsys: pytest.CaptureFixture[str]):
     assert safety.main(["--repeats", "0", "--report-only"]) == 2
     assert "--repeats" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("setting", "case"), [("physics", "dvc_safe"),
+                                               ("ideal", "ppo_shield_eval"),
+                                               ("physics_dt0.5", "ppo")])
+def test_the_code_reproduces_the_committed_rows(setting: str, case: str):
+    """The committed rows are this code's episodes (robot-field DVC-safe, the fast PPO actor,
+    the retuned wrapper at Δt = 0.5)."""
+    assert safety.runner(setting).run_episode(case, 1).record() == _committed(setting, case,
+                                                                              2)[1]
