@@ -20,7 +20,7 @@ and the shield's interventions). The raw files are the journal: they are rewritt
 seconds while a case runs and on an interrupt (Ctrl-C or SIGTERM stops the workers, keeps what
 finished and exits 130/143), and the same command later runs only the missing seeds.
 
-Cases (each episode is :func:`swarm_env.policy.rollout`, seeded by its repeat index):
+Cases (each episode seeded by its repeat index, as :func:`swarm_env.policy.rollout` seeds it):
 
 ===================  ==========================================================================
 ``dvc``              Adapted RPSO + DVC (Section 4.1), unchanged
