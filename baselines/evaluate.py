@@ -92,7 +92,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -165,7 +165,20 @@ def make_case(case: str, cfg: EvalConfig) -> tuple[Any, Any]:
     return env, make_policy(case, env, cfg.policy)
 
 
-Task = tuple[str, int, EvalConfig]  # (case, seed, config)
+class EpisodeRunner(Protocol):
+    """A study that makes its own episodes but runs them on these backends.
+
+    A task ``(case, seed, runner)`` whose third item is not an :class:`EvalConfig` runs
+    ``runner.run_episode(case, seed)`` in the worker (:mod:`baselines.safety` records shield
+    interventions this way); the runner must pickle, and it caches what it builds itself.
+    """
+
+    def run_episode(self, case: str, seed: int) -> EpisodeResult:
+        """One episode of ``case`` seeded ``seed`` (an :class:`EpisodeResult` or a subclass)."""
+        ...
+
+
+Task = tuple[str, int, "EvalConfig | EpisodeRunner"]  # (case, seed, config or runner)
 Finished = tuple[str, EpisodeResult]  # (case, result)
 Backend = Callable[[Sequence[Task], int], Iterator[Finished]]
 """Runs tasks on ``workers`` workers and yields each result as it finishes, in any order.
@@ -179,6 +192,8 @@ _CACHE_SIZE = 16  # (case, config) pairs a worker keeps built
 
 
 def _run_one(task: Task) -> Finished:
+    if not isinstance(task[2], EvalConfig):  # a study's own episodes (EpisodeRunner)
+        return task[0], task[2].run_episode(task[0], task[1])
     case, seed, cfg = task
     # keyed by the config too: a Ray worker outlives one evaluation (a sweep's cells)
     key = f"{case}\0{cfg!r}"
