@@ -97,13 +97,26 @@ than the uninterrupted run by the same total); ``VecNormalize``'s running discou
 (reward scaling) restarts at 0 while its statistics are kept; and SAC/TD3 resumed without their
 buffer learn from a new one.
 
-**Parameter sharing.** Every robot is one slot of one SB3 vector env (SuperSuit, see
-:mod:`agents.envs`): ``n_envs`` copies of the env × ``n_robots`` slots, all acting through the
-same network. ``--timesteps`` counts robot transitions, as SB3 does (one env step of 6 robots
-in 4 copies is 24 timesteps); PPO rounds it up to whole rollouts of ``n_steps`` × slots.
+**Parameter sharing.** Every robot is one slot of one SB3 vector env: ``n_envs`` copies of
+the env × ``n_robots`` slots, all acting through the same network. ``--timesteps`` counts
+robot transitions, as SB3 does (one env step of 6 robots in 4 copies is 24 timesteps); PPO
+rounds it up to whole rollouts of ``n_steps`` × slots.
 
-**Disabled robots.** The env is wrapped in SuperSuit's black death (fixed, see
-:mod:`agents.envs`): a collided robot's slot keeps receiving an all-zero observation and a zero
+**Vector env.** ``--vec-env batched`` (the default) steps the ``n_envs`` swarms as one
+:class:`~swarm_env.vector.BatchedSwarmEnv` through :class:`agents.vec_env.BatchedVecEnv`, with
+the action wrapper batched (:class:`~swarm_env.vector.BatchedVelocityBounds`);
+``--vec-env supersuit`` is the SuperSuit chain of :mod:`agents.envs`. Both give the same slots,
+observations, rewards and episode ends for the same seeds and actions (tested slot for slot
+for every ``--wrapper``), so a model trained on either evaluates the same way
+(``baselines.evaluate --model``). Their episodes differ after a swarm's first one: the batched
+env reseeds swarm b's k-th automatic reset with seed + b + k·n_envs, SuperSuit continues each
+copy's generator. ``--shield`` trains on SuperSuit (the default with it; ``batched`` with
+``--shield`` is an error): the shield is not batched. ``config.json`` records ``vec_env``, a
+resume key; resuming without ``--vec-env`` continues on the recorded one (a run saved before
+the key existed was SuperSuit).
+
+**Disabled robots.** Black death (SuperSuit's, fixed, see :mod:`agents.envs`; the batched
+adapter does the same): a collided robot's slot keeps receiving an all-zero observation and a zero
 reward until the episode ends, and the actions the policy outputs for it are ignored (never sent
 to the env). The collision step itself carries the robot's real observation and the penalty.
 
@@ -129,10 +142,10 @@ at that scale dominates the gradient norm SB3 clips jointly with the policy loss
 :mod:`agents.policy`); the evaluation's fitness never uses rewards.
 
 **Seeding.** SuperSuit's SB3 vector env cannot be seeded through SB3 (``PPO(seed=...)`` raises
-``AttributeError``), so the run seeds itself: ``set_random_seed(seed)`` (random, numpy, torch)
-before the model is built with ``seed=None``, then the model's action space (SAC/TD3's random
-warm-up actions) and the vector env (copy i starts from env seed ``seed + i`` at the first
-reset of ``learn``). Two runs with one seed are identical on CPU.
+``AttributeError``), so the run seeds itself, on either vector env: ``set_random_seed(seed)``
+(random, numpy, torch) before the model is built with ``seed=None``, then the model's action
+space (SAC/TD3's random warm-up actions) and the vector env (copy i starts from env seed
+``seed + i`` at the first reset of ``learn``). Two runs with one seed are identical on CPU.
 
 **Logging.** SB3's logger is pointed into ``--out`` (never SB3's default
 ``/tmp/SB3-<date>`` folder): TensorBoard event files in ``OUT/tb/ALGO_<k>`` and, with
@@ -178,6 +191,11 @@ from swarm_env.config import ConfigError, SwarmConfig
 
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
 BACKENDS: tuple[str, ...] = ("sb3", "rllib")
+# The SB3 backend's vector envs: agents.vec_env.BatchedVecEnv (the default) or the SuperSuit
+# chain of agents.envs.make_vec_env (the only one with --shield; what runs before the choice
+# existed used, so a config.json without ``vec_env`` reads as "supersuit").
+VEC_ENVS: tuple[str, ...] = ("batched", "supersuit")
+VEC_ENV_BEFORE_THE_KEY = "supersuit"
 
 # Hyperparameters exposed as options, per algorithm: name -> default. SB3's defaults except
 # PPO's rollout (n_steps is per slot: 256 × 24 slots = 6144 transitions per update with the
@@ -243,7 +261,8 @@ class ResumeError(ValueError):
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 # What must match between a run and the run it resumes (config.json keys).
 RESUME_KEYS: tuple[str, ...] = ("algo", "n_envs", "wrapper", "env", "hyperparameters",
-                                "normalize", "normalize_reward", "clip_obs", "shield")
+                                "normalize", "normalize_reward", "clip_obs", "shield",
+                                "vec_env")
 _CHECKPOINT_ZIP = re.compile(r"^(?P<algo>ppo|sac|td3)_(?P<steps>\d+)_steps\.zip$")
 
 
@@ -342,6 +361,7 @@ def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],
         record = dict(record)
         if isinstance(record.get("env"), dict):  # saved before a field was added: its default
             record["env"] = SwarmConfig.from_dict(record["env"]).to_dict()
+        record.setdefault("vec_env", VEC_ENV_BEFORE_THE_KEY)  # saved before the choice existed
         plain = json.loads(json.dumps({k: record.get(k) for k in RESUME_KEYS}))
         return _flatten(plain, "")
 
@@ -589,6 +609,7 @@ def train(
     resume: str | Path | bool | None = None,
     shield_margin: float | None = None,
     tensorboard: bool = True,
+    vec_env: str | None = None,
 ) -> TrainResult:
     """Train ``algo`` with parameter sharing and save ``model.zip`` + ``config.json`` in ``out``.
 
@@ -620,13 +641,17 @@ def train(
             (m); None: no shield. Recorded as ``config.json``'s ``shield``.
         tensorboard: write TensorBoard event files in ``out/tb/ALGO_<k>`` (module docstring,
             *Logging*); False: stdout only. Either way nothing is written outside ``out``.
+        vec_env: ``"batched"`` (:class:`agents.vec_env.BatchedVecEnv`) or ``"supersuit"``
+            (:func:`agents.envs.make_vec_env`); None: the resumed run's (``"supersuit"`` if
+            its config.json predates the key), else ``"supersuit"`` with a shield and
+            ``"batched"`` without (module docstring, *Vector env*). Recorded as ``vec_env``.
 
     Raises:
         TrainingInterrupted: on KeyboardInterrupt during training, after saving the run
             (``status`` ``"interrupted"``); its ``result`` is what was saved.
         ResumeError: ``resume`` finds nothing, or a run that differs from these arguments.
     """
-    from agents.envs import make_env, make_vec_env, wrapper_record
+    from agents.envs import SwarmEpisodeMonitor, make_env, make_vec_env, wrapper_record
 
     algo = algo.lower()
     params = resolve_hyperparameters(algo, hyperparameters)
@@ -645,11 +670,21 @@ def train(
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
     shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or 1e-3}
+    if vec_env is not None and vec_env not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
     probe = make_env(config, wrapper, wrapper_max_speed, beta, **shield)  # validates it now
     out = Path(out)
     point = None
     if resume is not None and resume is not False:
         point = find_resume_point(out if resume is True else resume)
+        if vec_env is None:  # continue on the recorded run's vector env
+            vec_env = point.config.get("vec_env", VEC_ENV_BEFORE_THE_KEY)
+    if vec_env is None:
+        vec_env = "supersuit" if shield["shield"] else "batched"
+    if vec_env == "batched" and shield["shield"]:
+        raise ValueError("vec_env='batched' has no SafetyShield: train a shield run with "
+                         "vec_env='supersuit' (the default with a shield)")
+    if point is not None:
         n_slots = n_envs * config.n_robots
         check_resume_config(point.config, {
             "algo": algo, "n_envs": n_envs,
@@ -657,6 +692,7 @@ def train(
             "env": config.to_dict(), "hyperparameters": params, "normalize": normalize,
             "normalize_reward": normalize_reward, "clip_obs": clip_obs if normalize else None,
             "shield": {"margin": shield_margin} if shield_margin is not None else None,
+            "vec_env": vec_env,
         }, point.config_path)
         if point.timesteps >= timesteps:
             raise ResumeError(f"--resume: {point.model} is already at {point.timesteps} "
@@ -676,8 +712,16 @@ def train(
     if point is None:  # never pair another run's files with model.zip; a resumed run's model.zip
         for stale in (VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):  # and files are its own earlier state
             (out / stale).unlink(missing_ok=True)
-    vec_env = make_vec_env(
-        lambda: make_env(config, wrapper, wrapper_max_speed, beta, **shield), n_envs)
+    vec_name = vec_env
+    if vec_name == "batched":
+        from agents.vec_env import BatchedVecEnv
+
+        vec_env = SwarmEpisodeMonitor(BatchedVecEnv(
+            n_envs, wrapper=wrapper, wrapper_max_speed=wrapper_max_speed, beta=beta,
+            config=config), n_envs)
+    else:
+        vec_env = make_vec_env(
+            lambda: make_env(config, wrapper, wrapper_max_speed, beta, **shield), n_envs)
     stats_file = None
     if normalize or normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -723,6 +767,7 @@ def train(
         "n_slots": vec_env.num_envs,
         "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
         "shield": {"margin": shield_margin} if shield_margin is not None else None,
+        "vec_env": vec_name,
         "env": config.to_dict(),
         "env_overrides": {k: list(v) if isinstance(v, tuple) else v
                           for k, v in env_overrides.items()},
@@ -869,6 +914,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train behind swarm_env.wrappers.SafetyShield (recorded in config.json)")
     p.add_argument("--shield-margin", type=float, default=1e-3,
                    help="the shield's margin, m (with --shield)")
+    p.add_argument("--vec-env", choices=VEC_ENVS, default=None,
+                   help="sb3: batched (agents.vec_env, default) or supersuit (agents.envs; the "
+                        "default with --shield, and when resuming a run recorded with it)")
     hp = p.add_argument_group(
         "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS; "
         "--backend rllib: agents.rllib.HYPERPARAMETERS, SB3's PPO values under the same names)")
@@ -914,7 +962,8 @@ def _train_rllib(args: argparse.Namespace, hyperparameters: dict[str, Any]) -> T
         raise ValueError(f"--backend rllib trains ppo, not --algo {args.algo}")
     ignored = [name for name, value, default in (
         ("--n-envs", args.n_envs, 4), ("--threads", args.threads, 1),
-        ("--normalize-reward", args.normalize_reward, None), ("--clip-obs", args.clip_obs, 10.0))
+        ("--normalize-reward", args.normalize_reward, None), ("--clip-obs", args.clip_obs, 10.0),
+        ("--vec-env", args.vec_env, None))
         if value != default]
     if ignored:
         raise ValueError(f"options {ignored} apply to --backend sb3 only")
@@ -975,7 +1024,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 normalize_reward=args.normalize_reward, clip_obs=args.clip_obs,
                 resume=args.resume,
                 shield_margin=args.shield_margin if args.shield else None,
-                tensorboard=args.tensorboard,
+                tensorboard=args.tensorboard, vec_env=args.vec_env,
             )
         except TrainingInterrupted as stop:
             c = stop.result.config

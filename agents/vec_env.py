@@ -15,9 +15,17 @@ step (SB3's convention: the batched env's ``autoreset_mode="same_step"``).
 
 Seeds: ``seed(s)`` (what ``PPO(seed=s)`` calls) applies at the next ``reset``, which resets
 swarm b with seed s + b; later episodes of swarm b use s + b + k·n_envs (the batched env's
-rule), so a run is a pure function of the seed. Actions are the env's own (velocity commands
-in m/s, saturated by the env); the ``"pso"``/``"clip"`` action wrappers of
-:func:`agents.envs.make_env` are not applied here.
+rule), so a run is a pure function of the seed.
+
+Actions: ``wrapper`` is :func:`agents.envs.make_env`'s (``"pso"``, ``"clip"``: the batched
+:class:`~swarm_env.vector.BatchedVelocityBounds`, with its per-env per-robot u[k] reset with
+each swarm's episode; ``"none"``: the env's own velocity commands in m/s, saturated by the env),
+so the slots equal the SuperSuit chain of ``make_env(config, wrapper)`` and the action space is
+that wrapper's. The :class:`~swarm_env.wrappers.SafetyShield` is not available here
+(``agents.train --shield`` trains on the SuperSuit chain). The slot that ends a swarm's
+episode carries ``final_swarm`` (the swarm metrics at the end, as
+:class:`agents.envs.BlackDeath` does), so :class:`agents.envs.SwarmEpisodeMonitor` can wrap
+this env as it wraps the SuperSuit one.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from swarm_env.vector import BatchedSwarmEnv
+from swarm_env.vector import SWARM_KEYS, BatchedSwarmEnv, BatchedVelocityBounds
 
 __all__ = ["BatchedVecEnv"]
 
@@ -40,14 +48,28 @@ class BatchedVecEnv(VecEnv):
 
     Args:
         n_envs: swarms stepped together (≥ 1).
+        wrapper: ``"pso"``, ``"clip"`` or ``"none"`` (default; module docstring).
+        wrapper_max_speed, beta: VelocityBounds' U and β (as :func:`agents.envs.make_env`'s
+            ``max_speed`` and ``beta``); ignored for ``"none"``.
         **env_kwargs: the single env's keywords.
     """
 
-    def __init__(self, n_envs: int = 1, **env_kwargs: Any) -> None:
-        self.venv = BatchedSwarmEnv(n_envs, autoreset_mode="same_step", **env_kwargs)
-        self.n_swarms, self.n_robots = self.venv.num_envs, self.venv.n_robots
+    def __init__(self, n_envs: int = 1, *, wrapper: str = "none",
+                 wrapper_max_speed: float | None = None, beta: float = 0.9,
+                 **env_kwargs: Any) -> None:
+        from agents.envs import WRAPPERS
+
+        if wrapper not in WRAPPERS:
+            raise ValueError(f"wrapper must be one of {list(WRAPPERS)}, got {wrapper!r}")
+        batched = BatchedSwarmEnv(n_envs, autoreset_mode="same_step", **env_kwargs)
+        self.wrapper = wrapper
+        self.venv: BatchedSwarmEnv | BatchedVelocityBounds = batched
+        if wrapper != "none":
+            self.venv = BatchedVelocityBounds(batched, max_speed=wrapper_max_speed, beta=beta,
+                                              mode=wrapper)
+        self.n_swarms, self.n_robots = batched.num_envs, batched.n_robots
         self.render_mode = None
-        super().__init__(self.n_swarms * self.n_robots, self.venv.single_observation_space,
+        super().__init__(self.n_swarms * self.n_robots, batched.single_observation_space,
                          self.venv.single_action_space)
         self._actions: np.ndarray | None = None
 
@@ -92,6 +114,9 @@ class BatchedVecEnv(VecEnv):
             infos[slot]["terminal_observation"] = flat_final[slot]
             if flat_trunc[slot]:
                 infos[slot]["TimeLimit.truncated"] = True
+        for swarm in np.flatnonzero(ended).tolist():  # the end metrics, once per episode
+            infos[swarm * self.n_robots]["final_swarm"] = {
+                k: info["final_swarm"][k][swarm].item() for k in SWARM_KEYS}
         return (self._flat(out), rewards.reshape(-1).astype(np.float32), dones, infos)
 
     def close(self) -> None:

@@ -29,8 +29,8 @@ from swarm_env.robots.holonomic import (
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.tuning import Tuning, from_guideline
 
-__all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "brake_factor", "plan_scale",
-           "plan_scale_kernel", "safe_scale", "sector_arcs"]
+__all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "bounded_command", "brake_factor",
+           "plan_scale", "plan_scale_kernel", "reachable_box", "safe_scale", "sector_arcs"]
 
 # Relative slack when comparing a given tuning with the env (dt, physical limits).
 _RTOL = 1e-9
@@ -45,6 +45,40 @@ def _largest_float32_at_most(value: float) -> np.float32:
     if float(f) > value:
         f = np.nextafter(f, np.float32(-np.inf))
     return f
+
+
+def reachable_box(u: NDArray[np.float64], omega: float, c_hat: float, u_j: float
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(low, high)``: the box eq. 17 reaches from the previous commands ``u`` (any shape
+    ending in the 2 components), ``[omega u - c_hat, omega u + c_hat]`` within ``[-U_j, U_j]``.
+
+    The one definition :class:`VelocityBounds` and its batched twin
+    (:class:`swarm_env.vector.bounds.BatchedVelocityBounds`) share.
+    """
+    centre = omega * u
+    return np.maximum(centre - c_hat, -u_j), np.minimum(centre + c_hat, u_j)
+
+
+def bounded_command(mode: str, u: NDArray[np.float64], action: NDArray[np.float64],
+                    omega: float, c_hat: float, u_j: float
+                    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The command :class:`VelocityBounds` sends for finite float64 ``action`` (shape ``(..., 2)``)
+    given the previous commands ``u`` (same shape), and whether the action was clipped (``...``).
+
+    ``"pso"``: ``omega u + c_hat clip(a, -1, 1)`` (eq. 17, bounded form); ``"clip"``: the action
+    projected onto :func:`reachable_box`. Both are clamped to ``[-U_j, U_j]`` at the end (a no-op
+    in exact arithmetic by Theorem 1; it absorbs rounding). Element-wise, so a (B, N, 2) batch
+    gives each robot the bits a single (2,) call gives it.
+    """
+    if mode == "pso":
+        a = np.clip(action, -1.0, 1.0)
+        clipped = np.any(a != action, axis=-1)
+        command = omega * u + c_hat * a
+    else:
+        low, high = reachable_box(u, omega, c_hat, u_j)
+        command = np.clip(action, low, high)
+        clipped = np.any(command != action, axis=-1)
+    return np.clip(command, -u_j, u_j), clipped
 
 
 class VelocityBounds(BaseParallelWrapper):
@@ -237,10 +271,7 @@ class VelocityBounds(BaseParallelWrapper):
         return self._box(u)
 
     def _box(self, u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        centre = self._omega * u
-        low = np.maximum(centre - self._c_hat, -self._u_j)
-        high = np.minimum(centre + self._c_hat, self._u_j)
-        return low, high
+        return reachable_box(u, self._omega, self._c_hat, self._u_j)
 
     def _parse(self, agent: str, action: Any) -> NDArray[np.float64]:
         try:
@@ -258,18 +289,9 @@ class VelocityBounds(BaseParallelWrapper):
 
     def _command(self, agent: str, action: Any) -> tuple[NDArray[np.float64], bool]:
         value = self._parse(agent, action)
-        u_prev = self._u[agent]
-        if self.mode == "pso":
-            a = np.clip(value, -1.0, 1.0)
-            clipped = bool(np.any(a != value))
-            command = self._omega * u_prev + self._c_hat * a  # eq. 17, bounded form
-        else:
-            low, high = self._box(u_prev)
-            command = np.clip(value, low, high)
-            clipped = bool(np.any(command != value))
-        # Theorem 1 makes this a no-op in exact arithmetic; it absorbs rounding.
-        command = np.clip(command, -self._u_j, self._u_j)
-        return command, clipped
+        command, clipped = bounded_command(self.mode, self._u[agent], value, self._omega,
+                                           self._c_hat, self._u_j)
+        return command, bool(clipped)
 
     # --- episode ----------------------------------------------------------------------------
     def reset(

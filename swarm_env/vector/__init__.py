@@ -2,7 +2,8 @@
 
 :class:`BatchedSwarmEnv` (see :mod:`swarm_env.vector.batched`) is episode-identical to
 ``swarm_env.parallel_env``: env b reset with seed s + b runs the single env's episode for
-seed s, bit for bit.
+seed s, bit for bit. :class:`BatchedVelocityBounds` (:mod:`swarm_env.vector.bounds`) is
+:class:`~swarm_env.wrappers.VelocityBounds` over it.
 """
 
 from swarm_env.vector.batched import (
@@ -12,6 +13,7 @@ from swarm_env.vector.batched import (
     BatchedSwarmEnv,
     fallback_reason,
 )
+from swarm_env.vector.bounds import BatchedVelocityBounds
 
 __all__ = ["AUTORESET_MODES", "SWARM_KEYS", "BatchedFallbackWarning", "BatchedSwarmEnv",
-           "fallback_reason"]
+           "BatchedVelocityBounds", "fallback_reason"]
