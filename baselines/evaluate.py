@@ -168,7 +168,7 @@ def make_case(case: str, cfg: EvalConfig) -> tuple[Any, Any]:
 class EpisodeRunner(Protocol):
     """A study that makes its own episodes but runs them on these backends.
 
-    A task ``(case, seed, runner)`` whose third item is not an :class:`EvalConfig` runs
+    A task ``(case, seed, runner)`` whose third item has a ``run_episode`` method runs
     ``runner.run_episode(case, seed)`` in the worker (:mod:`baselines.safety` records shield
     interventions this way); the runner must pickle, and it caches what it builds itself.
     """
@@ -192,7 +192,10 @@ _CACHE_SIZE = 16  # (case, config) pairs a worker keeps built
 
 
 def _run_one(task: Task) -> Finished:
-    if not isinstance(task[2], EvalConfig):  # a study's own episodes (EpisodeRunner)
+    # a study's own episodes (EpisodeRunner). Duck-typed, not isinstance: under
+    # ``python -m baselines.evaluate`` the config's class is ``__main__.EvalConfig``, which Ray
+    # pickles by value, so in a Ray worker it is not this module's class.
+    if hasattr(task[2], "run_episode"):
         return task[0], task[2].run_episode(task[0], task[1])
     case, seed, cfg = task
     # keyed by the config too: a Ray worker outlives one evaluation (a sweep's cells)

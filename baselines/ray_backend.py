@@ -269,6 +269,7 @@ class RayBackend:
     def __call__(self, tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
         if not tasks:
             return
+        owned = not ray.is_initialized()  # this call starts (and will shut down) the session
         with ray_session(workers, self.address) as cpus:
             check_worker_code()
             todo = list(tasks)
@@ -282,5 +283,10 @@ class RayBackend:
                     ready, pending = ray.wait(pending, num_returns=1)
                     yield ray.get(ready[0])
             finally:
-                for ref in pending:  # an interrupt or a failed episode: stop the rest now
-                    ray.cancel(ref, force=True)
+                # An interrupt or a failed episode: stop the rest now. In a session this call
+                # started, the shutdown that follows stops the workers; cancelling there too
+                # races the replies still in flight, and Ray 2.60 then aborts the driver
+                # ("Tried to complete task that was not pending", seen on Ctrl-C).
+                if not owned:
+                    for ref in pending:
+                        ray.cancel(ref, force=True)

@@ -119,9 +119,9 @@ def test_the_local_path_never_imports_ray():
     assert done.stdout.strip().splitlines()[-1] == "False"
 
 
-OPTIONS = ["--cases", "adapted_rpso_dvc,adapted_rpso_rho2", "--repeats", "12", "--max-steps",
+OPTIONS = ["--cases", "adapted_rpso_dvc,adapted_rpso_rho2", "--repeats", "40", "--max-steps",
            "300", "--dynamics", "ideal", "--no-plots", "--quiet", "--workers", "2"]
-MESSAGE = re.compile(r"^interrupted( \(SIGTERM\))?: kept (\d+) of 24 episodes in (\S+); "
+MESSAGE = re.compile(r"^interrupted( \(SIGTERM\))?: kept (\d+) of 80 episodes in (\S+); "
                      r"finish with --resume$")
 
 
@@ -165,7 +165,7 @@ def test_an_interrupted_ray_run_resumes_to_the_local_backends_outputs(tmp_path, 
     match = MESSAGE.match(lines[0])
     assert match, lines[0]
     kept = int(match.group(2))
-    assert 2 <= kept < 24 and Path(match.group(3)) == journal
+    assert 2 <= kept < 80 and Path(match.group(3)) == journal
     assert journal.read_bytes().count(b'"kind":"episode"') == kept
     assert not (out / "summary.json").exists()
     assert list(temp.iterdir()) == []  # the local Ray's folder removed, interrupted or not
@@ -173,7 +173,7 @@ def test_an_interrupted_ray_run_resumes_to_the_local_backends_outputs(tmp_path, 
     done = subprocess.run(_command(out, "--backend", "ray", "--resume"), cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert f"resume: {kept} of 24 episodes done" in done.stderr
+    assert f"resume: {kept} of 80 episodes done" in done.stderr
     assert not journal.exists()
     _same(out, reference)
     assert list(temp.iterdir()) == []
