@@ -426,6 +426,11 @@ def config_differences(old: dict[str, Any], new: dict[str, Any],
 
 def _check_same_config(stored: dict[str, Any], cfg: EvalConfig, where: Path) -> None:
     stored = {k: v for k, v in stored.items() if k not in _NOT_RESULTS}
+    if isinstance(stored.get("env"), dict):  # saved before a config field existed: its default
+        try:
+            stored["env"] = json.loads(json.dumps(SwarmConfig.from_dict(stored["env"]).to_dict()))
+        except (ConfigError, KeyError, TypeError, ValueError):
+            pass  # not a whole config: compared as stored
     diffs = config_differences(stored, result_config(cfg))
     if diffs:
         lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)

@@ -192,3 +192,18 @@ def test_cases_by_commas_spaces_or_both():
         cases("pso,nope")
     with pytest.raises(ConfigError, match="empty case name"):
         cases("pso,")
+
+
+def test_a_summary_saved_before_a_config_field_existed_resumes(tmp_path):
+    """A finished evaluation whose stored env lacks a field added later (here
+    ``sensor.robot_ranges``) is the same evaluation, the field at its default; a real
+    difference is still refused."""
+    from baselines.evaluate import _check_same_config, result_config
+
+    stored = result_config(CFG)
+    assert "robot_ranges" in stored["env"]["sensor"]
+    del stored["env"]["sensor"]["robot_ranges"]
+    _check_same_config(stored, CFG, tmp_path)
+    stored["env"]["sensor"]["range"] = 2.0
+    with pytest.raises(ResumeError, match="env.sensor.range"):
+        _check_same_config(stored, CFG, tmp_path)
