@@ -78,7 +78,8 @@ from swarm_env.sensors import SectorRangeSensor
 from swarm_env.sensors.sectors import _DENSE_ROBOTS, _EDGE_EPS, _KERNEL_ROBOTS
 from swarm_env.vector import kernels
 
-__all__ = ["AUTORESET_MODES", "BatchedFallbackWarning", "BatchedSwarmEnv", "fallback_reason"]
+__all__ = ["AUTORESET_MODES", "BatchedFallbackWarning", "BatchedSwarmEnv", "acting_actions",
+           "fallback_reason"]
 
 AUTORESET_MODES: tuple[str, ...] = ("next_step", "same_step", "disabled")
 _FAST_SCENARIOS = (ObstacleCourse, Forest, GapCourse)  # static cost field, default rules
@@ -121,6 +122,27 @@ def _autoreset_name(mode: Any) -> str:
         raise ValueError(f"autoreset_mode must be one of {AUTORESET_MODES} (or a gymnasium "
                          f"AutoresetMode), got {mode!r}")
     return str(name)
+
+
+def acting_actions(actions: Any, acting: np.ndarray) -> np.ndarray:
+    """``actions`` as a (B, N, 2) float64 array with the rows of robots that do not act
+    (``acting`` False) set to 0; ValueError naming the shape, or the env and robot of the
+    first acting row that is not finite. One check for the batched env and its wrappers."""
+    b, n = acting.shape
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"actions must be a numeric ({b}, {n}, 2) array, got "
+                         f"{type(actions).__name__}") from None
+    if a.shape != (b, n, 2):
+        raise ValueError(f"actions must have shape ({b}, {n}, 2) (num_envs, n_robots, 2), "
+                         f"got {a.shape}")
+    bad = acting & ~np.isfinite(a).all(axis=2)
+    if bad.any():
+        e, i = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(f"actions[{e}, {i}] (env {e}, robot_{i}) must be finite, got "
+                         f"{a[e, i].tolist()}")
+    return np.where(acting[..., None], a, 0.0)
 
 
 class BatchedSwarmEnv:
@@ -309,21 +331,7 @@ class BatchedSwarmEnv:
     def _check_actions(self, actions: Any, acted: np.ndarray) -> np.ndarray:
         """(B, N, 2) float64 commands of the robots that act (0 elsewhere), saturated."""
         b, n = self.num_envs, self.n_robots
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be a numeric ({b}, {n}, 2) array, got "
-                             f"{type(actions).__name__}") from None
-        if a.shape != (b, n, 2):
-            raise ValueError(f"actions must have shape ({b}, {n}, 2) (num_envs, n_robots, 2), "
-                             f"got {a.shape}")
-        finite = np.isfinite(a).all(axis=2)
-        bad = acted & ~finite
-        if bad.any():
-            e, i = (int(v) for v in np.argwhere(bad)[0])
-            raise ValueError(f"actions[{e}, {i}] (env {e}, robot_{i}) must be finite, got "
-                             f"{a[e, i].tolist()}")
-        a = np.where(acted[..., None], a, 0.0)
+        a = acting_actions(actions, acted)
         return saturate(a.reshape(b * n, 2), self.template.model.max_speed).reshape(b, n, 2)
 
     def _infos(self, reset: np.ndarray, acted: np.ndarray, ended: np.ndarray) -> dict[str, Any]:

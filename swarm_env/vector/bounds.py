@@ -28,7 +28,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from swarm_env.tuning import Tuning
-from swarm_env.vector.batched import BatchedSwarmEnv
+from swarm_env.vector.batched import BatchedSwarmEnv, acting_actions
 from swarm_env.wrappers import VelocityBounds, bounded_command
 
 __all__ = ["BatchedVelocityBounds"]
@@ -91,22 +91,8 @@ class BatchedVelocityBounds:
                                           dict[str, Any]]:
         """Bound every robot's action (:func:`~swarm_env.wrappers.bounded_command`), step the
         env with the commands, then keep the sent commands as u[k] and zero the reset envs'."""
-        b, n = self.env.num_envs, self.env.n_robots
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be a numeric ({b}, {n}, 2) array, got "
-                             f"{type(actions).__name__}") from None
-        if a.shape != (b, n, 2):
-            raise ValueError(f"actions must have shape ({b}, {n}, 2) (num_envs, n_robots, 2), "
-                             f"got {a.shape}")
         acting = self.env.live  # the robots that act now (nothing is live in a finished env)
-        bad = acting & ~np.isfinite(a).all(axis=2)
-        if bad.any():
-            e, i = (int(v) for v in np.argwhere(bad)[0])
-            raise ValueError(f"actions[{e}, {i}] (env {e}, robot_{i}) must be finite, got "
-                             f"{a[e, i].tolist()}")
-        a = np.where(acting[..., None], a, 0.0)  # rows that are not sent: any value
+        a = acting_actions(actions, acting)  # rows that are not sent: 0
         commands, clipped = bounded_command(self.mode, self._u, a, self._omega, self._c_hat,
                                             self._u_j)
         obs, rewards, terms, truncs, infos = self.env.step(commands)
