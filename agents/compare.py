@@ -155,7 +155,7 @@ def _run_state(folder: Path, expected: dict[str, Any]) -> str:
         return "new"
     record = json.loads(file.read_text())
     if isinstance(record.get("env"), dict):  # a config saved before a field was added: defaults
-        record["env"] = json.loads(json.dumps(SwarmConfig.from_dict(record["env"]).to_dict()))
+        record["env"] = json.loads(json.dumps(SwarmConfig.current_dict(record["env"])))
     for key in _RUN_KEYS:
         if record.get(key) != expected[key]:
             raise ConfigError(

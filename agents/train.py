@@ -360,7 +360,7 @@ def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],
     def flat(record: dict[str, Any]) -> dict[str, Any]:
         record = dict(record)
         if isinstance(record.get("env"), dict):  # saved before a field was added: its default
-            record["env"] = SwarmConfig.from_dict(record["env"]).to_dict()
+            record["env"] = SwarmConfig.current_dict(record["env"])
         record.setdefault("vec_env", VEC_ENV_BEFORE_THE_KEY)  # saved before the choice existed
         plain = json.loads(json.dumps({k: record.get(k) for k in RESUME_KEYS}))
         return _flatten(plain, "")

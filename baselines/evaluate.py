@@ -428,7 +428,7 @@ def _check_same_config(stored: dict[str, Any], cfg: EvalConfig, where: Path) -> 
     stored = {k: v for k, v in stored.items() if k not in _NOT_RESULTS}
     if isinstance(stored.get("env"), dict):  # saved before a config field existed: its default
         try:
-            stored["env"] = json.loads(json.dumps(SwarmConfig.from_dict(stored["env"]).to_dict()))
+            stored["env"] = json.loads(json.dumps(SwarmConfig.current_dict(stored["env"])))
         except (ConfigError, KeyError, TypeError, ValueError):
             pass  # not a whole config: compared as stored
     diffs = config_differences(stored, result_config(cfg))

@@ -667,3 +667,9 @@ class SwarmConfig:
             else:
                 kwargs[key] = value
         return cls(**kwargs)
+
+    @classmethod
+    def current_dict(cls, data: dict[str, Any]) -> dict[str, Any]:
+        """A stored :meth:`to_dict` record as today's :meth:`to_dict` gives it: a field added
+        since it was saved reads as its default, so a resume check compares like with like."""
+        return cls.from_dict(data).to_dict()
