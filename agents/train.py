@@ -809,13 +809,16 @@ def train(
 
     start = time.perf_counter()
     interrupted = False
+    stores = _StoreCounter(getattr(model, "replay_buffer", None))
     try:
         try:
             model.learn(timesteps - start_steps, callback=callbacks or None, tb_log_name=algo,
                         reset_num_timesteps=point is None)
         except KeyboardInterrupt:
             interrupted = True
+            stores.reconcile(model, start_steps, vec_env.num_envs)
         finally:
+            stores.detach()
             if bar is not None and hasattr(bar, "pbar"):
                 bar.pbar.close()
         wall = time.perf_counter() - start
@@ -852,6 +855,40 @@ def train(
     if interrupted:
         raise TrainingInterrupted(result)
     return result
+
+
+class _StoreCounter:
+    """Counts a replay buffer's ``add`` calls during ``learn``, so an interrupt can be undone
+    to the last stored step.
+
+    SB3's off-policy loop counts a step (``num_timesteps += n_envs``) before it stores the
+    step's transitions; a signal landing between the two would save a model one step ahead of
+    its replay buffer, and the resumed run would be one step short of transitions.
+    :meth:`reconcile` sets ``num_timesteps`` back to the steps whose transitions were stored
+    (the unstored step was never trained on and the env is not saved: as if it had not been
+    taken). PPO (no replay buffer) needs none of it.
+    """
+
+    def __init__(self, buffer: Any) -> None:
+        self.buffer, self.adds = buffer, 0
+        if buffer is None:
+            return
+        add = buffer.add
+
+        def counted(*args: Any, **kwargs: Any) -> None:
+            add(*args, **kwargs)
+            self.adds += 1
+
+        buffer.add = counted  # an instance attribute, removed by detach() before any save
+
+    def reconcile(self, model: Any, start_steps: int, n_envs: int) -> None:
+        if self.buffer is not None:
+            model.num_timesteps = min(int(model.num_timesteps),
+                                      start_steps + self.adds * n_envs)
+
+    def detach(self) -> None:
+        if self.buffer is not None:
+            vars(self.buffer).pop("add", None)
 
 
 def _save_run(model: Any, vec_env: Any, out: Path, stats_file: str | None,

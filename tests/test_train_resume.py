@@ -258,3 +258,35 @@ def test_the_resume_command_is_the_original_one_with_resume():
         "python -m agents.train --out 'a b' --seed 1 --resume"
     assert resume_command(["--resume", "--out", "o"]) == "python -m agents.train --out o --resume"
     assert resume_command(["--resume=x", "--out", "o"]).endswith("--out o --resume")
+
+
+def test_an_interrupt_between_sb3s_step_count_and_its_store_saves_a_consistent_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """SB3's off-policy loop counts a step before storing it: an interrupt landing exactly
+    there (injected at the 60th store, after training began) must not save a model one step
+    ahead of its replay buffer."""
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    store = OffPolicyAlgorithm._store_transition
+    calls = [0]
+
+    def interrupted_store(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        calls[0] += 1
+        if calls[0] == 60:
+            raise KeyboardInterrupt  # counted in num_timesteps, not stored
+        return store(self, *args, **kwargs)
+
+    out = tmp_path / "sac"
+    hp = {"learning_starts": 50, "batch_size": 32, "buffer_size": 5000, "net_arch": [16, 16]}
+    with monkeypatch.context() as m:
+        m.setattr(OffPolicyAlgorithm, "_store_transition", interrupted_store)
+        with pytest.raises(TrainingInterrupted) as caught:
+            train("sac", 1000, 0, 1, "pso", out, dict(SMALL_ENV), hyperparameters=hp,
+                  progress_bar=False, verbose=0)
+    done = caught.value.result.config["timesteps_done"]
+    assert done == 59 * 2  # 59 stored steps of 2 robot slots
+    assert _config(out)["replay_buffer"] == {"file": "replay_buffer.pkl", "timesteps": done}
+    result = train("sac", done + 40, 0, 1, "pso", out, dict(SMALL_ENV), hyperparameters=hp,
+                   progress_bar=False, verbose=0, resume=out)
+    assert result.model.num_timesteps == done + 40
+    assert result.model.replay_buffer.pos * 2 == done + 40
