@@ -8,13 +8,16 @@ and returns the :class:`~swarm_env.policy.EpisodeResult` of each seed — exactl
 :func:`swarm_env.policy.rollout` gives, field for field (the fitness curve padded with its
 last value once every robot is disabled, ``steps`` the steps run).
 
-:func:`batched_backend` is a drop-in backend for :mod:`baselines.evaluate` (the same signature
-as :func:`~baselines.evaluate.local_backend`): ``evaluate(cfg, out, backend=batched_backend)``
-gives the same journal, CSVs and summary. It groups the tasks by case, splits each case's
-seeds into one chunk per worker, and runs the chunks in this process (``workers == 1``) or on
-a pool. Cases it cannot batch — a learned model (``cfg.models``), a policy without
-``act_envs`` — run through ``local_backend``'s episode function instead, one by one (said on
-stderr once per case).
+:func:`batched_backend` is :mod:`baselines.evaluate`'s default backend (``--backend batched``;
+the same signature as :func:`~baselines.evaluate.local_backend`) and gives the same journal,
+CSVs and summary as the local one, byte for byte. It groups the tasks by case, splits each
+case's seeds into chunks (one per worker, at most :data:`MAX_CHUNK` episodes), and runs the
+chunks in this process (``workers == 1``) or on a pool; a chunk's episodes reach the journal
+when the chunk ends, so an interrupted evaluation keeps every finished chunk. What it cannot
+batch runs through ``local_backend``'s episode function, one episode at a time
+(:func:`unbatchable_reason`, said on stderr once per case): a learned model (``cfg.models``), a
+policy without ``act_envs``, an env configuration off the batched env's fast path, and a
+study's own episode runner (:class:`~baselines.evaluate.EpisodeRunner`).
 
 ``python -m baselines.batched_eval --compare results`` times the paper's reproduction
 (7 cases × 100 repeats × 2 modes) through it and checks its ``episodes.csv`` and
@@ -34,6 +37,7 @@ import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,10 +53,11 @@ from baselines.evaluate import (
     summarize,
     write_outputs,
 )
+from swarm_env.env import SwarmEnv
 from swarm_env.policy import EpisodeResult
-from swarm_env.vector import BatchedSwarmEnv
+from swarm_env.vector import BatchedSwarmEnv, fallback_reason
 
-__all__ = ["batched_backend", "run_case"]
+__all__ = ["MAX_CHUNK", "batched_backend", "run_case", "unbatchable_reason"]
 
 
 def run_case(case: str, seeds: Sequence[int], cfg: EvalConfig) -> list[EpisodeResult]:
@@ -95,8 +100,32 @@ def run_case(case: str, seeds: Sequence[int], cfg: EvalConfig) -> list[EpisodeRe
     return out
 
 
-def _batchable(case: str, cfg: EvalConfig) -> bool:
-    return case not in cfg.models
+_RUNNER = "a study's own episode runner"
+MAX_CHUNK = 128
+"""Most episodes in one batched env: a chunk's episodes reach the journal when it ends, so an
+interrupted run keeps every finished chunk (and the batched speed is flat beyond ~100 envs)."""
+
+
+def unbatchable_reason(case: str, cfg: EvalConfig | Any) -> str | None:
+    """Why ``case`` under ``cfg`` runs episode by episode, or None if it runs batched: a
+    study's own episode runner, a learned model, a policy without ``act_envs``, or an env
+    configuration off the batched env's fast path (its
+    :func:`~swarm_env.vector.fallback_reason`; the episodes would be the same, not faster,
+    and one by one they are journaled one by one)."""
+    if hasattr(cfg, "run_episode"):
+        return _RUNNER
+    if case in cfg.models:
+        return "a learned model"
+    env = SwarmEnv(**cfg.env)
+    try:
+        reason = fallback_reason(env)
+        if reason is not None:
+            return f"off the batched fast path: {reason}"
+        if not hasattr(make_policy(case, env, cfg.policy), "act_envs"):
+            return "its policy has no act_envs"
+    finally:
+        env.close()
+    return None
 
 
 def _run_chunk(job: tuple[str, list[int], EvalConfig]) -> list[Finished]:
@@ -117,18 +146,23 @@ def batched_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
         return
     groups: dict[tuple[str, int], tuple[EvalConfig, list[int]]] = {}
     single: list[Task] = []
+    reasons: dict[tuple[str, int], str | None] = {}
     for case, seed, cfg in tasks:
-        if _batchable(case, cfg):
-            groups.setdefault((case, id(cfg)), (cfg, []))[1].append(seed)
+        key = (case, id(cfg))
+        if key not in reasons:
+            reasons[key] = unbatchable_reason(case, cfg)
+        if reasons[key] is None:
+            groups.setdefault(key, (cfg, []))[1].append(seed)
         else:
             single.append((case, seed, cfg))
-    for case in sorted({t[0] for t in single}):
-        print(f"batched_backend: case {case!r} is not batchable; its episodes run one by one",
-              file=sys.stderr)
+    for (case, _), reason in sorted(reasons.items(), key=lambda kv: kv[0][0]):
+        if reason is not None and reason != _RUNNER:  # a study's runner: by design
+            print(f"batched_backend: case {case!r} runs episode by episode ({reason})",
+                  file=sys.stderr)
     jobs = []
     parts = max(1, workers)
     for (case, _), (cfg, seeds) in groups.items():
-        size = -(-len(seeds) // parts)
+        size = min(-(-len(seeds) // parts), MAX_CHUNK)
         jobs += [(case, seeds[i:i + size], cfg) for i in range(0, len(seeds), size)]
     if workers <= 1 or len(jobs) + len(single) <= 1:
         _init_worker()

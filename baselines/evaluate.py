@@ -65,14 +65,20 @@ In Python, ``evaluate(cfg, out, resume=True)`` does the same; Ctrl-C raises
 :class:`Interrupted` (a ``KeyboardInterrupt``) carrying the counts (only the command line turns
 SIGTERM into the same: a library does not take over a process's signals). The episodes run through a
 *backend*, a function from the task list and a worker count to an iterator of finished
-results (:func:`local_backend`: one process, or a multiprocessing pool), so other executors can
-be plugged in without touching the journal or the summaries. ``--backend ray`` (:data:`BACKENDS`,
-:func:`get_backend`) runs each episode as a Ray task (:mod:`baselines.ray_backend`, imported only
-then): a local Ray of ``--workers`` CPUs, or with ``--address ADDR`` a running cluster. The
-results are the local backend's byte for byte (an episode depends on its seed alone); the
-journal, ``--resume`` and the interrupt behaviour are the same. ``--backend batched`` runs
-each case's seeds as the envs of one batched env per worker (:mod:`baselines.batched_eval`,
-:mod:`swarm_env.vector`): the same CSVs byte for byte, episodes journaled a chunk at a time.
+results, so other executors can be plugged in without touching the journal or the summaries
+(:data:`BACKENDS`, :func:`get_backend`). Every backend gives the same CSVs byte for byte (an
+episode depends on its seed alone); the journal, ``--resume`` and the interrupt behaviour are
+the same:
+
+* ``batched`` (the default, :data:`DEFAULT_BACKEND`): each case's seeds as the envs of one
+  batched env per worker chunk (:mod:`baselines.batched_eval`, :mod:`swarm_env.vector`), every
+  robot of every env acted on at once; episodes are journaled a chunk (≤ 128 episodes) at a
+  time. Learned models, unbatchable policies and env configurations off the batched fast path
+  run episode by episode as ``local`` runs them (said on stderr).
+* ``local`` (:func:`local_backend`): episode by episode, in one process or a multiprocessing
+  pool; every episode journaled as it finishes.
+* ``ray``: each episode a Ray task (:mod:`baselines.ray_backend`, imported only then): a local
+  Ray of ``--workers`` CPUs, or with ``--address ADDR`` a running cluster.
 """
 
 from __future__ import annotations
@@ -272,6 +278,7 @@ def batched_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
 
 BACKENDS: dict[str, Backend] = {"local": local_backend, "ray": ray_backend,
                                 "batched": batched_backend}
+DEFAULT_BACKEND = "batched"  # the command lines' --backend and the functions' backend=
 
 
 def get_backend(name: str, address: str | None = None) -> Backend:
@@ -350,7 +357,7 @@ def interrupt_signals() -> Iterator[None]:
 def run_episodes(cfg: EvalConfig, progress: bool = True, *,
                  done: dict[tuple[str, int], EpisodeResult] | None = None,
                  journal: Journal | None = None,
-                 backend: Backend = local_backend) -> dict[str, list[EpisodeResult]]:
+                 backend: Backend = batched_backend) -> dict[str, list[EpisodeResult]]:
     """Run every (case, seed) pair not in ``done``, in parallel; results in seed order per case.
 
     Each finished episode is appended to ``journal`` (if given) before the next one is taken.
@@ -640,7 +647,7 @@ def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeRes
 
 def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
              plots: bool = True, resume: bool = False,
-             backend: Backend = local_backend, quiet: bool = False) -> dict[str, Any]:
+             backend: Backend = batched_backend, quiet: bool = False) -> dict[str, Any]:
     """Run the evaluation; write the outputs under ``out`` if given; return the summary.
 
     With ``out``, finished episodes go to ``out/episodes.jsonl`` as they come, and ``resume``
@@ -775,12 +782,12 @@ def backend_session(name: str, workers: int = 0, address: str | None = None) -> 
 
 
 def add_backend_options(parser: argparse.ArgumentParser) -> None:
-    """``--backend local|ray`` and ``--address ADDR`` (for ``evaluate``, ``reproduce``,
-    ``sweep``)."""
-    parser.add_argument("--backend", choices=list(BACKENDS), default="local",
-                        help="where the episodes run: a local process pool, Ray tasks, or the "
-                             "batched env (every episode of a case in one BatchedSwarmEnv "
-                             "per worker)")
+    """``--backend batched|local|ray`` and ``--address ADDR`` (for ``evaluate``,
+    ``reproduce``, ``sweep``)."""
+    parser.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND,
+                        help="where the episodes run: the batched env (a case's episodes in "
+                             "one BatchedSwarmEnv per worker chunk; what it cannot batch runs "
+                             "episode by episode), a local process pool, or Ray tasks")
     parser.add_argument("--address", default=None, metavar="ADDR",
                         help="with --backend ray: the Ray cluster to join (e.g. "
                              "ray://head:10001, head:6379 or auto; --workers is then unused); "

@@ -76,10 +76,10 @@ from baselines.evaluate import (
     ResumeError,
     add_backend_options,
     backend_session,
+    batched_backend,
     evaluate,
     get_backend,
     interrupt_signals,
-    local_backend,
 )
 from swarm_env.cli import ENV_OPTIONS
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
@@ -402,7 +402,7 @@ class SweepInterrupted(Interrupted):
                 "run the same command again to finish")
 
 
-def run_sweep(sweep: Sweep, out: Path, *, backend: Backend = local_backend,
+def run_sweep(sweep: Sweep, out: Path, *, backend: Backend = batched_backend,
               progress: bool = True, heatmaps: Sequence[tuple[str, str]] | None = None,
               mark: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Run every unfinished cell of ``sweep`` into ``out`` and write the table and heat maps.
