@@ -68,15 +68,18 @@ def reference(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.mark.parametrize(("signum", "workers"), [(signal.SIGINT, 2), (signal.SIGTERM, 2),
-                                                 (signal.SIGINT, 1)],
-                         ids=["sigint", "sigterm", "sigint-1-worker"])
+@pytest.mark.parametrize(("signum", "workers", "backend"),
+                         [(signal.SIGINT, 2, "batched"), (signal.SIGTERM, 2, "batched"),
+                          (signal.SIGINT, 1, "batched"), (signal.SIGTERM, 2, "local")],
+                         ids=["sigint", "sigterm", "sigint-1-worker", "sigterm-local"])
 def test_signal_keeps_the_journal_and_resume_equals_an_uninterrupted_run(
-        tmp_path, reference, signum, workers):
+        tmp_path, reference, signum, workers, backend):
+    """The default (batched) backend and the local one: interrupted, resumed (on the other
+    backend: the journal does not depend on it), equal to an uninterrupted run."""
     out = tmp_path / "ev"
     journal = out / JOURNAL_NAME
-    proc = subprocess.Popen(_command(out, workers=workers), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(_command(out, "--backend", backend, workers=workers), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
         while _episodes(journal) < 3 and proc.poll() is None and time.monotonic() < deadline:
@@ -103,7 +106,8 @@ def test_signal_keeps_the_journal_and_resume_equals_an_uninterrupted_run(
     assert 3 <= kept < TOTAL and _episodes(journal) == kept
     assert not (out / "summary.json").exists()
 
-    done = subprocess.run(_command(out, "--resume", workers=workers), cwd=ROOT,
+    other = "local" if backend == "batched" else "batched"
+    done = subprocess.run(_command(out, "--resume", "--backend", other, workers=workers), cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert f"resume: {kept} of {TOTAL} episodes done" in done.stderr

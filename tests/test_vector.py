@@ -434,12 +434,69 @@ def test_act_envs_names_bad_rows() -> None:
 
 def test_batched_backend_is_a_drop_in_for_evaluate() -> None:
     from baselines.batched_eval import batched_backend
-    from baselines.evaluate import EvalConfig, run_episodes
+    from baselines.evaluate import EvalConfig, local_backend, run_episodes
 
     cfg = EvalConfig(cases=("adapted_rpso_dvc", "adapted_rpso_rho0.5"), repeats=3,
                      env={"max_steps": 40}, workers=1)
     assert run_episodes(cfg, progress=False, backend=batched_backend) == \
-        run_episodes(cfg, progress=False)
+        run_episodes(cfg, progress=False, backend=local_backend)
+
+
+def test_batched_is_evaluates_default_backend() -> None:
+    import inspect
+
+    from baselines import evaluate as ev
+    from baselines.sweep import run_sweep
+
+    assert ev.DEFAULT_BACKEND == "batched"
+    assert ev.build_parser().parse_args(["--out", "x"]).backend == "batched"
+    for fn in (ev.evaluate, ev.run_episodes, run_sweep):
+        assert inspect.signature(fn).parameters["backend"].default is ev.batched_backend
+
+
+def test_unbatchable_cases_run_episode_by_episode(capsys: pytest.CaptureFixture[str]) -> None:
+    """A force robot model is off the fast path: its episodes run one by one, said once,
+    equal to the local backend's; a study's own runner is never batched (and not announced)."""
+    from baselines.batched_eval import batched_backend, unbatchable_reason
+    from baselines.evaluate import EvalConfig, local_backend, run_episodes
+
+    mecanum = EvalConfig(cases=("adapted_rpso_dvc",), repeats=2, workers=1,
+                         env={"robot_model": "mecanum", "max_steps": 30})
+    assert "off the batched fast path: robot_model='mecanum'" in \
+        unbatchable_reason("adapted_rpso_dvc", mecanum)
+    assert unbatchable_reason("adapted_rpso_dvc", EvalConfig(cases=("adapted_rpso_dvc",))) \
+        is None
+
+    class Runner:
+        def run_episode(self, case: str, seed: int) -> None:  # pragma: no cover - not run
+            raise AssertionError
+
+    assert unbatchable_reason("adapted_rpso_dvc", Runner()) == "a study's own episode runner"
+    got = run_episodes(mecanum, progress=False, backend=batched_backend)
+    err = capsys.readouterr().err
+    assert err.count("runs episode by episode (off the batched fast path") == 1
+    assert got == run_episodes(mecanum, progress=False, backend=local_backend)
+
+
+def test_batched_chunks_hold_at_most_max_chunk_episodes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Finished chunks reach the journal while later ones run: a case's seeds split into
+    chunks of at most MAX_CHUNK, in seed order, the results those of the whole batch."""
+    from baselines import batched_eval
+    from baselines.evaluate import EvalConfig, local_backend, run_episodes
+
+    sizes = []
+    run_case = batched_eval.run_case
+
+    def recorded(case, seeds, cfg):  # noqa: ANN001, ANN202
+        sizes.append(list(seeds))
+        return run_case(case, seeds, cfg)
+
+    monkeypatch.setattr(batched_eval, "MAX_CHUNK", 3)
+    monkeypatch.setattr(batched_eval, "run_case", recorded)
+    cfg = EvalConfig(cases=("adapted_rpso_dvc",), repeats=7, workers=1, env={"max_steps": 25})
+    got = run_episodes(cfg, progress=False, backend=batched_eval.batched_backend)
+    assert sizes == [[0, 1, 2], [3, 4, 5], [6]]
+    assert got == run_episodes(cfg, progress=False, backend=local_backend)
 
 
 def test_evaluate_backend_batched_gives_the_local_files_and_resumes(tmp_path: Path) -> None:
@@ -451,13 +508,14 @@ def test_evaluate_backend_batched_gives_the_local_files_and_resumes(tmp_path: Pa
         Journal,
         evaluate,
         get_backend,
+        local_backend,
         run_episodes,
     )
 
     cfg = EvalConfig(cases=("adapted_rpso_dvc", "original_rpso_rho2"), repeats=4, workers=2,
                      env={"max_steps": 60})
     batched = get_backend("batched")
-    evaluate(cfg, tmp_path / "local", progress=False, plots=False)
+    evaluate(cfg, tmp_path / "local", progress=False, plots=False, backend=local_backend)
     evaluate(cfg, tmp_path / "batched", progress=False, plots=False, backend=batched)
     cut = tmp_path / "cut"
     cut.mkdir()
