@@ -104,14 +104,14 @@ rounds it up to whole rollouts of ``n_steps`` × slots.
 
 **Vector env.** ``--vec-env batched`` (the default) steps the ``n_envs`` swarms as one
 :class:`~swarm_env.vector.BatchedSwarmEnv` through :class:`agents.vec_env.BatchedVecEnv`, with
-the action wrapper batched (:class:`~swarm_env.vector.BatchedVelocityBounds`);
+the action wrapper and the shield batched (:class:`~swarm_env.vector.BatchedVelocityBounds`,
+:class:`~swarm_env.vector.BatchedSafetyShield`);
 ``--vec-env supersuit`` is the SuperSuit chain of :mod:`agents.envs`. Both give the same slots,
 observations, rewards and episode ends for the same seeds and actions (tested slot for slot
 for every ``--wrapper``), so a model trained on either evaluates the same way
 (``baselines.evaluate --model``). Their episodes differ after a swarm's first one: the batched
 env reseeds swarm b's k-th automatic reset with seed + b + k·n_envs, SuperSuit continues each
-copy's generator. ``--shield`` trains on SuperSuit (the default with it; ``batched`` with
-``--shield`` is an error): the shield is not batched. ``config.json`` records ``vec_env``, a
+copy's generator. ``config.json`` records ``vec_env``, a
 resume key; resuming without ``--vec-env`` continues on the recorded one (a run saved before
 the key existed was SuperSuit).
 
@@ -643,8 +643,8 @@ def train(
             *Logging*); False: stdout only. Either way nothing is written outside ``out``.
         vec_env: ``"batched"`` (:class:`agents.vec_env.BatchedVecEnv`) or ``"supersuit"``
             (:func:`agents.envs.make_vec_env`); None: the resumed run's (``"supersuit"`` if
-            its config.json predates the key), else ``"supersuit"`` with a shield and
-            ``"batched"`` without (module docstring, *Vector env*). Recorded as ``vec_env``.
+            its config.json predates the key), else ``"batched"`` (module docstring,
+            *Vector env*). Recorded as ``vec_env``.
 
     Raises:
         TrainingInterrupted: on KeyboardInterrupt during training, after saving the run
@@ -680,10 +680,7 @@ def train(
         if vec_env is None:  # continue on the recorded run's vector env
             vec_env = point.config.get("vec_env", VEC_ENV_BEFORE_THE_KEY)
     if vec_env is None:
-        vec_env = "supersuit" if shield["shield"] else "batched"
-    if vec_env == "batched" and shield["shield"]:
-        raise ValueError("vec_env='batched' has no SafetyShield: train a shield run with "
-                         "vec_env='supersuit' (the default with a shield)")
+        vec_env = "batched"
     if point is not None:
         n_slots = n_envs * config.n_robots
         check_resume_config(point.config, {
@@ -718,7 +715,7 @@ def train(
 
         vec_env = SwarmEpisodeMonitor(BatchedVecEnv(
             n_envs, wrapper=wrapper, wrapper_max_speed=wrapper_max_speed, beta=beta,
-            config=config), n_envs)
+            shield_margin=shield_margin, config=config), n_envs)
     else:
         vec_env = make_vec_env(
             lambda: make_env(config, wrapper, wrapper_max_speed, beta, **shield), n_envs)
@@ -953,7 +950,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the shield's margin, m (with --shield)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default=None,
                    help="sb3: batched (agents.vec_env, default) or supersuit (agents.envs; the "
-                        "default with --shield, and when resuming a run recorded with it)")
+                        "default when resuming a run recorded with it)")
     hp = p.add_argument_group(
         "hyperparameters (default: per algorithm, see agents.train.HYPERPARAMETERS; "
         "--backend rllib: agents.rllib.HYPERPARAMETERS, SB3's PPO values under the same names)")

@@ -21,8 +21,10 @@ Actions: ``wrapper`` is :func:`agents.envs.make_env`'s (``"pso"``, ``"clip"``: t
 :class:`~swarm_env.vector.BatchedVelocityBounds`, with its per-env per-robot u[k] reset with
 each swarm's episode; ``"none"``: the env's own velocity commands in m/s, saturated by the env),
 so the slots equal the SuperSuit chain of ``make_env(config, wrapper)`` and the action space is
-that wrapper's. The :class:`~swarm_env.wrappers.SafetyShield` is not available here
-(``agents.train --shield`` trains on the SuperSuit chain). The slot that ends a swarm's
+that wrapper's. ``shield_margin`` puts the batched :class:`~swarm_env.wrappers.SafetyShield`
+(:class:`~swarm_env.vector.BatchedSafetyShield`) under the bounds, in the single chain's order
+``VelocityBounds(SafetyShield(env))`` (``make_env(..., shield=True)``), slot for slot the same.
+The slot that ends a swarm's
 episode carries ``final_swarm`` (the swarm metrics at the end, as
 :class:`agents.envs.BlackDeath` does), so :class:`agents.envs.SwarmEpisodeMonitor` can wrap
 this env as it wraps the SuperSuit one.
@@ -37,7 +39,12 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from swarm_env.vector import SWARM_KEYS, BatchedSwarmEnv, BatchedVelocityBounds
+from swarm_env.vector import (
+    SWARM_KEYS,
+    BatchedSafetyShield,
+    BatchedSwarmEnv,
+    BatchedVelocityBounds,
+)
 
 __all__ = ["BatchedVecEnv"]
 
@@ -51,21 +58,25 @@ class BatchedVecEnv(VecEnv):
         wrapper: ``"pso"``, ``"clip"`` or ``"none"`` (default; module docstring).
         wrapper_max_speed, beta: VelocityBounds' U and β (as :func:`agents.envs.make_env`'s
             ``max_speed`` and ``beta``); ignored for ``"none"``.
+        shield_margin: the :class:`~swarm_env.vector.BatchedSafetyShield`'s margin (m); None
+            (default): no shield.
         **env_kwargs: the single env's keywords.
     """
 
     def __init__(self, n_envs: int = 1, *, wrapper: str = "none",
                  wrapper_max_speed: float | None = None, beta: float = 0.9,
-                 **env_kwargs: Any) -> None:
+                 shield_margin: float | None = None, **env_kwargs: Any) -> None:
         from agents.envs import WRAPPERS
 
         if wrapper not in WRAPPERS:
             raise ValueError(f"wrapper must be one of {list(WRAPPERS)}, got {wrapper!r}")
         batched = BatchedSwarmEnv(n_envs, autoreset_mode="same_step", **env_kwargs)
         self.wrapper = wrapper
-        self.venv: BatchedSwarmEnv | BatchedVelocityBounds = batched
+        self.venv: BatchedSwarmEnv | BatchedSafetyShield | BatchedVelocityBounds = batched
+        if shield_margin is not None:
+            self.venv = BatchedSafetyShield(batched, margin=shield_margin)
         if wrapper != "none":
-            self.venv = BatchedVelocityBounds(batched, max_speed=wrapper_max_speed, beta=beta,
+            self.venv = BatchedVelocityBounds(self.venv, max_speed=wrapper_max_speed, beta=beta,
                                               mode=wrapper)
         self.n_swarms, self.n_robots = batched.num_envs, batched.n_robots
         self.render_mode = None

@@ -88,16 +88,21 @@ def test_batched_bounds_reject_bad_actions() -> None:
         BatchedVelocityBounds(BatchedSwarmEnv(2), mode="fast")
 
 
-@pytest.mark.parametrize("wrapper", ["pso", "clip", "none"])
-def test_slots_equal_the_supersuit_chain_for_each_wrapper(wrapper: str) -> None:
-    """Same seeds and actions: BatchedVecEnv(wrapper=...) and make_vec_env(make_env(...,
-    wrapper)) give the same action space, observations, rewards, dones, terminal observations,
-    TimeLimit flags and episode statistics, slot for slot, through the first episode."""
+@pytest.mark.parametrize(("wrapper", "shield"), [("pso", False), ("clip", False),
+                                                 ("none", False), ("pso", True),
+                                                 ("none", True)])
+def test_slots_equal_the_supersuit_chain_for_each_wrapper(wrapper: str, shield: bool) -> None:
+    """Same seeds and actions: BatchedVecEnv(wrapper=..., shield_margin=...) and
+    make_vec_env(make_env(..., wrapper, shield=...)) give the same action space, observations,
+    rewards, dones, terminal observations, TimeLimit flags and episode statistics, slot for
+    slot, through the first episode."""
     config = SwarmConfig().with_overrides(max_steps=25)
     from agents.envs import SwarmEpisodeMonitor
 
-    ours = SwarmEpisodeMonitor(BatchedVecEnv(2, wrapper=wrapper, max_steps=25), 2)
-    theirs = make_vec_env(lambda: make_env(config, wrapper=wrapper), n_envs=2)
+    margin = 1e-3 if shield else None
+    ours = SwarmEpisodeMonitor(BatchedVecEnv(2, wrapper=wrapper, max_steps=25,
+                                             shield_margin=margin), 2)
+    theirs = make_vec_env(lambda: make_env(config, wrapper=wrapper, shield=shield), n_envs=2)
     assert ours.action_space == theirs.action_space
     ours.seed(4)
     theirs.seed(4)
@@ -131,8 +136,10 @@ def test_slots_equal_the_supersuit_chain_for_each_wrapper(wrapper: str) -> None:
         if not first.any():
             break
     assert not first.any() and saw_truncated
-    if wrapper != "clip":  # clip's reachable set is slow to build up speed: nobody crashes
+    if wrapper != "clip" and not shield:  # clip builds up speed slowly: nobody crashes
         assert saw_dead
+    if shield:  # behind the shield nobody crashes
+        assert not saw_dead
 
 
 def _run(out: Path, **kwargs: object) -> dict:
@@ -199,9 +206,31 @@ def test_train_vec_env_choices(tmp_path: Path) -> None:
 
     with pytest.raises(ValueError, match="vec_env must be one of"):
         train("ppo", 10, out=tmp_path / "x", vec_env="gpu")
-    with pytest.raises(ValueError, match="shield"):
-        train("ppo", 10, out=tmp_path / "x", vec_env="batched", shield_margin=1e-3)
     args = build_parser().parse_args(["--out", "x"])
-    assert args.vec_env is None  # batched, or supersuit with --shield or on resume as recorded
+    assert args.vec_env is None  # batched, or on resume as recorded
     assert build_parser().parse_args(["--out", "x", "--vec-env", "supersuit"]).vec_env == \
         "supersuit"
+
+
+def test_train_behind_the_shield_on_the_batched_env_and_evaluate_with_it(tmp_path: Path) -> None:
+    """``agents.train --shield``: the default (batched) vector env carries the shield, the run
+    records it, and ``baselines.evaluate --model`` puts it back in the loop: no robot lost,
+    interventions in the training episodes' infos."""
+    from agents.policy import load_model_case
+    from swarm_env.policy import rollout
+
+    cfg = _run(tmp_path / "sh", shield_margin=1e-3)
+    assert cfg["vec_env"] == "batched" and cfg["shield"] == {"margin": 1e-3}
+    env, policy = load_model_case(tmp_path / "sh", {"n_robots": 3, "max_steps": 20})
+    assert type(env).__name__ == "VelocityBounds"
+    assert type(env.env).__name__ == "SafetyShield"
+    for seed in range(3):
+        assert rollout(env, policy, seed).final_collided == 0
+    vec = BatchedVecEnv(2, wrapper="pso", shield_margin=1e-3, n_robots=3, max_steps=20)
+    vec.reset()
+    rng = np.random.default_rng(0)
+    scaled = 0
+    for _ in range(20):
+        vec.step(rng.uniform(-1.5, 1.5, (6, 2)))
+        scaled += int(vec.venv.env.last_flag.astype(bool).sum())
+    assert scaled > 0

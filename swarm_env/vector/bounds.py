@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from swarm_env.tuning import Tuning
 from swarm_env.vector.batched import BatchedSwarmEnv, acting_actions
+from swarm_env.vector.shield import BatchedSafetyShield
 from swarm_env.wrappers import VelocityBounds, bounded_command
 
 __all__ = ["BatchedVelocityBounds"]
@@ -39,7 +40,9 @@ class BatchedVelocityBounds:
     envs of ``env`` at once (module docstring).
 
     Args:
-        env: the :class:`~swarm_env.vector.BatchedSwarmEnv`.
+        env: the :class:`~swarm_env.vector.BatchedSwarmEnv`, or its
+            :class:`~swarm_env.vector.BatchedSafetyShield` (``VelocityBounds(SafetyShield(env))``,
+            the single wrappers' order).
         max_speed, beta, mode, tuning: as :class:`~swarm_env.wrappers.VelocityBounds`.
 
     Attributes:
@@ -53,11 +56,12 @@ class BatchedVelocityBounds:
             non-finite action of a robot that acts (naming env and robot).
     """
 
-    def __init__(self, env: BatchedSwarmEnv, max_speed: float | None = None, beta: float = 0.9,
-                 mode: str = "pso", tuning: Tuning | None = None) -> None:
-        if not isinstance(env, BatchedSwarmEnv):
-            raise ValueError(f"env must be a swarm_env.vector.BatchedSwarmEnv, got "
-                             f"{type(env).__name__}")
+    def __init__(self, env: BatchedSwarmEnv | BatchedSafetyShield,
+                 max_speed: float | None = None, beta: float = 0.9, mode: str = "pso",
+                 tuning: Tuning | None = None) -> None:
+        if not isinstance(env, BatchedSwarmEnv | BatchedSafetyShield):
+            raise ValueError(f"env must be a swarm_env.vector.BatchedSwarmEnv (or its "
+                             f"BatchedSafetyShield), got {type(env).__name__}")
         self.env = env
         self.single = VelocityBounds(env.template, max_speed=max_speed, beta=beta, mode=mode,
                                      tuning=tuning)
