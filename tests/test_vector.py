@@ -151,8 +151,7 @@ def test_fast_path_options_equal_the_single_env(kw: dict) -> None:
     _check_identity({**kw, "max_steps": 80}, 2, 3, steps=80, policy_case="adapted_rpso_dvc")
 
 
-@pytest.mark.parametrize("kw", [{"robot_model": "mecanum"}, {"scenario": "moving_source"},
-                                {"comm_range": 5.0}, {"range_noise": 0.05}])
+@pytest.mark.parametrize("kw", [{"robot_model": "mecanum"}, {"robot_model": "diff_drive"}])
 def test_the_fallback_warns_and_equals_the_single_env(kw: dict) -> None:
     with pytest.warns(BatchedFallbackWarning, match="loop"):
         venv = BatchedSwarmEnv(2, **kw)

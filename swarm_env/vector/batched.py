@@ -72,17 +72,23 @@ from gymnasium import spaces
 
 from swarm_env import _jit, contacts, streams
 from swarm_env.env import SwarmEnv
+from swarm_env.memory import SwarmMemory
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
-from swarm_env.scenario import Forest, GapCourse, ObstacleCourse
-from swarm_env.sensors import SectorRangeSensor
-from swarm_env.sensors.sectors import _DENSE_ROBOTS, _EDGE_EPS, _KERNEL_ROBOTS
+from swarm_env.scenario import Forest, GapCourse, GoalReaching, MovingSource, ObstacleCourse
+from swarm_env.sensors import CostSensor, Odometry, SectorRangeSensor
+from swarm_env.sensors.sectors import _DENSE_ROBOTS, _EDGE_EPS, _KERNEL_ROBOTS, SectorReadings
 from swarm_env.vector import kernels
 
 __all__ = ["AUTORESET_MODES", "BatchedFallbackWarning", "BatchedSwarmEnv", "acting_actions",
            "fallback_reason"]
 
 AUTORESET_MODES: tuple[str, ...] = ("next_step", "same_step", "disabled")
-_FAST_SCENARIOS = (ObstacleCourse, Forest, GapCourse)  # static cost field, default rules
+_FAST_SCENARIOS = (ObstacleCourse, Forest, GapCourse, MovingSource, GoalReaching)
+_SHARED_MOTIONS = ("linear", "circle")  # the source's path depends on the time only
+_KNOWN_MOTIONS = ("static", *_SHARED_MOTIONS, "waypoints")  # waypoints: a path per env
+# the kinds of noise of the single env's sensors (the names their ``kind_rng`` draws under)
+_POSITION_NOISE, _COST_NOISE, _RANGE_NOISE, _DROPOUT = ("position_noise", "cost_noise",
+                                                        "range_noise", "dropout")
 _FAST_MODELS = (IdealModel, HolonomicModel)
 SWARM_KEYS: tuple[str, ...] = ("fitness", "n_collided", "n_operational", "collided_fraction",
                                "layers_passed")
@@ -99,16 +105,13 @@ def fallback_reason(env: SwarmEnv) -> str | None:
     if type(env.scenario) not in _FAST_SCENARIOS:
         return (f"scenario={env.scenario.name!r} (the fast path has "
                 f"{[c.name for c in _FAST_SCENARIOS]})")
-    mem = env.config.memory
-    if mem.comm_range is not None or mem.comm_delay or env.scenario.pinned_global_best:
-        return "a limited comm_range, a comm_delay or a pinned global best"
-    if env.odometry.position_noise or env.cost_sensor.noise:
-        return "position_noise or cost_noise"
+    if isinstance(env.scenario, MovingSource) and env.scenario.motion not in _KNOWN_MOTIONS:
+        return f"source_motion={env.scenario.motion!r} (the fast path has {_KNOWN_MOTIONS})"
+    if (type(env.memory) is not SwarmMemory or type(env.odometry) is not Odometry
+            or type(env.cost_sensor) is not CostSensor):
+        return "a memory, odometry or cost sensor other than the env's own classes"
     if len(env.sensors) != 1 or type(env.sensors[0]) is not SectorRangeSensor:
-        return "sensors other than the one default SectorRangeSensor"
-    sensor = env.sensors[0]
-    if sensor.range_noise or sensor.sector_dropout:
-        return "range_noise or sector_dropout"
+        return "sensors other than one SectorRangeSensor"
     if env.render_mode is not None:
         return "render_mode"
     if _jit.AVAILABLE and env.n_robots > _KERNEL_ROBOTS:
@@ -152,6 +155,8 @@ class BatchedSwarmEnv:
     Args:
         num_envs: B ≥ 1.
         autoreset_mode: ``"next_step"`` (default), ``"same_step"`` or ``"disabled"``.
+        loop: run the loop of single envs even where the compiled step could run (the
+            reference a benchmark or a test compares the compiled step with).
         **env_kwargs: the single env's keywords (``config``, ``course``, ``sensors`` and every
             flat config keyword).
 
@@ -166,7 +171,7 @@ class BatchedSwarmEnv:
     metadata = {"name": "swarm_v0_batched", "autoreset_modes": AUTORESET_MODES}
 
     def __init__(self, num_envs: int, *, autoreset_mode: Any = "next_step",
-                 **env_kwargs: Any) -> None:
+                 loop: bool = False, **env_kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
@@ -189,14 +194,18 @@ class BatchedSwarmEnv:
         speed = self.single_action_space.high[0]
         self.observation_space = spaces.Box(-np.inf, np.inf, (b, n, self.obs_dim), np.float32)
         self.action_space = spaces.Box(-speed, speed, (b, n, 2), np.float32)
+        if not isinstance(loop, bool):
+            raise ValueError(f"loop must be True or False, got {loop!r}")
         self.fallback_reason = fallback_reason(template)
-        self.fast = self.fallback_reason is None
+        self.fast = self.fallback_reason is None and not loop
         if self.fast:
             self._backend: _FastBackend | _LoopBackend = _FastBackend(template, b)
         else:
-            warnings.warn(f"BatchedSwarmEnv: {self.fallback_reason} is not on the compiled "
-                          f"batched step; stepping {b} single envs in a loop (the same "
-                          "episodes, not faster)", BatchedFallbackWarning, stacklevel=2)
+            if self.fallback_reason is not None:
+                warnings.warn(f"BatchedSwarmEnv: {self.fallback_reason} is not on the "
+                              f"compiled batched step; stepping {b} single envs in a loop "
+                              "(the same episodes, not faster)", BatchedFallbackWarning,
+                              stacklevel=2)
             self._backend = _LoopBackend(template, b, env_kwargs)
         self.live = np.zeros((b, n), dtype=bool)
         self.episode_seeds = np.zeros(b, dtype=np.int64)
@@ -297,9 +306,8 @@ class BatchedSwarmEnv:
         resetting = self._needs_reset.copy()
         stepping = ~self._over & ~resetting
         acted = self.live & stepping[:, None]
-        commands = self._check_actions(actions, acted)
         backend = self._backend
-        reward, collided = backend.step(commands, stepping, acted)
+        reward, collided = backend.step(acting_actions(actions, acted), stepping, acted)
         truncated = stepping & (backend.step_count >= self.max_steps)
         terminations = acted & ~backend.active
         truncations = acted & backend.active & truncated[:, None]
@@ -327,12 +335,6 @@ class BatchedSwarmEnv:
         infos["collided"] = terminations
         infos.update(infos_extra)
         return backend.obs.copy(), rewards, terminations, truncations, infos
-
-    def _check_actions(self, actions: Any, acted: np.ndarray) -> np.ndarray:
-        """(B, N, 2) float64 commands of the robots that act (0 elsewhere), saturated."""
-        b, n = self.num_envs, self.n_robots
-        a = acting_actions(actions, acted)
-        return saturate(a.reshape(b * n, 2), self.template.model.max_speed).reshape(b, n, 2)
 
     def _infos(self, reset: np.ndarray, acted: np.ndarray, ended: np.ndarray) -> dict[str, Any]:
         backend = self._backend
@@ -369,28 +371,26 @@ class _FastBackend:
         self.substeps = 1 if self.ideal else model.substeps
         self.max_dv = 0.0 if self.ideal else float(model.max_dv)
         self.h = float(model.h)
+        self.max_speed = float(model.max_speed)
+        self.dt = float(env.dt)
         self.radius = float(cfg.robot.radius)
         self.obstacles = np.ascontiguousarray(self.env.course.obstacles, dtype=np.float64)
         self.walls = np.ascontiguousarray(self.env.course.walls, dtype=np.float64)
-        self.source = np.array(self.env.course.source, dtype=np.float64)
         self.layer_x = np.asarray(self.env.course.layer_x, dtype=np.float64)
-        self.decay = env.memory._decay
-        self.growth = float(env.memory._growth)
         self.progress_weight = float(cfg.reward.progress_weight)
         self.collision_penalty = float(cfg.reward.collision_penalty)
+        self._init_source(env, b)
+        self._init_memory(env, b, n)
         sensor = env.sensors[0]
         self.scanner = sensor.scanner
         self.s = s = sensor.n_sectors
+        self.sensor_range = float(sensor.range)
         self.positions = np.zeros((b, n, 2))
         self.velocities = np.zeros((b, n, 2))
         self.active = np.zeros((b, n), dtype=bool)
         self.sensing = np.zeros((b, n), dtype=bool)  # rows scanned (and observed) last
         self._unsensed = np.zeros((b, n), dtype=bool)
         self.last_command = np.zeros((b, n, 2))
-        self.personal_best = np.zeros((b, n, 2))
-        self.personal_best_cost = np.zeros((b, n))
-        self.received = np.zeros((b, n, 2))
-        self.received_cost = np.zeros((b, n))
         self.cost = np.zeros((b, n))
         self.previous_cost = np.zeros((b, n))
         self.reward = np.zeros((b, n))
@@ -399,17 +399,20 @@ class _FastBackend:
         self.direction = np.zeros((b, n, s, 2))
         self.present = np.zeros((b, n, s), dtype=bool)
         self.body = np.zeros((b, n, s), dtype=np.intp)
+        self.robot_ranges = bool(sensor.robot_ranges)
+        self.robot_distance = np.zeros((b, n, s))
         self.step_count = np.zeros(b, dtype=np.int64)
         self.fitness = np.zeros(b)
         self.n_active = np.zeros(b, dtype=np.int64)
         self.obs = np.zeros((b, n, env.obs_dim), dtype=np.float32)
         self._no = np.zeros(b, dtype=bool)
+        self._init_noise(env, b, n, s)
         flat = b * n
         blocks = {
-            "position": self.positions.reshape(flat, 2),
+            "position": self.odometry.reshape(flat, 2),
             "velocity": self.velocities.reshape(flat, 2),
             "last_command": self.last_command.reshape(flat, 2),
-            "cost": self.cost.reshape(flat, 1),
+            "cost": self.measured_cost.reshape(flat, 1),
             "personal_best": self.personal_best.reshape(flat, 2),
             "personal_best_cost": self.personal_best_cost.reshape(flat, 1),
             "global_best": self.received.reshape(flat, 2),
@@ -419,6 +422,8 @@ class _FastBackend:
         }
         self._present_f64 = np.zeros((flat, s))
         blocks["sector_present"] = self._present_f64
+        if self.robot_ranges:
+            blocks["sector_robot_distance"] = self.robot_distance.reshape(flat, s)
         names = [f.name for f in env.obs_layout.fields]
         if sorted(names) != sorted(blocks):  # pragma: no cover - fallback_reason excludes it
             raise RuntimeError(f"unexpected observation fields {names}")
@@ -429,33 +434,147 @@ class _FastBackend:
                            int(sc._cell_max[1]), int(sc._ny), len(sc.obstacles), sc.radius,
                            sc.range, s, _EDGE_EPS, sc._robot_cell if n > _DENSE_ROBOTS else 0.0)
 
+    # --- the parts the options add -----------------------------------------------------------
+    def _init_source(self, env: SwarmEnv, b: int) -> None:
+        """Where each env's source is (``sources`` (B, 2)) and how it moves: fixed (the static
+        scenarios, or no motion), one path for every env (``linear``, ``circle``: tabulated
+        per step) or one path per env (``waypoints``: each env its own scenario copy, which
+        draws its waypoints from its episode's stream)."""
+        scenario = env.scenario
+        self.sources = np.tile(np.array(env.course.source, dtype=np.float64), (b, 1))
+        self.source_stats = isinstance(scenario, MovingSource)  # SourceMetrics
+        self.arrival_radius = float(scenario.arrival_radius) if self.source_stats else 0.0
+        self.arrival = np.full(b, np.nan)  # arrival_time, NaN: not yet (None)
+        self.source_distance = np.zeros(b)
+        self.n_within = np.zeros(b, dtype=np.int64)
+        moving = self.source_stats and scenario.speed != 0.0 and scenario.motion != "static"
+        self._source_table: np.ndarray | None = None
+        self._scenarios: list[Any] | None = None
+        if moving and scenario.motion in _SHARED_MOTIONS:
+            steps = env.max_steps + 1
+            self._source_table = np.array([scenario.source(k * env.dt) for k in range(steps)],
+                                          dtype=np.float64)
+        elif moving:  # waypoints
+            self._scenarios = [copy.copy(scenario) for _ in range(b)]
+
+    def _init_memory(self, env: SwarmEnv, b: int, n: int) -> None:
+        """The swarm memory's state per env and its communication (:mod:`swarm_env.memory`):
+        the ring of the last comm_delay + 1 steps' bests for a limited range or a delay."""
+        mem = env.memory
+        self.decay = mem._decay
+        self.growth = float(mem._growth)
+        self.local = bool(mem._local)
+        self.has_range = mem._range is not None
+        self.comm_range = float(mem._range) if self.has_range else 0.0
+        self.comm_delay = int(mem._delay)
+        self.delayed_growth = float(mem._delayed_growth)
+        self.pinned = mem._pinned is not None
+        self.pinned_point = (np.array(mem._pinned, dtype=np.float64) if self.pinned
+                             else np.zeros(2))
+        self.pinned_cost = float(mem._pinned_cost)
+        self.personal_best = np.zeros((b, n, 2))
+        self.personal_best_cost = np.zeros((b, n))
+        self.received = np.zeros((b, n, 2))
+        self.received_cost = np.zeros((b, n))
+        k = self.comm_delay + 1 if self.local else 1
+        self.history_best = np.zeros((b, k, n, 2))
+        self.history_cost = np.zeros((b, k, n))
+        self.history_where = np.zeros((b, k, n, 2))
+
+    def _init_noise(self, env: SwarmEnv, b: int, n: int, s: int) -> None:
+        """The sensing noise: per env and kind the single env's generator (its sensor's stream,
+        :func:`swarm_env.streams.kind_generator`), the buffers its draws go into (each env's
+        row drawn in one call, as the single env draws it), and the measured position and
+        cost (the true arrays themselves when noiseless)."""
+        sensor = env.sensors[0]
+        self.position_sigma = float(env.odometry.position_noise)
+        self.cost_sigma = float(env.cost_sensor.noise)
+        self.range_sigma = float(sensor.range_noise)
+        self.dropout_p = float(sensor.sector_dropout)
+        self.position_noise = np.zeros((b, n, 2))
+        self.cost_noise = np.zeros((b, n))
+        self.range_noise = np.zeros((b, n, s))
+        self.dropout_draw = np.zeros((b, n, s))
+        self.odometry = np.zeros((b, n, 2)) if self.position_sigma else self.positions
+        self.measured_cost = np.zeros((b, n)) if self.cost_sigma else self.cost
+        # (sensor name, kind, draw, buffer, scale): scale σ for a normal draw, None for uniform
+        kinds = [(env.odometry.name, _POSITION_NOISE, self.position_sigma, self.position_noise),
+                 (env.cost_sensor.name, _COST_NOISE, self.cost_sigma, self.cost_noise),
+                 (sensor.name, _RANGE_NOISE, self.range_sigma, self.range_noise),
+                 (sensor.name, _DROPOUT, self.dropout_p, self.dropout_draw)]
+        self._noise = [(name, kind, None if kind == _DROPOUT else level, buffer, list(buffer))
+                       for name, kind, level, buffer in kinds if level > 0.0]
+        self._noise_rngs: list[list[np.random.Generator | None]] = [
+            [None] * b for _ in self._noise]
+
+    def _seed_noise(self, e: int, root: np.random.SeedSequence) -> None:
+        """Env e's noise generators for the episode of seed sequence ``root``."""
+        for rngs, (name, kind, *_) in zip(self._noise_rngs, self._noise, strict=True):
+            rngs[e] = streams.kind_generator(streams.source_generator(root, name), kind)
+
+    def _draw_noise(self, rows: list[int]) -> None:
+        """This step's noise draws of the envs ``rows``: per env and kind one call of its
+        generator, the shape the single env draws (every robot and sector)."""
+        everyone = len(rows) == self.num_envs
+        for rngs, (_, _, sigma, buffer, views) in zip(self._noise_rngs, self._noise,
+                                                       strict=True):
+            if sigma is None:  # dropout: uniform draws, compared with p in the kernel
+                for e in rows:
+                    rngs[e].random(out=views[e])
+                continue
+            for e in rows:
+                rngs[e].standard_normal(out=views[e])
+            # normal(0, σ) is 0 + σ·z (NumPy's random_normal), elementwise
+            if everyone:
+                np.multiply(buffer, sigma, out=buffer)
+                np.add(buffer, 0.0, out=buffer)
+            else:
+                buffer[rows] = 0.0 + sigma * buffer[rows]
+
+    def _move_sources(self, rows: list[int]) -> None:
+        if self._source_table is not None:
+            np.take(self._source_table, self.step_count, axis=0, out=self.sources)
+        elif self._scenarios is not None:
+            for e in rows:
+                self.sources[e] = self._scenarios[e].source(int(self.step_count[e]) * self.dt)
+
+    # --- episode -------------------------------------------------------------------------------
     def reset(self, mask: np.ndarray, seeds: np.ndarray, positions: np.ndarray | None) -> None:
         env = self.env
         for b in np.flatnonzero(mask).tolist():
-            rng = streams.generator(streams.root(int(seeds[b])))
-            env.scenario.reset(rng)
+            root = streams.root(int(seeds[b]))
+            rng = streams.generator(root)
+            scenario = env.scenario if self._scenarios is None else self._scenarios[b]
+            scenario.reset(rng)
             if positions is not None:
                 try:
                     start = env._check_positions(positions[b])
                 except ValueError as err:
                     raise ValueError(f"env {b}: {err}") from None
             else:
-                start = env.scenario.sample_start(rng)
+                start = scenario.sample_start(rng)
             self.positions[b] = start
+            if self._noise:
+                self._seed_noise(b, root)
         self.velocities[mask] = 0.0
         self.active[mask] = True
         self.last_command[mask] = 0.0
         self.step_count[mask] = 0
         self.collided[mask] = False
         self.sensing[mask] = True
+        self.arrival[mask] = np.nan
         self._measure(mask, mask)
         self._fill()
 
-    def step(self, commands: np.ndarray, stepping: np.ndarray,
+    def step(self, actions: np.ndarray, stepping: np.ndarray,
              acted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One step of the stepping envs under ``actions`` (B, N, 2), 0 for the robots that
+        do not act, saturated here as the single env's robot model saturates them."""
+        b, n = self.num_envs, self.n
+        commands = saturate(actions.reshape(b * n, 2), self.max_speed).reshape(b, n, 2)
         np.copyto(self.last_command, commands, where=acted[..., None])
         self.collided[:] = False
-        args = (commands, stepping, self.ideal, self.substeps, self.dt_step, self.max_dv,
+        args = (commands, stepping, self.ideal, self.substeps, self.dt, self.max_dv,
                 self.h, self.positions, self.velocities, self.active, self.obstacles,
                 self.walls, self.radius, kernels.BROAD_PHASE_MARGIN, self.collided)
         if kernels.advance_kernel is not None:
@@ -469,17 +588,25 @@ class _FastBackend:
         self._fill()
         return self.reward, self.collided
 
-    @property
-    def dt_step(self) -> float:
-        return float(self.env.dt)
-
     def _measure(self, stepping: np.ndarray, first: np.ndarray) -> None:
-        args = (stepping, first, self.positions, self.active, self.source, self.decay,
-                self.growth, self.personal_best, self.personal_best_cost, self.received,
-                self.received_cost, self.previous_cost, self.cost, self.collided,
-                self.progress_weight, self.collision_penalty, self.reward, self.fitness,
-                self.n_active, *self._scan_args, self.sensing, self.distance, self.direction,
-                self.present, self.body)
+        if self._noise or self._scenarios is not None or self._source_table is not None:
+            rows = np.flatnonzero(stepping).tolist()
+            self._draw_noise(rows)
+            self._move_sources(rows)
+        args = (stepping, first, self.step_count, self.dt, self.positions, self.active,
+                self.collided, self.sources, self.position_sigma > 0.0, self.position_noise,
+                self.odometry, self.cost_sigma > 0.0, self.cost_noise, self.measured_cost,
+                self.decay, self.growth, self.personal_best, self.personal_best_cost,
+                self.received, self.received_cost, self.local, self.has_range,
+                self.comm_range, self.comm_delay, self.delayed_growth, self.history_best,
+                self.history_cost, self.history_where, self.pinned, self.pinned_point,
+                self.pinned_cost, self.previous_cost, self.cost, self.progress_weight,
+                self.collision_penalty, self.reward, self.fitness, self.n_active,
+                self.source_stats, self.arrival_radius, self.source_distance, self.n_within,
+                self.arrival, *self._scan_args, self.sensing, self.distance, self.direction,
+                self.present, self.body, self.robot_ranges, self.robot_distance,
+                self.range_sigma > 0.0, self.range_noise, self.dropout_p > 0.0,
+                self.dropout_draw, self.dropout_p)
         if kernels.measure_kernel is not None:
             kernels.measure_kernel(*args)
         else:
@@ -495,13 +622,18 @@ class _FastBackend:
     def metrics(self) -> dict[str, np.ndarray]:
         n = self.n
         n_collided = n - self.n_active
-        return {
+        out = {
             "fitness": self.fitness.copy(),
             "n_collided": n_collided,
             "n_operational": self.n_active.copy(),
             "collided_fraction": n_collided / n,
             "layers_passed": np.searchsorted(self.layer_x, self.fitness, side="left"),
         }
+        if self.source_stats:  # SourceMetrics' fields, in its order
+            out.update(source_x=self.sources[:, 0].copy(), source_y=self.sources[:, 1].copy(),
+                       source_distance=self.source_distance.copy(),
+                       n_within=self.n_within.copy(), arrival_time=self.arrival.copy())
+        return out
 
     def close(self) -> None:
         self.env.close()
@@ -568,35 +700,136 @@ def _advance_numpy(backend: _FastBackend, commands: np.ndarray, stepping: np.nda
 
 
 def _measure_numpy(backend: _FastBackend, stepping: np.ndarray, first: np.ndarray) -> None:
-    """:func:`swarm_env.vector.kernels.measure` on NumPy (the single env's NumPy path)."""
+    """:func:`swarm_env.vector.kernels.measure` on NumPy: the single env's NumPy path (its
+    memory, sensor and metrics arithmetic) on the stepping envs' rows."""
     bk = backend
     rows = np.flatnonzero(stepping)
     p = bk.positions[rows]
-    d = p - bk.source
+    d = p - bk.sources[rows][:, None, :]
     cost = np.hypot(d[..., 0], d[..., 1])
     bk.cost[rows] = cost
+    where = p
+    if bk.position_sigma:
+        p = p + bk.position_noise[rows]
+        bk.odometry[rows] = p
+    measured = cost
+    if bk.cost_sigma:
+        measured = cost + bk.cost_noise[rows]
+        bk.measured_cost[rows] = measured
     pb, pbc = bk.personal_best[rows], bk.personal_best_cost[rows]
     new = first[rows]
     if bk.decay:
         pbc[~new] *= bk.growth
     pbc[new] = np.inf
-    better = (bk.active[rows] | new[:, None]) & (cost < pbc)
+    better = (bk.active[rows] | new[:, None]) & (measured < pbc)
     pb[better] = p[better]
-    pbc[better] = cost[better]
+    pbc[better] = measured[better]
     g = np.argmin(pbc, axis=1)
     idx = np.arange(len(rows))
     bk.personal_best[rows], bk.personal_best_cost[rows] = pb, pbc
-    bk.received[rows] = pb[idx, g][:, None, :]
-    bk.received_cost[rows] = pbc[idx, g][:, None]
+    if bk.pinned:
+        bk.received[rows] = bk.pinned_point
+        bk.received_cost[rows] = bk.pinned_cost
+    elif bk.local:
+        _share_local_numpy(bk, rows, pb, pbc, where)
+    else:
+        bk.received[rows] = pb[idx, g][:, None, :]
+        bk.received_cost[rows] = pbc[idx, g][:, None]
     reward = bk.progress_weight * (bk.previous_cost[rows] - cost)
     reward = np.where(bk.collided[rows], reward - bk.collision_penalty, reward)
     bk.reward[rows] = np.where(new[:, None], 0.0, reward)
+    noisy = bk.range_sigma > 0.0 or bk.dropout_p > 0.0
+    sensor = bk.env.sensors[0]
     for k, e in enumerate(rows.tolist()):
-        rd = bk.scanner.sense(p[k])
-        bk.distance[e], bk.direction[e] = rd.distance, rd.direction
-        bk.present[e], bk.body[e] = rd.present, rd.body
-        bk.fitness[e] = p[k, :, 0].sum() / bk.n
+        rd = bk.scanner.sense(where[k])
+        robot = None
+        if bk.robot_ranges:
+            robot = sensor.robot_distances(where[k], bk.active[e],
+                                           none=np.inf if noisy else bk.sensor_range)
+        if noisy:
+            rd, robot = _corrupt_numpy(bk, e, rd, robot)
+        keep = bk.sensing[e]  # rows not scanned keep their last readings
+        bk.distance[e, keep], bk.direction[e, keep] = rd.distance[keep], rd.direction[keep]
+        bk.present[e, keep], bk.body[e, keep] = rd.present[keep], rd.body[keep]
+        if robot is not None:
+            bk.robot_distance[e, keep] = robot[keep]
+        bk.fitness[e] = where[k, :, 0].sum() / bk.n
     bk.n_active[rows] = bk.active[rows].sum(axis=1)
+    if bk.source_stats:
+        for k, e in enumerate(rows.tolist()):
+            _source_stats_numpy(bk, e, cost[k])
+
+
+def _share_local_numpy(bk: _FastBackend, rows: np.ndarray, pb: np.ndarray, pbc: np.ndarray,
+                       where: np.ndarray) -> None:
+    """:meth:`swarm_env.memory.SwarmMemory._share_local` per stepping env (its NumPy code)."""
+    n, delay = bk.n, bk.comm_delay
+    index = np.arange(n)
+    for k, e in enumerate(rows.tolist()):
+        t = int(bk.step_count[e])
+        slot = t % (delay + 1)
+        bk.history_best[e, slot], bk.history_cost[e, slot] = pb[k], pbc[k]
+        bk.history_where[e, slot] = where[k]
+        own = pbc[k]
+        if t < delay:
+            bk.received[e], bk.received_cost[e] = pb[k], own
+            continue
+        old = (t - delay) % (delay + 1)
+        best, cost, at = bk.history_best[e, old], bk.history_cost[e, old], bk.history_where[e, old]
+        heard = np.ones((n, n), dtype=bool)
+        if bk.has_range:
+            d = at[:, None, :] - at[None, :, :]
+            heard = np.hypot(d[..., 0], d[..., 1]) <= bk.comm_range
+        table = np.where(heard, (cost * bk.delayed_growth)[None, :], np.inf)
+        table[index, index] = own
+        g = np.argmin(table, axis=1)
+        mine = g == index
+        bk.received[e] = np.where(mine[:, None], pb[k], best[g])
+        bk.received_cost[e] = table[index, g]
+
+
+def _corrupt_numpy(bk: _FastBackend, e: int, rd: SectorReadings,
+                   robot: np.ndarray | None) -> tuple[SectorReadings, np.ndarray | None]:
+    """:meth:`swarm_env.sensors.SectorRangeSensor._corrupt` with env e's draws (its code)."""
+    distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
+    r = bk.sensor_range
+    if bk.range_sigma > 0.0:
+        noise = bk.range_noise[e]
+        distance = np.where(present, np.clip(distance + noise, 0.0, r), distance)
+        if robot is not None:
+            robot = np.where(np.isfinite(robot), np.clip(robot + noise, 0.0, r), robot)
+    if bk.dropout_p > 0.0:
+        lost = bk.dropout_draw[e] < bk.dropout_p
+        lost &= present
+        distance = np.where(lost, r, distance)
+        direction = np.where(lost[..., None], 0.0, direction)
+        present = present & ~lost
+        body = np.where(lost, -1, body)
+        if robot is not None:
+            robot = np.where(lost, np.inf, robot)
+    if robot is not None:
+        robot = np.where(np.isfinite(robot), robot, r)
+    return SectorReadings(distance=distance, direction=direction, present=present,
+                          body=body), robot
+
+
+def _source_stats_numpy(bk: _FastBackend, e: int, d: np.ndarray) -> None:
+    """:func:`swarm_env.metrics.source_metrics`' distance, count and arrival for env e (``d``:
+    its robots' true costs, the distances to the source now)."""
+    active = bk.active[e]
+    n_live = int(bk.n_active[e])
+    close = d <= bk.arrival_radius
+    if n_live == len(d):
+        mean = float(d.sum()) / n_live
+        within = int(np.count_nonzero(close))
+    else:
+        alive = d[active] if n_live else d
+        mean = float(alive.sum()) / len(alive)
+        within = int(np.count_nonzero(close & active))
+    bk.source_distance[e] = mean
+    bk.n_within[e] = within
+    if np.isnan(bk.arrival[e]) and mean <= bk.arrival_radius:
+        bk.arrival[e] = int(bk.step_count[e]) * bk.dt
 
 
 class _LoopBackend:
@@ -636,8 +869,10 @@ class _LoopBackend:
                 raise ValueError(f"env {e}: {err}") from None
             self._read(e)
 
-    def step(self, commands: np.ndarray, stepping: np.ndarray,
+    def step(self, actions: np.ndarray, stepping: np.ndarray,
              acted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each stepping env's single-env step on its acting robots' rows of ``actions`` (as
+        given: the single env saturates them itself; saturating twice is not the same)."""
         b = len(self.envs)
         reward = np.zeros((b, self.n))
         collided = np.zeros((b, self.n), dtype=bool)
@@ -645,7 +880,7 @@ class _LoopBackend:
             env = self.envs[e]
             names = env.possible_agents
             _, rewards, terms, _, _ = env.step(
-                {names[i]: commands[e, i] for i in np.flatnonzero(acted[e]).tolist()})
+                {names[i]: actions[e, i] for i in np.flatnonzero(acted[e]).tolist()})
             for agent, r in rewards.items():
                 i = env.agent_name_mapping[agent]
                 reward[e, i] = r

@@ -41,7 +41,12 @@ from swarm_env.memory import _update_kernel as _memory_update_kernel
 from swarm_env.robots import holonomic as _holonomic
 from swarm_env.robots.holonomic import _controller, _controller_kernel
 from swarm_env.sensors import sectors as _sectors
-from swarm_env.sensors.sectors import _sense_dense, _sense_kernel
+from swarm_env.sensors.sectors import (
+    _robot_sectors,
+    _robot_sectors_kernel,
+    _sense_dense,
+    _sense_kernel,
+)
 
 __all__ = ["BROAD_PHASE_MARGIN", "candidate_pairs", "pairwise_sum"]
 
@@ -257,43 +262,175 @@ def advance(commands, stepping, ideal, n_sub, dt, max_dv, h, positions, velociti
             collided[b, order[q]] = True
 
 
-def measure(stepping, first, positions, active, source, decay, growth, personal_best,  # noqa: ANN001
-            personal_best_cost, received, received_cost, previous_cost, cost, collided,
-            progress_weight, collision_penalty, reward, fitness, n_active, cand_table,
-            obstacles_padded, wall_a, wall_d, wall_len2, origin, cell, cell_max_x, cell_max_y,
-            ny, n_obstacles, radius, sensor_range, n_sectors, edge_eps, robot_cell, sensing,
-            distance, direction, present, body):
-    """After the motion, for every stepping env b: the cost field at the robots (the distance
-    to ``source``), the memory (eqs. 4–5: :func:`swarm_env.memory._update`; ``first``: the
-    episode's first measurement), the sector scan of the robots with ``sensing[b]``
-    (:func:`swarm_env.sensors.sectors._sense_dense`), the reward
-    (progress_weight · (cost[k] − cost[k+1]) − collision_penalty on the collision step), the
-    fitness (eq. 42) and the operational count."""
+def clip(x, lo, hi):  # noqa: ANN001, ANN201
+    """``np.clip(x, lo, hi)`` of one float as NumPy computes it (a signed zero kept: NumPy
+    returns x unless it lies strictly outside [lo, hi])."""
+    v = lo if x < lo else x
+    return hi if v > hi else v
+
+
+def share_local(t, delay, has_range, comm_range, delayed_growth, where, best, best_cost,  # noqa: ANN001, ANN201
+                history_best, history_cost, history_where, received, received_cost):
+    """:meth:`swarm_env.memory.SwarmMemory._share_local` for one env at its t-th
+    measurement since the reset (t = its step count): record (y, cost, true centre) in the
+    ring of the last ``delay`` + 1 steps, then every robot i receives the best of its own
+    current best and the bests sent ``delay`` steps ago by the robots within ``comm_range``
+    of it then (their costs times ``delayed_growth``; the first on ties, NumPy's argmin of
+    that table row); only its own before the first messages arrive (t < ``delay``)."""
+    n = best.shape[0]
+    slot = t % (delay + 1)
+    for i in range(n):
+        history_best[slot, i, 0] = best[i, 0]
+        history_best[slot, i, 1] = best[i, 1]
+        history_cost[slot, i] = best_cost[i]
+        history_where[slot, i, 0] = where[i, 0]
+        history_where[slot, i, 1] = where[i, 1]
+    if t < delay:  # nothing has arrived yet
+        for i in range(n):
+            received[i, 0] = best[i, 0]
+            received[i, 1] = best[i, 1]
+            received_cost[i] = best_cost[i]
+        return
+    old = (t - delay) % (delay + 1)  # sent ``delay`` steps ago (0: now)
+    for i in range(n):
+        g = 0
+        value = np.inf
+        for j in range(n):
+            if j == i:
+                v = best_cost[i]  # a robot knows its own best now
+            else:
+                v = np.inf
+                if not has_range or math.hypot(
+                        history_where[old, i, 0] - history_where[old, j, 0],
+                        history_where[old, i, 1] - history_where[old, j, 1]) <= comm_range:
+                    v = history_cost[old, j] * delayed_growth
+            if j == 0 or v < value:
+                g = j
+                value = v
+        if g == i:
+            received[i, 0] = best[i, 0]
+            received[i, 1] = best[i, 1]
+        else:
+            received[i, 0] = history_best[old, g, 0]
+            received[i, 1] = history_best[old, g, 1]
+        received_cost[i] = value
+
+
+def corrupt(sensing, sensor_range, range_noisy, range_noise, dropout_on, dropout_draw,  # noqa: ANN001, ANN201
+            dropout_p, robot_ranges, distance, direction, present, body, robot):
+    """:meth:`swarm_env.sensors.SectorRangeSensor._corrupt` (and the robot field's last
+    step) for the rows of one env with ``sensing``: range noise s + z clipped to
+    [0, range] on present sectors (the robot field, inf where no robot, takes the same z),
+    then dropout (draw < p on a present sector: empty, direction 0, body −1, robot field
+    inf), then the robot field's inf becomes the range. ``range_noise`` holds the draws
+    0 + σ·N(0, 1) (NumPy's ``normal(0, σ)``), ``dropout_draw`` the uniform draws."""
+    n = distance.shape[0]
+    n_sectors = distance.shape[1]
+    for i in range(n):
+        if not sensing[i]:
+            continue
+        for k in range(n_sectors):
+            if range_noisy:
+                z = range_noise[i, k]
+                if present[i, k]:
+                    distance[i, k] = clip(distance[i, k] + z, 0.0, sensor_range)
+                if robot_ranges and math.isfinite(robot[i, k]):
+                    robot[i, k] = clip(robot[i, k] + z, 0.0, sensor_range)
+            if dropout_on and dropout_draw[i, k] < dropout_p and present[i, k]:
+                distance[i, k] = sensor_range
+                direction[i, k, 0] = 0.0
+                direction[i, k, 1] = 0.0
+                present[i, k] = False
+                body[i, k] = -1
+                if robot_ranges:
+                    robot[i, k] = np.inf
+            if robot_ranges and not math.isfinite(robot[i, k]):
+                robot[i, k] = sensor_range
+
+
+def measure(stepping, first, step_count, dt, positions, active, collided, sources,  # noqa: ANN001, C901
+            position_noisy, position_noise, odometry, cost_noisy, cost_noise, measured_cost,
+            decay, growth, personal_best, personal_best_cost, received, received_cost,
+            local, has_range, comm_range, comm_delay, delayed_growth, history_best,
+            history_cost, history_where, pinned, pinned_point, pinned_cost, previous_cost,
+            cost, progress_weight, collision_penalty, reward, fitness, n_active, source_stats,
+            arrival_radius, source_distance, n_within, arrival, cand_table, obstacles_padded,
+            wall_a, wall_d, wall_len2, origin, cell, cell_max_x, cell_max_y, ny, n_obstacles,
+            radius, sensor_range, n_sectors, edge_eps, robot_cell, sensing, distance,
+            direction, present, body, robot_ranges, robot_distance, range_noisy, range_noise,
+            dropout_on, dropout_draw, dropout_p):
+    """After the motion, for every stepping env b (the single env's ``_measure`` and
+    metrics, in its order):
+
+    1. the true cost at the robots: the distance to env b's source ``sources[b]`` (it moves
+       in ``moving_source``); the reward and the infos use it;
+    2. the odometry and cost readings: ``odometry`` = positions + ``position_noise`` and
+       ``measured_cost`` = cost + ``cost_noise`` (the draws of the single env's sensors;
+       the flags off: those arrays are the true ones and nothing is added);
+    3. the memory fed by the readings (eqs. 4–5: :func:`swarm_env.memory._update`; ``first``:
+       the episode's first measurement; ``decay``: the costs aged by ``growth``), then each
+       robot's received y_g: the swarm's best, or within range and delay
+       (:func:`share_local`), or the ``pinned`` point (the ``goal`` scenario);
+    4. the sector scan of the robots with ``sensing[b]``
+       (:func:`swarm_env.sensors.sectors._sense_dense`), the ``robot_ranges`` field
+       (:func:`swarm_env.sensors.sectors._robot_sectors`) and the sensing noise
+       (:func:`corrupt`);
+    5. the reward (progress_weight · (cost[k] − cost[k+1]) − collision_penalty on the
+       collision step), the fitness (eq. 42), the operational count and, with
+       ``source_stats``, the source metrics (:func:`swarm_env.metrics.source_metrics`: the
+       mean true cost of the operational robots, those within ``arrival_radius``, the first
+       time the mean came within it; ``arrival`` NaN before)."""
     n_envs = positions.shape[0]
     n = positions.shape[1]
     xs = np.empty(n)
+    near = np.empty(n)
+    noisy_sectors = range_noisy or dropout_on
     for b in range(n_envs):
         if not stepping[b]:
             continue
+        sx = sources[b, 0]
+        sy = sources[b, 1]
         for i in range(n):
-            cost[b, i] = math.hypot(positions[b, i, 0] - source[0],
-                                    positions[b, i, 1] - source[1])
+            cost[b, i] = math.hypot(positions[b, i, 0] - sx, positions[b, i, 1] - sy)
+            if position_noisy:
+                odometry[b, i, 0] = positions[b, i, 0] + position_noise[b, i, 0]
+                odometry[b, i, 1] = positions[b, i, 1] + position_noise[b, i, 1]
+            if cost_noisy:
+                measured_cost[b, i] = cost[b, i] + cost_noise[b, i]
         if first[b]:
             for i in range(n):
                 personal_best_cost[b, i] = np.inf
         elif decay:
             for i in range(n):
                 personal_best_cost[b, i] *= growth
-        g = _memory_update(positions[b], cost[b], active[b], personal_best[b],
+        g = _memory_update(odometry[b], measured_cost[b], active[b], personal_best[b],
                            personal_best_cost[b])
-        for i in range(n):
-            received[b, i, 0] = personal_best[b, g, 0]
-            received[b, i, 1] = personal_best[b, g, 1]
-            received_cost[b, i] = personal_best_cost[b, g]
+        if pinned:
+            for i in range(n):
+                received[b, i, 0] = pinned_point[0]
+                received[b, i, 1] = pinned_point[1]
+                received_cost[b, i] = pinned_cost
+        elif local:
+            share_local(step_count[b], comm_delay, has_range, comm_range, delayed_growth,
+                        positions[b], personal_best[b], personal_best_cost[b],
+                        history_best[b], history_cost[b], history_where[b], received[b],
+                        received_cost[b])
+        else:
+            for i in range(n):
+                received[b, i, 0] = personal_best[b, g, 0]
+                received[b, i, 1] = personal_best[b, g, 1]
+                received_cost[b, i] = personal_best_cost[b, g]
         _sense_dense(positions[b], cand_table, obstacles_padded, wall_a, wall_d, wall_len2,
                      origin, cell, cell_max_x, cell_max_y, ny, n_obstacles, radius,
                      sensor_range, n_sectors, edge_eps, robot_cell, sensing[b], distance[b],
                      direction[b], present[b], body[b])
+        if robot_ranges:
+            _robot_sectors(positions[b], active[b], radius, sensor_range, n_sectors, edge_eps,
+                           np.inf if noisy_sectors else sensor_range, robot_distance[b])
+        if noisy_sectors:
+            corrupt(sensing[b], sensor_range, range_noisy, range_noise[b], dropout_on,
+                    dropout_draw[b], dropout_p, robot_ranges, distance[b], direction[b],
+                    present[b], body[b], robot_distance[b])
         live = 0
         for i in range(n):
             if first[b]:
@@ -308,6 +445,24 @@ def measure(stepping, first, positions, active, source, decay, growth, personal_
                 live += 1
         fitness[b] = pairwise_sum(xs, 0, n) / n
         n_active[b] = live
+        if source_stats:
+            m = 0
+            within = 0
+            for i in range(n):
+                if active[b, i]:
+                    near[m] = cost[b, i]
+                    m += 1
+                    if cost[b, i] <= arrival_radius:
+                        within += 1
+            if m == 0:  # nobody operational: the mean over every robot
+                for i in range(n):
+                    near[i] = cost[b, i]
+                m = n
+            mean = pairwise_sum(near, 0, m) / m
+            source_distance[b] = mean
+            n_within[b] = within
+            if math.isnan(arrival[b]) and mean <= arrival_radius:
+                arrival[b] = step_count[b] * dt
 
 
 # --- compiled ------------------------------------------------------------------------------
@@ -332,8 +487,14 @@ if _jit.AVAILABLE:
     advance_kernel = _compile(advance, (contacts, _holonomic), _controller=_controller_kernel,
                               candidate_pairs=candidate_pairs_kernel,
                               _resolve=contacts.resolve_kernel)
+    clip_kernel = _jit.jit(clip, inline=True)
+    share_local_kernel = _jit.jit(share_local)
+    corrupt_kernel = _jit.compile_with(corrupt, clip=clip_kernel)
     measure_kernel = _compile(measure, (_memory, _sectors),
                               _memory_update=_memory_update_kernel, _sense_dense=_sense_kernel,
-                              pairwise_sum=pairwise_sum_kernel)
+                              _robot_sectors=_robot_sectors_kernel,
+                              pairwise_sum=pairwise_sum_kernel, share_local=share_local_kernel,
+                              corrupt=corrupt_kernel)
 else:  # pragma: no cover - exercised with SWARM_ENV_NO_NUMBA=1
     pairwise_sum_kernel = candidate_pairs_kernel = advance_kernel = measure_kernel = None
+    clip_kernel = share_local_kernel = corrupt_kernel = None
