@@ -433,6 +433,22 @@ class _FastBackend:
                            sc._wall_len2, sc._origin, float(sc._cell), int(sc._cell_max[0]),
                            int(sc._cell_max[1]), int(sc._ny), len(sc.obstacles), sc.radius,
                            sc.range, s, _EDGE_EPS, sc._robot_cell if n > _DENSE_ROBOTS else 0.0)
+        # the measure pass's arguments after (stepping, first): fixed arrays and flags
+        self._measure_args = (
+            self.step_count, self.dt, self.positions, self.active, self.collided,
+            self.sources, self.position_sigma > 0.0, self.position_noise, self.odometry,
+            self.cost_sigma > 0.0, self.cost_noise, self.measured_cost, self.decay,
+            self.growth, self.personal_best, self.personal_best_cost, self.received,
+            self.received_cost, self.local, self.has_range, self.comm_range, self.comm_delay,
+            self.delayed_growth, self.history_best, self.history_cost, self.history_where,
+            self.pinned, self.pinned_point, self.pinned_cost, self.previous_cost, self.cost,
+            self.progress_weight, self.collision_penalty, self.reward, self.fitness,
+            self.n_active, self.source_stats, self.arrival_radius, self.source_distance,
+            self.n_within, self.arrival, *self._scan_args, self.sensing, self.distance,
+            self.direction, self.present, self.body, self.robot_ranges, self.robot_distance,
+            self.range_sigma > 0.0, self.range_noise, self.dropout_p > 0.0,
+            self.dropout_draw, self.dropout_p)
+        self._moving = self._scenarios is not None or self._source_table is not None
 
     # --- the parts the options add -----------------------------------------------------------
     def _init_source(self, env: SwarmEnv, b: int) -> None:
@@ -589,26 +605,12 @@ class _FastBackend:
         return self.reward, self.collided
 
     def _measure(self, stepping: np.ndarray, first: np.ndarray) -> None:
-        if self._noise or self._scenarios is not None or self._source_table is not None:
+        if self._noise or self._moving:
             rows = np.flatnonzero(stepping).tolist()
             self._draw_noise(rows)
             self._move_sources(rows)
-        args = (stepping, first, self.step_count, self.dt, self.positions, self.active,
-                self.collided, self.sources, self.position_sigma > 0.0, self.position_noise,
-                self.odometry, self.cost_sigma > 0.0, self.cost_noise, self.measured_cost,
-                self.decay, self.growth, self.personal_best, self.personal_best_cost,
-                self.received, self.received_cost, self.local, self.has_range,
-                self.comm_range, self.comm_delay, self.delayed_growth, self.history_best,
-                self.history_cost, self.history_where, self.pinned, self.pinned_point,
-                self.pinned_cost, self.previous_cost, self.cost, self.progress_weight,
-                self.collision_penalty, self.reward, self.fitness, self.n_active,
-                self.source_stats, self.arrival_radius, self.source_distance, self.n_within,
-                self.arrival, *self._scan_args, self.sensing, self.distance, self.direction,
-                self.present, self.body, self.robot_ranges, self.robot_distance,
-                self.range_sigma > 0.0, self.range_noise, self.dropout_p > 0.0,
-                self.dropout_draw, self.dropout_p)
         if kernels.measure_kernel is not None:
-            kernels.measure_kernel(*args)
+            kernels.measure_kernel(stepping, first, *self._measure_args)
         else:
             _measure_numpy(self, stepping, first)
         self._present_f64[:] = self.present.reshape(self._present_f64.shape)
