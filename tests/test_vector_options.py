@@ -68,6 +68,18 @@ def test_option_on_the_fast_path_equals_the_single_env(kw: dict) -> None:
     _check_identity({**kw, "max_steps": 120}, 3, 21, steps=120, policy_case="adapted_rpso_dvc")
 
 
+def test_a_given_sector_sensor_is_on_the_fast_path() -> None:
+    """``sensors=[SectorRangeSensor(...)]`` of its own range, sectors, noise and robot field
+    (the config's ``n_sectors`` and ``sensor_range`` told too: the controllers read them)."""
+    kw = {"sensors": [SectorRangeSensor(2.5, 5, range_noise=0.1, sector_dropout=0.1,
+                                        robot_ranges=True)], "position_noise": 0.02,
+          "n_sectors": 5, "sensor_range": 2.5}
+    venv = BatchedSwarmEnv(2, **kw)
+    assert venv.fast, venv.fallback_reason
+    assert venv.obs_dim == swarm_env.parallel_env(**kw).obs_dim == 13 + 5 * 5
+    _check_identity({**kw, "max_steps": 80}, 2, 8, steps=80, policy_case="adapted_rpso_dvc")
+
+
 @pytest.mark.parametrize("kw", [
     {**NOISE, "robot_ranges": True, "comm_range": 5.0, "comm_delay": 2},
     {"scenario": "moving_source", "source_motion": "waypoints", "source_speed": 0.1},

@@ -47,14 +47,28 @@ s + b + k·B, so the envs run the seeds s, s + 1, … without overlap, determini
   until ``reset``; what an evaluation of a fixed list of seeds needs.
 
 **Fast path and fallback.** The compiled step covers the kinematic models (``dynamics`` ideal
-and physics: ``robot_model`` ``ideal`` and ``holonomic``), the static-field scenarios
-(``obstacle_course``, ``forest``, ``gap_course``, any course), the static and decaying memory
-with unlimited, instantaneous communication, the default sector sensor of any range and sector
-count, and no sensing noise. Anything else (force models, a moving source or a goal, limited
-or delayed communication, noise, custom sensors, rendering) runs as B single envs in a loop —
-the same episodes, without the speed — and the env says so: a
-:class:`BatchedFallbackWarning` at construction and ``env.fallback_reason``. Without numba
-(``SWARM_ENV_NO_NUMBA=1``) the fast path runs on NumPy with the same numbers.
+and physics: ``robot_model`` ``ideal`` and ``holonomic``) with every scenario option the
+single env has for them:
+
+* every scenario: ``obstacle_course``, ``forest``, ``gap_course`` (any course, any N up to
+  512), ``moving_source`` (any ``source_motion``: a linear or circular path is tabulated once
+  for all envs, random waypoints are drawn per env from its episode's stream) with its source
+  metrics (``source_x``, ``source_y``, ``source_distance``, ``n_within``, ``arrival_time``:
+  NaN for None), and ``goal`` (y_g pinned to the goal);
+* the memory: static or decaying, unlimited or limited ``comm_range``, any ``comm_delay``;
+* the sector sensor of any range and sector count (the config's or one given
+  ``SectorRangeSensor``), with ``robot_ranges``;
+* the sensing noise ``position_noise``, ``cost_noise``, ``range_noise``, ``sector_dropout``:
+  env b draws from the single env's own streams for its episode seed (one generator per env
+  and kind, :func:`swarm_env.streams.kind_generator`), the same shapes every step; only the
+  draws are per env in Python, the arithmetic is batched.
+
+The rest runs as B single envs in a loop — the same episodes, without the speed — and the env
+says so: a :class:`BatchedFallbackWarning` at construction and ``env.fallback_reason``: the
+force models (``mecanum``, ``diff_drive``), sensors other than one ``SectorRangeSensor``, a
+scenario or memory class of one's own, rendering, more than 512 robots with numba.
+``loop=True`` runs the loop on request (no warning: the reference a benchmark compares with).
+Without numba (``SWARM_ENV_NO_NUMBA=1``) the fast path runs on NumPy with the same numbers.
 
 Bad input raises naming the env and the robot: a wrong action shape, a non-finite action of a
 live robot (``actions[b, i]``), start positions outside the walls or overlapping a body.

@@ -3,12 +3,13 @@ and metrics in a few passes over (B, N, ·) arrays.
 
 Each pass loops over the envs and, inside, calls the single env's own kernels on that env's
 rows — the holonomic controller (:mod:`swarm_env.robots.holonomic`), the contact pass
-(:mod:`swarm_env.contacts`), the memory update (:mod:`swarm_env.memory`) and the sector scan
-(:mod:`swarm_env.sensors.sectors`); the saturation (:func:`swarm_env.robots.saturate`) and the
-observation fill (:meth:`swarm_env.layout.ObservationLayout.fill`) run on the flattened
-(B·N, ·) rows — so an env's numbers are the single env's by construction, not by a second copy
-of the arithmetic. What is new here is only what the single env leaves to pymunk or to NumPy's
-reductions:
+(:mod:`swarm_env.contacts`), the memory update (:mod:`swarm_env.memory`), the sector scan and
+the robot-range field (:mod:`swarm_env.sensors.sectors`); the saturation
+(:func:`swarm_env.robots.saturate`) and the observation fill
+(:meth:`swarm_env.layout.ObservationLayout.fill`) run on the flattened (B·N, ·) rows — so an
+env's numbers are the single env's by construction, not by a second copy of the arithmetic.
+What is new here is only what the single env leaves to pymunk, to NumPy's reductions or to
+its NumPy-only code:
 
 * the **broad phase** (:func:`candidate_pairs`): the single env asks pymunk which pairs came
   near during the step and hands them to the exact contact pass; here every pair that *could*
@@ -18,7 +19,16 @@ reductions:
   touches and gives the single env's answer; extra candidates cost a test and change nothing
   (their exact contact time is inf, and events are ordered by value, not by insertion);
 * **NumPy's pairwise summation** (:func:`pairwise_sum`) for the fitness (eq. 42), the mean
-  x as ``positions[:, 0].sum() / N`` sums it, bit for bit.
+  x as ``positions[:, 0].sum() / N`` sums it, bit for bit (and the source metrics' mean
+  distance over the operational robots);
+* scalar versions of what the single env does with NumPy only: the limited and delayed
+  communication (:func:`share_local`, of :meth:`~swarm_env.memory.SwarmMemory._share_local`),
+  the sensing noise (:func:`corrupt`, of
+  :meth:`~swarm_env.sensors.SectorRangeSensor._corrupt`, with :func:`clip`: ``np.clip``'s
+  comparisons, signed zeros included). These are second copies of the arithmetic, the same
+  operations in the same order; ``tests/test_vector_options.py`` holds them to the single
+  env's episodes. The noise draws themselves are made outside, per env, from the single
+  env's generators.
 
 Two implementations of every pass, the same numbers: compiled (numba, via
 :mod:`swarm_env._jit`) and NumPy (``SWARM_ENV_NO_NUMBA=1``: the single env's NumPy functions on
@@ -48,7 +58,8 @@ from swarm_env.sensors.sectors import (
     _sense_kernel,
 )
 
-__all__ = ["BROAD_PHASE_MARGIN", "candidate_pairs", "pairwise_sum"]
+__all__ = ["BROAD_PHASE_MARGIN", "candidate_pairs", "clip", "corrupt", "pairwise_sum",
+           "share_local"]
 
 BROAD_PHASE_MARGIN = 1e-6  # m: slack of the broad phase, far above the contact test's 1e-9
 
