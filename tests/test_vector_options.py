@@ -109,6 +109,16 @@ def test_source_metrics_arrive_as_the_single_env_says() -> None:
     assert np.isfinite(info["swarm"]["arrival_time"]).all()  # both arrived
 
 
+def test_a_long_episode_outruns_the_first_source_table() -> None:
+    """The shared path is tabulated 1,024 steps at first: 1,100 steps of a linear drift (the
+    DVC swarms of these seeds lose nobody, so both envs run to the end)."""
+    kw = {"scenario": "moving_source", "source_motion": "linear", "source_speed": 0.1,
+          "max_steps": 1100}
+    _check_identity(kw, 2, 1, steps=1100, policy_case="adapted_rpso_dvc")
+    venv = BatchedSwarmEnv(1, **kw)
+    assert len(venv._backend._source_table) == 1024
+
+
 def _episodes_of(kw: dict, seed: int, num_envs: int, steps: int,
                  mode: str) -> list[list[list[np.ndarray]]]:
     """Per env, the episodes the batched env runs with automatic resets: per episode the

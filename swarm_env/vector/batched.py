@@ -481,9 +481,7 @@ class _FastBackend:
         self._source_table: np.ndarray | None = None
         self._scenarios: list[Any] | None = None
         if moving and scenario.motion in _SHARED_MOTIONS:
-            steps = env.max_steps + 1
-            self._source_table = np.array([scenario.source(k * env.dt) for k in range(steps)],
-                                          dtype=np.float64)
+            self._source_table = self._tabulate(min(env.max_steps + 1, 1024))
         elif moving:  # waypoints
             self._scenarios = [copy.copy(scenario) for _ in range(b)]
 
@@ -561,8 +559,19 @@ class _FastBackend:
             else:
                 buffer[rows] = 0.0 + sigma * buffer[rows]
 
+    def _tabulate(self, steps: int) -> np.ndarray:
+        """(steps, 2): the shared source path s(kΔt) for k < steps (the scenario's own
+        ``source``, at the single env's time k·Δt)."""
+        scenario, dt = self.env.scenario, self.env.dt
+        return np.array([scenario.source(k * dt) for k in range(steps)], dtype=np.float64)
+
     def _move_sources(self, rows: list[int]) -> None:
+        """Each stepping env's source at its step: from the shared table (grown on demand),
+        or from env b's own scenario copy (waypoints)."""
         if self._source_table is not None:
+            top = int(self.step_count.max())
+            if top >= len(self._source_table):
+                self._source_table = self._tabulate(max(top + 1, 2 * len(self._source_table)))
             np.take(self._source_table, self.step_count, axis=0, out=self.sources)
         elif self._scenarios is not None:
             for e in rows:
