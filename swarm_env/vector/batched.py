@@ -525,7 +525,8 @@ class _FastBackend:
         self.dropout_draw = np.zeros((b, n, s))
         self.odometry = np.zeros((b, n, 2)) if self.position_sigma else self.positions
         self.measured_cost = np.zeros((b, n)) if self.cost_sigma else self.cost
-        # (sensor name, kind, draw, buffer, scale): scale σ for a normal draw, None for uniform
+        # per kind on: (sensor name, kind, σ of a normal draw or None for the uniform draws,
+        # the (B, ·) buffer, its per-env rows)
         kinds = [(env.odometry.name, _POSITION_NOISE, self.position_sigma, self.position_noise),
                  (env.cost_sensor.name, _COST_NOISE, self.cost_sigma, self.cost_noise),
                  (sensor.name, _RANGE_NOISE, self.range_sigma, self.range_noise),
