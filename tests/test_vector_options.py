@@ -257,3 +257,21 @@ def test_what_stays_on_the_loop_says_why(kw: dict, reason: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BatchedFallbackWarning)
         _check_identity({**kw, "max_steps": 25}, 2, 5, steps=25)
+
+
+@pytest.mark.parametrize("case", ["adapted_rpso_dvc", "original_rpso_rho2"])
+def test_batched_evaluation_with_options_equals_rollout(case: str) -> None:
+    """``baselines.batched_eval.run_case`` on an option set, on the compiled step:
+    ``rollout``'s results."""
+    from baselines.batched_eval import run_case
+    from baselines.evaluate import EvalConfig, make_case
+    from swarm_env.policy import rollout
+
+    cfg = EvalConfig(cases=(case,), repeats=2, env={
+        "scenario": "moving_source", "source_motion": "waypoints", "source_speed": 0.1,
+        **NOISE, "comm_range": 5.0, "max_steps": 60})
+    env, policy = make_case(case, cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BatchedFallbackWarning)  # on the compiled step
+        batched = run_case(case, [5, 6], cfg)
+    assert batched == [rollout(env, policy, s) for s in (5, 6)]
