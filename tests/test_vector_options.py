@@ -234,9 +234,10 @@ def test_loop_runs_the_single_envs_on_request() -> None:
     for venv in (a, looped):
         venv.reset(seed=3)
     rng = np.random.default_rng(1)
-    for _ in range(12):
+    for _ in range(30):  # commands up to 4.2 m/s: saturated (once, as the single env does)
         act = rng.uniform(-1.0, 3.0, (2, 6, 2))
         out_a, out_l = a.step(act), looped.step(act)
+        np.testing.assert_array_equal(a.positions, looped.positions)
         for x, y in zip(out_a[:4], out_l[:4], strict=True):
             np.testing.assert_array_equal(x, y)
         for key, value in out_a[4]["swarm"].items():
