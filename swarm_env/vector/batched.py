@@ -25,8 +25,10 @@ a broad phase of our own hands it a superset.
 infos                         ``live`` (B, N): robots that act in the next step (the single
                               env's ``agents``); ``acted`` (B, N): robots that acted in this
                               step (rewards, terminations, truncations are theirs; 0/False
-                              elsewhere); ``collided`` (B, N); ``cost`` (B, N); ``swarm``: the
-                              swarm metrics (eq. 42), each a (B,) array; ``step`` (B,);
+                              elsewhere); ``collided`` (B, N); ``cost`` (B, N): the true
+                              cost; ``swarm``: the swarm metrics (eq. 42; with
+                              ``moving_source`` and ``goal`` the source metrics too,
+                              ``arrival_time`` NaN for None), each a (B,) array; ``step`` (B,);
                               ``seed`` (B,): each env's episode seed; ``reset`` (B,): envs
                               that started a new episode in this call; ``episode_over`` (B,):
                               envs whose episode ended in this call
