@@ -41,8 +41,9 @@ def _pairs(kw: dict, bounds: bool, autoreset: str = "next_step"
 @pytest.mark.parametrize(("kw", "fast"), [
     ({"dynamics": "ideal"}, True),
     ({"dynamics": "physics"}, True),
+    ({"dynamics": "physics", "range_noise": 0.01, "position_noise": 0.01}, True),
     ({"dynamics": "physics", "sensors": "own"}, False),
-], ids=["ideal", "physics", "physics-loop-fallback"])
+], ids=["ideal", "physics", "physics-noise", "physics-loop-fallback"])
 def test_batched_shield_equals_the_single_shield(kw: dict, fast: bool, bounds: bool) -> None:
     """Random actions (most robots scaled) through two episodes per env with the automatic
     reset: every observation, reward, end and shield report equals the single shield's."""
@@ -51,6 +52,7 @@ def test_batched_shield_equals_the_single_shield(kw: dict, fast: bool, bounds: b
         kw["sensors"] = [OwnSectors()]
     batched, singles = _pairs(kw, bounds)
     assert batched.fast is fast
+    noisy = "range_noise" in kw
     obs, info = batched.reset(seed=20)
     for b, env in enumerate(singles):
         o, _ = env.reset(seed=20 + b)
@@ -79,10 +81,12 @@ def test_batched_shield_equals_the_single_shield(kw: dict, fast: bool, bounds: b
                 assert report["intervened"][b, i] == single["intervened"]
                 assert report["scale"][b, i] == single["scale"]
                 assert report["change"][b, i] == single["change"]
-                assert report["infeasible"][b, i] == single["infeasible"] is False
+                assert report["infeasible"][b, i] == single["infeasible"]
+                assert noisy or not single["infeasible"]
                 scaled += single["intervened"]
                 assert rewards[b, i] == r[a] and terms[b, i] == te[a] and truncs[b, i] == tr[a]
-                assert not te[a]  # behind the shield nothing collides
+                assert noisy or not te[a]  # behind the shield nothing collides, unless
+                # range noise breaks the proof's exact-sensing assumption
                 np.testing.assert_array_equal(obs[b, i], o[a])
             if info["episode_over"][b]:
                 episode[b] += 1

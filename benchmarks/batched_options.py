@@ -1,7 +1,7 @@
 """Robot-steps/s of the batched env's compiled step against its loop of single envs, per
 scenario option, in one run (issue 15: each option's speed-up over the loop fallback).
 
-``python notes/bench_batched_options.py [--num-envs 64] [--rounds 3] [--steps 20] [--only K]``
+``python -m benchmarks.batched_options [--num-envs 64] [--rounds 3] [--steps 20] [--only K]``
 
 For every configuration below, two :class:`~swarm_env.vector.BatchedSwarmEnv` of B envs (the
 compiled step, and ``loop=True``: B single envs stepped one by one, the fallback) run the
@@ -16,18 +16,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 import warnings
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
-
-from baselines.cases import make_policy  # noqa: E402
-from swarm_env.vector import BatchedFallbackWarning, BatchedSwarmEnv  # noqa: E402
+from baselines.cases import make_policy
+from swarm_env.vector import BatchedFallbackWarning, BatchedSwarmEnv
 
 CONFIGS: dict[str, dict[str, Any]] = {
     "default": {},
