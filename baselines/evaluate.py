@@ -390,7 +390,10 @@ def run_episodes(cfg: EvalConfig, progress: bool = True, *,
     except KeyboardInterrupt as err:
         if isinstance(err, Interrupted):
             raise
-        raise Interrupted(_signum(err), len(results), total,
+        kept = len(results)
+        if journal is not None:  # the signal may land between a journal line and `results`:
+            kept = journal.episodes()  # count what a resume will find
+        raise Interrupted(_signum(err), kept, total,
                           journal.path if journal is not None else None) from None
     finally:
         close = getattr(finished, "close", None)
@@ -492,6 +495,12 @@ class Journal:
     def _write(self, record: dict[str, Any]) -> None:
         self._fh.write(json.dumps(record, separators=(",", ":")) + "\n")
         self._fh.flush()  # a killed process loses at most the line being written
+
+    def episodes(self) -> int:
+        """How many episodes the journal holds now (every session's), as a resume reads it."""
+        self._fh.flush()
+        state = read_journal(self.path)
+        return 0 if state is None else len(state.episodes)
 
     def append(self, record: dict[str, Any]) -> None:
         """Journal one finished episode (a dict from :func:`episode_record`)."""

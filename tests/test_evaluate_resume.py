@@ -211,3 +211,24 @@ def test_a_summary_saved_before_a_config_field_existed_resumes(tmp_path):
     stored["env"]["sensor"]["range"] = 2.0
     with pytest.raises(ResumeError, match="env.sensor.range"):
         _check_same_config(stored, CFG, tmp_path)
+
+
+def test_an_interrupt_right_after_a_journal_line_counts_that_episode(tmp_path):
+    """The signal can land between writing an episode's journal line and counting it: the
+    reported count is what the journal holds (what a resume finds), on either backend."""
+    from baselines.evaluate import batched_backend, local_backend, read_journal
+
+    class LateSignal(Journal):
+        def append(self, record):  # noqa: ANN001, ANN202
+            super().append(record)
+            if read_journal(self.path) and len(read_journal(self.path).episodes) == 4:
+                raise KeyboardInterrupt  # as if SIGINT arrived after the write
+
+    for name, backend in (("local", local_backend), ("batched", batched_backend)):
+        path = tmp_path / name / JOURNAL_NAME
+        path.parent.mkdir()
+        journal = LateSignal.new(path, CFG)
+        with pytest.raises(Interrupted) as caught:
+            run_episodes(CFG, progress=False, journal=journal, backend=backend)
+        journal.close()
+        assert caught.value.kept == 4 == len(read_journal(path).episodes), name
