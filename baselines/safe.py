@@ -69,6 +69,7 @@ import numpy as np
 from baselines.policies import AdaptedRPSODVC, _env_info
 from swarm_env import _jit
 from swarm_env.wrappers import (
+    STATIC_FACTOR,
     SafetyModel,
     plan_scale,
     plan_scale_kernel,
@@ -91,24 +92,33 @@ def safe_sector_scale(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(scale, flag)`` of :func:`~swarm_env.wrappers.safe_scale` for sector constraints only
     (``distances``: (n, S), the range where the sector is empty): per sector k the bound
-    ``share · (s_k − m)`` over its arc (``share`` 1/2 is the proof's when every body may be a
-    robot), or, given ``robot_distances`` (n, S) (the closest active robot per sector, the
-    range where none), ``min(s_k − m, (r_k − m)/2)``."""
+    ``share · (s_k − m)`` over its arc with the model's brake factor (``share`` 1/2 is the
+    proof's when every body may be a robot), or, given ``robot_distances`` (n, S) (the closest
+    active robot per sector, the range where none), two constraints per sector: ``s_k − m``
+    with :data:`~swarm_env.wrappers.STATIC_FACTOR` and ``(r_k − m)/2`` with the brake
+    factor."""
     n, n_sectors = distances.shape
     arcs = sector_arcs(n_sectors)
-    cons = np.empty((n, n_sectors, 6))
-    cons[:, :, :5] = arcs[None]
     if robot_distances is None:
+        cons = np.empty((n, n_sectors, 7))
+        cons[:, :, :5] = arcs[None]
         cons[:, :, 5] = share * (distances - model.margin)
+        cons[:, :, 6] = model.brake_factor
     else:
-        cons[:, :, 5] = np.minimum(distances - model.margin,
-                                   0.5 * (robot_distances - model.margin))
+        cons = np.empty((n, 2 * n_sectors, 7))
+        cons[:, :, :5] = np.concatenate([arcs, arcs])[None]
+        cons[:, :n_sectors, 5] = distances - model.margin
+        cons[:, :n_sectors, 6] = STATIC_FACTOR
+        cons[:, n_sectors:, 5] = 0.5 * (robot_distances - model.margin)
+        cons[:, n_sectors:, 6] = model.brake_factor
     return safe_scale(model, commands, velocities, cons)
 
 
 def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
-    """The safe scaling of DVC's ``commands`` from the observation rows: per robot its S
-    sector constraints (module docstring), its λ and flag (``plan_scale``: ``info[i]`` =
+    """The safe scaling of DVC's ``commands`` from the observation rows: per robot its sector
+    constraints (module docstring: with the robot field two per sector, the static one with
+    braking factor STATIC_FACTOR and the robot one with the model's brake factor; without it
+    one, half the gap, with the brake factor), its λ and flag (``plan_scale``: ``info[i]`` =
     (λ, flag)) and the command it sends, ``out[i]`` = saturate(w)·λ (the operations of
     :func:`~swarm_env.robots.saturate` and the NumPy product). ``index``: the layout starts of
     velocity, sector_distance, sector_present, the robot field (−1: none) and S; ``consts``:
@@ -117,23 +127,30 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
     params = consts[:7]
     sensor_range = consts[7]
     margin = consts[8]
+    factor = params[5]
     max_speed = params[6]
-    cons = np.empty((n_sectors, 6))
-    sb = np.empty(n_sectors)
-    order = np.empty(n_sectors, dtype=np.int64)
+    n_cons = 2 * n_sectors if i_r >= 0 else n_sectors
+    cons = np.empty((n_cons, 7))
+    sb = np.empty(n_cons)
+    order = np.empty(2 * n_cons, dtype=np.int64)
+    work = np.empty(2 * int(params[2]))
+    for c in range(n_cons):
+        k = c % n_sectors
+        for q in range(5):
+            cons[c, q] = consts[9 + 5 * k + q]
+        cons[c, 6] = STATIC_FACTOR if c < n_sectors and i_r >= 0 else factor
     for i in range(obs.shape[0]):
         for k in range(n_sectors):
             s = obs[i, i_s + k] if obs[i, i_p + k] > 0.5 else sensor_range
-            for q in range(5):
-                cons[k, q] = consts[9 + 5 * k + q]
             if i_r >= 0:
-                cons[k, 5] = min(s - margin, 0.5 * (obs[i, i_r + k] - margin))
+                cons[k, 5] = s - margin
+                cons[n_sectors + k, 5] = 0.5 * (obs[i, i_r + k] - margin)
             else:
                 cons[k, 5] = 0.5 * (s - margin)
         x = commands[i, 0]
         y = commands[i, 1]
-        lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_sectors, params, sb,
-                            order)
+        lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_cons, params, sb,
+                            order, work)
         info[i, 0] = lam
         info[i, 1] = f
         sat = min(1.0, max_speed / max(np.hypot(x, y), 1e-300))  # C hypot, as compiled

@@ -29,8 +29,9 @@ from swarm_env.robots.holonomic import (
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.tuning import Tuning, from_guideline
 
-__all__ = ["SafetyModel", "SafetyShield", "VelocityBounds", "bounded_command", "brake_factor",
-           "plan_scale", "plan_scale_kernel", "reachable_box", "safe_scale", "sector_arcs"]
+__all__ = ["STATIC_FACTOR", "SafetyModel", "SafetyShield", "VelocityBounds", "bounded_command",
+           "brake_factor", "plan_scale", "plan_scale_kernel", "plan_scratch", "reachable_box",
+           "safe_scale", "sector_arcs"]
 
 # Relative slack when comparing a given tuning with the env (dt, physical limits).
 _RTOL = 1e-9
@@ -360,6 +361,16 @@ ROUNDING = 1e-9  # m: how far below its margin float rounding may leave a gap th
 # exceeds |p| by a few ulps at most (rounded unit vectors and dot product), far less than 1e-9,
 # so this shortcut changes no decision of the rule.
 _QUICK = 1.0 - 1e-9
+# |p|·_LOOSE bounds the arc's approach p·n as computed (the same few ulps): the violation's skip.
+_LOOSE = 1.0 + 1e-9
+_TOL = 2.0 ** -24  # the physics λ search stops once its bracket is this narrow
+# the ITP search (Oliveira & Takahashi 2020) on [0, 1]: ceil(log2(1/_TOL)) bisection steps plus
+# one of slack (n0 = 1) at most, truncation κ1 = 0.2, κ2 = 2 (the authors' defaults)
+_ITP_STEPS = 25
+_ITP_K1 = 0.2
+# c of a constraint against a static body (obstacle, wall, disabled robot; the shield's sector
+# constraints): the body's gap is not shared, so c ≥ 1 keeps braking feasible (the proof, step 3)
+STATIC_FACTOR = 1.0
 
 
 @dataclass(frozen=True)
@@ -502,30 +513,50 @@ def _sup_arc(px, py, c):  # noqa: ANN001, ANN202
     return max(px * c[0] + py * c[1], px * c[2] + py * c[3])
 
 
+def _sup_arc_plan(px, py, c):  # noqa: ANN001, ANN202
+    """:func:`_sup_arc` with |p| as sqrt(x² + y²) (a few ns) instead of the C library's hypot
+    (~20 ns, overflow-safe, which a plan's metres do not need): the physics search evaluates
+    it ~10 times per plan, and its feasibility test and violation both use this one, so they
+    agree in sign. The kinematic closed form keeps :func:`_sup_arc`."""
+    width = c[4]
+    if width >= math.pi:
+        return math.sqrt(px * px + py * py)
+    if width > 0.0 and c[0] * py - c[1] * px >= 0.0 and px * c[3] - py * c[2] >= 0.0:
+        return math.sqrt(px * px + py * py)
+    return max(px * c[0] + py * c[1], px * c[2] + py * c[3])
+
+
 def _sort_bounds(cons, k, sb, order):  # noqa: ANN001, ANN202
-    """``sb[c]``: constraint c's bound after :func:`_slack_bound`; ``order``: the first k
-    constraints by ascending ``sb`` (insertion sort: k is a dozen)."""
+    """``sb[c]``: constraint c's bound after :func:`_slack_bound`; ``order[:k]``: the first k
+    constraints grouped by braking factor (ascending) and by ascending ``sb`` within a group
+    (insertion sort: k is a dozen), so within a group the room sb − factor·E ascends for
+    every E; ``order[k + q]``: one past the end of q's group."""
     for c in range(k):
         b = _slack_bound(cons[c, 5])
+        f = cons[c, 6]
         sb[c] = b
         q = c
-        while q > 0 and sb[order[q - 1]] > b:
+        while q > 0 and (cons[order[q - 1], 6] > f
+                         or (cons[order[q - 1], 6] == f and sb[order[q - 1]] > b)):
             order[q] = order[q - 1]
             q -= 1
         order[q] = c
+    end = k
+    for t in range(k):
+        q = k - 1 - t
+        if q < k - 1 and cons[order[q], 6] != cons[order[q + 1], 6]:
+            end = q + 1
+        order[k + q] = end
 
 
-def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):  # noqa: ANN001, ANN202
-    """Whether the plan of command w from velocity v meets the first k constraints: at every
-    vertex p of the step (the start, 0, included) and every constraint c, sup_arc(p) + c·E
-    ≤ sb[c]. The velocities are the robot model's walk (:func:`walk_velocity`), the braking
-    length its :func:`brake_distance`; ``px``/``py`` (substeps,) hold the vertices.
-
-    The same answer as checking every pair, found sooner: the vertices from the step's end
-    back (an unsafe plan fails there first), the constraints from the tightest, and a vertex
-    with |p| ≤ (sb[c] − c·E)(1 − 1e-9) clears c and every looser one (the arc's approach never
-    exceeds |p| by more than a few ulps)."""
-    n_sub, h, max_dv, factor = int(params[2]), params[3], params[4], params[5]
+def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
+    """The plan of command w from velocity v: its step vertices into ``px``/``py``
+    (substeps,) — the robot model's walk (:func:`walk_velocity`) — and ``(E, a)``: the braking
+    length from the step's final velocity (:func:`brake_distance`) and the sub-step a at which
+    the walk reaches w (substeps if never). From there the velocity is w, so the vertices
+    a − 1 … substeps − 1 lie on one straight segment, and the approach along a segment is at
+    most that of its ends (the proof, step 1): only vertices 0 … a − 1 and the last matter."""
+    n_sub, h, max_dv = int(params[2]), params[3], params[4]
     gx = wx - vx
     gy = wy - vy
     distance = np.hypot(gx, gy)
@@ -536,35 +567,115 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):  # noqa:
     sy = 0.0
     ux = vx
     uy = vy
+    reached = n_sub
     for s in range(n_sub):  # the model's walk, sub-step by sub-step
-        ux, uy = walk_velocity(wx, wy, vx, vy, dx, dy, distance, (s + 1) * max_dv)
+        reach = (s + 1) * max_dv
+        if reached == n_sub and reach >= distance:
+            reached = s
+        ux, uy = walk_velocity(wx, wy, vx, vy, dx, dy, distance, reach)
         sx += ux
         sy += uy
         px[s] = h * sx
         py[s] = h * sy
-    brake = factor * brake_distance(np.hypot(ux, uy), max_dv, h)
-    if k > 0 and brake > sb[order[0]]:  # the start vertex (approach 0)
+    return brake_distance(np.hypot(ux, uy), max_dv, h), reached
+
+
+def _start_room(cons, sb, order, k, brake):  # noqa: ANN001, ANN202
+    """The smallest room sb[c] − factor_c·E over the first k constraints (the first of each
+    group, :func:`_sort_bounds`): the start vertex (approach 0) needs it ≥ 0."""
+    least = np.inf
+    q = 0
+    while q < k:
+        c = order[q]
+        least = min(least, sb[c] - cons[c, 6] * brake)
+        q = order[k + q]
+    return least
+
+
+def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: ANN001, ANN202
+    """Whether the plan of command w from velocity v meets the first k constraints: at every
+    vertex p that matters (:func:`_walk_plan`; the start, 0, included) and every constraint c,
+    sup_arc(p) ≤ e_c = sb[c] − factor_c·E. ``work``: scratch of at least 2·substeps floats.
+
+    Exactly the sign of :func:`_plan_violation` (both compare sup_arc with e_c on the same
+    vertices), found sooner: the vertices from the step's end back (an unsafe plan fails there
+    first), the constraints from the tightest of each factor group, and a vertex with
+    |p| ≤ e_c(1 − 1e-9) clears c and every looser one of its group (the arc's approach never
+    exceeds |p| by more than a few ulps)."""
+    n_sub = int(params[2])
+    px = work[:n_sub]
+    py = work[n_sub:2 * n_sub]
+    brake, reached = _walk_plan(wx, wy, vx, vy, params, px, py)
+    if k > 0 and _start_room(cons, sb, order, k, brake) < 0.0:  # the start vertex
         return False
-    for t in range(n_sub):
-        s = n_sub - 1 - t
+    s = n_sub - 1
+    while s >= 0:
         x = px[s]
         y = py[s]
         r2 = x * x + y * y
-        for q in range(k):
+        q = 0
+        while q < k:
             c = order[q]
-            room = (sb[c] - brake) * _QUICK
+            e = sb[c] - cons[c, 6] * brake
+            room = e * _QUICK
             if room > 0.0 and r2 <= room * room:
-                break
-            if _sup_arc(x, y, cons[c]) + brake > sb[c]:
+                q = order[k + q]  # this and the rest of its group are met
+                continue
+            if _sup_arc_plan(x, y, cons[c]) > e:
                 return False
+            q += 1
+        s = min(s, reached) - 1  # past the last vertex: from the walk's reaching vertex down
     return True
 
 
-def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, ANN201
+def _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: ANN001, ANN202
+    """The plan's largest violation of the first k constraints, max over the vertices p that
+    matter (:func:`_walk_plan`; the start, 0, included) and constraints c of sup_arc(p) − e_c:
+    continuous in w, and > 0 exactly when :func:`_plan_feasible` says no (IEEE subtraction
+    keeps the sign of a − b), so a root search on it keeps a verified feasible end. The max is
+    exact: a constraint is skipped only when even |p|(1 + 1e-9), which bounds sup_arc, could
+    not raise it (and then the rest of its group neither)."""
+    n_sub = int(params[2])
+    px = work[:n_sub]
+    py = work[n_sub:2 * n_sub]
+    brake, reached = _walk_plan(wx, wy, vx, vy, params, px, py)
+    if k == 0:
+        return -np.inf
+    worst = -_start_room(cons, sb, order, k, brake)  # the start vertex (approach 0)
+    s = n_sub - 1
+    while s >= 0:
+        x = px[s]
+        y = py[s]
+        reach = math.sqrt(x * x + y * y) * _LOOSE  # sqrt, not the slower hypot: _LOOSE covers both
+        q = 0
+        while q < k:
+            c = order[q]
+            e = sb[c] - cons[c, 6] * brake
+            if reach - e <= worst:  # this constraint and the rest of its group: no larger value
+                q = order[k + q]
+                continue
+            v = _sup_arc_plan(x, y, cons[c]) - e
+            if v > worst:
+                worst = v
+            q += 1
+        s = min(s, reached) - 1
+    return worst
+
+
+def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN001, ANN201
     """The rule for one robot (``plan_scale_kernel`` is its compiled copy): ``(λ, flag)``, the
     largest λ in [0, 1] whose command λ·w (w saturated as the env does) meets the first k rows
     of ``cons`` (flag 0: λ = 1, unchanged; 1: scaled; 2: not even λ = 0 is feasible, the robot
-    brakes with λ = 0). ``sb``/``order``: scratch."""
+    brakes with λ = 0). ``sb`` (k), ``order`` (2k), ``work`` (2·substeps): scratch
+    (:func:`plan_scratch`).
+
+    ``"ideal"``: the approach is λ·sup_arc(Δt·w), λ in closed form. ``"physics"``: a bracketed
+    root search on :func:`_plan_violation` between λ = 0 (feasible: braking) and λ = 1
+    (infeasible), the Illinois variant of regula falsi with a bisection step whenever three
+    steps fail to halve the bracket, until the bracket is at most 2⁻²⁴ wide (the precision of
+    the 24-step bisection it replaces); λ is its feasible end. A brake that misses its bounds
+    by at most :data:`ROUNDING` (the rounding of a plan the last step brought exactly to the
+    bound with static factor 1) counts as feasible: λ = 0, flag 1."""
     max_speed = params[6]
     speed = np.hypot(wx, wy)
     if speed > max_speed:  # the env's saturation, by magnitude
@@ -585,30 +696,53 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order):  # noqa: ANN001, ANN
             return 0.0, 2
         return lam, (0 if lam >= 1.0 else 1)
     _sort_bounds(cons, k, sb, order)
-    px = np.empty(int(params[2]))
-    py = np.empty(int(params[2]))
-    if _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, px, py):
+    g_hi = _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work)
+    if g_hi <= 0.0:  # feasible as it is (the sign of _plan_feasible)
         return 1.0, 0
-    if not _plan_feasible(0.0, 0.0, vx, vy, cons, sb, order, k, params, px, py):
-        return 0.0, 2
+    g_lo = _plan_violation(0.0, 0.0, vx, vy, cons, sb, order, k, params, work)
+    if g_lo > 0.0:
+        return 0.0, (1 if g_lo <= ROUNDING else 2)
     lo = 0.0
     hi = 1.0
-    for _ in range(24):  # bisection, keeping a feasible lower end
+    j = 0
+    while hi - lo > _TOL:  # ITP: at most _ITP_STEPS steps, superlinear on smooth stretches
+        width = hi - lo
         mid = 0.5 * (lo + hi)
-        if _plan_feasible(mid * wx, mid * wy, vx, vy, cons, sb, order, k, params, px, py):
-            lo = mid
+        x = (g_hi * lo - g_lo * hi) / (g_hi - g_lo)  # regula falsi (g_lo ≤ 0 < g_hi)
+        toward = 1.0 if mid >= x else -1.0
+        delta = _ITP_K1 * width * width  # truncation toward the middle
+        x = x + toward * delta if delta <= abs(mid - x) else mid
+        room = _TOL * 0.5 * 2.0 ** (_ITP_STEPS - j) - 0.5 * width  # projection radius
+        if abs(x - mid) > room:
+            x = mid - toward * room
+        g = _plan_violation(x * wx, x * wy, vx, vy, cons, sb, order, k, params, work)
+        if g > 0.0:
+            hi = x
+            g_hi = g
         else:
-            hi = mid
+            lo = x
+            g_lo = g
+        j += 1
     return lo, 1
+
+
+def plan_scratch(n_constraints: int, substeps: int
+                 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """``(sb, order, work)``: the scratch :func:`plan_scale` needs for up to ``n_constraints``
+    constraints and a plan of ``substeps`` vertices."""
+    return (np.empty(n_constraints), np.empty(2 * n_constraints, dtype=np.int64),
+            np.empty(2 * substeps))
 
 
 def _safe_scale(commands, velocities, cons, n_cons, params, scale, flag):  # noqa: ANN001
     """:func:`plan_scale` for every robot i over its constraints ``cons[i, :n_cons[i]]``."""
-    sb = np.empty(cons.shape[1])
-    order = np.empty(cons.shape[1], dtype=np.int64)
+    n_max = cons.shape[1]
+    sb = np.empty(n_max)
+    order = np.empty(2 * n_max, dtype=np.int64)
+    work = np.empty(2 * int(params[2]))
     for i in range(commands.shape[0]):
         lam, f = plan_scale(commands[i, 0], commands[i, 1], velocities[i, 0],
-                             velocities[i, 1], cons[i], n_cons[i], params, sb, order)
+                            velocities[i, 1], cons[i], n_cons[i], params, sb, order, work)
         scale[i] = lam
         flag[i] = f
 
@@ -622,14 +756,15 @@ SCALE, FLAG, SAFE_X, SAFE_Y, CHANGE = range(5)
 
 def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001, ANN202
     """The shield's whole step for the live robots ``index`` (env rows) and their
-    ``commands``: per robot its constraints (per sector k the whole gap dist − m over the arc;
-    per other live robot j half the free gap along the exact direction, unless no plan can
-    approach that far), its λ and flag (:func:`plan_scale`), the command it sends (the
-    saturated command times λ, as :func:`saturate` and the NumPy product compute it) and the
-    change |w − λ·w| (m/s; 0 when unchanged), written to the row ``out[i]`` = (λ, flag, sent
-    x, sent y, change). ``consts``: the rule's params, radius, margin, reach, the S arcs (5
-    values each), packed so one call takes few arguments. Returns how many robots were scaled,
-    or −1 if a command is not finite (nothing computed)."""
+    ``commands``: per robot its constraints (per sector k the whole gap dist − m over the arc,
+    braking factor :data:`STATIC_FACTOR`; per other live robot j half the free gap along the
+    exact direction with the model's brake_factor, unless no plan can approach that far), its
+    λ and flag (:func:`plan_scale`), the command it sends (the saturated command times λ, as
+    :func:`saturate` and the NumPy product compute it; the command as given when λ = 1) and
+    the change |w − λ·w| (m/s; 0 when unchanged), written to the row ``out[i]`` = (λ, flag,
+    sent x, sent y, change). ``consts``: the rule's params, radius, margin, reach, the S arcs
+    (5 values each), packed so one call takes few arguments. Returns how many robots were
+    scaled, or −1 if a command is not finite (nothing computed)."""
     n = commands.shape[0]
     for i in range(n):
         if not (math.isfinite(commands[i, 0]) and math.isfinite(commands[i, 1])):
@@ -638,17 +773,22 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
     radius = consts[_RADIUS]
     margin = consts[_MARGIN]
     reach = consts[_REACH]
+    factor = params[5]
     n_sectors = (consts.shape[0] - _ARCS) // 5
     max_speed = params[6]
-    cons = np.empty((n_sectors + n, 6))
-    sb = np.empty(n_sectors + n)
-    order = np.empty(n_sectors + n, dtype=np.int64)
+    n_cons = n_sectors + n
+    cons = np.empty((n_cons, 7))
+    sb = np.empty(n_cons)
+    order = np.empty(2 * n_cons, dtype=np.int64)
+    work = np.empty(2 * int(params[2]))
+    for k in range(n_sectors):
+        for q in range(5):
+            cons[k, q] = consts[_ARCS + 5 * k + q]
+        cons[k, 6] = STATIC_FACTOR
     flagged = 0
     for i in range(n):
         r = index[i]
         for k in range(n_sectors):
-            for q in range(5):
-                cons[k, q] = consts[_ARCS + 5 * k + q]
             cons[k, 5] = dist[r, k] - margin
         k = n_sectors
         for j in range(n):
@@ -668,10 +808,11 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
             cons[k, 3] = ey
             cons[k, 4] = 0.0
             cons[k, 5] = bound
+            cons[k, 6] = factor
             k += 1
         x = commands[i, 0]
         y = commands[i, 1]
-        lam, f = plan_scale(x, y, vel[r, 0], vel[r, 1], cons, k, params, sb, order)
+        lam, f = plan_scale(x, y, vel[r, 0], vel[r, 1], cons, k, params, sb, order, work)
         out[i, 0] = lam
         out[i, 1] = f
         if f == 0:
@@ -691,13 +832,20 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
 if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tested equal)
     _sup_arc_kernel = _jit.jit(_sup_arc, inline=True)
     _slack_bound_kernel = _jit.jit(_slack_bound, inline=True)
+    _walk_plan_kernel = _jit.compile_with(_walk_plan, walk_velocity=walk_velocity_kernel,
+                                          brake_distance=brake_distance_kernel)
+    _start_room_kernel = _jit.jit(_start_room, inline=True)
+    _sup_arc_plan_kernel = _jit.jit(_sup_arc_plan, inline=True)
     _plan_feasible_kernel = _jit.compile_with(
-        _plan_feasible, _sup_arc=_sup_arc_kernel, walk_velocity=walk_velocity_kernel,
-        brake_distance=brake_distance_kernel)
+        _plan_feasible, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
+        _start_room=_start_room_kernel)
+    _plan_violation_kernel = _jit.compile_with(
+        _plan_violation, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
+        _start_room=_start_room_kernel)
     plan_scale_kernel = _jit.compile_with(
         plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
         _sort_bounds=_jit.compile_with(_sort_bounds, _slack_bound=_slack_bound_kernel),
-        _plan_feasible=_plan_feasible_kernel)
+        _plan_feasible=_plan_feasible_kernel, _plan_violation=_plan_violation_kernel)
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
     shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel)
 else:  # pragma: no cover - without numba
@@ -729,8 +877,12 @@ def safe_scale(
         model: the env's :class:`SafetyModel`.
         commands: (n, 2) commands as the policy gave them (saturated here as the env would).
         velocities: (n, 2) the robots' measured velocities (used by ``"physics"`` only).
-        constraints: (n, K, 6) rows ``e0x, e0y, e1x, e1y, width, bound`` (an arc from e0
-            counter-clockwise over ``width`` to e1; width 0 for one direction).
+        constraints: (n, K, 7) rows ``e0x, e0y, e1x, e1y, width, bound, factor`` (an arc
+            from e0 counter-clockwise over ``width`` to e1, width 0 for one direction; the
+            bound b and the braking factor c of the rule approach + c·E ≤ b:
+            :data:`STATIC_FACTOR` against a static body, ``model.brake_factor`` for a gap
+            shared with a robot). (n, K, 6) rows without the factor take
+            ``model.brake_factor`` for every constraint (every body may be a robot).
         n_constraints: (n,) how many rows of each robot are used (default all K).
 
     Returns ``(scale, flag)``: the safe command is ``scale`` times the *saturated* command
@@ -741,7 +893,12 @@ def safe_scale(
     """
     commands = np.ascontiguousarray(commands, dtype=np.float64)
     n = commands.shape[0]
-    cons = np.ascontiguousarray(constraints, dtype=np.float64)
+    cons = np.asarray(constraints, dtype=np.float64)
+    if cons.ndim != 3 or cons.shape[0] != n or cons.shape[2] not in (6, 7):
+        raise ValueError(f"constraints must have shape ({n}, K, 6 or 7), got {cons.shape}")
+    if cons.shape[2] == 6:
+        cons = np.concatenate([cons, np.full(cons.shape[:2] + (1,), model.brake_factor)], axis=2)
+    cons = np.ascontiguousarray(cons)
     counts = (np.full(n, cons.shape[1], dtype=np.int64) if n_constraints is None
               else np.ascontiguousarray(n_constraints, dtype=np.int64))
     scale = np.empty(n)
@@ -872,8 +1029,17 @@ class SafetyShield(BaseParallelWrapper):
                                        self._arcs.ravel()])
         self._agents_seen: list[str] | None = None  # env.agents of the cached index
         self._index = np.zeros(0, dtype=np.int64)
-        self.last_scale: NDArray[np.float64] = np.ones(0)
-        self.last_flag: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._out = np.zeros((0, 5))  # the last step's kernel rows (last_scale, last_flag)
+
+    @property
+    def last_scale(self) -> NDArray[np.float64]:
+        """λ per robot of the last shielded step (a copy; 1 where the command passed as given)."""
+        return self._out[:, SCALE].copy()
+
+    @property
+    def last_flag(self) -> NDArray[np.int64]:
+        """The last shielded step's flag per robot: 0 unchanged, 1 scaled, 2 infeasible."""
+        return self._out[:, FLAG].astype(np.int64)
 
     def _run(self, index: NDArray[np.int64], commands: NDArray[np.float64]
              ) -> tuple[int, NDArray[np.float64]]:
@@ -911,7 +1077,8 @@ class SafetyShield(BaseParallelWrapper):
         names what is wrong."""
         env = self.env
         agents = env.agents
-        if not isinstance(actions, Mapping) or not agents or len(actions) != len(agents):
+        if (type(actions) is not dict and not isinstance(actions, Mapping)) or not agents \
+                or len(actions) != len(agents):
             return env.step(actions)
         keys = list(actions)
         if keys == agents:
@@ -934,27 +1101,28 @@ class SafetyShield(BaseParallelWrapper):
         flagged, out = self._run(index, commands)
         if flagged < 0:  # a non-finite command
             return env.step(actions)
-        self.last_scale, self.last_flag = out[:, SCALE].copy(), out[:, FLAG].astype(np.int64)
+        self._out = out
         rows = out.tolist()
         sent = actions
         if flagged:  # λ scales the command as the env saturates it; the rest pass as given
             sent = dict(actions)
             for i, row in enumerate(rows):
-                if row[FLAG] != 0.0:
+                if row[1] != 0.0:  # FLAG
                     sent[keys[i]] = out[i, SAFE_X:SAFE_Y + 1]
         observations, rewards, terminations, truncations, infos = env.step(sent)
-        fresh = env is self._base  # the env builds new info dicts every step
-        if not fresh:
-            infos = dict(infos)
-        for a, row in zip(keys, rows, strict=True):
-            f = row[FLAG]
-            report = {"intervened": f != 0.0, "scale": row[SCALE], "change": row[CHANGE],
-                      "infeasible": f == 2.0}
-            info = infos.get(a)
-            if info is None:
-                infos[a] = {"safety_shield": report}
-            elif fresh:
-                info["safety_shield"] = report
-            else:
-                infos[a] = {**info, "safety_shield": report}
+        if env is self._base:  # the env builds new info dicts every step: fill them in place
+            for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
+                report = {"intervened": f != 0.0, "scale": scale, "change": change,
+                          "infeasible": f == 2.0}
+                info = infos.get(a)
+                if info is None:
+                    infos[a] = {"safety_shield": report}
+                else:
+                    info["safety_shield"] = report
+            return observations, rewards, terminations, truncations, infos
+        infos = dict(infos)
+        for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
+            infos[a] = {**infos.get(a, {}), "safety_shield": {
+                "intervened": f != 0.0, "scale": scale, "change": change,
+                "infeasible": f == 2.0}}
         return observations, rewards, terminations, truncations, infos

@@ -12,17 +12,19 @@ import pytest
 import swarm_env
 from baselines import safe
 from baselines.cases import make_policy
-from swarm_env import ConfigError
+from swarm_env import ConfigError, wrappers
 from swarm_env.config import SwarmConfig
 from swarm_env.policy import act, rollout
 from swarm_env.robots import HolonomicModel, IdealModel, MotionBound, holonomic
 from swarm_env.sensors import SectorRangeSensor, sectors
 from swarm_env.wrappers import (
+    STATIC_FACTOR,
     SafetyModel,
     SafetyShield,
     _shield_step,
     plan_scale,
     plan_scale_kernel,
+    plan_scratch,
     sector_arcs,
     shield_kernel,
 )
@@ -63,7 +65,7 @@ def test_compiled_shield_step_matches_plain_python_bit_for_bit(mode: str) -> Non
         assert np.array_equal(outs[0][1], outs[1][1])
         checked += 1
         scaled += outs[0][0]
-    assert checked >= 10 and scaled > 0  # the scaled path (bisection in physics) ran
+    assert checked >= 10 and scaled > 0  # the scaled path (the λ search in physics) ran
 
 
 @needs_numba
@@ -73,15 +75,100 @@ def test_compiled_plan_scale_matches_plain_python() -> None:
     arcs = sector_arcs(6)
     rng = np.random.default_rng(0)
     for _ in range(300):
-        cons = np.empty((6, 6))
+        cons = np.empty((6, 7))
         cons[:, :5] = arcs
         cons[:, 5] = rng.uniform(-1e-9, 3.0, 6)
+        cons[:, 6] = rng.choice([STATIC_FACTOR, model.brake_factor], 6)
         w, v = rng.uniform(-3.5, 3.5, 2), rng.uniform(-2.0, 2.0, 2)
-        a = plan_scale_kernel(w[0], w[1], v[0], v[1], cons, 6, model.params(), np.empty(6),
-                              np.empty(6, dtype=np.int64))
-        b = plan_scale(w[0], w[1], v[0], v[1], cons, 6, model.params(), np.empty(6),
-                       np.empty(6, dtype=np.int64))
+        a = plan_scale_kernel(w[0], w[1], v[0], v[1], cons, 6, model.params(),
+                              *plan_scratch(6, model.substeps))
+        b = plan_scale(w[0], w[1], v[0], v[1], cons, 6, model.params(),
+                       *plan_scratch(6, model.substeps))
         assert a == b
+
+
+def _random_rule(rng: np.random.Generator, model: SafetyModel, k: int) -> np.ndarray:
+    """k random constraints: sector arcs and single directions, bounds from just below 0 to
+    3 m, static or robot braking factors."""
+    cons = np.empty((k, 7))
+    arcs = sector_arcs(6)
+    for c in range(k):
+        if c < 6:
+            cons[c, :5] = arcs[c]
+        else:
+            a = rng.uniform(0.0, 2.0 * np.pi)
+            cons[c, :5] = [np.cos(a), np.sin(a), np.cos(a), np.sin(a), 0.0]
+    cons[:, 5] = rng.uniform(-1e-9, 3.0, k)
+    cons[:, 6] = rng.choice([STATIC_FACTOR, model.brake_factor], k)
+    return cons
+
+
+def _brute_violation(w: np.ndarray, v: np.ndarray, cons: np.ndarray, model: SafetyModel
+                     ) -> float:
+    """The rule's violation checked the slow way: every sub-step vertex of the model's walk
+    (walk_velocity's law: toward w by at most max_dv per sub-step), every constraint, the
+    start vertex, no skipping."""
+    h, dv = model.h, model.max_dv
+    g = w - v
+    d = float(np.hypot(*g))
+    path = []
+    p = np.zeros(2)
+    u = v.copy()
+    for s in range(model.substeps):
+        reach = (s + 1) * dv
+        u = w.copy() if reach >= d else v + reach * g / d
+        p = p + h * u
+        path.append(p)
+    brake = holonomic.brake_distance(float(np.hypot(*u)), dv, h)
+    rooms = [wrappers._slack_bound(c[5]) - c[6] * brake for c in cons]
+    worst = max(-e for e in rooms)
+    for q in path:
+        for c, e in zip(cons, rooms, strict=True):
+            worst = max(worst, wrappers._sup_arc(q[0], q[1], c) - e)
+    return worst
+
+
+def test_the_physics_search_returns_a_verified_feasible_scale() -> None:
+    """plan_scale's λ search (ITP on the violation): λ·w is feasible by the rule's own
+    predicate, the predicate and the violation's sign agree, both agree with a brute-force
+    check of every vertex up to rounding, and a tighter λ is within 2⁻²⁴ of λ wherever the
+    feasible set is an interval (checked by a fine scan)."""
+    env = swarm_env.parallel_env(dynamics="physics")
+    model = SafetyModel.from_env(env)
+    params = model.params()
+    rng = np.random.default_rng(3)
+    scaled = 0
+    for _ in range(400):
+        k = int(rng.integers(1, 12))
+        cons = _random_rule(rng, model, k)
+        w, v = rng.uniform(-3.0, 3.0, 2), rng.uniform(-2.0, 2.0, 2)
+        w = w * min(1.0, model.max_speed / float(np.hypot(*w)))  # as the env saturates
+        sb, order, work = plan_scratch(k, model.substeps)
+        lam, flag = plan_scale(w[0], w[1], v[0], v[1], cons, k, params, sb, order, work)
+        if flag == 2:
+            continue
+        x = lam * w
+        assert wrappers._plan_feasible(x[0], x[1], v[0], v[1], cons, sb, order, k, params, work)
+        assert wrappers._plan_violation(x[0], x[1], v[0], v[1], cons, sb, order, k, params,
+                                        work) <= 0.0
+        assert _brute_violation(x, v, cons, model) <= 1e-12
+        for probe in rng.uniform(0.0, 1.0, 5):
+            y = probe * w
+            ok = wrappers._plan_feasible(y[0], y[1], v[0], v[1], cons, sb, order, k, params,
+                                         work)
+            g = wrappers._plan_violation(y[0], y[1], v[0], v[1], cons, sb, order, k, params,
+                                         work)
+            assert ok == (g <= 0.0)
+            assert (g <= 0.0) == (_brute_violation(y, v, cons, model) <= 0.0) or abs(g) < 1e-12
+        if flag == 1:
+            scaled += 1
+            grid = np.linspace(0.0, 1.0, 401)
+            feas = [wrappers._plan_violation(t * w[0], t * w[1], v[0], v[1], cons, sb, order, k,
+                                             params, work) <= 0.0 for t in grid]
+            first_bad = next(i for i, f in enumerate(feas) if not f)
+            if all(feas[:first_bad]) and not any(feas[first_bad:]):  # an interval [0, λ*]
+                assert grid[first_bad - 1] - 2.0 ** -24 <= lam < grid[first_bad]
+    assert scaled > 50
 
 
 @needs_numba
