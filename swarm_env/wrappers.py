@@ -785,6 +785,13 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
         for q in range(5):
             cons[k, q] = consts[_ARCS + 5 * k + q]
         cons[k, 6] = STATIC_FACTOR
+    centres = np.empty((n, n))  # each pair's centre distance once (hypot(−d) = hypot(d))
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = np.hypot(pos[index[j], 0] - pos[index[i], 0],
+                         pos[index[j], 1] - pos[index[i], 1])
+            centres[i, j] = d
+            centres[j, i] = d
     flagged = 0
     for i in range(n):
         r = index[i]
@@ -796,7 +803,7 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
                 continue
             dx = pos[index[j], 0] - pos[r, 0]
             dy = pos[index[j], 1] - pos[r, 1]
-            centre = np.hypot(dx, dy)
+            centre = centres[i, j]
             bound = 0.5 * (centre - 2.0 * radius - margin)
             if bound >= reach:  # no plan can approach that far: the constraint never binds
                 continue
@@ -1103,23 +1110,18 @@ class SafetyShield(BaseParallelWrapper):
             return env.step(actions)
         self._out = out
         rows = out.tolist()
-        sent = actions
-        if flagged:  # λ scales the command as the env saturates it; the rest pass as given
-            sent = dict(actions)
-            for i, row in enumerate(rows):
-                if row[1] != 0.0:  # FLAG
-                    sent[keys[i]] = out[i, SAFE_X:SAFE_Y + 1]
+        # λ scales the command as the env saturates it; the rest pass as the float64 rows the
+        # kernel read them as (the values the env reads)
+        sent = dict(zip(keys, out[:, SAFE_X:SAFE_Y + 1], strict=True)) if flagged else actions
         observations, rewards, terminations, truncations, infos = env.step(sent)
         if env is self._base:  # the env builds new info dicts every step: fill them in place
-            for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
-                report = {"intervened": f != 0.0, "scale": scale, "change": change,
-                          "infeasible": f == 2.0}
-                info = infos.get(a)
-                if info is None:
-                    infos[a] = {"safety_shield": report}
-                else:
-                    info["safety_shield"] = report
-            return observations, rewards, terminations, truncations, infos
+            try:
+                for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
+                    infos[a]["safety_shield"] = {"intervened": f != 0.0, "scale": scale,
+                                                 "change": change, "infeasible": f == 2.0}
+                return observations, rewards, terminations, truncations, infos
+            except KeyError:  # an agent without an info dict: the general path below
+                pass
         infos = dict(infos)
         for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
             infos[a] = {**infos.get(a, {}), "safety_shield": {
