@@ -54,6 +54,7 @@ __all__ = ["SAFE_BUDGET", "SHIELD_BUDGET_US", "safety_markdown", "safety_section
 
 SHIELD_BUDGET_US = 10.0  # issue 13: the shield adds at most 10 µs per step for 6 robots
 SAFE_BUDGET = 1.2  # issue 13: DVC-safe costs at most 1.2x DVC per step
+REPLAY_EPISODES = 2  # recorded episodes the replay measurement cycles through
 MODES = ("ideal", "physics")
 
 
@@ -154,6 +155,106 @@ class ShieldDVCLoop(DVCLoop, _ShieldTimes):
         return self._times(steps, outer, inner)
 
 
+class ShieldReplayLoop(Variant):
+    """The shield's cost without per-step timers: whole loops of the shielded env replaying
+    recorded actions against the bare env replaying the commands the shield sent.
+
+    ``setup`` runs :data:`REPLAY_EPISODES` shielded episodes (random actions from a pool, or
+    DVC's commands) and records, per step, the actions given and the commands the shield
+    passed to the env (the very objects' values and dtypes); it then checks that the bare env
+    replaying the sent commands ends every episode exactly where the shielded run did. ``run``
+    times ``steps`` steps of each on this thread's CPU clock (order alternating per round), one
+    clock read per episode segment (resets untimed), so no timer call falls inside a step;
+    ``shield_seconds`` is the difference: the shield's whole cost (its Python and kernel
+    work, its method call) on identical episodes.
+    """
+
+    def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, actions: str,
+                 start_positions: Sequence[np.ndarray], label: str = "") -> None:
+        super().__init__(name=name, group=group, label=label)
+        self.make_env, self.actions, self.start_positions = make_env, actions, start_positions
+        self._round = 0
+
+    def setup(self) -> None:
+        from baselines.cases import make_policy
+        from benchmarks.step_rate import _pool_of_actions
+
+        shielded, bare = self.make_env(), self.make_env().unwrapped
+        record = self.make_env()
+        inner, sent_log = record.env, []
+        step = inner.step
+
+        def logged(sent: Any) -> Any:
+            sent_log.append({a: np.array(v, copy=True) for a, v in sent.items()})
+            return step(sent)
+
+        inner.step = logged
+        agents = list(record.possible_agents)
+        pool = _pool_of_actions(record, agents, 512, seed=12345)
+        policy = make_policy("adapted_rpso_dvc", record.unwrapped) if self.actions == "dvc" \
+            else None
+        self.episodes: list[tuple[dict[str, Any], list[dict], list[dict]]] = []
+        t = 0
+        for k in range(REPLAY_EPISODES):
+            kw = {"seed": k, "options": {"positions": self.start_positions[
+                k % len(self.start_positions)]}}
+            obs, _ = record.reset(**kw)
+            if policy is not None:
+                policy.reset(k)
+            given: list[dict] = []
+            sent_log.clear()
+            while record.agents:
+                live = record.agents
+                if policy is None:
+                    actions = pool[t % len(pool)]
+                    t += 1
+                    if len(live) != len(agents):
+                        actions = {a: actions[a] for a in live}
+                else:
+                    commands = policy(np.stack([obs[a] for a in live]))
+                    actions = {a: commands[i].copy() for i, a in enumerate(live)}
+                given.append(actions)
+                obs = record.step(actions)[0]
+            end = record.unwrapped.swarm_metrics()
+            bare.reset(**kw)
+            for sent in sent_log:
+                bare.step(sent)
+            if bare.swarm_metrics() != end:
+                raise RuntimeError(f"{self.name}: the bare env replaying the sent commands "
+                                   f"left episode {k} elsewhere ({bare.swarm_metrics()} vs {end})")
+            self.episodes.append((kw, given, list(sent_log)))
+        self.shielded, self.bare = shielded, bare
+        self.meta["replay_episodes"] = len(self.episodes)
+        self.meta["replay_steps"] = sum(len(g) for _, g, _ in self.episodes)
+
+    def _replay(self, env: Any, which: int, steps: int) -> float:
+        """CPU seconds of ``steps`` replayed steps (``which`` 1: given actions, 2: sent)."""
+        spent, done, k = 0.0, 0, 0
+        while done < steps:
+            episode = self.episodes[k % len(self.episodes)]
+            k += 1
+            env.reset(**episode[0])
+            todo = episode[which][: steps - done]
+            step = env.step
+            c0 = _cpu()
+            for actions in todo:
+                step(actions)
+            spent += _cpu() - c0
+            done += len(todo)
+        return spent
+
+    def run(self, steps: int) -> dict[str, float]:
+        self._round += 1
+        if self._round % 2:
+            shielded = self._replay(self.shielded, 1, steps)
+            bare = self._replay(self.bare, 2, steps)
+        else:
+            bare = self._replay(self.bare, 2, steps)
+            shielded = self._replay(self.shielded, 1, steps)
+        return {"seconds": shielded, "steps": steps, "bare_seconds": bare,
+                "shield_seconds": shielded - bare}
+
+
 class CaseLoop(DVCLoop):
     """A scripted case (``adapted_rpso_dvc`` or ``adapted_rpso_dvc_safe``) in full episodes;
     ``seconds`` is the whole loop's CPU time (observations stacked, policy, env.step),
@@ -203,6 +304,11 @@ def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varian
                                     label=f"{mode}, shield, random actions"))
         out.append(ShieldDVCLoop(f"shield_{mode}_dvc", "safety", _shielded(dynamics=mode),
                                  start_positions=starts, label=f"{mode}, shield, DVC"))
+        for actions in ("random", "dvc"):
+            out.append(ShieldReplayLoop(f"replay_{mode}_{actions}", "safety",
+                                        _shielded(dynamics=mode), actions=actions,
+                                        start_positions=starts,
+                                        label=f"{mode}, shield replay, {actions}"))
         for prefix, case, kw in (("dvc", "adapted_rpso_dvc", {}),
                                  ("dvcsafe", "adapted_rpso_dvc_safe", {}),
                                  ("dvcsaferobots", "adapted_rpso_dvc_safe",
@@ -232,6 +338,14 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
                                   if over and "median" in over else None),
                 "mean_episode_steps": r.get("mean_episode_steps"),
             }
+            rep = res.get(f"replay_{mode}_{actions}", {})
+            rover = rep.get("shield_us_per_step")
+            shield[f"{mode}_{actions}"].update({
+                "replay_error": rep.get("error"), "replay_step_cpu_us": rep.get("us_per_step"),
+                "replay_bare_cpu_us": rep.get("bare_us_per_step"), "replay_overhead_us": rover,
+                "replay_within_budget": (rover["median"] <= SHIELD_BUDGET_US
+                                         if rover and "median" in rover else None),
+            })
     # ratio_section pairs f"{prefix}_{loop}" with f"{base}_{loop}": the loop is the mode
     names = {"dvc": "DVC", "dvcsafe": "DVC-safe (every body half)",
              "dvcsaferobots": "DVC-safe with the robot field (static bodies whole)"}
@@ -261,6 +375,23 @@ def safety_markdown(section: dict[str, Any]) -> str:
         lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['step_cpu_us'])} | "
                      f"{_med(row['env_cpu_us'])} | {_med(row['overhead_us'])} | "
                      f"{_iqr(row['overhead_us'])} | {_med(row['overhead_wall_us'])} | {ok} |")
+    lines += ["", "The same cost without timers inside the loop: the shielded env replaying "
+              "recorded actions against the bare env replaying the commands the shield sent "
+              f"({REPLAY_EPISODES} recorded episodes, the same seeds; the bare replay is checked "
+              "to end every episode where the shielded run did), whole loops on the CPU clock, "
+              "order alternating per round; the overhead is the difference per step.", "",
+              "| dynamics | actions | shielded replay CPU µs | bare replay CPU µs | shield "
+              "overhead CPU µs (median of rounds) | IQR | within "
+              f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---|"]
+    for row in section["shield"].values():
+        if row.get("replay_overhead_us") is None:
+            lines.append(f"| {row['mode']} | {row['actions']} | error: "
+                         f"{row.get('replay_error')} | | | | |")
+            continue
+        ok = {True: "yes", False: "**no**", None: "–"}[row["replay_within_budget"]]
+        lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['replay_step_cpu_us'])} "
+                     f"| {_med(row['replay_bare_cpu_us'])} | {_med(row['replay_overhead_us'])} "
+                     f"| {_iqr(row['replay_overhead_us'])} | {ok} |")
     lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
                                  "(observations, policy, env.step), CPU µs per step",
                                  "case").rstrip("\n")]
