@@ -6,17 +6,23 @@ largest λ in [0, 1] that keeps the robot's *plan* — the robot model's path ov
 plus the braking path to rest after it — within its share of the free distance of every
 sensor sector:
 
-    for every sector k and every direction n of its 60° arc:
-        max(0, max over the plan's step vertices of p·n) + c·E  ≤  b_k
+    for every sector k, every direction n of its 60° arc and each of its constraints (b, c):
+        max(0, max over the plan's step vertices of p·n) + c·E  ≤  b
 
-    b_k = min(s_k − m, (r_k − m)/2)   with the sensor's robot field (``robot_ranges=True``)
-    b_k = (s_k − m)/2                 without it
+    with the sensor's robot field (``robot_ranges=True``), two constraints per sector:
+        (s_k − m, 1)          the whole gap to any body, braking factor 1 (a static body's)
+        ((r_k − m)/2, c_r)    half the gap to the closest active robot, the robots' factor
+    without it, one:
+        ((s_k − m)/2, c_r)    every body may be a robot
 
 with s_k the sector's free distance to its closest body (the sensor range R when empty), r_k
 the free distance to its closest *active* robot (``sector_robot_distance``; R when none), E the
-braking length after the step (0 in ``"ideal"`` mode), c = 2 at Δt = 1 s
-(``swarm_env.wrappers.brake_factor``) and m the margin. So a static body (obstacle, wall,
-disabled robot) gets its whole gap, a robot half of it, an empty sector half the range. The
+braking length after the step (0 in ``"ideal"`` mode), c_r = 2 at Δt = 1 s
+(``swarm_env.wrappers.brake_factor``), 1 = ``swarm_env.wrappers.STATIC_FACTOR`` and m the
+margin. So a static body (obstacle, wall, disabled robot) gets its whole gap and needs only
+its own braking length in reserve, a robot half of the gap, an empty sector half the range. (In
+``"ideal"`` mode the two constraints of a sector give exactly the old single bound
+min(s_k − m, (r_k − m)/2): the same λ bit for bit.) The
 rule's arithmetic is :func:`swarm_env.wrappers.plan_scale_kernel`, the same as
 :class:`~swarm_env.wrappers.SafetyShield`'s, and the plan comes from the robot model's
 :class:`~swarm_env.robots.MotionBound` the same way.
@@ -36,16 +42,23 @@ Proof (the env's rules; the full argument is :class:`~swarm_env.wrappers.SafetyS
    vertices, so the vertices bound the whole step.
 2. Every body lies in the sector k holding the direction to its nearest point. A static body
    there is at a free distance f ≥ s_k (the sensor reports the closest body of any kind), so
-   its gap shrinks by at most s_k − m − c·E ≤ f − m − c·E. An active robot j there is at
+   its gap shrinks by at most s_k − m − E ≤ f − m − E. An active robot j there is at
    f_ij ≥ r_k (the robot field reports the closest active robot), so robot i approaches it by
-   at most (r_k − m)/2 − c·E ≤ (f_ij − m)/2 − c·E, and j, which runs the rule and sees i (or a
+   at most (r_k − m)/2 − c_r·E ≤ (f_ij − m)/2 − c_r·E, and j, which runs the rule and sees i (or a
    nearer robot) in the opposite sector, as much: together at most f_ij − m. A robot beyond
    the range reads as none (r_k = R < f_ij): the same holds with R. Without the robot field
    every body may be a robot, so every body gets half. Every gap stays ≥ m > 0 — far above
    the contact test's 1e-9 m slack — and nothing touches.
-3. Inertia: after a step that met the rule every gap is ≥ m + c·E (static bodies) or
-   ≥ m + c·(E_i + E_j) (robot pairs), so braking (the command 0), whose rule value is at most
-   c·E/2, satisfies the rule at the next step; episodes start at rest. So a safe λ exists.
+3. Inertia: after a step that met the rule every static gap is ≥ m + E and every robot pair's
+   ≥ m + c_r·(E_i + E_j). Braking (the command 0) follows the rest of the old braking path, so
+   its rule value with factor c is at most E + (c − 1)ρE (ρ: the fraction of a braking length
+   left after a step): ≤ E for c = 1, which the static constraint allows, and ≤ c_r·E/2 for
+   c_r = 2(1 − ρ)/(1 − 2ρ), which the robot constraint allows (the robots share the pair's
+   reserve). Without the robot field every gap is ≥ m + c_r·E and the half share holds the
+   same way. Episodes start at rest, so a safe λ exists at every step (up to the rounding
+   slack of :class:`~swarm_env.wrappers.SafetyShield`'s step 3, and the float32 rounding of the
+   observations, which the margin absorbs: a brake the rounded readings call infeasible is
+   still taken, λ = 0, flag 2).
 
 Assumptions (each needed): every active robot runs the rule (or stands still); the sensor sees
 every body within range and reports, per sector, the closest body and (with the robot field)

@@ -217,9 +217,13 @@ class ShieldReplayLoop(Variant):
                 obs = record.step(actions)[0]
             end = record.unwrapped.swarm_metrics()
             bare.reset(**kw)
+            same = True
             for sent in sent_log:
+                if set(sent) != set(bare.agents):  # a robot lost or kept that the run did not
+                    same = False
+                    break
                 bare.step(sent)
-            if bare.swarm_metrics() != end:
+            if not same or bare.agents or bare.swarm_metrics() != end:
                 raise RuntimeError(f"{self.name}: the bare env replaying the sent commands "
                                    f"left episode {k} elsewhere ({bare.swarm_metrics()} vs {end})")
             self.episodes.append((kw, given, list(sent_log)))

@@ -386,9 +386,10 @@ class SafetyModel:
     kinematic limit, one segment to Δt·w) followed by the braking path from the step's final
     velocity V (the walk toward the command 0, length
     :func:`~swarm_env.robots.holonomic.brake_distance` (V) = h Σ_j max(V − j·max_dv, 0)). A
-    *constraint* is an arc of directions and a bound b: the plan's approach toward every
-    direction n of the arc, ``max(0, max_s p_s·n) + brake_factor · E``, must be at most b
-    (E the braking length).
+    *constraint* is an arc of directions, a bound b and a braking factor c: the plan's
+    approach toward every direction n of the arc, ``max(0, max_s p_s·n) + c · E``, must be at
+    most b (E the braking length; c = :data:`STATIC_FACTOR` against a static body,
+    ``brake_factor`` for a gap shared with a robot).
 
     Attributes:
         dt, ideal, substeps, h, max_dv, max_speed: the model's step (Δt; ``ideal``: the
@@ -397,8 +398,9 @@ class SafetyModel:
         sensor_range: R; an empty sector bounds the approach by R's share.
         margin: m > 0, the free distance always kept (m absorbs the float32 rounding of the
             observations and the contact test's 1e-9 slack; it must be far above both).
-        brake_factor: c of the rule (2 when a full brake always ends within one step; see
-            :func:`brake_factor`; 0 for the kinematic limit).
+        brake_factor: c of the rule for a gap shared with a robot (2 when a full brake
+            always ends within one step; see :func:`brake_factor`; 0 for the kinematic limit);
+            a static body's constraint takes :data:`STATIC_FACTOR` instead.
         robot_model: the robot model's name (for messages).
     """
 
@@ -475,7 +477,9 @@ _brake = brake_distance_kernel or brake_distance  # the braking law, for scalar 
 
 
 def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> float:
-    """c of the rule ``approach + c·E ≤ b`` (see :class:`SafetyShield`, step 3 of the proof).
+    """c of the rule ``approach + c·E ≤ b`` for a gap shared with another robot (see
+    :class:`SafetyShield`, step 3 of the proof; a static body's gap needs only c ≥ 1,
+    :data:`STATIC_FACTOR`).
 
     ρ is the largest fraction of a braking length E(V) still left after one controller step of
     full braking, over V in (0, max_speed] (E is convex, so ρ grows with V; the grid guards
@@ -933,15 +937,17 @@ class SafetyShield(BaseParallelWrapper):
     x[k+1] = x[k] + Δt·u (eq. 12). A robot model without a MotionBound (the force models
     ``mecanum`` and ``diff_drive``) is refused at construction with a ValueError naming it.
     Let a(n) be the plan's largest approach toward a direction n (max over its vertices of
-    p·n, at least 0) and E its braking length. For every constraint (an arc of directions A
-    and a bound b) the shield requires  sup_{n∈A} a(n) + c·E ≤ b,  with the constraints
+    p·n, at least 0) and E its braking length. For every constraint (an arc of directions A,
+    a bound b and a braking factor c) the shield requires  sup_{n∈A} a(n) + c·E ≤ b,  with
+    the constraints
 
     * per sensor sector k (6 world-frame 60° arcs, SPEC section 7): b = s_k − m, the whole
       free gap to the closest body of the sector (the range R if empty), for static bodies
-      (obstacles, walls, disabled robots);
-    * per other live robot j: the exact direction n_ij and b = (f_ij − m)/2, half the free gap.
+      (obstacles, walls, disabled robots), with c = :data:`STATIC_FACTOR` (1);
+    * per other live robot j: the exact direction n_ij and b = (f_ij − m)/2, half the free gap,
+      with c = :func:`brake_factor` (2 at the default Δt = 1 s).
 
-    m is ``margin``; c = :func:`brake_factor` (2 at the default Δt = 1 s; 0 in ``"ideal"``).
+    m is ``margin``. In ``"ideal"`` mode E = 0 and the factors do not matter.
 
     **Why no contact (the proof, from the env's rules in ``swarm_env.world``).**
 
@@ -961,17 +967,24 @@ class SafetyShield(BaseParallelWrapper):
        a_i(n_ij) + a_j(n_ji) ≤ f_ij − m. Contact needs a free distance ≤ ~1e-9 m (the exact
        test's slack), and m is far above it: **no contact during the step**.
     3. *The rule stays feasible (inertia).* Braking (the command 0) must always satisfy the
-       rule, or the robot could find no safe command. After a step that met the rule, every
-       body's gap is f' ≥ m + c·E (step 2 with the c·E term kept), and the brake's plan is the
-       rest of the old braking path: length E, of which a fraction ρ ≤ (brake_factor's ρ) is
-       left after one more step, so its rule value is at most E + (c − 1)ρE ≤ c·E/2 ≤
-       (f' − m)/2 for c = 2(1 − ρ)/(1 − 2ρ): braking is feasible for robots and for static
-       bodies; for an empty sector because (1 + (c − 1)ρ)·E(max speed) ≤ (R − m)/2 (checked
-       at construction). Every episode starts at rest with gaps ≥ m, so by induction every step
-       has a feasible λ and no step has a contact. In ``"ideal"`` mode E = 0 and λ = 0
-       (standing still) is always feasible. Rounding can leave a gap the rule brought to
-       exactly m a hair below it; a bound within :data:`ROUNDING` (1e-9 m) below 0 counts as
-       0, so standing still stays feasible (m is 10⁶ times larger than that slack).
+       rule, or the robot could find no safe command. The brake's plan is the rest of the old
+       braking path (length E): its step covers at most E − E' and leaves E' ≤ ρE (ρ: the
+       largest fraction of a braking length left after one step, :func:`brake_factor`), so its
+       rule value with factor c is at most (E − E') + c·E' ≤ E + (c − 1)ρE. *Robots* share a
+       gap: after a step that met both robots' rules, f'_ij ≥ m + c_r(E_i + E_j) (step 2 with
+       the c·E terms kept), and E_i + (c_r − 1)ρE_i ≤ c_r·E_i/2 ≤ (f'_ij − m)/2 holds for
+       c_r = 2(1 − ρ)/(1 − 2ρ) (the worst case E_j = 0). A *static body* keeps its whole gap:
+       f' ≥ m + c_s·E, and E + (c_s − 1)ρE ≤ c_s·E holds for every c_s ≥ 1 (ρ < 1), so
+       c_s = 1 suffices; a sector's reading after the step is the closest body of any kind,
+       and robots there are at least m + c_r·E_i ≥ m + c_s·E_i away. An empty sector holds
+       because (1 + (c_r − 1)ρ)·E(max speed) ≤ (R − m)/2 (checked at construction). Every
+       episode starts at rest with gaps ≥ m, so by induction every step has a feasible λ and
+       no step has a contact. In ``"ideal"`` mode E = 0 and λ = 0 (standing still) is always
+       feasible. Rounding can leave a gap the rule brought to exactly its bound a hair below
+       it (with c_s = 1 a robot driving straight at a wall at its bound leaves the brake no
+       slack in exact arithmetic): a bound within :data:`ROUNDING` (1e-9 m) below 0 counts as
+       0, and a brake that misses its bounds by at most ROUNDING counts as feasible (λ = 0,
+       flag 1), so stopping stays possible (m is 10⁶ times larger than that slack).
 
     **Assumptions** (each is needed; tests cover the first four): every live robot is behind
     the rule (the shield applies it to all of them); the sensor reports the true closest body
@@ -998,10 +1011,11 @@ class SafetyShield(BaseParallelWrapper):
     "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
     adds none). Observations, rewards and spaces pass through unchanged. The per-step work is
     one compiled call (:func:`_shield_step`; plain Python without numba, the same numbers)
-    plus the dict handling around it: for 6 robots about 8 µs of CPU per step when few robots
-    need scaling (DVC's commands), ~9 µs (ideal) and ~20 µs (physics: a 24-step bisection for
-    each of ~5 scaled robots) with random actions, measured on a heavily loaded machine
-    (``python -m benchmarks.step_rate --safety-only`` times it in the loop).
+    plus the dict handling around it (~7 µs of CPU for 6 robots: reading the commands, the
+    reports); the physics λ search (:func:`plan_scale`: ~8 evaluations of a plan per scaled
+    robot) makes random actions, which scale ~4–5 of 6 robots a step, the costly case
+    (``python -m benchmarks.step_rate --safety-only`` measures it, with timers in the loop and
+    by replay).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the

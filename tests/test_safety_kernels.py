@@ -409,8 +409,32 @@ def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> No
         assert row["error"] is None
         step, inner = row["step_us"]["median"], row["env_us"]["median"]
         assert 0 < inner < step and row["overhead_us"]["n"] == 1
+        # the replay: its setup checked the bare env ends every episode as the shielded run
+        assert row["replay_error"] is None
+        shielded, bare = row["replay_step_cpu_us"]["median"], row["replay_bare_cpu_us"]["median"]
+        assert 0 < bare and 0 < shielded and row["replay_overhead_us"]["n"] == 1
     ratios = section["dvc_safe"]["rows"]
     assert ratios["dvcsafe_physics"]["ratio"]["n"] == 1
     assert ratios["dvcsaferobots_physics"]["ratio"]["n"] == 1
     text = safety_markdown(section)
     assert "shield overhead" in text and "DVC-safe ÷ DVC" in text
+    assert "replaying recorded actions" in text
+
+
+def test_the_shield_replay_refuses_a_bare_env_that_does_not_replay_the_episode() -> None:
+    """The replay measurement is only a measurement if the bare env, fed the commands the
+    shield sent, runs the very same episode: its setup checks that and raises otherwise."""
+    from benchmarks.safety_block import ShieldReplayLoop
+    from benchmarks.step_rate import default_start_positions
+
+    calls: list[int] = []
+
+    def make_env() -> SafetyShield:  # the second env (the bare one) has another Δt
+        calls.append(1)
+        dt = 0.5 if len(calls) == 2 else 1.0
+        return SafetyShield(swarm_env.parallel_env(dynamics="physics", dt=dt, max_steps=40))
+
+    loop = ShieldReplayLoop("replay", "safety", make_env, actions="random",
+                            start_positions=default_start_positions(1))
+    with pytest.raises(RuntimeError, match="left episode 0 elsewhere"):
+        loop.setup()
