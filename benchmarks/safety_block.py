@@ -11,6 +11,10 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    ``shield.step`` minus the time of the inner ``env.step`` it calls, on the very
                    same steps (so the episodes and the env's work are identical on both sides),
                    against the issue's budget of 10 µs per step (:data:`SHIELD_BUDGET_US`)
+``replay``         the same cost without any timer inside the loop
+                   (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
+                   against the bare env replaying the commands the shield sent, whole loops on
+                   the CPU clock, the difference per step
 ``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
                    of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
@@ -22,8 +26,10 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
 Both are timed on two clocks: wall time (``perf_counter``, the rest of ``step_rate``'s) and
 this thread's CPU time (``time.thread_time``), which the load of other processes on a shared
 machine does not stretch; the budgets are checked on CPU time. The inner ``env.step`` is timed
-through a closure on the env instance; the closure and one timer call (~0.5 µs) fall on the
-shield's side, so the overhead is slightly overstated, never understated.
+through a closure on the env instance; the closure and its timer calls (~0.5 µs each:
+``thread_time`` is a system call) fall on the shield's side, so that column overstates the
+overhead, never understates it; the replay column has no such term (and no subtracted
+constant), but carries the noise of two whole loops' difference.
 """
 
 from __future__ import annotations
