@@ -371,6 +371,32 @@ def _save(path: Path, setting: str, case: str, done: dict[int, dict[str, Any]],
     tmp.replace(path)  # never a half-written journal
 
 
+PAIRED_CASES: tuple[str, ...] = ("dvc_safe", "dvc_safe_half", "dvc_shield")
+"""The cases compared with DVC seed by seed (the same episodes' seeds, so the same starts)."""
+BOOTSTRAP = 10_000  # resamples of the paired differences' bootstrap intervals
+
+
+def paired_difference(case: list[dict[str, Any]], base: list[dict[str, Any]],
+                      resamples: int = BOOTSTRAP, seed: int = 0) -> dict[str, Any] | None:
+    """Per-seed fitness difference case − base over the seeds both hold: the mean and the
+    median with 95 % percentile-bootstrap intervals (``resamples`` resamples of the seeds,
+    a seeded generator), and the share of seeds where the case is at least as fit. Evidence
+    beside the medians (the same seeds start both cases from the same placement), not a
+    substitute for them. None when no seed is shared."""
+    b = {e["seed"]: e["fitness"] for e in base}
+    d = np.array([e["fitness"] - b[e["seed"]] for e in case if e["seed"] in b])
+    if d.size == 0:
+        return None
+    rng = np.random.default_rng(seed)
+    draws = d[rng.integers(0, d.size, (resamples, d.size))]
+    means, medians = draws.mean(axis=1), np.median(draws, axis=1)
+    return {"seeds": int(d.size), "mean": float(d.mean()),
+            "mean_ci": np.percentile(means, [2.5, 97.5]).tolist(),
+            "median": float(np.median(d)),
+            "median_ci": np.percentile(medians, [2.5, 97.5]).tolist(),
+            "at_least_base": float(np.mean(d >= 0.0)), "resamples": resamples}
+
+
 def summarize(out: Path) -> dict[str, Any]:
     """Per setting and case: robots lost and fitness quartiles over the stored episodes."""
     summary: dict[str, Any] = {}
@@ -399,6 +425,15 @@ def summarize(out: Path) -> dict[str, Any]:
             }
             if beta is not None:
                 summary[setting][case]["wrapper_beta"] = beta
+        base = out / "raw" / setting / "dvc.json"
+        for case in PAIRED_CASES:
+            path = out / "raw" / setting / f"{case}.json"
+            row = summary.get(setting, {}).get(case)
+            if row is None or "refused" in row or not base.is_file():
+                continue
+            pair = paired_difference(list(_load(path).values()), list(_load(base).values()))
+            if pair is not None:
+                row["paired_vs_dvc"] = pair
     return summary
 
 
@@ -431,6 +466,7 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
                 f"[{r['fitness_q1']:.1f}, {r['fitness_q3']:.1f}] | "
                 f"{r['interventions_per_episode']:.0f} |")
         lines.append("")
+    lines += paired_lines(summary)
     lines += ["## Wall times", "", "| run | episodes | wall (s) | workers |", "|---|---|---|---|"]
     for key, t in all_timings.items():
         lines.append(f"| {key} | {t['episodes']} | {t['wall_s']} | {t['workers']} |")
@@ -439,6 +475,25 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
     if failures:
         (out / "failure_modes.md").write_text(failures)
     _figure(out, {k: v for k, v in summary.items() if k in MAIN_SETTINGS})
+
+
+def paired_lines(summary: dict[str, Any]) -> list[str]:
+    """The section of per-seed differences from DVC (:func:`paired_difference`)."""
+    rows = [(setting, case, r["paired_vs_dvc"]) for setting, cases in summary.items()
+            if setting in MAIN_SETTINGS for case, r in cases.items() if "paired_vs_dvc" in r]
+    if not rows:
+        return []
+    lines = ["## Paired with DVC, seed by seed", "",
+             "Fitness of the case minus DVC's on the same seed (same start), over the seeds "
+             f"both hold; 95 % percentile-bootstrap intervals ({BOOTSTRAP} resamples).", "",
+             "| setting | case | seeds | mean difference (m) [95 % CI] | median difference (m) "
+             "[95 % CI] | seeds at least as fit as DVC |", "|---|---|---|---|---|---|"]
+    for setting, case, p in rows:
+        lines.append(f"| {setting} | {LABELS[case]} | {p['seeds']} | {p['mean']:+.2f} "
+                     f"[{p['mean_ci'][0]:+.2f}, {p['mean_ci'][1]:+.2f}] | {p['median']:+.2f} "
+                     f"[{p['median_ci'][0]:+.2f}, {p['median_ci'][1]:+.2f}] | "
+                     f"{100 * p['at_least_base']:.0f} % |")
+    return lines + [""]
 
 
 def main_table(summary: dict[str, Any], settings: tuple[str, str] = ("ideal", "physics")

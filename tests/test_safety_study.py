@@ -126,3 +126,25 @@ def test_the_code_reproduces_the_committed_rows(setting: str, case: str):
     the retuned wrapper at Δt = 0.5)."""
     assert safety.runner(setting).run_episode(case, 1).record() == _committed(setting, case,
                                                                               2)[1]
+
+
+def test_paired_difference_uses_only_shared_seeds_and_brackets_the_truth():
+    base = [{"seed": s, "fitness": float(s)} for s in range(200)]
+    case = [{"seed": s, "fitness": float(s) + 0.5 + (0.1 if s % 2 else -0.1)}
+            for s in range(50, 250)]  # seeds 200..249 have no DVC partner
+    p = safety.paired_difference(case, base, resamples=2000)
+    assert p["seeds"] == 150
+    assert p["mean"] == pytest.approx(0.5)
+    assert p["mean_ci"][0] <= 0.5 <= p["mean_ci"][1] and p["mean_ci"][1] - p["mean_ci"][0] < 0.1
+    assert p["median_ci"][0] <= p["median"] <= p["median_ci"][1]
+    assert p["at_least_base"] == 1.0
+    assert safety.paired_difference(case[-10:], base) is None  # no shared seed
+
+
+def test_the_report_pairs_the_safe_cases_with_dvc(tmp_path: Path):
+    safety.run(tmp_path, ["ideal"], ["dvc", "dvc_safe"], 2, 1, Serial())
+    summary = safety.summarize(tmp_path)
+    pair = summary["ideal"]["dvc_safe"]["paired_vs_dvc"]
+    assert pair["seeds"] == 2
+    lines = "\n".join(safety.paired_lines(summary))
+    assert "| ideal | DVC-safe | 2 |" in lines
