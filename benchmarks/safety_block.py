@@ -61,6 +61,7 @@ __all__ = ["SAFE_BUDGET", "SHIELD_BUDGET_US", "safety_markdown", "safety_section
 SHIELD_BUDGET_US = 10.0  # issue 13: the shield adds at most 10 µs per step for 6 robots
 SAFE_BUDGET = 1.2  # issue 13: DVC-safe costs at most 1.2x DVC per step
 REPLAY_EPISODES = 2  # recorded episodes the replay measurement cycles through
+REPLAY_BLOCK = 50  # steps per timed block of the replay (the two sides alternate block by block)
 MODES = ("ideal", "physics")
 
 
@@ -167,19 +168,19 @@ class ShieldReplayLoop(Variant):
 
     ``setup`` runs :data:`REPLAY_EPISODES` shielded episodes (random actions from a pool, or
     DVC's commands) and records, per step, the actions given and the commands the shield
-    passed to the env (the very objects' values and dtypes); it then checks that the bare env
+    passed to the env (copies of the very values and types); it then checks that the bare env
     replaying the sent commands ends every episode exactly where the shielded run did. ``run``
-    times ``steps`` steps of each on this thread's CPU clock (order alternating per round), one
-    clock read per episode segment (resets untimed), so no timer call falls inside a step;
-    ``shield_seconds`` is the difference: the shield's whole cost (its Python and kernel
-    work, its method call) on identical episodes.
+    times ``steps`` steps of each on this thread's CPU clock in lockstep blocks of
+    :data:`REPLAY_BLOCK` steps (the two sides' order alternating), so no timer call falls
+    inside a step; ``shield_seconds`` is the difference: the shield's whole cost (its Python
+    and kernel work, its method call) on identical episodes.
     """
 
     def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, actions: str,
                  start_positions: Sequence[np.ndarray], label: str = "") -> None:
         super().__init__(name=name, group=group, label=label)
         self.make_env, self.actions, self.start_positions = make_env, actions, start_positions
-        self._round = 0
+        self._episode = self._block = 0
 
     def setup(self) -> None:
         from baselines.cases import make_policy
@@ -190,8 +191,9 @@ class ShieldReplayLoop(Variant):
         inner, sent_log = record.env, []
         step = inner.step
 
-        def logged(sent: Any) -> Any:
-            sent_log.append({a: np.array(v, copy=True) for a, v in sent.items()})
+        def logged(sent: Any) -> Any:  # copies of the very types the env got (arrays, lists)
+            sent_log.append({a: v.copy() if isinstance(v, np.ndarray) else list(v)
+                             for a, v in sent.items()})
             return step(sent)
 
         inner.step = logged
@@ -237,32 +239,31 @@ class ShieldReplayLoop(Variant):
         self.meta["replay_episodes"] = len(self.episodes)
         self.meta["replay_steps"] = sum(len(g) for _, g, _ in self.episodes)
 
-    def _replay(self, env: Any, which: int, steps: int) -> float:
-        """CPU seconds of ``steps`` replayed steps (``which`` 1: given actions, 2: sent)."""
-        spent, done, k = 0.0, 0, 0
-        while done < steps:
-            episode = self.episodes[k % len(self.episodes)]
-            k += 1
-            env.reset(**episode[0])
-            todo = episode[which][: steps - done]
-            step = env.step
-            c0 = _cpu()
-            for actions in todo:
-                step(actions)
-            spent += _cpu() - c0
-            done += len(todo)
-        return spent
-
     def run(self, steps: int) -> dict[str, float]:
-        self._round += 1
-        if self._round % 2:
-            shielded = self._replay(self.shielded, 1, steps)
-            bare = self._replay(self.bare, 2, steps)
-        else:
-            bare = self._replay(self.bare, 2, steps)
-            shielded = self._replay(self.shielded, 1, steps)
-        return {"seconds": shielded, "steps": steps, "bare_seconds": bare,
-                "shield_seconds": shielded - bare}
+        """``steps`` steps of both replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
+        steps, the two sides' order alternating block by block (so load that comes and goes
+        falls on both alike); each block timed as a whole (resets untimed)."""
+        shielded_env, bare_env = self.shielded, self.bare
+        spent = [0.0, 0.0]  # shielded, bare
+        done = 0
+        while done < steps:
+            kw, given, sent = self.episodes[self._episode % len(self.episodes)]
+            self._episode += 1
+            shielded_env.reset(**kw)
+            bare_env.reset(**kw)
+            n = min(len(given), steps - done)
+            for start in range(0, n, REPLAY_BLOCK):
+                stop = min(start + REPLAY_BLOCK, n)
+                self._block += 1
+                sides = ((0, shielded_env.step, given), (1, bare_env.step, sent))
+                for side, step, actions in (sides if self._block % 2 else sides[::-1]):
+                    c0 = _cpu()
+                    for t in range(start, stop):
+                        step(actions[t])
+                    spent[side] += _cpu() - c0
+            done += n
+        return {"seconds": spent[0], "steps": steps, "bare_seconds": spent[1],
+                "shield_seconds": spent[0] - spent[1]}
 
 
 class CaseLoop(DVCLoop):
@@ -388,8 +389,9 @@ def safety_markdown(section: dict[str, Any]) -> str:
     lines += ["", "The same cost without timers inside the loop: the shielded env replaying "
               "recorded actions against the bare env replaying the commands the shield sent "
               f"({REPLAY_EPISODES} recorded episodes, the same seeds; the bare replay is checked "
-              "to end every episode where the shielded run did), whole loops on the CPU clock, "
-              "order alternating per round; the overhead is the difference per step.", "",
+              "to end every episode where the shielded run did), timed on the CPU clock in "
+              f"lockstep blocks of {REPLAY_BLOCK} steps whose order alternates; the overhead is "
+              "the difference per step.", "",
               "| dynamics | actions | shielded replay CPU µs | bare replay CPU µs | shield "
               "overhead CPU µs (median of rounds) | IQR | within "
               f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---|"]
