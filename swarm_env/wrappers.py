@@ -1011,11 +1011,12 @@ class SafetyShield(BaseParallelWrapper):
     "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
     adds none). Observations, rewards and spaces pass through unchanged. The per-step work is
     one compiled call (:func:`_shield_step`; plain Python without numba, the same numbers)
-    plus the dict handling around it (~7 µs of CPU for 6 robots: reading the commands, the
-    reports); the physics λ search (:func:`plan_scale`: ~8 evaluations of a plan per scaled
-    robot) makes random actions, which scale ~4–5 of 6 robots a step, the costly case
-    (``python -m benchmarks.step_rate --safety-only`` measures it, with timers in the loop and
-    by replay).
+    plus the dict handling around it (~8–9 µs of CPU for 6 robots: reading the action dict
+    into an array ~3, the scaled commands' dict ~2.5, the six reports ~2); the kernel takes
+    ~4 µs in ``"ideal"`` mode and ~12 µs in ``"physics"`` with random actions, which scale
+    ~4–5 of 6 robots a step (the λ search, :func:`plan_scale`: ~8 plan evaluations per scaled
+    robot). That is above the issue's 10 µs in every case measured (``python -m
+    benchmarks.step_rate --safety-only``: with timers in the loop and by replay).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the
