@@ -700,12 +700,12 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN00
             return 0.0, 2
         return lam, (0 if lam >= 1.0 else 1)
     _sort_bounds(cons, k, sb, order)
-    g_hi = _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work)
-    if g_hi <= 0.0:  # feasible as it is (the sign of _plan_feasible)
+    if _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # safe as it is
         return 1.0, 0
     g_lo = _plan_violation(0.0, 0.0, vx, vy, cons, sb, order, k, params, work)
     if g_lo > 0.0:
         return 0.0, (1 if g_lo <= ROUNDING else 2)
+    g_hi = _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work)
     lo = 0.0
     hi = 1.0
     j = 0
