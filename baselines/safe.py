@@ -142,7 +142,10 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
     margin = consts[8]
     factor = params[5]
     max_speed = params[6]
-    n_cons = 2 * n_sectors if i_r >= 0 else n_sectors
+    # two constraints per sector with the robot field, except in the kinematic limit (E = 0,
+    # the factors do not matter): there one, min(s − m, (r − m)/2), the same λ bit for bit
+    split = i_r >= 0 and params[1] <= 0.5
+    n_cons = 2 * n_sectors if split else n_sectors
     cons = np.empty((n_cons, 7))
     sb = np.empty(n_cons)
     order = np.empty(2 * n_cons, dtype=np.int64)
@@ -151,13 +154,15 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
         k = c % n_sectors
         for q in range(5):
             cons[c, q] = consts[9 + 5 * k + q]
-        cons[c, 6] = STATIC_FACTOR if c < n_sectors and i_r >= 0 else factor
+        cons[c, 6] = STATIC_FACTOR if c < n_sectors and split else factor
     for i in range(obs.shape[0]):
         for k in range(n_sectors):
             s = obs[i, i_s + k] if obs[i, i_p + k] > 0.5 else sensor_range
-            if i_r >= 0:
+            if split:
                 cons[k, 5] = s - margin
                 cons[n_sectors + k, 5] = 0.5 * (obs[i, i_r + k] - margin)
+            elif i_r >= 0:
+                cons[k, 5] = min(s - margin, 0.5 * (obs[i, i_r + k] - margin))
             else:
                 cons[k, 5] = 0.5 * (s - margin)
         x = commands[i, 0]
