@@ -6,17 +6,23 @@ largest λ in [0, 1] that keeps the robot's *plan* — the robot model's path ov
 plus the braking path to rest after it — within its share of the free distance of every
 sensor sector:
 
-    for every sector k and every direction n of its 60° arc:
-        max(0, max over the plan's step vertices of p·n) + c·E  ≤  b_k
+    for every sector k, every direction n of its 60° arc and each of its constraints (b, c):
+        max(0, max over the plan's step vertices of p·n) + c·E  ≤  b
 
-    b_k = min(s_k − m, (r_k − m)/2)   with the sensor's robot field (``robot_ranges=True``)
-    b_k = (s_k − m)/2                 without it
+    with the sensor's robot field (``robot_ranges=True``), two constraints per sector:
+        (s_k − m, 1)          the whole gap to any body, braking factor 1 (a static body's)
+        ((r_k − m)/2, c_r)    half the gap to the closest active robot, the robots' factor
+    without it, one:
+        ((s_k − m)/2, c_r)    every body may be a robot
 
 with s_k the sector's free distance to its closest body (the sensor range R when empty), r_k
 the free distance to its closest *active* robot (``sector_robot_distance``; R when none), E the
-braking length after the step (0 in ``"ideal"`` mode), c = 2 at Δt = 1 s
-(``swarm_env.wrappers.brake_factor``) and m the margin. So a static body (obstacle, wall,
-disabled robot) gets its whole gap, a robot half of it, an empty sector half the range. The
+braking length after the step (0 in ``"ideal"`` mode), c_r = 2 at Δt = 1 s
+(``swarm_env.wrappers.brake_factor``), 1 = ``swarm_env.wrappers.STATIC_FACTOR`` and m the
+margin. So a static body (obstacle, wall, disabled robot) gets its whole gap and needs only
+its own braking length in reserve, a robot half of the gap, an empty sector half the range. (In
+``"ideal"`` mode the two constraints of a sector give exactly the old single bound
+min(s_k − m, (r_k − m)/2): the same λ bit for bit.) The
 rule's arithmetic is :func:`swarm_env.wrappers.plan_scale_kernel`, the same as
 :class:`~swarm_env.wrappers.SafetyShield`'s, and the plan comes from the robot model's
 :class:`~swarm_env.robots.MotionBound` the same way.
@@ -36,16 +42,23 @@ Proof (the env's rules; the full argument is :class:`~swarm_env.wrappers.SafetyS
    vertices, so the vertices bound the whole step.
 2. Every body lies in the sector k holding the direction to its nearest point. A static body
    there is at a free distance f ≥ s_k (the sensor reports the closest body of any kind), so
-   its gap shrinks by at most s_k − m − c·E ≤ f − m − c·E. An active robot j there is at
+   its gap shrinks by at most s_k − m − E ≤ f − m − E. An active robot j there is at
    f_ij ≥ r_k (the robot field reports the closest active robot), so robot i approaches it by
-   at most (r_k − m)/2 − c·E ≤ (f_ij − m)/2 − c·E, and j, which runs the rule and sees i (or a
+   at most (r_k − m)/2 − c_r·E ≤ (f_ij − m)/2 − c_r·E, and j, which runs the rule and sees i (or a
    nearer robot) in the opposite sector, as much: together at most f_ij − m. A robot beyond
    the range reads as none (r_k = R < f_ij): the same holds with R. Without the robot field
    every body may be a robot, so every body gets half. Every gap stays ≥ m > 0 — far above
    the contact test's 1e-9 m slack — and nothing touches.
-3. Inertia: after a step that met the rule every gap is ≥ m + c·E (static bodies) or
-   ≥ m + c·(E_i + E_j) (robot pairs), so braking (the command 0), whose rule value is at most
-   c·E/2, satisfies the rule at the next step; episodes start at rest. So a safe λ exists.
+3. Inertia: after a step that met the rule every static gap is ≥ m + E and every robot pair's
+   ≥ m + c_r·(E_i + E_j). Braking (the command 0) follows the rest of the old braking path, so
+   its rule value with factor c is at most E + (c − 1)ρE (ρ: the fraction of a braking length
+   left after a step): ≤ E for c = 1, which the static constraint allows, and ≤ c_r·E/2 for
+   c_r = 2(1 − ρ)/(1 − 2ρ), which the robot constraint allows (the robots share the pair's
+   reserve). Without the robot field every gap is ≥ m + c_r·E and the half share holds the
+   same way. Episodes start at rest, so a safe λ exists at every step (up to the rounding
+   slack of :class:`~swarm_env.wrappers.SafetyShield`'s step 3, and the float32 rounding of the
+   observations, which the margin absorbs: a brake the rounded readings call infeasible is
+   still taken, λ = 0, flag 2).
 
 Assumptions (each needed): every active robot runs the rule (or stands still); the sensor sees
 every body within range and reports, per sector, the closest body and (with the robot field)
@@ -69,6 +82,7 @@ import numpy as np
 from baselines.policies import AdaptedRPSODVC, _env_info
 from swarm_env import _jit
 from swarm_env.wrappers import (
+    STATIC_FACTOR,
     SafetyModel,
     plan_scale,
     plan_scale_kernel,
@@ -91,24 +105,33 @@ def safe_sector_scale(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(scale, flag)`` of :func:`~swarm_env.wrappers.safe_scale` for sector constraints only
     (``distances``: (n, S), the range where the sector is empty): per sector k the bound
-    ``share · (s_k − m)`` over its arc (``share`` 1/2 is the proof's when every body may be a
-    robot), or, given ``robot_distances`` (n, S) (the closest active robot per sector, the
-    range where none), ``min(s_k − m, (r_k − m)/2)``."""
+    ``share · (s_k − m)`` over its arc with the model's brake factor (``share`` 1/2 is the
+    proof's when every body may be a robot), or, given ``robot_distances`` (n, S) (the closest
+    active robot per sector, the range where none), two constraints per sector: ``s_k − m``
+    with :data:`~swarm_env.wrappers.STATIC_FACTOR` and ``(r_k − m)/2`` with the brake
+    factor."""
     n, n_sectors = distances.shape
     arcs = sector_arcs(n_sectors)
-    cons = np.empty((n, n_sectors, 6))
-    cons[:, :, :5] = arcs[None]
     if robot_distances is None:
+        cons = np.empty((n, n_sectors, 7))
+        cons[:, :, :5] = arcs[None]
         cons[:, :, 5] = share * (distances - model.margin)
+        cons[:, :, 6] = model.brake_factor
     else:
-        cons[:, :, 5] = np.minimum(distances - model.margin,
-                                   0.5 * (robot_distances - model.margin))
+        cons = np.empty((n, 2 * n_sectors, 7))
+        cons[:, :, :5] = np.concatenate([arcs, arcs])[None]
+        cons[:, :n_sectors, 5] = distances - model.margin
+        cons[:, :n_sectors, 6] = STATIC_FACTOR
+        cons[:, n_sectors:, 5] = 0.5 * (robot_distances - model.margin)
+        cons[:, n_sectors:, 6] = model.brake_factor
     return safe_scale(model, commands, velocities, cons)
 
 
 def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
-    """The safe scaling of DVC's ``commands`` from the observation rows: per robot its S
-    sector constraints (module docstring), its λ and flag (``plan_scale``: ``info[i]`` =
+    """The safe scaling of DVC's ``commands`` from the observation rows: per robot its sector
+    constraints (module docstring: with the robot field two per sector, the static one with
+    braking factor STATIC_FACTOR and the robot one with the model's brake factor; without it
+    one, half the gap, with the brake factor), its λ and flag (``plan_scale``: ``info[i]`` =
     (λ, flag)) and the command it sends, ``out[i]`` = saturate(w)·λ (the operations of
     :func:`~swarm_env.robots.saturate` and the NumPy product). ``index``: the layout starts of
     velocity, sector_distance, sector_present, the robot field (−1: none) and S; ``consts``:
@@ -117,23 +140,35 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
     params = consts[:7]
     sensor_range = consts[7]
     margin = consts[8]
+    factor = params[5]
     max_speed = params[6]
-    cons = np.empty((n_sectors, 6))
-    sb = np.empty(n_sectors)
-    order = np.empty(n_sectors, dtype=np.int64)
+    # two constraints per sector with the robot field, except in the kinematic limit (E = 0,
+    # the factors do not matter): there one, min(s − m, (r − m)/2), the same λ bit for bit
+    split = i_r >= 0 and params[1] <= 0.5
+    n_cons = 2 * n_sectors if split else n_sectors
+    cons = np.empty((n_cons, 7))
+    sb = np.empty(n_cons)
+    order = np.empty(2 * n_cons, dtype=np.int64)
+    work = np.empty(2 * int(params[2]))
+    for c in range(n_cons):
+        k = c % n_sectors
+        for q in range(5):
+            cons[c, q] = consts[9 + 5 * k + q]
+        cons[c, 6] = STATIC_FACTOR if c < n_sectors and split else factor
     for i in range(obs.shape[0]):
         for k in range(n_sectors):
             s = obs[i, i_s + k] if obs[i, i_p + k] > 0.5 else sensor_range
-            for q in range(5):
-                cons[k, q] = consts[9 + 5 * k + q]
-            if i_r >= 0:
+            if split:
+                cons[k, 5] = s - margin
+                cons[n_sectors + k, 5] = 0.5 * (obs[i, i_r + k] - margin)
+            elif i_r >= 0:
                 cons[k, 5] = min(s - margin, 0.5 * (obs[i, i_r + k] - margin))
             else:
                 cons[k, 5] = 0.5 * (s - margin)
         x = commands[i, 0]
         y = commands[i, 1]
-        lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_sectors, params, sb,
-                            order)
+        lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_cons, params, sb,
+                            order, work)
         info[i, 0] = lam
         info[i, 1] = f
         sat = min(1.0, max_speed / max(np.hypot(x, y), 1e-300))  # C hypot, as compiled

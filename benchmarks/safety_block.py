@@ -11,6 +11,10 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    ``shield.step`` minus the time of the inner ``env.step`` it calls, on the very
                    same steps (so the episodes and the env's work are identical on both sides),
                    against the issue's budget of 10 µs per step (:data:`SHIELD_BUDGET_US`)
+``replay``         the same cost without any timer inside the loop
+                   (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
+                   against the bare env replaying the commands the shield sent, whole loops on
+                   the CPU clock, the difference per step
 ``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
                    of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
@@ -22,8 +26,10 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
 Both are timed on two clocks: wall time (``perf_counter``, the rest of ``step_rate``'s) and
 this thread's CPU time (``time.thread_time``), which the load of other processes on a shared
 machine does not stretch; the budgets are checked on CPU time. The inner ``env.step`` is timed
-through a closure on the env instance; the closure and one timer call (~0.5 µs) fall on the
-shield's side, so the overhead is slightly overstated, never understated.
+through a closure on the env instance; the closure and its timer calls (~0.5 µs each:
+``thread_time`` is a system call) fall on the shield's side, so that column overstates the
+overhead, never understates it; the replay column has no such term (and no subtracted
+constant), but carries the noise of two whole loops' difference.
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ __all__ = ["SAFE_BUDGET", "SHIELD_BUDGET_US", "safety_markdown", "safety_section
 
 SHIELD_BUDGET_US = 10.0  # issue 13: the shield adds at most 10 µs per step for 6 robots
 SAFE_BUDGET = 1.2  # issue 13: DVC-safe costs at most 1.2x DVC per step
+REPLAY_EPISODES = 2  # recorded episodes the replay measurement cycles through
+REPLAY_BLOCK = 50  # steps per timed block of the replay (the two sides alternate block by block)
 MODES = ("ideal", "physics")
 
 
@@ -154,6 +162,110 @@ class ShieldDVCLoop(DVCLoop, _ShieldTimes):
         return self._times(steps, outer, inner)
 
 
+class ShieldReplayLoop(Variant):
+    """The shield's cost without per-step timers: whole loops of the shielded env replaying
+    recorded actions against the bare env replaying the commands the shield sent.
+
+    ``setup`` runs :data:`REPLAY_EPISODES` shielded episodes (random actions from a pool, or
+    DVC's commands) and records, per step, the actions given and the commands the shield
+    passed to the env (copies of the very values and types); it then checks that the bare env
+    replaying the sent commands ends every episode exactly where the shielded run did. ``run``
+    times ``steps`` steps of each on this thread's CPU clock in lockstep blocks of
+    :data:`REPLAY_BLOCK` steps (the two sides' order alternating), so no timer call falls
+    inside a step; ``shield_seconds`` is the difference: the shield's whole cost (its Python
+    and kernel work, its method call) on identical episodes.
+    """
+
+    def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, actions: str,
+                 start_positions: Sequence[np.ndarray], label: str = "") -> None:
+        super().__init__(name=name, group=group, label=label)
+        self.make_env, self.actions, self.start_positions = make_env, actions, start_positions
+        self._episode = self._block = 0
+
+    def setup(self) -> None:
+        from baselines.cases import make_policy
+        from benchmarks.step_rate import _pool_of_actions
+
+        shielded, bare = self.make_env(), self.make_env().unwrapped
+        record = self.make_env()
+        inner, sent_log = record.env, []
+        step = inner.step
+
+        def logged(sent: Any) -> Any:  # copies of the very types the env got (arrays, lists)
+            sent_log.append({a: v.copy() if isinstance(v, np.ndarray) else list(v)
+                             for a, v in sent.items()})
+            return step(sent)
+
+        inner.step = logged
+        agents = list(record.possible_agents)
+        pool = _pool_of_actions(record, agents, 512, seed=12345)
+        policy = make_policy("adapted_rpso_dvc", record.unwrapped) if self.actions == "dvc" \
+            else None
+        self.episodes: list[tuple[dict[str, Any], list[dict], list[dict]]] = []
+        t = 0
+        for k in range(REPLAY_EPISODES):
+            kw = {"seed": k, "options": {"positions": self.start_positions[
+                k % len(self.start_positions)]}}
+            obs, _ = record.reset(**kw)
+            if policy is not None:
+                policy.reset(k)
+            given: list[dict] = []
+            sent_log.clear()
+            while record.agents:
+                live = record.agents
+                if policy is None:
+                    actions = pool[t % len(pool)]
+                    t += 1
+                    if len(live) != len(agents):
+                        actions = {a: actions[a] for a in live}
+                else:
+                    commands = policy(np.stack([obs[a] for a in live]))
+                    actions = {a: commands[i].copy() for i, a in enumerate(live)}
+                given.append(actions)
+                obs = record.step(actions)[0]
+            end = record.unwrapped.swarm_metrics()
+            bare.reset(**kw)
+            same = True
+            for sent in sent_log:
+                if set(sent) != set(bare.agents):  # a robot lost or kept that the run did not
+                    same = False
+                    break
+                bare.step(sent)
+            if not same or bare.agents or bare.swarm_metrics() != end:
+                raise RuntimeError(f"{self.name}: the bare env replaying the sent commands "
+                                   f"left episode {k} elsewhere ({bare.swarm_metrics()} vs {end})")
+            self.episodes.append((kw, given, list(sent_log)))
+        self.shielded, self.bare = shielded, bare
+        self.meta["replay_episodes"] = len(self.episodes)
+        self.meta["replay_steps"] = sum(len(g) for _, g, _ in self.episodes)
+
+    def run(self, steps: int) -> dict[str, float]:
+        """``steps`` steps of both replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
+        steps, the two sides' order alternating block by block (so load that comes and goes
+        falls on both alike); each block timed as a whole (resets untimed)."""
+        shielded_env, bare_env = self.shielded, self.bare
+        spent = [0.0, 0.0]  # shielded, bare
+        done = 0
+        while done < steps:
+            kw, given, sent = self.episodes[self._episode % len(self.episodes)]
+            self._episode += 1
+            shielded_env.reset(**kw)
+            bare_env.reset(**kw)
+            n = min(len(given), steps - done)
+            for start in range(0, n, REPLAY_BLOCK):
+                stop = min(start + REPLAY_BLOCK, n)
+                self._block += 1
+                sides = ((0, shielded_env.step, given), (1, bare_env.step, sent))
+                for side, step, actions in (sides if self._block % 2 else sides[::-1]):
+                    c0 = _cpu()
+                    for t in range(start, stop):
+                        step(actions[t])
+                    spent[side] += _cpu() - c0
+            done += n
+        return {"seconds": spent[0], "steps": steps, "bare_seconds": spent[1],
+                "shield_seconds": spent[0] - spent[1]}
+
+
 class CaseLoop(DVCLoop):
     """A scripted case (``adapted_rpso_dvc`` or ``adapted_rpso_dvc_safe``) in full episodes;
     ``seconds`` is the whole loop's CPU time (observations stacked, policy, env.step),
@@ -203,6 +315,11 @@ def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varian
                                     label=f"{mode}, shield, random actions"))
         out.append(ShieldDVCLoop(f"shield_{mode}_dvc", "safety", _shielded(dynamics=mode),
                                  start_positions=starts, label=f"{mode}, shield, DVC"))
+        for actions in ("random", "dvc"):
+            out.append(ShieldReplayLoop(f"replay_{mode}_{actions}", "safety",
+                                        _shielded(dynamics=mode), actions=actions,
+                                        start_positions=starts,
+                                        label=f"{mode}, shield replay, {actions}"))
         for prefix, case, kw in (("dvc", "adapted_rpso_dvc", {}),
                                  ("dvcsafe", "adapted_rpso_dvc_safe", {}),
                                  ("dvcsaferobots", "adapted_rpso_dvc_safe",
@@ -232,6 +349,14 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
                                   if over and "median" in over else None),
                 "mean_episode_steps": r.get("mean_episode_steps"),
             }
+            rep = res.get(f"replay_{mode}_{actions}", {})
+            rover = rep.get("shield_us_per_step")
+            shield[f"{mode}_{actions}"].update({
+                "replay_error": rep.get("error"), "replay_step_cpu_us": rep.get("us_per_step"),
+                "replay_bare_cpu_us": rep.get("bare_us_per_step"), "replay_overhead_us": rover,
+                "replay_within_budget": (rover["median"] <= SHIELD_BUDGET_US
+                                         if rover and "median" in rover else None),
+            })
     # ratio_section pairs f"{prefix}_{loop}" with f"{base}_{loop}": the loop is the mode
     names = {"dvc": "DVC", "dvcsafe": "DVC-safe (every body half)",
              "dvcsaferobots": "DVC-safe with the robot field (static bodies whole)"}
@@ -261,6 +386,24 @@ def safety_markdown(section: dict[str, Any]) -> str:
         lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['step_cpu_us'])} | "
                      f"{_med(row['env_cpu_us'])} | {_med(row['overhead_us'])} | "
                      f"{_iqr(row['overhead_us'])} | {_med(row['overhead_wall_us'])} | {ok} |")
+    lines += ["", "The same cost without timers inside the loop: the shielded env replaying "
+              "recorded actions against the bare env replaying the commands the shield sent "
+              f"({REPLAY_EPISODES} recorded episodes, the same seeds; the bare replay is checked "
+              "to end every episode where the shielded run did), timed on the CPU clock in "
+              f"lockstep blocks of {REPLAY_BLOCK} steps whose order alternates; the overhead is "
+              "the difference per step.", "",
+              "| dynamics | actions | shielded replay CPU µs | bare replay CPU µs | shield "
+              "overhead CPU µs (median of rounds) | IQR | within "
+              f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---|"]
+    for row in section["shield"].values():
+        if row.get("replay_overhead_us") is None:
+            lines.append(f"| {row['mode']} | {row['actions']} | error: "
+                         f"{row.get('replay_error')} | | | | |")
+            continue
+        ok = {True: "yes", False: "**no**", None: "–"}[row["replay_within_budget"]]
+        lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['replay_step_cpu_us'])} "
+                     f"| {_med(row['replay_bare_cpu_us'])} | {_med(row['replay_overhead_us'])} "
+                     f"| {_iqr(row['replay_overhead_us'])} | {ok} |")
     lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
                                  "(observations, policy, env.step), CPU µs per step",
                                  "case").rstrip("\n")]
