@@ -8,9 +8,10 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
 ``shield``         :class:`~swarm_env.wrappers.SafetyShield`'s own cost per step: the shielded
                    env stepped with pre-sampled random actions (most robots scaled, the worst
                    case) and with DVC's commands (most robots untouched); per round the time of
-                   ``shield.step`` minus the time of the inner ``env.step`` it calls, on the very
-                   same steps (so the episodes and the env's work are identical on both sides),
-                   against the issue's budget of 10 µs per step (:data:`SHIELD_BUDGET_US`)
+                   ``shield.step`` minus the time of the inner ``env.step`` it calls (less the
+                   shield's command filter that runs inside that step), on the very same steps
+                   (so the episodes and the env's work are identical on both sides), against
+                   the issue's budget of 10 µs per step (:data:`SHIELD_BUDGET_US`)
 ``replay``         the same cost without any timer inside the loop
                    (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
                    against the bare env replaying the commands the shield sent, whole loops on
@@ -80,9 +81,12 @@ _cpu = time.thread_time  # this thread's CPU seconds: not stretched by other pro
 
 def _time_inner(shield: Any) -> list[float]:
     """Wrap the inner env's ``step`` (an instance attribute) so its wall and CPU seconds
-    accumulate in the returned list ``[wall, cpu]``."""
+    accumulate in the returned list ``[wall, cpu]`` — less the time of the shield's own work
+    that runs inside it (``SafetyShield._scale_parsed``, the env's command filter for the
+    call), which stays on the shield's side with its timer calls."""
     inner = shield.env
     step = inner.step
+    scale = shield._scale_parsed
     spent = [0.0, 0.0]
 
     def timed(actions: Any) -> Any:
@@ -93,7 +97,16 @@ def _time_inner(shield: Any) -> list[float]:
         spent[1] += _cpu() - c0
         return out
 
+    def timed_scale(commands: Any) -> Any:  # the shield's work inside env.step
+        c0 = _cpu()
+        t0 = _perf()
+        out = scale(commands)
+        spent[0] -= _perf() - t0
+        spent[1] -= _cpu() - c0
+        return out
+
     inner.step = timed
+    shield._scale_parsed = timed_scale
     return spent
 
 
@@ -188,15 +201,7 @@ class ShieldReplayLoop(Variant):
 
         shielded, bare = self.make_env(), self.make_env().unwrapped
         record = self.make_env()
-        inner, sent_log = record.env, []
-        step = inner.step
-
-        def logged(sent: Any) -> Any:  # copies of the very types the env got (arrays, lists)
-            sent_log.append({a: v.copy() if isinstance(v, np.ndarray) else list(v)
-                             for a, v in sent.items()})
-            return step(sent)
-
-        inner.step = logged
+        sent_log: list[dict[str, Any]] = []
         agents = list(record.possible_agents)
         pool = _pool_of_actions(record, agents, 512, seed=12345)
         policy = make_policy("adapted_rpso_dvc", record.unwrapped) if self.actions == "dvc" \
@@ -223,6 +228,10 @@ class ShieldReplayLoop(Variant):
                     actions = {a: commands[i].copy() for i, a in enumerate(live)}
                 given.append(actions)
                 obs = record.step(actions)[0]
+                # what the robots were sent: the kernel's float64 command where it scaled
+                # (rows in the live agents' order), the given action elsewhere
+                sent_log.append({a: list(row[2:4]) if row[1] != 0.0 else actions[a].copy()
+                                 for a, row in zip(live, record._out.tolist(), strict=True)})
             end = record.unwrapped.swarm_metrics()
             bare.reset(**kw)
             same = True

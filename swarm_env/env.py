@@ -73,7 +73,7 @@ longer replay the env's stream.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -186,6 +186,9 @@ class SwarmEnv(ParallelEnv):
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._live_index: list[int] = []
+        # a wrapper's last word on the parsed commands, set only for the duration of its own
+        # step call (SafetyShield: scale them without a second dict round trip); see step()
+        self._command_filter: Callable[[np.ndarray], np.ndarray] | None = None
 
         self.model: RobotModel = make_robot_model(cfg)
         self.world = World(cfg, self.course, self.model)
@@ -305,6 +308,8 @@ class SwarmEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         commands = self._parse_actions(actions)
+        if self._command_filter is not None:  # (N, 2) float64, zeros for robots not live
+            commands = self._command_filter(commands)
         names, index = self.agents, self._live_index  # the live agents, in index order
         commands = self.model.command(commands, self._live)
         previous_cost = self.cost

@@ -756,6 +756,8 @@ _PARAMS = 7  # SafetyModel.params()
 _RADIUS, _MARGIN, _REACH, _ARCS = _PARAMS, _PARAMS + 1, _PARAMS + 2, _PARAMS + 3
 # columns of the shield kernel's output rows
 SCALE, FLAG, SAFE_X, SAFE_Y, CHANGE = range(5)
+# the report of a robot whose command passed unchanged (the kernel writes λ = 1, change 0)
+_UNTOUCHED = {"intervened": False, "scale": 1.0, "change": 0.0, "infeasible": False}
 
 
 def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001, ANN202
@@ -840,6 +842,25 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
     return flagged
 
 
+def _shield_parsed(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001, ANN202
+    """:func:`_shield_step` on the env's parsed (N, 2) ``commands`` (the rows ``index`` are the
+    live robots'): the rows gathered, the rule run, and each scaled robot's row overwritten in
+    place with the command it is sent (the others stay as parsed); returns the same count.
+    One call instead of NumPy's gather and scatter around the kernel."""
+    n = index.shape[0]
+    rows = np.empty((n, 2))
+    for i in range(n):
+        rows[i, 0] = commands[index[i], 0]
+        rows[i, 1] = commands[index[i], 1]
+    flagged = _shield_step(rows, index, pos, vel, dist, consts, out)
+    if flagged > 0:
+        for i in range(n):
+            if out[i, 1] != 0.0:
+                commands[index[i], 0] = out[i, 2]
+                commands[index[i], 1] = out[i, 3]
+    return flagged
+
+
 if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tested equal)
     _sup_arc_kernel = _jit.jit(_sup_arc, inline=True)
     _slack_bound_kernel = _jit.jit(_slack_bound, inline=True)
@@ -859,10 +880,12 @@ if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tes
         _plan_feasible=_plan_feasible_kernel, _plan_violation=_plan_violation_kernel)
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
     shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel)
+    shield_parsed_kernel = _jit.compile_with(_shield_parsed, _shield_step=shield_kernel)
 else:  # pragma: no cover - without numba
     plan_scale_kernel = plan_scale
     safe_scale_kernel = _safe_scale
     shield_kernel = _shield_step
+    shield_parsed_kernel = _shield_parsed
 
 
 def sector_arcs(n_sectors: int) -> NDArray[np.float64]:
@@ -1052,6 +1075,8 @@ class SafetyShield(BaseParallelWrapper):
         self._agents_seen: list[str] | None = None  # env.agents of the cached index
         self._index = np.zeros(0, dtype=np.int64)
         self._out = np.zeros((0, 5))  # the last step's kernel rows (last_scale, last_flag)
+        self._live_seen: list[int] | None = None  # the env's live index of _live_array
+        self._live_array = np.zeros(0, dtype=np.int64)
 
     @property
     def last_scale(self) -> NDArray[np.float64]:
@@ -1085,6 +1110,46 @@ class SafetyShield(BaseParallelWrapper):
         _, out = self._run(index, commands)
         return out[:, SCALE].copy(), out[:, FLAG].astype(np.int64)
 
+    def _scale_parsed(self, commands: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The env's command filter for one step: its parsed (N, 2) commands (zeros for
+        robots not live) with each live robot's scaled in place, the kernel's rows kept."""
+        base = self._base
+        live = base._live_index
+        if live is not self._live_seen:  # the env makes a new list when the live set changes
+            self._live_array = np.array(live, dtype=np.int64)
+            self._live_seen = live
+        index = self._live_array
+        out = np.empty((len(index), 5))
+        # λ times the command as the env saturates it, written into the scaled robots' rows;
+        # the rest stay as parsed
+        shield_parsed_kernel(commands, index, base.world.positions, base.world.velocities,
+                             self._sensor.readings.distance, self._consts, out)
+        self._out = out
+        return commands
+
+    def _step_inside(self, actions: Any, agents: list[str]) -> tuple[
+            dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool],
+            dict[str, dict[str, Any]]]:
+        """The step when the shield wraps the env itself: the env parses and checks the
+        actions (naming bad input), the shield scales the parsed commands inside the env's
+        step (its ``_command_filter``, set for this call only), so the commands cross no
+        second dict; the same commands, bit for bit, as scaling the action dict."""
+        base = self._base
+        base._command_filter = self._scale_parsed
+        try:
+            result = base.step(actions)
+        finally:
+            base._command_filter = None
+        infos = result[4]
+        for a, row in zip(agents, self._out.tolist(), strict=True):
+            if row[FLAG] == 0.0:  # untouched: λ = 1, no change (a fresh copy per robot)
+                infos[a]["safety_shield"] = _UNTOUCHED.copy()
+            else:
+                infos[a]["safety_shield"] = {"intervened": True, "scale": row[SCALE],
+                                             "change": row[CHANGE],
+                                             "infeasible": row[FLAG] == 2.0}
+        return result
+
     def step(
         self, actions: Mapping[str, Any]
     ) -> tuple[
@@ -1099,6 +1164,8 @@ class SafetyShield(BaseParallelWrapper):
         names what is wrong."""
         env = self.env
         agents = env.agents
+        if env is self._base and agents:  # directly on the env: scale its parsed commands
+            return self._step_inside(actions, agents)
         if (type(actions) is not dict and not isinstance(actions, Mapping)) or not agents \
                 or len(actions) != len(agents):
             return env.step(actions)
