@@ -69,6 +69,63 @@ def test_compiled_shield_step_matches_plain_python_bit_for_bit(mode: str) -> Non
 
 
 @needs_numba
+@pytest.mark.parametrize("mode", MODES)
+def test_the_parsed_commands_kernel_is_the_shield_step_gathered_and_scattered(mode: str) -> None:
+    """shield_parsed_kernel (and its plain copy) on an env's (N, 2) commands: the rule's rows of
+    _shield_step for the live robots, each scaled robot's row overwritten with its sent
+    command, every other row left as it was."""
+    rng = np.random.default_rng(11)
+    checked = scaled = 0
+    for env, index, pos, vel, dist in _states(mode, seed=5):
+        full = rng.uniform(-4.0, 4.0, (env.unwrapped.n_robots, 2))
+        ref = np.empty((len(index), 5))
+        flagged = _shield_step(np.ascontiguousarray(full[index]), index, pos, vel, dist,
+                               env._consts, ref)
+        expected = full.copy()
+        expected[index[ref[:, 1] != 0.0]] = ref[ref[:, 1] != 0.0, 2:4]
+        for kernel in (wrappers.shield_parsed_kernel, wrappers._shield_parsed):
+            got, out = full.copy(), np.empty((len(index), 5))
+            assert kernel(got, index, pos, vel, dist, env._consts, out) == flagged
+            assert np.array_equal(out, ref) and np.array_equal(got, expected)
+        checked += 1
+        scaled += flagged
+    assert checked >= 10 and scaled > 0
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_the_shield_on_the_env_and_behind_a_wrapper_send_the_same_commands(mode: str) -> None:
+    """Directly on the env the shield scales the env's parsed commands (its command filter,
+    set for the call only); behind a pass-through wrapper it scales the action dict: the
+    same episode, reports and positions bit for bit, and the env is not left shielded."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    direct = SafetyShield(swarm_env.parallel_env(dynamics=mode, max_steps=60))
+    behind = SafetyShield(BaseParallelWrapper(swarm_env.parallel_env(dynamics=mode,
+                                                                      max_steps=60)))
+    rng = np.random.default_rng(2)
+    direct.reset(seed=4)
+    behind.reset(seed=4)
+    scaled = 0
+    while direct.agents:
+        assert behind.agents == direct.agents
+        actions = {a: rng.uniform(-3.0, 3.0, 2) for a in direct.agents}
+        one, two = direct.step(actions), behind.step(dict(actions))
+        assert direct.unwrapped._command_filter is None
+        for a in one[4]:
+            assert one[4][a]["safety_shield"] == two[4][a]["safety_shield"]
+            scaled += one[4][a]["safety_shield"]["intervened"]
+        assert np.array_equal(direct.unwrapped.world.positions, behind.unwrapped.world.positions)
+    assert scaled > 20
+    bare = direct.unwrapped  # the shield's env stepped on its own is not shielded
+    bare.reset(seed=4)
+    fast = {a: np.array([3.0, 0.0]) for a in bare.agents}
+    collided = False
+    while bare.agents and not collided:
+        collided = any(bare.step({a: fast[a] for a in bare.agents})[2].values())
+    assert collided
+
+
+@needs_numba
 def test_compiled_plan_scale_matches_plain_python() -> None:
     env = swarm_env.parallel_env(dynamics="physics")
     model = SafetyModel.from_env(env)
