@@ -12,7 +12,9 @@ from swarm_env.sensors.base import Sensor, _noise_level
 if TYPE_CHECKING:
     from swarm_env.env import SwarmEnv
 
-__all__ = ["CostSensor"]
+__all__ = ["COST_NOISE", "CostSensor"]
+
+COST_NOISE = "cost_noise"  # the kind (random stream name) of the cost noise
 
 
 class CostSensor(Sensor):
@@ -46,6 +48,6 @@ class CostSensor(Sensor):
 
     def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         if self.noise > 0.0:
-            return (env.cost + self.kind_rng(rng, "cost_noise").normal(0.0, self.noise,
+            return (env.cost + self.kind_rng(rng, COST_NOISE).normal(0.0, self.noise,
                                                                         env.cost.shape),)
         return (env.cost,)

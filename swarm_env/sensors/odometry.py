@@ -12,7 +12,9 @@ from swarm_env.sensors.base import Sensor, _noise_level
 if TYPE_CHECKING:
     from swarm_env.env import SwarmEnv
 
-__all__ = ["Odometry"]
+__all__ = ["POSITION_NOISE", "Odometry"]
+
+POSITION_NOISE = "position_noise"  # the kind (random stream name) of the position noise
 
 
 class Odometry(Sensor):
@@ -48,7 +50,7 @@ class Odometry(Sensor):
     def measure(self, env: SwarmEnv, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         position = env.world.positions
         if self.position_noise > 0.0:
-            noise = self.kind_rng(rng, "position_noise").normal(0.0, self.position_noise,
+            noise = self.kind_rng(rng, POSITION_NOISE).normal(0.0, self.position_noise,
                                                                  position.shape)
             position = position + noise
         return position, env.world.velocities

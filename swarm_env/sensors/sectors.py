@@ -34,6 +34,8 @@ from swarm_env.sensors.base import Sensor, _noise_level
 if TYPE_CHECKING:
     from swarm_env.env import SwarmEnv
 
+# the kinds (random stream names) of the range noise and the sector dropout
+RANGE_NOISE, DROPOUT = "range_noise", "dropout"
 _EDGE_EPS = 1e-9  # sector-edge tolerance, in units of sectors
 _DENSE_ROBOTS = 48  # up to this many robots every robot pair is a candidate; beyond, a grid
 _DENSE_PAIRS = 2000  # robots × (robots + obstacles) up to which the dense pass is used
@@ -694,14 +696,14 @@ class SectorRangeSensor(Sensor):
         robot field ``robot`` (inf where none) with the same draws."""
         distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
         if self.range_noise > 0.0:
-            noise = self.kind_rng(rng, "range_noise").normal(0.0, self.range_noise,
+            noise = self.kind_rng(rng, RANGE_NOISE).normal(0.0, self.range_noise,
                                                               distance.shape)
             distance = np.where(present, np.clip(distance + noise, 0.0, self.range), distance)
             if robot is not None:
                 robot = np.where(np.isfinite(robot), np.clip(robot + noise, 0.0, self.range),
                                  robot)
         if self.sector_dropout > 0.0:
-            lost = self.kind_rng(rng, "dropout").random(distance.shape) < self.sector_dropout
+            lost = self.kind_rng(rng, DROPOUT).random(distance.shape) < self.sector_dropout
             lost &= present
             distance = np.where(lost, self.range, distance)
             direction = np.where(lost[..., None], 0.0, direction)

@@ -92,7 +92,16 @@ from swarm_env.memory import SwarmMemory
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
 from swarm_env.scenario import Forest, GapCourse, GoalReaching, MovingSource, ObstacleCourse
 from swarm_env.sensors import CostSensor, Odometry, SectorRangeSensor
-from swarm_env.sensors.sectors import _DENSE_ROBOTS, _EDGE_EPS, _KERNEL_ROBOTS, SectorReadings
+from swarm_env.sensors.cost import COST_NOISE
+from swarm_env.sensors.odometry import POSITION_NOISE
+from swarm_env.sensors.sectors import (
+    _DENSE_ROBOTS,
+    _EDGE_EPS,
+    _KERNEL_ROBOTS,
+    DROPOUT,
+    RANGE_NOISE,
+    SectorReadings,
+)
 from swarm_env.vector import kernels
 
 __all__ = ["AUTORESET_MODES", "BatchedFallbackWarning", "BatchedSwarmEnv", "acting_actions",
@@ -102,9 +111,6 @@ AUTORESET_MODES: tuple[str, ...] = ("next_step", "same_step", "disabled")
 _FAST_SCENARIOS = (ObstacleCourse, Forest, GapCourse, MovingSource, GoalReaching)
 _SHARED_MOTIONS = ("linear", "circle")  # the source's path depends on the time only
 _KNOWN_MOTIONS = ("static", *_SHARED_MOTIONS, "waypoints")  # waypoints: a path per env
-# the kinds of noise of the single env's sensors (the names their ``kind_rng`` draws under)
-_POSITION_NOISE, _COST_NOISE, _RANGE_NOISE, _DROPOUT = ("position_noise", "cost_noise",
-                                                        "range_noise", "dropout")
 _FAST_MODELS = (IdealModel, HolonomicModel)
 SWARM_KEYS: tuple[str, ...] = ("fitness", "n_collided", "n_operational", "collided_fraction",
                                "layers_passed")
@@ -529,11 +535,11 @@ class _FastBackend:
         self.measured_cost = np.zeros((b, n)) if self.cost_sigma else self.cost
         # per kind on: (sensor name, kind, σ of a normal draw or None for the uniform draws,
         # the (B, ·) buffer, its per-env rows)
-        kinds = [(env.odometry.name, _POSITION_NOISE, self.position_sigma, self.position_noise),
-                 (env.cost_sensor.name, _COST_NOISE, self.cost_sigma, self.cost_noise),
-                 (sensor.name, _RANGE_NOISE, self.range_sigma, self.range_noise),
-                 (sensor.name, _DROPOUT, self.dropout_p, self.dropout_draw)]
-        self._noise = [(name, kind, None if kind == _DROPOUT else level, buffer, list(buffer))
+        kinds = [(env.odometry.name, POSITION_NOISE, self.position_sigma, self.position_noise),
+                 (env.cost_sensor.name, COST_NOISE, self.cost_sigma, self.cost_noise),
+                 (sensor.name, RANGE_NOISE, self.range_sigma, self.range_noise),
+                 (sensor.name, DROPOUT, self.dropout_p, self.dropout_draw)]
+        self._noise = [(name, kind, None if kind == DROPOUT else level, buffer, list(buffer))
                        for name, kind, level, buffer in kinds if level > 0.0]
         self._noise_rngs: list[list[np.random.Generator | None]] = [
             [None] * b for _ in self._noise]
