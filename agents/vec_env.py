@@ -25,13 +25,14 @@ that wrapper's. ``shield_margin`` puts the batched :class:`~swarm_env.wrappers.S
 (:class:`~swarm_env.vector.BatchedSafetyShield`) under the bounds, in the single chain's order
 ``VelocityBounds(SafetyShield(env))`` (``make_env(..., shield=True)``), slot for slot the same.
 The slot that ends a swarm's
-episode carries ``final_swarm`` (the swarm metrics at the end, as
+episode carries ``final_swarm`` (every swarm metric at the end, the scenario's too, as
 :class:`agents.envs.BlackDeath` does), so :class:`agents.envs.SwarmEpisodeMonitor` can wrap
 this env as it wraps the SuperSuit one.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -40,13 +41,19 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from swarm_env.vector import (
-    SWARM_KEYS,
     BatchedSafetyShield,
     BatchedSwarmEnv,
     BatchedVelocityBounds,
 )
 
 __all__ = ["BatchedVecEnv"]
+
+
+def _metric(value: np.generic) -> Any:
+    """One env's swarm metric as the single env's ``swarm_metrics().to_dict()`` has it: a
+    Python number, None where the batched env writes NaN for "not yet" (``arrival_time``)."""
+    out = value.item()
+    return None if isinstance(out, float) and math.isnan(out) else out
 
 
 class BatchedVecEnv(VecEnv):
@@ -127,7 +134,7 @@ class BatchedVecEnv(VecEnv):
                 infos[slot]["TimeLimit.truncated"] = True
         for swarm in np.flatnonzero(ended).tolist():  # the end metrics, once per episode
             infos[swarm * self.n_robots]["final_swarm"] = {
-                k: info["final_swarm"][k][swarm].item() for k in SWARM_KEYS}
+                k: _metric(v[swarm]) for k, v in info["final_swarm"].items()}
         return (self._flat(out), rewards.reshape(-1).astype(np.float32), dones, infos)
 
     def close(self) -> None:

@@ -73,3 +73,32 @@ def test_ppo_trains_briefly_on_the_adapter() -> None:
     after = list(model.policy.parameters())
     assert any(not np.array_equal(x.numpy(), y.detach().numpy())
                for x, y in zip(before, after, strict=True))
+
+
+def test_final_swarm_metrics_equal_the_supersuit_chains_for_the_goal_scenario() -> None:
+    """Every swarm metric at an episode's end (the goal scenario's source_x … arrival_time
+    included, None for "not yet") as the SuperSuit chain's BlackDeath reports it."""
+    config = SwarmConfig().with_overrides(scenario="goal", max_steps=20)
+    ours = BatchedVecEnv(2, scenario="goal", max_steps=20)
+    theirs = make_vec_env(lambda: make_env(config, wrapper="none"), n_envs=2)
+    ours.seed(1)
+    theirs.seed(1)
+    ours.reset()
+    theirs.reset()
+    rng = np.random.default_rng(5)
+    ended = 0
+    for _ in range(20):
+        actions = rng.uniform(-0.5, 0.5, (12, 2)).astype(np.float32)
+        _, _, d1, i1 = ours.step(actions)
+        _, _, d2, i2 = theirs.step(actions)
+        assert (d1 == d2).all()
+        for swarm in range(2):
+            slot = swarm * 6
+            if d1[slot]:
+                got = i1[slot]["final_swarm"]
+                want = next(i["final_swarm"] for i in i2[slot:slot + 6] if "final_swarm" in i)
+                assert got == want and "arrival_time" in got
+                ended += 1
+        if ended == 2:
+            break
+    assert ended == 2
