@@ -76,16 +76,21 @@ def test_task_specs_and_seeded_copies() -> None:
     assert pickle.loads(pickle.dumps(task)) == task  # BenchMARL pickles it into config.pkl
     make = task.get_env_fun(num_envs=2, continuous_actions=True, seed=5, device="cpu")
     first, second = make(), make()
+    assert first.batch_size == torch.Size([2])  # vectorized: BenchMARL adds no SerialEnv
     assert task.group_map(first) == {"agents": ["robot_0", "robot_1", "robot_2"]}
     assert task.max_steps(first) == SMALL["max_steps"]
-    assert task.observation_spec(first)["agents", "observation"].shape == (3, first.swarm.obs_dim)
+    obs_dim = first.venv.obs_dim
+    assert task.observation_spec(first)["agents", "observation"].shape == (3, obs_dim)
+    assert task.action_spec(first)["agents", "action"].shape == (3, 2)
     assert set(task.info_spec(first)["agents", "info"].keys()) == {"collided", "cost"}
     assert task.state_spec(first) is None and task.action_mask_spec(first) is None
     start_a = first.reset()["agents", "observation"]
     start_b = second.reset()["agents", "observation"]
-    assert not torch.equal(start_a, start_b)  # the copies are seeded 5 and 6
-    again = task.get_env_fun(num_envs=1, continuous_actions=True, seed=5, device="cpu")()
-    assert torch.equal(again.reset()["agents", "observation"], start_a)
+    assert not torch.equal(start_a[0], start_a[1])  # the swarms are seeded 5, 6
+    assert not torch.equal(start_a, start_b)  # the second env's 7, 8
+    again = task.get_env_fun(num_envs=4, continuous_actions=True, seed=5, device="cpu")()
+    start = again.reset()["agents", "observation"]
+    assert torch.equal(start[:2], start_a) and torch.equal(start[2:], start_b)
     with pytest.raises(ValueError, match="continuous actions only"):
         task.get_env_fun(num_envs=1, continuous_actions=False, seed=0, device="cpu")
 

@@ -135,3 +135,83 @@ def test_readme_torchrl_example_runs() -> None:
     namespace: dict = {}
     exec(compile(readme_blocks()[1], "README.md", "exec"), namespace)  # noqa: S102
     assert namespace["rollout"]["next", "done"][-1].item()
+
+
+# --- the vectorized adapter on the batched env ----------------------------------------------
+def test_batched_check_env_specs_and_shapes() -> None:
+    env = make_torchrl_env(num_envs=3, **SMALL)
+    check_env_specs(env, seed=0)
+    assert env.batch_size == torch.Size([3])
+    assert env.full_action_spec["agents", "action"].shape == (3, 3, 2)
+    assert env.full_done_spec["agents", "done"].shape == (3, 3, 1)
+    assert env.full_observation_spec["swarm", "fitness"].shape == (3, 1)
+
+
+def _random_actions(td: TensorDictBase, rng: np.random.Generator) -> TensorDictBase:
+    shape = td.get(("agents", "mask")).shape
+    td.set(("agents", "action"), torch.as_tensor(rng.uniform(-3.0, 3.0, (*shape, 2)),
+                                                 dtype=torch.float32))
+    return td
+
+
+def test_batched_env_b_is_the_single_adapters_first_episode() -> None:
+    """set_seed(s): env b of the vectorized adapter gives the single adapter's tensordicts for
+    seed s + b, key for key, through its first episode (collisions and the time limit)."""
+    b_envs = 3
+    batched = make_torchrl_env(num_envs=b_envs, dynamics="ideal", **SMALL)
+    singles = [make_torchrl_env(dynamics="ideal", **SMALL) for _ in range(b_envs)]
+    batched.set_seed(4)
+    td = batched.reset()
+    tds = []
+    for b, env in enumerate(singles):
+        env.set_seed(4 + b)
+        tds.append(env.reset())
+        assert (td[b] == tds[b]).all()
+    rng = np.random.default_rng(1)
+    running = np.ones(b_envs, dtype=bool)
+    while running.any():
+        td = batched.step(_random_actions(td, rng))
+        for b in np.flatnonzero(running).tolist():
+            tds[b].set(("agents", "action"), td["agents", "action"][b])
+            tds[b] = singles[b].step(tds[b])
+            assert (td["next"][b] == tds[b]["next"]).all(), b
+            if tds[b]["next", "done"].item():
+                running[b] = False
+            tds[b] = tds[b]["next"]
+        td = td["next"]
+    assert td["agents", "terminated"].any() and td["agents", "truncated"].any()
+
+
+def test_batched_resets_are_seeded_and_reproducible() -> None:
+    """TorchRL resets finished envs only; env b's k-th reset runs seed s + b + k·B, so two
+    runs with one seed are equal and a reset env starts the swarm env's episode of that seed."""
+    def run() -> TensorDictBase:
+        env = make_torchrl_env(num_envs=2, **SMALL)
+        env.set_seed(7)
+        torch.manual_seed(0)
+        return env.rollout(70, break_when_any_done=False)
+
+    a = run()
+    assert (a == run()).all()
+    done = a["next", "done"][..., 0]
+    assert done[0].sum() >= 2  # env 0 ran into its third episode
+    first_end = int(torch.nonzero(done[0])[0])
+    restart = a["agents", "observation"][0, first_end + 1].numpy()  # env 0's second episode
+    swarm = swarm_env.parallel_env(**SMALL)
+    observations, _ = swarm.reset(seed=7 + 0 + 1 * 2)
+    np.testing.assert_array_equal(restart, np.stack([observations[x] for x in swarm.agents]))
+
+
+def test_batched_refuses_partial_swarm_resets_and_bad_actions() -> None:
+    env = make_torchrl_env(num_envs=2, **SMALL)
+    env.set_seed(0)
+    env.reset()
+    partial = TensorDict({("agents", "_reset"): torch.tensor(
+        [[True, False, True], [False, False, False]]).unsqueeze(-1)}, batch_size=(2,))
+    with pytest.raises(RuntimeError, match="as a whole"):
+        env.reset(partial)
+    td = env.reset()
+    td.set(("agents", "action"), torch.zeros(2, 3, 2))
+    td["agents", "action"][1, 2, 0] = float("nan")
+    with pytest.raises(ValueError, match=r"env 1, robot_2"):
+        env.step(td)

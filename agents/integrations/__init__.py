@@ -18,16 +18,18 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from agents.integrations.swarm_task import SwarmTaskClass
-    from agents.integrations.torchrl_env import SwarmTorchRLEnv
+    from agents.integrations.torchrl_env import BatchedSwarmTorchRLEnv, SwarmTorchRLEnv
 
 __all__ = ["benchmarl_task", "make_torchrl_env"]
 
 
-def make_torchrl_env(**env_kwargs: Any) -> SwarmTorchRLEnv:
-    """The swarm as a TorchRL env (see :func:`agents.integrations.torchrl_env.make_torchrl_env`)."""
+def make_torchrl_env(num_envs: int | None = None, **env_kwargs: Any
+                     ) -> SwarmTorchRLEnv | BatchedSwarmTorchRLEnv:
+    """The swarm as a TorchRL env, ``num_envs=B`` vectorized on the batched env (see
+    :func:`agents.integrations.torchrl_env.make_torchrl_env`)."""
     from agents.integrations.torchrl_env import make_torchrl_env as make
 
-    return make(**env_kwargs)
+    return make(num_envs, **env_kwargs)
 
 
 def benchmarl_task(**env_kwargs: Any) -> SwarmTaskClass:

@@ -3,8 +3,8 @@
 BenchMARL builds every experiment from a :class:`benchmarl.environments.TaskClass` (how to make
 the TorchRL env and where its specs are) named by a :class:`benchmarl.environments.Task` enum
 member. :class:`SwarmTask` has one member, ``SWARM``; its class, :class:`SwarmTaskClass`, makes
-:class:`~agents.integrations.torchrl_env.SwarmTorchRLEnv` envs from the task's config, which is
-the env keywords of :class:`~swarm_env.env.SwarmEnv` (``n_robots``, ``dynamics``,
+:class:`~agents.integrations.torchrl_env.BatchedSwarmTorchRLEnv` envs from the task's config,
+which is the env keywords of :class:`~swarm_env.env.SwarmEnv` (``n_robots``, ``dynamics``,
 ``max_steps`` …, validated when the task is made):
 
 >>> from benchmarl.algorithms import MappoConfig
@@ -19,11 +19,11 @@ the env keywords of :class:`~swarm_env.env.SwarmEnv` (``n_robots``, ``dynamics``
 What BenchMARL sees: one group ``"agents"`` of N robots, continuous actions (the velocity
 command, bounded by ±``max_speed``), the per-robot observation, the per-robot infos
 ``collided`` and ``cost`` (``("agents", "info")``), no global state (MAPPO's centralized critic
-reads every robot's observation) and no action mask. The env is not vectorized, so BenchMARL
-runs ``n_envs_per_worker`` copies in a ``SerialEnv`` (or a ``ParallelEnv`` with
-``parallel_collection``); the k-th copy made by one env function is seeded with ``seed + k``,
-so the copies start different episodes and a run is a function of the experiment's seed (with
-``parallel_collection`` every worker process counts from ``seed`` itself). A collided robot's
+reads every robot's observation) and no action mask. The env is vectorized (a batch of
+``num_envs`` swarms on :class:`~swarm_env.vector.BatchedSwarmEnv`, as VMAS's envs are), so
+BenchMARL steps its ``n_envs_per_worker`` swarms in one call; the k-th env one env function
+makes is seeded with ``seed + k·num_envs``, so its swarms start different episodes and a run
+is a function of the experiment's seed. A collided robot's
 later steps reach the loss as terminal zero-reward steps of its slot (the adapter's per-robot
 done keys); its actions never reach the env. Evaluation rollouts last at most ``max_steps``,
 the swarm env's time limit. Rendering is off (``has_render`` is False).
@@ -40,7 +40,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
-from agents.integrations.torchrl_env import GROUP, SwarmTorchRLEnv
+from agents.integrations.torchrl_env import GROUP, BatchedSwarmTorchRLEnv
 from swarm_env.env import SwarmEnv
 
 __all__ = ["ENV_NAME", "SwarmEnvFactory", "SwarmTask", "SwarmTaskClass", "benchmarl_task"]
@@ -49,30 +49,35 @@ ENV_NAME = "swarm_env"  # BenchMARL's environment name (its folders and logs use
 
 
 class SwarmEnvFactory:
-    """Makes the task's TorchRL envs: the k-th call is seeded with ``seed + k``."""
+    """Makes the task's TorchRL envs, each ``num_envs`` swarms on the batched env
+    (:class:`~agents.integrations.torchrl_env.BatchedSwarmTorchRLEnv`): the k-th call is
+    seeded with ``seed + k·num_envs`` (its envs run the seeds from there)."""
 
-    def __init__(self, config: dict[str, Any], seed: int | None, device: Any) -> None:
-        self.config, self.seed, self.device = dict(config), seed, device
+    def __init__(self, config: dict[str, Any], num_envs: int, seed: int | None,
+                 device: Any) -> None:
+        self.config, self.num_envs, self.seed, self.device = dict(config), num_envs, seed, device
         self.calls = 0
 
-    def __call__(self) -> SwarmTorchRLEnv:
-        env = SwarmTorchRLEnv(device=self.device, **self.config)
+    def __call__(self) -> BatchedSwarmTorchRLEnv:
+        env = BatchedSwarmTorchRLEnv(self.num_envs, device=self.device, **self.config)
         if self.seed is not None:
-            env.set_seed(self.seed + self.calls)
+            env.set_seed(self.seed + self.calls * self.num_envs)
         self.calls += 1
         return env
 
 
-def _base(env: EnvBase) -> SwarmTorchRLEnv:
+def _base(env: EnvBase) -> BatchedSwarmTorchRLEnv:
     """The swarm adapter under BenchMARL's transforms."""
     base = getattr(env, "base_env", env)
-    if not isinstance(base, SwarmTorchRLEnv):
+    if not isinstance(base, BatchedSwarmTorchRLEnv):
         raise TypeError(f"expected an env made by SwarmTaskClass, got {type(base).__name__}")
     return base
 
 
 def _group_entry(env: EnvBase, key: str) -> Composite:
-    spec = env.full_observation_spec[GROUP]
+    """One key of the group's observation spec, per swarm (without the env's batch dim, as
+    BenchMARL's models read it)."""
+    spec = env.full_observation_spec_unbatched[GROUP]
     return Composite({GROUP: Composite({key: spec[key].clone()}, shape=spec.shape)})
 
 
@@ -82,12 +87,12 @@ class SwarmTaskClass(TaskClass):
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device: Any) -> Callable[[], EnvBase]:
-        """A function making one (unbatched) swarm env; BenchMARL batches ``num_envs`` of
-        them itself."""
+        """A function making one vectorized env of ``num_envs`` swarms (BenchMARL then
+        runs it as it runs VMAS's, without a ``SerialEnv``)."""
         if not continuous_actions:
             raise ValueError("the swarm task has continuous actions only "
                              "(continuous_actions=False was requested)")
-        return SwarmEnvFactory(self.config, seed, device)
+        return SwarmEnvFactory(self.config, num_envs, seed, device)
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -114,7 +119,7 @@ class SwarmTaskClass(TaskClass):
         return None
 
     def action_spec(self, env: EnvBase) -> Composite:
-        return env.full_action_spec.clone()
+        return env.full_action_spec_unbatched.clone()
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
         return None

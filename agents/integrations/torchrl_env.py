@@ -62,13 +62,59 @@ from torchrl.envs import EnvBase
 
 from swarm_env.env import SwarmEnv
 
-__all__ = ["GROUP", "SwarmTorchRLEnv", "make_torchrl_env"]
+__all__ = ["GROUP", "BatchedSwarmTorchRLEnv", "SwarmTorchRLEnv", "make_torchrl_env"]
 
 GROUP = "agents"  # the one agent group: every robot
 
 
 def _flag(shape: tuple[int, ...], device: torch.device | None) -> Categorical:
     return Categorical(n=2, shape=shape, dtype=torch.bool, device=device)
+
+
+def _metric_kinds(swarm: SwarmEnv) -> dict[str, torch.dtype]:
+    """The swarm metrics' fields and dtypes (they depend on the scenario), read from an
+    unseeded reset of ``swarm`` (every seeded episode starts with its own reset)."""
+    swarm.reset()
+    return {name: torch.int64 if isinstance(value, numbers.Integral) and not isinstance(
+                value, bool) else torch.float64
+            for name, value in swarm.swarm_metrics().to_dict().items()}
+
+
+def _set_specs(env: EnvBase, swarm: SwarmEnv, kinds: dict[str, torch.dtype],
+               batch: tuple[int, ...]) -> None:
+    """The adapter's specs (module docstring) on ``env``, with ``batch`` leading dims (``()``
+    for one swarm, ``(B,)`` for B): one layout for the single and the batched adapter."""
+    n, d, dev = swarm.n_robots, swarm.obs_dim, env.device
+    low = torch.as_tensor(np.tile(swarm.model.action_space.low, (*batch, n, 1)))
+    high = torch.as_tensor(np.tile(swarm.model.action_space.high, (*batch, n, 1)))
+    group = (*batch, n)
+    env.full_action_spec = Composite({GROUP: Composite({
+        "action": Bounded(low=low, high=high, shape=(*group, 2), dtype=torch.float32,
+                          device=dev)}, shape=group)}, shape=batch)
+    env.full_observation_spec = Composite({
+        GROUP: Composite({
+            "observation": Unbounded(shape=(*group, d), dtype=torch.float32, device=dev),
+            "mask": _flag(group, dev),
+            "info": Composite({
+                "collided": _flag((*group, 1), dev),
+                "cost": Unbounded(shape=(*group, 1), dtype=torch.float32, device=dev),
+            }, shape=group),
+        }, shape=group),
+        "swarm": Composite({
+            name: Unbounded(shape=(*batch, 1), dtype=kind, device=dev)
+            for name, kind in kinds.items()
+        }, shape=batch),
+    }, shape=batch)
+    env.full_reward_spec = Composite({GROUP: Composite({
+        "reward": Unbounded(shape=(*group, 1), dtype=torch.float32, device=dev)},
+        shape=group)}, shape=batch)
+    env.full_done_spec = Composite({
+        "done": _flag((*batch, 1), dev), "terminated": _flag((*batch, 1), dev),
+        "truncated": _flag((*batch, 1), dev),
+        GROUP: Composite({"done": _flag((*group, 1), dev),
+                          "terminated": _flag((*group, 1), dev),
+                          "truncated": _flag((*group, 1), dev)}, shape=group),
+    }, shape=batch)
 
 
 class SwarmTorchRLEnv(EnvBase):
@@ -94,45 +140,11 @@ class SwarmTorchRLEnv(EnvBase):
         self._pending_seed: int | None = None
         self._terminated = np.zeros(self.n_robots, dtype=bool)
         self._truncated = np.zeros(self.n_robots, dtype=bool)
-        # The metrics' fields depend on the scenario: read them once from an unseeded reset
-        # (every seeded episode starts with its own reset; set_seed re-seeds it).
-        self.swarm.reset()
-        self._metric_kinds = {
-            name: torch.int64 if isinstance(value, numbers.Integral) and not isinstance(
-                value, bool) else torch.float64
-            for name, value in self.swarm.swarm_metrics().to_dict().items()
-        }
+        self._metric_kinds = _metric_kinds(self.swarm)  # set_seed re-seeds the next reset
         self._make_specs()
 
     def _make_specs(self) -> None:
-        n, d, dev = self.n_robots, self.swarm.obs_dim, self.device
-        low = torch.as_tensor(np.tile(self.swarm.model.action_space.low, (n, 1)))
-        high = torch.as_tensor(np.tile(self.swarm.model.action_space.high, (n, 1)))
-        self.full_action_spec = Composite({GROUP: Composite({
-            "action": Bounded(low=low, high=high, shape=(n, 2), dtype=torch.float32,
-                              device=dev)}, shape=(n,))})
-        self.full_observation_spec = Composite({
-            GROUP: Composite({
-                "observation": Unbounded(shape=(n, d), dtype=torch.float32, device=dev),
-                "mask": _flag((n,), dev),
-                "info": Composite({
-                    "collided": _flag((n, 1), dev),
-                    "cost": Unbounded(shape=(n, 1), dtype=torch.float32, device=dev),
-                }, shape=(n,)),
-            }, shape=(n,)),
-            "swarm": Composite({
-                name: Unbounded(shape=(1,), dtype=kind, device=dev)
-                for name, kind in self._metric_kinds.items()
-            }),
-        })
-        self.full_reward_spec = Composite({GROUP: Composite({
-            "reward": Unbounded(shape=(n, 1), dtype=torch.float32, device=dev)}, shape=(n,))})
-        self.full_done_spec = Composite({
-            "done": _flag((1,), dev), "terminated": _flag((1,), dev),
-            "truncated": _flag((1,), dev),
-            GROUP: Composite({"done": _flag((n, 1), dev), "terminated": _flag((n, 1), dev),
-                              "truncated": _flag((n, 1), dev)}, shape=(n,)),
-        })
+        _set_specs(self, self.swarm, self._metric_kinds, ())
 
     # --- TorchRL's hooks --------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
@@ -215,12 +227,140 @@ class SwarmTorchRLEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
 
-def make_torchrl_env(**env_kwargs: Any) -> SwarmTorchRLEnv:
+class BatchedSwarmTorchRLEnv(EnvBase):
+    """B swarms as one TorchRL env of ``batch_size=(B,)`` on the batched env
+    (:class:`~swarm_env.vector.BatchedSwarmEnv`, ``autoreset_mode="disabled"``): every key of
+    :class:`SwarmTorchRLEnv` with a leading B (module docstring's table), so BenchMARL and
+    TorchRL's collectors use it as a vectorized env (as VMAS's) instead of B copies in a
+    ``SerialEnv``.
+
+    Env b is the single adapter's env, bit for bit, in its first episode: ``set_seed(s)`` seeds
+    env b's first episode with s + b. A finished env keeps its last state (its actions
+    ignored, nothing live) until TorchRL resets it (``"_reset"``, a (B, 1) mask; a swarm still
+    resets as a whole); its k-th reset (k = 1, 2, …) uses seed s + b + k·B (the batched env's
+    rule: the envs run the seeds s, s + 1, … without overlap), so a run is a function of the
+    seed. Unseeded, s is fresh entropy.
+
+    Args:
+        num_envs: B ≥ 1.
+        device: the tensors' torch device (the physics runs on the CPU).
+        **env_kwargs: :class:`~swarm_env.env.SwarmEnv`'s keywords (``render_mode`` refused).
+    """
+
+    def __init__(self, num_envs: int, *, device: str | torch.device = "cpu",
+                 **env_kwargs: Any) -> None:
+        from swarm_env.vector import BatchedSwarmEnv
+
+        if "render_mode" in env_kwargs:
+            raise ValueError("render_mode is not supported by the TorchRL adapter; render "
+                             "through swarm_env.parallel_env instead")
+        self.venv = BatchedSwarmEnv(num_envs, autoreset_mode="disabled", **env_kwargs)
+        b = self.venv.num_envs
+        super().__init__(device=device, batch_size=torch.Size([b]))
+        self.num_envs, self.n_robots = b, self.venv.n_robots
+        self.max_steps = self.venv.max_steps
+        self.group_map = {GROUP: list(self.venv.possible_agents)}
+        self._pending_seed: int | None = None
+        self._base_seed: int | None = None  # s: env b's k-th episode runs s + b + k·B
+        self._episodes = np.zeros(b, dtype=np.int64)
+        self._terminated = np.zeros((b, self.n_robots), dtype=bool)
+        self._truncated = np.zeros((b, self.n_robots), dtype=bool)
+        self._metric_kinds = _metric_kinds(self.venv.template)
+        _set_specs(self, self.venv.template, self._metric_kinds, (b,))
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Seed the next full reset (``None``: continue the seeds)."""
+        self._pending_seed = None if seed is None else int(seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        b, n = self.num_envs, self.n_robots
+        mask = np.ones(b, dtype=bool)
+        if tensordict is not None:
+            root = tensordict.get("_reset", None)
+            group = tensordict.get((GROUP, "_reset"), None)
+            if root is not None:
+                mask = root.reshape(b, -1).cpu().numpy().any(axis=1)
+            elif group is not None:
+                rows = group.reshape(b, n).cpu().numpy()
+                if (rows.any(axis=1) != rows.all(axis=1)).any():
+                    raise RuntimeError("the swarm resets as a whole: a partial ('agents', "
+                                       "'_reset') cannot reset single robots")
+                mask = rows.all(axis=1)
+        first = self._base_seed is None
+        if self._pending_seed is not None or first:
+            mask[:] = True  # a new seed (or the first reset) starts every env
+            seed, self._pending_seed = self._pending_seed, None
+            if seed is None:
+                seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 2)
+            self._base_seed = seed
+            self._episodes[:] = 0
+        else:
+            self._episodes[mask] += 1
+        seeds = self._base_seed + np.arange(b) + self._episodes * b
+        _, info = self.venv.reset(seed=seeds.tolist(), options={"reset_mask": mask})
+        self._terminated[mask] = False
+        self._truncated[mask] = False
+        return self._output(None, info)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        commands = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float64)
+        if commands.shape != (self.num_envs, self.n_robots, 2):
+            raise ValueError(f"('agents', 'action') must have shape "
+                             f"({self.num_envs}, {self.n_robots}, 2), got {commands.shape}")
+        _, rewards, terms, truncs, info = self.venv.step(commands)
+        self._terminated |= terms
+        self._truncated |= truncs
+        return self._output(rewards.astype(np.float32)[..., None], info)
+
+    def _output(self, reward: np.ndarray | None, info: dict[str, Any]) -> TensorDictBase:
+        """Everything a reset (``reward`` None) or a step returns, as :class:`SwarmTorchRLEnv`
+        builds it, with the leading B."""
+        b, n = self.num_envs, self.n_robots
+        venv = self.venv
+        metrics = venv.swarm_metrics()
+        swarm = {name: torch.as_tensor(np.asarray(metrics[name]).reshape(b, 1), dtype=kind)
+                 for name, kind in self._metric_kinds.items()}
+        term, trunc = self._terminated.copy(), self._truncated.copy()
+        live = info["live"]
+        over = ~live.any(axis=1)
+        agents = {
+            "observation": torch.from_numpy(venv.observations.copy()),
+            "mask": torch.from_numpy(live),
+            "info": TensorDict({
+                "collided": torch.from_numpy(term.copy()).unsqueeze(-1),
+                "cost": torch.from_numpy(info["cost"].astype(np.float32)).unsqueeze(-1),
+            }, batch_size=(b, n)),
+            "done": torch.from_numpy(term | trunc).unsqueeze(-1),
+            "terminated": torch.from_numpy(term).unsqueeze(-1),
+            "truncated": torch.from_numpy(trunc).unsqueeze(-1),
+        }
+        if reward is not None:
+            agents["reward"] = torch.from_numpy(reward)
+        out = TensorDict({
+            GROUP: TensorDict(agents, batch_size=(b, n)),
+            "swarm": TensorDict(swarm, batch_size=(b,)),
+            "done": torch.from_numpy(over.copy()).unsqueeze(-1),
+            "terminated": torch.from_numpy(over & term.all(axis=1)).unsqueeze(-1),
+            "truncated": torch.from_numpy(over & trunc.any(axis=1)).unsqueeze(-1),
+        }, batch_size=(b,))
+        return out if self.device is None or self.device.type == "cpu" else out.to(self.device)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Close the batched env."""
+        self.venv.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
+def make_torchrl_env(num_envs: int | None = None,
+                     **env_kwargs: Any) -> SwarmTorchRLEnv | BatchedSwarmTorchRLEnv:
     """The swarm as a TorchRL env: :class:`SwarmTorchRLEnv` (``device=`` and the
-    :class:`~swarm_env.env.SwarmEnv` keywords). Seed it with ``env.set_seed(s)``.
+    :class:`~swarm_env.env.SwarmEnv` keywords), or with ``num_envs=B`` the vectorized
+    :class:`BatchedSwarmTorchRLEnv` on the batched env. Seed it with ``env.set_seed(s)``.
 
     >>> env = make_torchrl_env(n_robots=6, dynamics="ideal")
     >>> env.set_seed(0)
     >>> rollout = env.rollout(750)          # random actions until every robot has finished
     """
+    if num_envs is not None:
+        return BatchedSwarmTorchRLEnv(num_envs, **env_kwargs)
     return SwarmTorchRLEnv(**env_kwargs)
