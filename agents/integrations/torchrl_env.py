@@ -269,7 +269,7 @@ class BatchedSwarmTorchRLEnv(EnvBase):
         _set_specs(self, self.venv.template, self._metric_kinds, (b,))
 
     def _set_seed(self, seed: int | None) -> None:
-        """Seed the next full reset (``None``: continue the seeds)."""
+        """Seed the next reset of every env (``None``: continue the seeds)."""
         self._pending_seed = None if seed is None else int(seed)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
@@ -287,8 +287,10 @@ class BatchedSwarmTorchRLEnv(EnvBase):
                                        "'_reset') cannot reset single robots")
                 mask = rows.all(axis=1)
         first = self._base_seed is None
-        if self._pending_seed is not None or first:
-            mask[:] = True  # a new seed (or the first reset) starts every env
+        if first or (self._pending_seed is not None and mask.all()):
+            # a new seed applies at a full reset (partial ones continue the seeds), and the
+            # very first reset starts every env
+            mask[:] = True
             seed, self._pending_seed = self._pending_seed, None
             if seed is None:
                 seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 2)
