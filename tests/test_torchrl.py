@@ -215,3 +215,21 @@ def test_batched_refuses_partial_swarm_resets_and_bad_actions() -> None:
     td["agents", "action"][1, 2, 0] = float("nan")
     with pytest.raises(ValueError, match=r"env 1, robot_2"):
         env.step(td)
+
+
+def test_batched_new_seed_applies_at_the_next_full_reset() -> None:
+    env = make_torchrl_env(num_envs=2, **SMALL)
+    env.set_seed(3)
+    first = env.reset()["agents", "observation"].clone()
+    env.set_seed(9)  # pending: a partial reset continues seed 3's sequence for env 1
+    partial = TensorDict({"_reset": torch.tensor([[False], [True]])}, batch_size=(2,))
+    again = env.reset(partial)["agents", "observation"]
+    swarm = swarm_env.parallel_env(**SMALL)
+    observations, _ = swarm.reset(seed=3 + 1 + 1 * 2)  # env 1's second episode of seed 3
+    np.testing.assert_array_equal(again[1].numpy(),
+                                  np.stack([observations[a] for a in swarm.agents]))
+    np.testing.assert_array_equal(env.venv.observations[0], first[0].numpy())  # env 0 kept
+    full = env.reset()["agents", "observation"]  # now seed 9: envs 0 and 1 run 9 and 10
+    observations, _ = swarm.reset(seed=10)
+    np.testing.assert_array_equal(full[1].numpy(),
+                                  np.stack([observations[a] for a in swarm.agents]))
