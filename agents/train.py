@@ -192,8 +192,8 @@ from swarm_env.config import ConfigError, SwarmConfig
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
 BACKENDS: tuple[str, ...] = ("sb3", "rllib")
 # The SB3 backend's vector envs: agents.vec_env.BatchedVecEnv (the default) or the SuperSuit
-# chain of agents.envs.make_vec_env (the only one with --shield; what runs before the choice
-# existed used, so a config.json without ``vec_env`` reads as "supersuit").
+# chain of agents.envs.make_vec_env (what runs before the choice existed used, so a
+# config.json without ``vec_env`` reads as "supersuit"). Both take --shield.
 VEC_ENVS: tuple[str, ...] = ("batched", "supersuit")
 VEC_ENV_BEFORE_THE_KEY = "supersuit"
 
