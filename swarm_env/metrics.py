@@ -87,6 +87,18 @@ class SourceMetrics(SwarmMetrics):
         return out
 
 
+def source_distance_stats(d: np.ndarray, active: np.ndarray, n_live: int,
+                          arrival_radius: float) -> tuple[float, int]:
+    """``(mean, within)`` of the robots' distances ``d`` to the source: the mean over the
+    ``n_live`` operational robots (over all of them once none is) and how many operational
+    robots are within ``arrival_radius`` (the single env's and the batched env's one rule)."""
+    close = d <= arrival_radius
+    if n_live == len(d):  # the usual case, without masking (this runs every step)
+        return float(d.sum()) / n_live, int(np.count_nonzero(close))
+    alive = d[active] if n_live else d
+    return float(alive.sum()) / len(alive), int(np.count_nonzero(close & active))
+
+
 def source_metrics(positions: np.ndarray, active: np.ndarray, course: Course,
                    source: tuple[float, float], arrival_radius: float,
                    arrival_time: float | None, now: float) -> SourceMetrics:
@@ -95,15 +107,8 @@ def source_metrics(positions: np.ndarray, active: np.ndarray, course: Course,
     ``arrival_radius`` now). One construction per step (this runs every step)."""
     fields = _swarm_fields(positions, active, course)
     d = np.hypot(positions[:, 0] - source[0], positions[:, 1] - source[1])
-    close = d <= arrival_radius
-    n_live = int(fields["n_operational"])
-    if n_live == len(d):  # the usual case, without masking (this runs every step)
-        mean = float(d.sum()) / n_live
-        within = int(np.count_nonzero(close))
-    else:
-        alive = d[active] if n_live else d
-        mean = float(alive.sum()) / len(alive)
-        within = int(np.count_nonzero(close & active))
+    mean, within = source_distance_stats(d, active, int(fields["n_operational"]),
+                                         arrival_radius)
     if arrival_time is None and mean <= arrival_radius:
         arrival_time = now
     return SourceMetrics(**fields, source_x=float(source[0]), source_y=float(source[1]),

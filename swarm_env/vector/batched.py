@@ -89,6 +89,7 @@ from gymnasium import spaces
 from swarm_env import _jit, contacts, streams
 from swarm_env.env import SwarmEnv
 from swarm_env.memory import SwarmMemory
+from swarm_env.metrics import source_distance_stats
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
 from swarm_env.scenario import Forest, GapCourse, GoalReaching, MovingSource, ObstacleCourse
 from swarm_env.sensors import CostSensor, Odometry, SectorRangeSensor
@@ -850,16 +851,8 @@ def _corrupt_numpy(bk: _FastBackend, e: int, rd: SectorReadings,
 def _source_stats_numpy(bk: _FastBackend, e: int, d: np.ndarray) -> None:
     """:func:`swarm_env.metrics.source_metrics`' distance, count and arrival for env e (``d``:
     its robots' true costs, the distances to the source now)."""
-    active = bk.active[e]
-    n_live = int(bk.n_active[e])
-    close = d <= bk.arrival_radius
-    if n_live == len(d):
-        mean = float(d.sum()) / n_live
-        within = int(np.count_nonzero(close))
-    else:
-        alive = d[active] if n_live else d
-        mean = float(alive.sum()) / len(alive)
-        within = int(np.count_nonzero(close & active))
+    mean, within = source_distance_stats(d, bk.active[e], int(bk.n_active[e]),
+                                         bk.arrival_radius)
     bk.source_distance[e] = mean
     bk.n_within[e] = within
     if np.isnan(bk.arrival[e]) and mean <= bk.arrival_radius:
