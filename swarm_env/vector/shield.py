@@ -1,13 +1,13 @@
 """``BatchedSafetyShield``: :class:`~swarm_env.wrappers.SafetyShield` over a
 :class:`~swarm_env.vector.BatchedSwarmEnv`, on (B, N, 2) arrays.
 
-The same rule computed by the same compiled call (:data:`swarm_env.wrappers.shield_kernel`),
-once per env on that env's live robots, its positions, velocities and the sector readings its
-robots saw: so robot i of env b is sent exactly the command the single shield would send it,
-bit for bit, and the episodes are the single shielded env's. The margin check, the robot-model
-check (a force model is refused, naming it) and the kernel's constants come from a
-:class:`~swarm_env.wrappers.SafetyShield` built on the batched env's template (one source of
-truth for the rule).
+The same rule computed by the same compiled call as the single shield's in-step path
+(:data:`swarm_env.wrappers.shield_parsed_kernel`), once per env on that env's live robots, its
+positions, velocities and the sector readings its robots saw: so robot i of env b is sent
+exactly the command the single shield would send it, bit for bit, and the episodes are the
+single shielded env's. The margin check, the robot-model check (a force model is refused,
+naming it) and the kernel's constants come from a :class:`~swarm_env.wrappers.SafetyShield`
+built on the batched env's template (one source of truth for the rule).
 
 Each ``step`` adds ``infos["safety_shield"]`` with (B, N) arrays ``intervened`` (bool),
 ``scale`` (λ; 1 where untouched), ``change`` (|w − λ·w|, m/s) and ``infeasible`` (bool), set for
@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.vector.batched import BatchedSwarmEnv, acting_actions
-from swarm_env.wrappers import CHANGE, FLAG, SAFE_X, SAFE_Y, SCALE, SafetyShield, shield_kernel
+from swarm_env.wrappers import CHANGE, FLAG, SCALE, SafetyShield, shield_parsed_kernel
 
 __all__ = ["BatchedSafetyShield"]
 
@@ -83,20 +83,17 @@ class BatchedSafetyShield:
         """Scale each live robot's command to its safe share, then step every env."""
         env = self.env
         acting = env.live
-        commands = acting_actions(actions, acting)  # rows that are not sent: 0
-        sent = commands.copy()
+        sent = acting_actions(actions, acting)  # rows that are not sent: 0
         scale = np.ones(acting.shape)
         flag = np.zeros(acting.shape, dtype=np.int64)
         change = np.zeros(acting.shape)
         consts = self.single._consts
         for e in np.flatnonzero(acting.any(axis=1)).tolist():
             index = np.flatnonzero(acting[e]).astype(np.int64)
-            rows = np.ascontiguousarray(commands[e, index])
             out = np.empty((len(index), 5))
             pos, vel, dist = self._state(e)
-            if shield_kernel(rows, index, pos, vel, dist, consts, out) > 0:
-                scaled = out[:, FLAG] != 0.0
-                sent[e, index[scaled]] = out[scaled, SAFE_X:SAFE_Y + 1]
+            # the single shield's in-step call: env e's scaled rows overwritten in place
+            shield_parsed_kernel(sent[e], index, pos, vel, dist, consts, out)
             scale[e, index] = out[:, SCALE]
             flag[e, index] = out[:, FLAG]
             change[e, index] = out[:, CHANGE]
