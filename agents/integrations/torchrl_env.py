@@ -80,6 +80,40 @@ def _metric_kinds(swarm: SwarmEnv) -> dict[str, torch.dtype]:
             for name, value in swarm.swarm_metrics().to_dict().items()}
 
 
+def _tensordict(obs: np.ndarray, live: np.ndarray, cost: np.ndarray, terminated: np.ndarray,
+                truncated: np.ndarray, reward: np.ndarray | None,
+                swarm: dict[str, torch.Tensor], batch: tuple[int, ...],
+                device: torch.device | None) -> TensorDictBase:
+    """The adapter's output (module docstring) from (*batch, N, ·) arrays: the per-robot keys,
+    the swarm metrics and the episode's done keys (over when no robot is live; terminated if
+    every robot collided, truncated if the time limit ended it). One builder for the single
+    adapter (``batch`` ``()``) and the batched one (``(B,)``)."""
+    group = (*batch, live.shape[-1])
+    term, trunc = terminated.copy(), truncated.copy()
+    over = ~live.any(axis=-1)
+    agents = {
+        "observation": torch.from_numpy(obs),
+        "mask": torch.from_numpy(live.copy()),
+        "info": TensorDict({
+            "collided": torch.from_numpy(term.copy()).unsqueeze(-1),
+            "cost": torch.from_numpy(cost.astype(np.float32)).unsqueeze(-1),
+        }, batch_size=group),
+        "done": torch.from_numpy(term | trunc).unsqueeze(-1),
+        "terminated": torch.from_numpy(term).unsqueeze(-1),
+        "truncated": torch.from_numpy(trunc).unsqueeze(-1),
+    }
+    if reward is not None:
+        agents["reward"] = torch.from_numpy(reward)
+    out = TensorDict({
+        GROUP: TensorDict(agents, batch_size=group),
+        "swarm": TensorDict(swarm, batch_size=batch),
+        "done": torch.from_numpy(np.asarray(over)[..., None]),
+        "terminated": torch.from_numpy(np.asarray(over & term.all(axis=-1))[..., None]),
+        "truncated": torch.from_numpy(np.asarray(over & trunc.any(axis=-1))[..., None]),
+    }, batch_size=batch)
+    return out if device is None or device.type == "cpu" else out.to(device)
+
+
 def _set_specs(env: EnvBase, swarm: SwarmEnv, kinds: dict[str, torch.dtype],
                batch: tuple[int, ...]) -> None:
     """The adapter's specs (module docstring) on ``env``, with ``batch`` leading dims (``()``
@@ -197,29 +231,8 @@ class SwarmTorchRLEnv(EnvBase):
         swarm = {name: torch.tensor([math.nan if metrics[name] is None else metrics[name]],
                                     dtype=kind)
                  for name, kind in self._metric_kinds.items()}
-        term, trunc = self._terminated.copy(), self._truncated.copy()
-        over = not self.swarm.agents
-        agents = {
-            "observation": torch.from_numpy(obs),
-            "mask": torch.from_numpy(mask),
-            "info": TensorDict({
-                "collided": torch.from_numpy(term.copy()).unsqueeze(-1),
-                "cost": torch.from_numpy(self.swarm.cost.astype(np.float32)).unsqueeze(-1),
-            }, batch_size=(n,)),
-            "done": torch.from_numpy(term | trunc).unsqueeze(-1),
-            "terminated": torch.from_numpy(term).unsqueeze(-1),
-            "truncated": torch.from_numpy(trunc).unsqueeze(-1),
-        }
-        if reward is not None:
-            agents["reward"] = torch.from_numpy(reward)
-        out = TensorDict({
-            GROUP: TensorDict(agents, batch_size=(n,)),
-            "swarm": TensorDict(swarm, batch_size=()),
-            "done": torch.tensor([over]),
-            "terminated": torch.tensor([over and bool(term.all())]),
-            "truncated": torch.tensor([over and bool(trunc.any())]),
-        }, batch_size=())
-        return out if self.device is None or self.device.type == "cpu" else out.to(self.device)
+        return _tensordict(obs, mask, self.swarm.cost, self._terminated, self._truncated,
+                           reward, swarm, (), self.device)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Close the swarm env (its renderer, if any)."""
@@ -317,35 +330,12 @@ class BatchedSwarmTorchRLEnv(EnvBase):
     def _output(self, reward: np.ndarray | None, info: dict[str, Any]) -> TensorDictBase:
         """Everything a reset (``reward`` None) or a step returns, as :class:`SwarmTorchRLEnv`
         builds it, with the leading B."""
-        b, n = self.num_envs, self.n_robots
-        venv = self.venv
-        metrics = venv.swarm_metrics()
+        b = self.num_envs
+        metrics = self.venv.swarm_metrics()
         swarm = {name: torch.as_tensor(np.asarray(metrics[name]).reshape(b, 1), dtype=kind)
                  for name, kind in self._metric_kinds.items()}
-        term, trunc = self._terminated.copy(), self._truncated.copy()
-        live = info["live"]
-        over = ~live.any(axis=1)
-        agents = {
-            "observation": torch.from_numpy(venv.observations.copy()),
-            "mask": torch.from_numpy(live),
-            "info": TensorDict({
-                "collided": torch.from_numpy(term.copy()).unsqueeze(-1),
-                "cost": torch.from_numpy(info["cost"].astype(np.float32)).unsqueeze(-1),
-            }, batch_size=(b, n)),
-            "done": torch.from_numpy(term | trunc).unsqueeze(-1),
-            "terminated": torch.from_numpy(term).unsqueeze(-1),
-            "truncated": torch.from_numpy(trunc).unsqueeze(-1),
-        }
-        if reward is not None:
-            agents["reward"] = torch.from_numpy(reward)
-        out = TensorDict({
-            GROUP: TensorDict(agents, batch_size=(b, n)),
-            "swarm": TensorDict(swarm, batch_size=(b,)),
-            "done": torch.from_numpy(over.copy()).unsqueeze(-1),
-            "terminated": torch.from_numpy(over & term.all(axis=1)).unsqueeze(-1),
-            "truncated": torch.from_numpy(over & trunc.any(axis=1)).unsqueeze(-1),
-        }, batch_size=(b,))
-        return out if self.device is None or self.device.type == "cpu" else out.to(self.device)
+        return _tensordict(self.venv.observations.copy(), info["live"], info["cost"],
+                           self._terminated, self._truncated, reward, swarm, (b,), self.device)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Close the batched env."""
