@@ -1192,25 +1192,12 @@ class SafetyShield(BaseParallelWrapper):
             return env.step(actions)
         self._out = out
         rows = out.tolist()
-        # λ scales the command as the env saturates it; the rest pass as the float64 values
-        # the kernel read (what the env reads): [x, y] lists for the env itself, which reads
-        # them fastest, row arrays for a wrapper in between
-        fresh = env is self._base
-        if not flagged:
-            sent = actions
-        elif fresh:
-            sent = dict(zip(keys, [row[SAFE_X:SAFE_Y + 1] for row in rows], strict=True))
-        else:
-            sent = dict(zip(keys, out[:, SAFE_X:SAFE_Y + 1], strict=True))
+        # behind another wrapper (directly on the env, _step_inside runs instead): λ scales
+        # the command as the env saturates it, the rest pass as the float64 values the kernel
+        # read (what the env reads), each a row array
+        sent = actions if not flagged else dict(zip(keys, out[:, SAFE_X:SAFE_Y + 1],
+                                                    strict=True))
         observations, rewards, terminations, truncations, infos = env.step(sent)
-        if fresh:  # the env builds new info dicts every step: fill them in place
-            try:
-                for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
-                    infos[a]["safety_shield"] = {"intervened": f != 0.0, "scale": scale,
-                                                 "change": change, "infeasible": f == 2.0}
-                return observations, rewards, terminations, truncations, infos
-            except KeyError:  # an agent without an info dict: the general path below
-                pass
         infos = dict(infos)
         for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
             infos[a] = {**infos.get(a, {}), "safety_shield": {
