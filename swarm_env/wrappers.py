@@ -368,6 +368,7 @@ _TOL = 2.0 ** -24  # the physics λ search stops once its bracket is this narrow
 # one of slack (n0 = 1) at most, truncation κ1 = 0.2, κ2 = 2 (the authors' defaults)
 _ITP_STEPS = 25
 _ITP_K1 = 0.2
+_ROUNDS = 4  # terms the physics search follows before it searches the whole violation
 # c of a constraint against a static body (obstacle, wall, disabled robot; the shield's sector
 # constraints): the body's gap is not shared, so c ≥ 1 keeps braking feasible (the proof, step 3)
 STATIC_FACTOR = 1.0
@@ -585,15 +586,20 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
 
 
 def _start_room(cons, sb, order, k, brake):  # noqa: ANN001, ANN202
-    """The smallest room sb[c] − factor_c·E over the first k constraints (the first of each
-    group, :func:`_sort_bounds`): the start vertex (approach 0) needs it ≥ 0."""
+    """``(room, c)``: the smallest room sb[c] − factor_c·E over the first k constraints (the
+    first of each group, :func:`_sort_bounds`) and its constraint: the start vertex (approach
+    0) needs room ≥ 0."""
     least = np.inf
+    arg = -1
     q = 0
     while q < k:
         c = order[q]
-        least = min(least, sb[c] - cons[c, 6] * brake)
+        room = sb[c] - cons[c, 6] * brake
+        if room < least:
+            least = room
+            arg = c
         q = order[k + q]
-    return least
+    return least, arg
 
 
 def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: ANN001, ANN202
@@ -610,7 +616,7 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: A
     px = work[:n_sub]
     py = work[n_sub:2 * n_sub]
     brake, reached = _walk_plan(wx, wy, vx, vy, params, px, py)
-    if k > 0 and _start_room(cons, sb, order, k, brake) < 0.0:  # the start vertex
+    if k > 0 and _start_room(cons, sb, order, k, brake)[0] < 0.0:  # the start vertex
         return False
     s = n_sub - 1
     while s >= 0:
@@ -632,20 +638,23 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: A
     return True
 
 
-def _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: ANN001, ANN202
-    """The plan's largest violation of the first k constraints, max over the vertices p that
-    matter (:func:`_walk_plan`; the start, 0, included) and constraints c of sup_arc(p) − e_c:
-    continuous in w, and > 0 exactly when :func:`_plan_feasible` says no (IEEE subtraction
-    keeps the sign of a − b), so a root search on it keeps a verified feasible end. The max is
-    exact: a constraint is skipped only when even |p|(1 + 1e-9), which bounds sup_arc, could
-    not raise it (and then the rest of its group neither)."""
+def _plan_worst(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: ANN001, ANN202
+    """``(g, s, c)``: the plan's largest violation of the first k constraints, max over the
+    vertices p that matter (:func:`_walk_plan`; the start, s = −1, included) and constraints c
+    of sup_arc(p) − e_c, with the vertex s and constraint c where it is reached (−1, −1 if
+    k = 0). g is continuous in w, and > 0 exactly when :func:`_plan_feasible` says no (IEEE
+    subtraction keeps the sign of a − b), so a root search on it keeps a verified feasible
+    end. The max is exact: a constraint is skipped only when even |p|(1 + 1e-9), which bounds
+    sup_arc, could not raise it (and then the rest of its group neither)."""
     n_sub = int(params[2])
     px = work[:n_sub]
     py = work[n_sub:2 * n_sub]
     brake, reached = _walk_plan(wx, wy, vx, vy, params, px, py)
     if k == 0:
-        return -np.inf
-    worst = -_start_room(cons, sb, order, k, brake)  # the start vertex (approach 0)
+        return -np.inf, -1, -1
+    room, arg_c = _start_room(cons, sb, order, k, brake)
+    worst = -room  # the start vertex (approach 0)
+    arg_s = -1
     s = n_sub - 1
     while s >= 0:
         x = px[s]
@@ -661,9 +670,71 @@ def _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: 
             v = _sup_arc_plan(x, y, cons[c]) - e
             if v > worst:
                 worst = v
+                arg_s = s
+                arg_c = c
             q += 1
         s = min(s, reached) - 1
-    return worst
+    return worst, arg_s, arg_c
+
+
+def _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: ANN001, ANN202
+    """The plan's largest violation g (:func:`_plan_worst` without where it is reached)."""
+    return _plan_worst(wx, wy, vx, vy, cons, sb, order, k, params, work)[0]
+
+
+def _pair_violation(wx, wy, vx, vy, cons, sb, params, s, c):  # noqa: ANN001, ANN202
+    """One term of :func:`_plan_worst`: vertex s (−1: the start) of the plan of command w
+    from velocity v against constraint c, sup_arc(p_s) − (sb[c] − factor_c·E), with the walk
+    in closed form instead of sub-step by sub-step: the walk accelerates along the unit d of
+    w − v for the r sub-steps t with (t + 1)·max_dv < |w − v| and holds w after them, so
+    p_s = h·(m·v + max_dv·m(m + 1)/2·d + (s + 1 − m)·w) with m = min(s + 1, r), and the
+    step's final velocity is w, or v + substeps·max_dv·d if never reached (the walk's own
+    expression: E is the walk's, bit for bit). A few ns instead of the walk's ~70: the λ
+    search steps on it (:func:`plan_scale`); it equals the walk's term up to rounding."""
+    n_sub, h, max_dv = int(params[2]), params[3], params[4]
+    gx = wx - vx
+    gy = wy - vy
+    distance = math.sqrt(gx * gx + gy * gy)
+    scale = max(distance, 1e-300)
+    dx = gx / scale
+    dy = gy / scale
+    r = min(n_sub, int(distance / max_dv))  # the sub-steps before w is reached, exactly
+    while r > 0 and r * max_dv >= distance:
+        r -= 1
+    while r < n_sub and (r + 1) * max_dv < distance:
+        r += 1
+    if r == n_sub:
+        reach = n_sub * max_dv
+        fx = vx + reach * dx
+        fy = vy + reach * dy
+    else:
+        fx = wx
+        fy = wy
+    e = sb[c] - cons[c, 6] * brake_distance(math.sqrt(fx * fx + fy * fy), max_dv, h)
+    if s < 0:
+        return -e
+    m = min(s + 1, r)
+    ramp = max_dv * (m * (m + 1) // 2)
+    held = s + 1 - m
+    x = h * (m * vx + ramp * dx + held * wx)
+    y = h * (m * vy + ramp * dy + held * wy)
+    return _sup_arc_plan(x, y, cons[c]) - e
+
+
+def _itp_point(lo, hi, g_lo, g_hi, j):  # noqa: ANN001, ANN202
+    """The ITP search's j-th point in [lo, hi] (Oliveira & Takahashi 2020; g_lo ≤ 0 < g_hi):
+    regula falsi, truncated toward the middle by κ1·width², projected into the radius that
+    keeps the search within :data:`_ITP_STEPS` steps of a bisection."""
+    width = hi - lo
+    mid = 0.5 * (lo + hi)
+    x = (g_hi * lo - g_lo * hi) / (g_hi - g_lo)  # regula falsi
+    toward = 1.0 if mid >= x else -1.0
+    delta = _ITP_K1 * width * width  # truncation toward the middle
+    x = x + toward * delta if delta <= abs(mid - x) else mid
+    room = _TOL * 0.5 * 2.0 ** (_ITP_STEPS - j) - 0.5 * width  # projection radius
+    if abs(x - mid) > room:
+        x = mid - toward * room
+    return x
 
 
 def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN001, ANN201
@@ -700,25 +771,41 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN00
             return 0.0, 2
         return lam, (0 if lam >= 1.0 else 1)
     _sort_bounds(cons, k, sb, order)
-    if _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # safe as it is
+    g_hi, s, c = _plan_worst(wx, wy, vx, vy, cons, sb, order, k, params, work)
+    if g_hi <= 0.0:  # safe as it is
         return 1.0, 0
+    hi = 1.0
+    for _ in range(_ROUNDS):
+        # the term (s, c) that is violated at hi: its root in [0, hi], found on its closed form
+        f_lo = _pair_violation(0.0, 0.0, vx, vy, cons, sb, params, s, c)
+        if f_lo > 0.0:  # the term is violated by the brake itself: no root below hi
+            break
+        lo = 0.0
+        f_hi = g_hi
+        j = 0
+        while hi - lo > _TOL:
+            x = _itp_point(lo, hi, f_lo, f_hi, j)
+            f = _pair_violation(x * wx, x * wy, vx, vy, cons, sb, params, s, c)
+            if f > 0.0:  # λ = x violates a term of the rule: infeasible
+                hi = x
+                f_hi = f
+            else:
+                lo = x
+                f_lo = f
+            j += 1
+        g, s, c = _plan_worst(lo * wx, lo * wy, vx, vy, cons, sb, order, k, params, work)
+        if g <= 0.0:  # verified by the whole rule: λ = lo is feasible, lo + 2⁻²⁴ is not
+            return lo, 1
+        hi = lo  # another term binds below this one's root: search it next
+        g_hi = g
+    # the search on the whole violation over [0, hi] (the brake's own violation first)
     g_lo = _plan_violation(0.0, 0.0, vx, vy, cons, sb, order, k, params, work)
     if g_lo > 0.0:
         return 0.0, (1 if g_lo <= ROUNDING else 2)
-    g_hi = _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work)
     lo = 0.0
-    hi = 1.0
     j = 0
-    while hi - lo > _TOL:  # ITP: at most _ITP_STEPS steps, superlinear on smooth stretches
-        width = hi - lo
-        mid = 0.5 * (lo + hi)
-        x = (g_hi * lo - g_lo * hi) / (g_hi - g_lo)  # regula falsi (g_lo ≤ 0 < g_hi)
-        toward = 1.0 if mid >= x else -1.0
-        delta = _ITP_K1 * width * width  # truncation toward the middle
-        x = x + toward * delta if delta <= abs(mid - x) else mid
-        room = _TOL * 0.5 * 2.0 ** (_ITP_STEPS - j) - 0.5 * width  # projection radius
-        if abs(x - mid) > room:
-            x = mid - toward * room
+    while hi - lo > _TOL:
+        x = _itp_point(lo, hi, g_lo, g_hi, j)
         g = _plan_violation(x * wx, x * wy, vx, vy, cons, sb, order, k, params, work)
         if g > 0.0:
             hi = x
@@ -756,8 +843,6 @@ _PARAMS = 7  # SafetyModel.params()
 _RADIUS, _MARGIN, _REACH, _ARCS = _PARAMS, _PARAMS + 1, _PARAMS + 2, _PARAMS + 3
 # columns of the shield kernel's output rows
 SCALE, FLAG, SAFE_X, SAFE_Y, CHANGE = range(5)
-# the report of a robot whose command passed unchanged (the kernel writes λ = 1, change 0)
-_UNTOUCHED = {"intervened": False, "scale": 1.0, "change": 0.0, "infeasible": False}
 
 
 def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001, ANN202
@@ -868,16 +953,18 @@ if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tes
                                           brake_distance=brake_distance_kernel)
     _start_room_kernel = _jit.jit(_start_room, inline=True)
     _sup_arc_plan_kernel = _jit.jit(_sup_arc_plan, inline=True)
-    _plan_feasible_kernel = _jit.compile_with(
-        _plan_feasible, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
+    _plan_worst_kernel = _jit.compile_with(
+        _plan_worst, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
         _start_room=_start_room_kernel)
-    _plan_violation_kernel = _jit.compile_with(
-        _plan_violation, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
-        _start_room=_start_room_kernel)
+    _plan_violation_kernel = _jit.compile_with(_plan_violation, _plan_worst=_plan_worst_kernel)
+    _pair_violation_kernel = _jit.compile_with(
+        _pair_violation, _sup_arc_plan=_sup_arc_plan_kernel,
+        brake_distance=brake_distance_kernel)
     plan_scale_kernel = _jit.compile_with(
         plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
         _sort_bounds=_jit.compile_with(_sort_bounds, _slack_bound=_slack_bound_kernel),
-        _plan_feasible=_plan_feasible_kernel, _plan_violation=_plan_violation_kernel)
+        _plan_worst=_plan_worst_kernel, _plan_violation=_plan_violation_kernel,
+        _pair_violation=_pair_violation_kernel, _itp_point=_jit.jit(_itp_point, inline=True))
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
     shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel)
     shield_parsed_kernel = _jit.compile_with(_shield_parsed, _shield_step=shield_kernel)
@@ -1077,6 +1164,7 @@ class SafetyShield(BaseParallelWrapper):
         self._out = np.zeros((0, 5))  # the last step's kernel rows (last_scale, last_flag)
         self._live_seen: list[int] | None = None  # the env's live index of _live_array
         self._live_array = np.zeros(0, dtype=np.int64)
+        self._filter = self._scale_parsed  # the bound method, made once
 
     @property
     def last_scale(self) -> NDArray[np.float64]:
@@ -1112,19 +1200,19 @@ class SafetyShield(BaseParallelWrapper):
 
     def _scale_parsed(self, commands: NDArray[np.float64]) -> NDArray[np.float64]:
         """The env's command filter for one step: its parsed (N, 2) commands (zeros for
-        robots not live) with each live robot's scaled in place, the kernel's rows kept."""
+        robots not live) with each live robot's scaled in place, the kernel's rows kept in
+        ``_out`` (one buffer while the live set stays the same: read it before the next step)."""
         base = self._base
         live = base._live_index
         if live is not self._live_seen:  # the env makes a new list when the live set changes
             self._live_array = np.array(live, dtype=np.int64)
             self._live_seen = live
-        index = self._live_array
-        out = np.empty((len(index), 5))
+            self._out = np.zeros((len(live), 5))
+        world = base.world
         # λ times the command as the env saturates it, written into the scaled robots' rows;
         # the rest stay as parsed
-        shield_parsed_kernel(commands, index, base.world.positions, base.world.velocities,
-                             self._sensor.readings.distance, self._consts, out)
-        self._out = out
+        shield_parsed_kernel(commands, self._live_array, world.positions, world.velocities,
+                             self._sensor.readings.distance, self._consts, self._out)
         return commands
 
     def _step_inside(self, actions: Any, agents: list[str]) -> tuple[
@@ -1135,19 +1223,15 @@ class SafetyShield(BaseParallelWrapper):
         step (its ``_command_filter``, set for this call only), so the commands cross no
         second dict; the same commands, bit for bit, as scaling the action dict."""
         base = self._base
-        base._command_filter = self._scale_parsed
+        base._command_filter = self._filter
         try:
             result = base.step(actions)
         finally:
             base._command_filter = None
         infos = result[4]
-        for a, row in zip(agents, self._out.tolist(), strict=True):
-            if row[FLAG] == 0.0:  # untouched: λ = 1, no change (a fresh copy per robot)
-                infos[a]["safety_shield"] = _UNTOUCHED.copy()
-            else:
-                infos[a]["safety_shield"] = {"intervened": True, "scale": row[SCALE],
-                                             "change": row[CHANGE],
-                                             "infeasible": row[FLAG] == 2.0}
+        for a, (scale, flag, _, _, change) in zip(agents, self._out.tolist(), strict=True):
+            infos[a]["safety_shield"] = {"intervened": flag > 0.0, "scale": scale,
+                                         "change": change, "infeasible": flag > 1.0}
         return result
 
     def step(
