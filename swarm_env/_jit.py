@@ -38,14 +38,17 @@ def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] |
     return numba.njit(cache=True, nogil=True)(fn)
 
 
-def compile_with(fn: Callable[..., Any],
+def compile_with(fn: Callable[..., Any], *, inline: bool = False,
                  **callees: Callable[..., Any]) -> Callable[..., Any] | None:
     """``fn`` compiled with ``callees`` (compiled functions) in place of the plain globals of
     those names, so the plain functions stay plain (and testable against the compiled one);
-    None without numba."""
+    ``inline``: inlined into its callers (numba's own inlining, which a call to a separately
+    compiled function otherwise pays for); None without numba."""
     if not AVAILABLE:
         return None
     namespace = {**fn.__globals__, **callees}
     copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
     copy.__qualname__ = fn.__qualname__
+    if inline:
+        return numba.njit(cache=True, inline="always")(copy)
     return numba.njit(cache=True, nogil=True)(copy)

@@ -369,6 +369,8 @@ _TOL = 2.0 ** -24  # the physics λ search stops once its bracket is this narrow
 _ITP_STEPS = 25
 _ITP_K1 = 0.2
 _ROUNDS = 4  # terms the physics search follows before it searches the whole violation
+_ROOT_STEPS = 60  # steps of one term's root search at most (Newton, else bisection)
+_AIM = 1e-12  # m: how far inside a bound the λ search aims (_pair_root)
 # c of a constraint against a static body (obstacle, wall, disabled robot; the shield's sector
 # constraints): the body's gap is not shared, so c ≥ 1 keeps braking feasible (the proof, step 3)
 STATIC_FACTOR = 1.0
@@ -572,17 +574,22 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
     sy = 0.0
     ux = vx
     uy = vy
-    reached = n_sub
-    for s in range(n_sub):  # the model's walk, sub-step by sub-step
+    for s in range(n_sub):  # the model's walk, sub-step by sub-step, until it reaches w
         reach = (s + 1) * max_dv
-        if reached == n_sub and reach >= distance:
-            reached = s
+        if reach >= distance:  # from here the velocity is w: the last vertex in one step
+            sx += (n_sub - s) * wx
+            sy += (n_sub - s) * wy
+            px[s] = h * sx  # (never read: the segment from s − 1 to the last vertex)
+            py[s] = h * sy
+            px[n_sub - 1] = h * sx
+            py[n_sub - 1] = h * sy
+            return brake_distance(np.hypot(wx, wy), max_dv, h), s
         ux, uy = walk_velocity(wx, wy, vx, vy, dx, dy, distance, reach)
         sx += ux
         sy += uy
         px[s] = h * sx
         py[s] = h * sy
-    return brake_distance(np.hypot(ux, uy), max_dv, h), reached
+    return brake_distance(np.hypot(ux, uy), max_dv, h), n_sub
 
 
 def _start_room(cons, sb, order, k, brake):  # noqa: ANN001, ANN202
@@ -682,43 +689,130 @@ def _plan_violation(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: 
     return _plan_worst(wx, wy, vx, vy, cons, sb, order, k, params, work)[0]
 
 
-def _pair_violation(wx, wy, vx, vy, cons, sb, params, s, c):  # noqa: ANN001, ANN202
-    """One term of :func:`_plan_worst`: vertex s (−1: the start) of the plan of command w
-    from velocity v against constraint c, sup_arc(p_s) − (sb[c] − factor_c·E), with the walk
-    in closed form instead of sub-step by sub-step: the walk accelerates along the unit d of
-    w − v for the r sub-steps t with (t + 1)·max_dv < |w − v| and holds w after them, so
-    p_s = h·(m·v + max_dv·m(m + 1)/2·d + (s + 1 − m)·w) with m = min(s + 1, r), and the
-    step's final velocity is w, or v + substeps·max_dv·d if never reached (the walk's own
-    expression: E is the walk's, bit for bit). A few ns instead of the walk's ~70: the λ
-    search steps on it (:func:`plan_scale`); it equals the walk's term up to rounding."""
+def _pair_term(lam, wx, wy, vx, vy, cons, sb, params, s, c):  # noqa: ANN001, ANN202
+    """``(f, df/dλ)``: one term of :func:`_plan_worst` for the command λ·w, vertex s (−1: the
+    start) against constraint c, f = sup_arc(p_s) − (sb[c] − factor_c·E), with the walk in
+    closed form instead of sub-step by sub-step. The walk accelerates along the unit d of
+    λw − v for the r sub-steps t with (t + 1)·max_dv < |λw − v| and holds λw after them, so
+    p_s = h·(m·v + max_dv·m(m + 1)/2·d + (s + 1 − m)·λw) with m = min(s + 1, r), and the
+    step's final velocity U is λw, or v + substeps·max_dv·d if never reached; E(|U|) has
+    slope h·J in |U| (J: the brake's sub-steps with speed left, :func:`brake_distance`).
+    Within one regime (r, J, the arc's branch fixed) f is smooth and d' = (w − d(d·w))/|λw −
+    v|, which gives df. It equals the walk's term up to rounding, at a few ns instead of the
+    walk's ~100: the λ search steps on it (:func:`_pair_root`)."""
     n_sub, h, max_dv = int(params[2]), params[3], params[4]
-    gx = wx - vx
-    gy = wy - vy
+    tx = lam * wx
+    ty = lam * wy
+    gx = tx - vx
+    gy = ty - vy
     distance = math.sqrt(gx * gx + gy * gy)
-    scale = max(distance, 1e-300)
-    dx = gx / scale
-    dy = gy / scale
-    r = min(n_sub, int(distance / max_dv))  # the sub-steps before w is reached, exactly
+    dx = 0.0
+    dy = 0.0
+    ddx = 0.0
+    ddy = 0.0
+    if distance > 0.0:
+        dx = gx / distance
+        dy = gy / distance
+        along = dx * wx + dy * wy
+        ddx = (wx - dx * along) / distance
+        ddy = (wy - dy * along) / distance
+    r = min(n_sub, int(distance / max_dv))  # the sub-steps before λw is reached, exactly
     while r > 0 and r * max_dv >= distance:
         r -= 1
     while r < n_sub and (r + 1) * max_dv < distance:
         r += 1
-    if r == n_sub:
+    if r == n_sub:  # never reached: U = v + substeps·max_dv·d
         reach = n_sub * max_dv
-        fx = vx + reach * dx
-        fy = vy + reach * dy
+        ux = vx + reach * dx
+        uy = vy + reach * dy
+        upx = reach * ddx
+        upy = reach * ddy
     else:
-        fx = wx
-        fy = wy
-    e = sb[c] - cons[c, 6] * brake_distance(math.sqrt(fx * fx + fy * fy), max_dv, h)
+        ux = tx
+        uy = ty
+        upx = wx
+        upy = wy
+    speed = math.sqrt(ux * ux + uy * uy)
+    speed_slope = (ux * upx + uy * upy) / speed if speed > 0.0 else math.sqrt(
+        upx * upx + upy * upy)
+    n_brake = 0
+    while speed - (n_brake + 1) * max_dv > 0.0:
+        n_brake += 1
+    factor = cons[c, 6]
+    e = sb[c] - factor * brake_distance(speed, max_dv, h)
+    de = -factor * h * n_brake * speed_slope
     if s < 0:
-        return -e
+        return -e, -de
     m = min(s + 1, r)
     ramp = max_dv * (m * (m + 1) // 2)
     held = s + 1 - m
-    x = h * (m * vx + ramp * dx + held * wx)
-    y = h * (m * vy + ramp * dy + held * wy)
-    return _sup_arc_plan(x, y, cons[c]) - e
+    x = h * (m * vx + ramp * dx + held * tx)
+    y = h * (m * vy + ramp * dy + held * ty)
+    xp = h * (ramp * ddx + held * wx)
+    yp = h * (ramp * ddy + held * wy)
+    row = cons[c]
+    width = row[4]
+    if width >= math.pi or (width > 0.0 and row[0] * y - row[1] * x >= 0.0
+                            and x * row[3] - y * row[2] >= 0.0):
+        norm = math.sqrt(x * x + y * y)  # p points into the arc: its approach is |p|
+        slope = (x * xp + y * yp) / norm if norm > 0.0 else math.sqrt(xp * xp + yp * yp)
+        return norm - e, slope - de
+    a0 = x * row[0] + y * row[1]
+    a1 = x * row[2] + y * row[3]
+    if a0 >= a1:
+        return a0 - e, xp * row[0] + yp * row[1] - de
+    return a1 - e, xp * row[2] + yp * row[3] - de
+
+
+def _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi):  # noqa: ANN001, ANN202
+    """``(λ, found)``: the term (s, c) of :func:`_pair_term` (violated at ``hi``) meets its
+    bound at λ and is violated at some λ' ≤ λ + 2⁻²⁴ in (λ, hi] — or ``found`` is False when
+    it is violated at λ = 0 already (by the brake: no root below hi). A safeguarded Newton
+    search from hi (as *rtsafe*: a step that leaves the bracket, or one that would not halve
+    the step before last, bisects instead); a step closer than half the tolerance to an end
+    probes just past it, so a search converging from one side closes its bracket. λ = 0 is
+    evaluated only when a bisection needs it (most searches converge from above). The search
+    aims :data:`_AIM` inside the bound, so the λ it returns stays feasible when its command is
+    rounded on the way to the env (an ulp of 3 m/s moves a plan ~1e-15 m; the rule's own test
+    stays exact)."""
+    lo = 0.0
+    lo_known = False
+    f, df = _pair_term(hi, wx, wy, vx, vy, cons, sb, params, s, c)
+    f += _AIM
+    x = hi
+    step = np.inf  # the first Newton step is taken whenever it stays inside the bracket
+    last = np.inf
+    for _ in range(_ROOT_STEPS):
+        if hi - lo <= _TOL:
+            break
+        newton = x - f / df if df > 0.0 else -1.0
+        if not (lo < newton < hi) or abs(2.0 * f) > abs(last * df):
+            if not lo_known:  # a bisection needs the lower end: the brake's own value
+                if _pair_term(0.0, wx, wy, vx, vy, cons, sb, params, s, c)[0] + _AIM > 0.0:
+                    return 0.0, False
+                lo_known = True
+            last = step
+            step = 0.5 * (hi - lo)
+            t = lo + step
+        else:
+            last = step
+            step = abs(x - newton)
+            t = newton
+            if hi - t < 0.5 * _TOL:  # converging from above: probe just below
+                t = hi - 0.5 * _TOL
+            elif t - lo < 0.5 * _TOL:
+                t = lo + 0.5 * _TOL
+        f, df = _pair_term(t, wx, wy, vx, vy, cons, sb, params, s, c)
+        f += _AIM
+        x = t
+        if f > 0.0:
+            hi = t
+        else:
+            lo = t
+            lo_known = True
+    if not lo_known and _pair_term(0.0, wx, wy, vx, vy, cons, sb, params, s, c)[0] + _AIM > 0.0:
+        return 0.0, False
+    return lo, True
 
 
 def _itp_point(lo, hi, g_lo, g_hi, j):  # noqa: ANN001, ANN202
@@ -777,36 +871,28 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN00
     hi = 1.0
     for _ in range(_ROUNDS):
         # the term (s, c) that is violated at hi: its root in [0, hi], found on its closed form
-        f_lo = _pair_violation(0.0, 0.0, vx, vy, cons, sb, params, s, c)
-        if f_lo > 0.0:  # the term is violated by the brake itself: no root below hi
+        lo, found = _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi)
+        if not found:  # the term is violated by the brake itself: no root below hi
             break
-        lo = 0.0
-        f_hi = g_hi
-        j = 0
-        while hi - lo > _TOL:
-            x = _itp_point(lo, hi, f_lo, f_hi, j)
-            f = _pair_violation(x * wx, x * wy, vx, vy, cons, sb, params, s, c)
-            if f > 0.0:  # λ = x violates a term of the rule: infeasible
-                hi = x
-                f_hi = f
-            else:
-                lo = x
-                f_lo = f
-            j += 1
         g, s, c = _plan_worst(lo * wx, lo * wy, vx, vy, cons, sb, order, k, params, work)
         if g <= 0.0:  # verified by the whole rule: λ = lo is feasible, lo + 2⁻²⁴ is not
             return lo, 1
         hi = lo  # another term binds below this one's root: search it next
         g_hi = g
-    # the search on the whole violation over [0, hi] (the brake's own violation first)
+    # the search on the whole violation over [0, hi] (the brake's own violation first),
+    # aimed as the term search
     g_lo = _plan_violation(0.0, 0.0, vx, vy, cons, sb, order, k, params, work)
     if g_lo > 0.0:
         return 0.0, (1 if g_lo <= ROUNDING else 2)
     lo = 0.0
+    g_lo += _AIM
+    g_hi += _AIM
+    if g_lo > 0.0:  # the brake is feasible by less than the aim: it is the answer
+        return 0.0, 1
     j = 0
     while hi - lo > _TOL:
         x = _itp_point(lo, hi, g_lo, g_hi, j)
-        g = _plan_violation(x * wx, x * wy, vx, vy, cons, sb, order, k, params, work)
+        g = _plan_violation(x * wx, x * wy, vx, vy, cons, sb, order, k, params, work) + _AIM
         if g > 0.0:
             hi = x
             g_hi = g
@@ -949,22 +1035,23 @@ def _shield_parsed(commands, index, pos, vel, dist, consts, out):  # noqa: ANN00
 if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tested equal)
     _sup_arc_kernel = _jit.jit(_sup_arc, inline=True)
     _slack_bound_kernel = _jit.jit(_slack_bound, inline=True)
-    _walk_plan_kernel = _jit.compile_with(_walk_plan, walk_velocity=walk_velocity_kernel,
+    _walk_plan_kernel = _jit.compile_with(_walk_plan, inline=True,
+                                          walk_velocity=walk_velocity_kernel,
                                           brake_distance=brake_distance_kernel)
     _start_room_kernel = _jit.jit(_start_room, inline=True)
     _sup_arc_plan_kernel = _jit.jit(_sup_arc_plan, inline=True)
     _plan_worst_kernel = _jit.compile_with(
-        _plan_worst, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
+        _plan_worst, inline=True, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
         _start_room=_start_room_kernel)
     _plan_violation_kernel = _jit.compile_with(_plan_violation, _plan_worst=_plan_worst_kernel)
-    _pair_violation_kernel = _jit.compile_with(
-        _pair_violation, _sup_arc_plan=_sup_arc_plan_kernel,
-        brake_distance=brake_distance_kernel)
+    _pair_root_kernel = _jit.compile_with(
+        _pair_root, _pair_term=_jit.compile_with(_pair_term, inline=True,
+                                                 brake_distance=brake_distance_kernel))
     plan_scale_kernel = _jit.compile_with(
         plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
         _sort_bounds=_jit.compile_with(_sort_bounds, _slack_bound=_slack_bound_kernel),
         _plan_worst=_plan_worst_kernel, _plan_violation=_plan_violation_kernel,
-        _pair_violation=_pair_violation_kernel, _itp_point=_jit.jit(_itp_point, inline=True))
+        _pair_root=_pair_root_kernel, _itp_point=_jit.jit(_itp_point, inline=True))
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
     shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel)
     shield_parsed_kernel = _jit.compile_with(_shield_parsed, _shield_step=shield_kernel)
