@@ -562,7 +562,9 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
     length from the step's final velocity (:func:`brake_distance`) and the sub-step a at which
     the walk reaches w (substeps if never). From there the velocity is w, so the vertices
     a − 1 … substeps − 1 lie on one straight segment, and the approach along a segment is at
-    most that of its ends (the proof, step 1): only vertices 0 … a − 1 and the last matter."""
+    most that of its ends (the proof, step 1): only vertices 0 … a − 1 and the last matter, so
+    the walk stops at a and writes the last vertex in one step (the vertices between are not
+    written; the last one equals the sub-step sum up to rounding)."""
     n_sub, h, max_dv = int(params[2]), params[3], params[4]
     gx = wx - vx
     gy = wy - vy
@@ -614,11 +616,13 @@ def _plan_feasible(wx, wy, vx, vy, cons, sb, order, k, params, work):  # noqa: A
     vertex p that matters (:func:`_walk_plan`; the start, 0, included) and every constraint c,
     sup_arc(p) ≤ e_c = sb[c] − factor_c·E. ``work``: scratch of at least 2·substeps floats.
 
-    Exactly the sign of :func:`_plan_violation` (both compare sup_arc with e_c on the same
-    vertices), found sooner: the vertices from the step's end back (an unsafe plan fails there
-    first), the constraints from the tightest of each factor group, and a vertex with
-    |p| ≤ e_c(1 − 1e-9) clears c and every looser one of its group (the arc's approach never
-    exceeds |p| by more than a few ulps)."""
+    The rule's predicate in its plainest form (the tests hold the search's violation to it;
+    the kernels use :func:`_plan_worst`, which also says where it fails). Exactly the sign of
+    :func:`_plan_violation` (both compare sup_arc with e_c on the same vertices), found
+    sooner: the vertices from the step's end back (an unsafe plan fails there first), the
+    constraints from the tightest of each factor group, and a vertex with |p| ≤ e_c(1 − 1e-9)
+    clears c and every looser one of its group (the arc's approach never exceeds |p| by more
+    than a few ulps)."""
     n_sub = int(params[2])
     px = work[:n_sub]
     py = work[n_sub:2 * n_sub]
@@ -699,7 +703,7 @@ def _pair_term(lam, wx, wy, vx, vy, cons, sb, params, s, c):  # noqa: ANN001, AN
     slope h·J in |U| (J: the brake's sub-steps with speed left, :func:`brake_distance`).
     Within one regime (r, J, the arc's branch fixed) f is smooth and d' = (w − d(d·w))/|λw −
     v|, which gives df. It equals the walk's term up to rounding, at a few ns instead of the
-    walk's ~100: the λ search steps on it (:func:`_pair_root`)."""
+    whole rule's ~250 ns: the λ search steps on it (:func:`_pair_root`)."""
     n_sub, h, max_dv = int(params[2]), params[3], params[4]
     tx = lam * wx
     ty = lam * wy
@@ -838,13 +842,20 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN00
     brakes with λ = 0). ``sb`` (k), ``order`` (2k), ``work`` (2·substeps): scratch
     (:func:`plan_scratch`).
 
-    ``"ideal"``: the approach is λ·sup_arc(Δt·w), λ in closed form. ``"physics"``: a bracketed
-    root search on :func:`_plan_violation` between λ = 0 (feasible: braking) and λ = 1
-    (infeasible), the Illinois variant of regula falsi with a bisection step whenever three
-    steps fail to halve the bracket, until the bracket is at most 2⁻²⁴ wide (the precision of
-    the 24-step bisection it replaces); λ is its feasible end. A brake that misses its bounds
-    by at most :data:`ROUNDING` (the rounding of a plan the last step brought exactly to the
-    bound with static factor 1) counts as feasible: λ = 0, flag 1."""
+    ``"ideal"``: the approach is λ·sup_arc(Δt·w), λ in closed form. ``"physics"``: the plan
+    of w itself is checked by the whole rule (:func:`_plan_worst`, which also says which term
+    — vertex s, constraint c — is violated most); if it fails, λ is searched on that one term
+    in closed form (:func:`_pair_root`: a safeguarded Newton search on :func:`_pair_term`,
+    ~6 evaluations of a few ns, against ~10 of the whole rule before), and the whole rule
+    checks the root it returns: feasible, it is λ (the term is violated within 2⁻²⁴ above
+    it); infeasible, another term binds below it, and the search follows that one (at most
+    :data:`_ROUNDS` terms, ~1.1 on random commands), then falls back to ITP on the whole
+    violation (Oliveira & Takahashi 2020). Every returned λ > 0 was checked by the whole rule;
+    the searches aim :data:`_AIM` (1e-12 m) inside the bound so the command stays feasible
+    through the rounding on its way to the env. Flag 2 means the searches found no feasible
+    λ: then not even braking is (the fallback looks at λ = 0 first); a brake that misses its
+    bounds by at most :data:`ROUNDING` (the rounding of a plan the last step brought exactly to
+    the bound with static factor 1) counts as feasible: λ = 0, flag 1."""
     max_speed = params[6]
     speed = np.hypot(wx, wy)
     if speed > max_speed:  # the env's saturation, by magnitude
@@ -1316,9 +1327,16 @@ class SafetyShield(BaseParallelWrapper):
         finally:
             base._command_filter = None
         infos = result[4]
+        untouched = None  # one report for this step's untouched robots, as env's "swarm" dict
         for a, (scale, flag, _, _, change) in zip(agents, self._out.tolist(), strict=True):
-            infos[a]["safety_shield"] = {"intervened": flag > 0.0, "scale": scale,
-                                         "change": change, "infeasible": flag > 1.0}
+            if flag == 0.0:
+                if untouched is None:
+                    untouched = {"intervened": False, "scale": 1.0, "change": 0.0,
+                                 "infeasible": False}
+                infos[a]["safety_shield"] = untouched
+            else:
+                infos[a]["safety_shield"] = {"intervened": True, "scale": scale,
+                                             "change": change, "infeasible": flag > 1.0}
         return result
 
     def step(
