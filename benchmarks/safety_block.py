@@ -82,12 +82,12 @@ _cpu = time.thread_time  # this thread's CPU seconds: not stretched by other pro
 def _time_inner(shield: Any) -> list[float]:
     """Wrap the inner env's ``step`` (an instance attribute) so its wall and CPU seconds
     accumulate in the returned list ``[wall, cpu]`` — less the time of the shield's own work
-    that runs inside it (``SafetyShield._scale_parsed``, the env's command filter for the
-    call), which stays on the shield's side with its timer calls."""
+    that runs inside it (``SafetyShield._filter``, the env's command filter for the call),
+    which stays on the shield's side with its timer calls."""
     inner = shield.env
     step = inner.step
-    scale = shield._scale_parsed
-    spent = [0.0, 0.0]
+    scale = shield._filter
+    spent = [0.0, 0.0, 0]  # wall, CPU, filter calls (each step must make one)
 
     def timed(actions: Any) -> Any:
         c0 = _cpu()
@@ -103,10 +103,11 @@ def _time_inner(shield: Any) -> list[float]:
         out = scale(commands)
         spent[0] -= _perf() - t0
         spent[1] -= _cpu() - c0
+        spent[2] += 1
         return out
 
     inner.step = timed
-    shield._scale_parsed = timed_scale
+    shield._filter = timed_scale
     return spent
 
 
@@ -120,6 +121,14 @@ class _ShieldTimes:
         acc[0] += _perf() - t0
         acc[1] += _cpu() - c0
         return out
+
+    def _inner_since(self, before: list[float], steps: int) -> list[float]:
+        """The inner env.step's seconds since ``before``; RuntimeError unless the shield's
+        filter ran (and was timed) once per step."""
+        if self.inner[2] - before[2] != steps:
+            raise RuntimeError(f"{self.name}: the shield's command filter ran "
+                               f"{self.inner[2] - before[2]} times in {steps} steps")
+        return [self.inner[0] - before[0], self.inner[1] - before[1]]
 
     @staticmethod
     def _times(steps: int, outer: list[float], inner: list[float]) -> dict[str, float]:
@@ -148,8 +157,7 @@ class ShieldRandomLoop(ParallelLoop, _ShieldTimes):
             if self.stats.step(not env.agents):
                 self._reset()
         self.meta.update(self.stats.meta())
-        inner = [self.inner[0] - before[0], self.inner[1] - before[1]]
-        return self._times(steps, outer, inner)
+        return self._times(steps, outer, self._inner_since(before, steps))
 
 
 class ShieldDVCLoop(DVCLoop, _ShieldTimes):
@@ -171,8 +179,7 @@ class ShieldDVCLoop(DVCLoop, _ShieldTimes):
             if self.stats.step(not env.agents):
                 self._reset()
         self.meta.update(self.stats.meta())
-        inner = [self.inner[0] - before[0], self.inner[1] - before[1]]
-        return self._times(steps, outer, inner)
+        return self._times(steps, outer, self._inner_since(before, steps))
 
 
 class ShieldReplayLoop(Variant):

@@ -769,9 +769,9 @@ def _pair_term(lam, wx, wy, vx, vy, cons, sb, params, s, c):  # noqa: ANN001, AN
 
 
 def _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi):  # noqa: ANN001, ANN202
-    """``(λ, found)``: the term (s, c) of :func:`_pair_term` (violated at ``hi``) meets its
-    bound at λ and is violated at some λ' ≤ λ + 2⁻²⁴ in (λ, hi] — or ``found`` is False when
-    it is violated at λ = 0 already (by the brake: no root below hi). A safeguarded Newton
+    """``(λ, λ', found)``: the term (s, c) of :func:`_pair_term` (violated at ``hi``) meets its
+    bound at λ and is violated at λ' in (λ, λ + 2⁻²⁴] — or ``found`` is False when it is
+    violated at λ = 0 already (by the brake: no root below hi). A safeguarded Newton
     search from hi (as *rtsafe*: a step that leaves the bracket, or one that would not halve
     the step before last, bisects instead); a step closer than half the tolerance to an end
     probes just past it, so a search converging from one side closes its bracket. λ = 0 is
@@ -793,7 +793,7 @@ def _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi):  # noqa: ANN001, ANN
         if not (lo < newton < hi) or abs(2.0 * f) > abs(last * df):
             if not lo_known:  # a bisection needs the lower end: the brake's own value
                 if _pair_term(0.0, wx, wy, vx, vy, cons, sb, params, s, c)[0] + _AIM > 0.0:
-                    return 0.0, False
+                    return 0.0, 0.0, False
                 lo_known = True
             last = step
             step = 0.5 * (hi - lo)
@@ -815,8 +815,8 @@ def _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi):  # noqa: ANN001, ANN
             lo = t
             lo_known = True
     if not lo_known and _pair_term(0.0, wx, wy, vx, vy, cons, sb, params, s, c)[0] + _AIM > 0.0:
-        return 0.0, False
-    return lo, True
+        return 0.0, 0.0, False
+    return lo, hi, True
 
 
 def _itp_point(lo, hi, g_lo, g_hi, j):  # noqa: ANN001, ANN202
@@ -882,7 +882,7 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN00
     hi = 1.0
     for _ in range(_ROUNDS):
         # the term (s, c) that is violated at hi: its root in [0, hi], found on its closed form
-        lo, found = _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi)
+        lo, _, found = _pair_root(wx, wy, vx, vy, cons, sb, params, s, c, hi)
         if not found:  # the term is violated by the brake itself: no root below hi
             break
         g, s, c = _plan_worst(lo * wx, lo * wy, vx, vy, cons, sb, order, k, params, work)
@@ -1217,14 +1217,16 @@ class SafetyShield(BaseParallelWrapper):
 
     Each step adds ``infos[agent]["safety_shield"] = {"intervened": bool, "scale": λ,
     "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
-    adds none). Observations, rewards and spaces pass through unchanged. The per-step work is
-    one compiled call (:func:`_shield_step`; plain Python without numba, the same numbers)
-    plus the dict handling around it (~8–9 µs of CPU for 6 robots: reading the action dict
-    into an array ~3, the scaled commands' dict ~2.5, the six reports ~2); the kernel takes
-    ~4 µs in ``"ideal"`` mode and ~12 µs in ``"physics"`` with random actions, which scale
-    ~4–5 of 6 robots a step (the λ search, :func:`plan_scale`: ~8 plan evaluations per scaled
-    robot). That is above the issue's 10 µs in every case measured (``python -m
-    benchmarks.step_rate --safety-only``: with timers in the loop and by replay).
+    adds none); the robots whose command passed unchanged share one such dict per step (as
+    they share the env's ``"swarm"`` dict). Observations, rewards and spaces pass through
+    unchanged. Directly around the env the per-step work is one compiled call inside the env's
+    step (:func:`_shield_parsed`; plain Python without numba, the same numbers) and the
+    reports. Measured in the loop (``python -m benchmarks.step_rate --safety-only``, replay
+    without timers, 6 robots): ~3 µs for the call itself (the filter hook, numba's dispatch of
+    seven arrays), ~3 µs for the reports (a dict per scaled robot), and the rule: ~2.5 µs in
+    ``"ideal"`` mode, ~6.5 µs in ``"physics"`` with random actions, which scale ~4–5 of 6
+    robots a step (:func:`plan_scale`: the whole rule ~2.1 times and its term search ~6
+    times per scaled robot).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the

@@ -228,6 +228,86 @@ def test_the_physics_search_returns_a_verified_feasible_scale() -> None:
     assert scaled > 50
 
 
+def test_the_term_search_steps_on_the_rule_s_own_terms() -> None:
+    """The λ search's closed form (``_pair_term``) is the whole rule's term (vertex s against
+    constraint c) at λ·w up to rounding, at every vertex that matters and the start; its slope
+    is the term's derivative wherever the term is smooth (central differences); and the root
+    search (``_pair_root``) returns λ meeting the term with an end violating it at most 2⁻²⁴
+    above, aimed 1e-12 m inside."""
+    env = swarm_env.parallel_env(dynamics="physics")
+    model = SafetyModel.from_env(env)
+    params, n = model.params(), model.substeps
+    rng = np.random.default_rng(21)
+    checked = slopes = roots = 0
+    for _ in range(300):
+        k = int(rng.integers(1, 12))
+        cons = _random_rule(rng, model, k)
+        w, v = rng.uniform(-3.0, 3.0, 2), rng.uniform(-3.0, 3.0, 2)
+        w = w * min(1.0, model.max_speed / float(np.hypot(*w)))
+        sb, order, work = plan_scratch(k, n)
+        wrappers._sort_bounds(cons, k, sb, order)
+        lam = float(rng.uniform(0.0, 1.0))
+        px, py = work[:n], work[n:]
+        brake, reached = wrappers._walk_plan(lam * w[0], lam * w[1], v[0], v[1], params, px, py)
+        for c in range(k):
+            e = sb[c] - cons[c, 6] * brake
+            for s in [-1, *range(min(reached, n)), n - 1]:  # the start and every vertex read
+                want = -e if s < 0 else wrappers._sup_arc_plan(px[s], py[s], cons[c]) - e
+                f, df = wrappers._pair_term(lam, w[0], w[1], v[0], v[1], cons, sb, params, s, c)
+                assert f == pytest.approx(want, abs=1e-12)
+                checked += 1
+                step = 1e-7
+                up = wrappers._pair_term(lam + step, w[0], w[1], v[0], v[1], cons, sb, params,
+                                         s, c)[0]
+                down = wrappers._pair_term(lam - step, w[0], w[1], v[0], v[1], cons, sb,
+                                           params, s, c)[0]
+                left, right = (f - down) / step, (up - f) / step
+                if abs(left - right) <= 1e-5 * max(1.0, abs(left)):  # smooth here
+                    assert df == pytest.approx((up - down) / (2 * step), rel=1e-5, abs=1e-6)
+                    slopes += 1
+                term_at_1 = wrappers._pair_term(1.0, w[0], w[1], v[0], v[1], cons, sb, params,
+                                                s, c)[0]
+                if term_at_1 + wrappers._AIM > 0.0:
+                    lo, hi, found = wrappers._pair_root(w[0], w[1], v[0], v[1], cons, sb,
+                                                        params, s, c, 1.0)
+                    if found:
+                        roots += 1
+                        assert 0.0 <= lo < hi <= lo + 2.0 ** -24
+                        f_lo = wrappers._pair_term(lo, w[0], w[1], v[0], v[1], cons, sb,
+                                                   params, s, c)[0]
+                        f_hi = wrappers._pair_term(hi, w[0], w[1], v[0], v[1], cons, sb,
+                                                   params, s, c)[0]
+                        assert f_lo <= -wrappers._AIM < f_hi
+    assert checked > 2000 and slopes > checked // 2 and roots > 300
+
+
+def test_the_walk_plan_is_the_model_path_where_the_rule_reads_it() -> None:
+    """``_walk_plan`` stops once the walk reaches the command: the vertices before it are the
+    model's path bit for bit, the last one up to rounding (written in one step), and the
+    sub-step it reports is where the walk reaches w."""
+    env = swarm_env.parallel_env(dynamics="physics")
+    robot = env.unwrapped.model
+    world = env.unwrapped.world
+    params = SafetyModel.from_env(env).params()
+    n = robot.substeps
+    env.reset(seed=0)
+    rng = np.random.default_rng(10)
+    for _ in range(30):
+        u = rng.uniform(-3.0, 3.0, (6, 2))
+        v = rng.uniform(-3.0, 3.0, (6, 2))
+        path = robot.motion(u, v, np.zeros((6, 2)), world._sub_velocity.copy()).path
+        for i in range(6):
+            px, py = np.empty(n), np.empty(n)
+            _, reached = wrappers._walk_plan(u[i, 0], u[i, 1], v[i, 0], v[i, 1], params, px,
+                                             py)
+            dist = float(np.hypot(*(u[i] - v[i])))
+            assert reached == next((s for s in range(n) if (s + 1) * robot.max_dv >= dist), n)
+            for s in range(min(reached, n)):
+                assert (px[s], py[s]) == (path[s + 1, i, 0], path[s + 1, i, 1])
+            assert px[n - 1] == pytest.approx(path[n, i, 0], abs=1e-12)
+            assert py[n - 1] == pytest.approx(path[n, i, 1], abs=1e-12)
+
+
 @needs_numba
 @pytest.mark.parametrize("robots", [False, True])
 def test_compiled_safe_dvc_matches_plain_python(robots: bool) -> None:
