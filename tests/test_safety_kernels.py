@@ -281,33 +281,6 @@ def test_the_term_search_steps_on_the_rule_s_own_terms() -> None:
     assert checked > 2000 and slopes > checked // 2 and roots > 300
 
 
-def test_the_walk_plan_is_the_model_path_where_the_rule_reads_it() -> None:
-    """``_walk_plan`` stops once the walk reaches the command: the vertices before it are the
-    model's path bit for bit, the last one up to rounding (written in one step), and the
-    sub-step it reports is where the walk reaches w."""
-    env = swarm_env.parallel_env(dynamics="physics")
-    robot = env.unwrapped.model
-    world = env.unwrapped.world
-    params = SafetyModel.from_env(env).params()
-    n = robot.substeps
-    env.reset(seed=0)
-    rng = np.random.default_rng(10)
-    for _ in range(30):
-        u = rng.uniform(-3.0, 3.0, (6, 2))
-        v = rng.uniform(-3.0, 3.0, (6, 2))
-        path = robot.motion(u, v, np.zeros((6, 2)), world._sub_velocity.copy()).path
-        for i in range(6):
-            px, py = np.empty(n), np.empty(n)
-            _, reached = wrappers._walk_plan(u[i, 0], u[i, 1], v[i, 0], v[i, 1], params, px,
-                                             py)
-            dist = float(np.hypot(*(u[i] - v[i])))
-            assert reached == next((s for s in range(n) if (s + 1) * robot.max_dv >= dist), n)
-            for s in range(min(reached, n)):
-                assert (px[s], py[s]) == (path[s + 1, i, 0], path[s + 1, i, 1])
-            assert px[n - 1] == pytest.approx(path[n, i, 0], abs=1e-12)
-            assert py[n - 1] == pytest.approx(path[n, i, 1], abs=1e-12)
-
-
 @needs_numba
 @pytest.mark.parametrize("robots", [False, True])
 def test_compiled_safe_dvc_matches_plain_python(robots: bool) -> None:
@@ -451,10 +424,16 @@ def test_motion_bounds_of_the_models() -> None:
 
 
 def test_the_plan_walks_exactly_as_the_holonomic_model_moves() -> None:
-    """One source of truth: the vertices the bound checks are the path the model drives."""
+    """One source of truth: the vertices the bound checks are the path the model drives. The
+    walk law sub-step by sub-step is the model's path bit for bit; ``_walk_plan`` stops once
+    the walk reaches the command, so the vertices before that are the path bit for bit, the
+    last one up to rounding (written in one step), and the sub-step it reports is where the
+    walk reaches w."""
     env = swarm_env.parallel_env(dynamics="physics")
     model = env.unwrapped.model
     world = env.unwrapped.world
+    params = SafetyModel.from_env(env).params()
+    n = model.substeps
     env.reset(seed=0)
     rng = np.random.default_rng(9)
     for _ in range(30):
@@ -466,11 +445,19 @@ def test_the_plan_walks_exactly_as_the_holonomic_model_moves() -> None:
             dist = float(np.hypot(gx, gy))  # the C hypot the compiled walk uses
             dx, dy = gx / max(dist, 1e-300), gy / max(dist, 1e-300)
             sx = sy = 0.0
-            for s in range(model.substeps):
+            for s in range(n):
                 ux, uy = holonomic.walk_velocity(u[i, 0], u[i, 1], v[i, 0], v[i, 1], dx, dy,
                                                  dist, (s + 1) * model.max_dv)
                 sx, sy = sx + ux, sy + uy
                 assert (model.h * sx, model.h * sy) == (path[s + 1, i, 0], path[s + 1, i, 1])
+            px, py = np.empty(n), np.empty(n)
+            _, reached = wrappers._walk_plan(u[i, 0], u[i, 1], v[i, 0], v[i, 1], params, px,
+                                             py)
+            assert reached == next((s for s in range(n) if (s + 1) * model.max_dv >= dist), n)
+            for s in range(min(reached, n)):
+                assert (px[s], py[s]) == (path[s + 1, i, 0], path[s + 1, i, 1])
+            assert px[n - 1] == pytest.approx(path[n, i, 0], abs=1e-12)
+            assert py[n - 1] == pytest.approx(path[n, i, 1], abs=1e-12)
 
 
 # --- the safe DVC with the robot field ---------------------------------------------------------
