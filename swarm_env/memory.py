@@ -155,7 +155,6 @@ class SwarmMemory:
     def _share_local(self, locations: np.ndarray | None) -> None:
         if locations is None:
             raise ValueError("a limited comm_range or a comm_delay needs the robots' locations")
-        n = len(self.personal_best_cost)
         self._history.append((self.personal_best.copy(), self.personal_best_cost.copy(),
                               np.array(locations, dtype=np.float64)))
         own = self.personal_best_cost
@@ -164,23 +163,36 @@ class SwarmMemory:
             self._received_cost[:, 0] = own
             return
         best, cost, where = self._history[0]  # sent k steps ago (k = 0: now)
-        heard = np.ones((n, n), dtype=bool)
-        if self._range is not None:
-            d = where[:, None, :] - where[None, :, :]
-            heard = np.hypot(d[..., 0], d[..., 1]) <= self._range
-        table = np.where(heard, (cost * self._delayed_growth)[None, :], np.inf)
-        index = np.arange(n)
-        table[index, index] = own  # a robot knows its own best now
-        g = np.argmin(table, axis=1)  # first on ties: the lowest index, as eq. 5's argmin
-        mine = g == index
-        self._received[:] = np.where(mine[:, None], self.personal_best, best[g])
-        self._received_cost[:, 0] = table[index, g]
+        self._received[:], self._received_cost[:, 0] = heard_best(
+            self.personal_best, own, best, cost, where, self._range, self._delayed_growth)
 
     def observe(self) -> tuple[np.ndarray, ...]:
         """The blocks of :attr:`fields`, (N, size) float64 each."""
         n = len(self.personal_best_cost)
         return (self.personal_best, self.personal_best_cost.reshape(n, 1), self._received,
                 self._received_cost)
+
+
+def heard_best(own_best: np.ndarray, own_cost: np.ndarray, best: np.ndarray,
+               cost: np.ndarray, where: np.ndarray, comm_range: float | None,
+               delayed_growth: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(y_g (N, 2), its cost (N,))`` each robot receives under limited or delayed
+    communication: the best of its own current best (``own_best``, ``own_cost``) and the bests
+    ``best``/``cost`` the robots sent from ``where`` (comm_delay steps ago), those within
+    ``comm_range`` of it there (None: all), their costs times ``delayed_growth``; the first on
+    ties (the lowest index, as eq. 5's argmin). :meth:`SwarmMemory._share_local`'s table, and
+    the batched env's NumPy path's per env."""
+    n = len(own_cost)
+    heard = np.ones((n, n), dtype=bool)
+    if comm_range is not None:
+        d = where[:, None, :] - where[None, :, :]
+        heard = np.hypot(d[..., 0], d[..., 1]) <= comm_range
+    table = np.where(heard, (cost * delayed_growth)[None, :], np.inf)
+    index = np.arange(n)
+    table[index, index] = own_cost  # a robot knows its own best now
+    g = np.argmin(table, axis=1)
+    mine = g == index
+    return np.where(mine[:, None], own_best, best[g]), table[index, g]
 
 
 def _update(positions, costs, operational, best, best_cost):  # noqa: ANN001, ANN202

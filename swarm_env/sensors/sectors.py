@@ -553,6 +553,35 @@ def _robot_sectors(positions, active, radius, sensor_range, n_sectors, edge_eps,
 _robot_sectors_kernel = _jit.jit(_robot_sectors)
 
 
+def corrupt_readings(rd: SectorReadings, robot: np.ndarray | None, sensor_range: float,
+                     noise: np.ndarray | None, lost: np.ndarray | None
+                     ) -> tuple[SectorReadings, np.ndarray | None]:
+    """The exact readings ``rd`` with the sensing faults of :class:`SectorRangeSensor`: the
+    range noise ``noise`` (None: off) added to the present sectors and clipped to
+    [0, range], then the sectors where ``lost`` (None: off) is True and a body is present read
+    as empty (the range, direction 0, body −1). The robot field ``robot`` (inf where no robot)
+    takes the same noise and loses the same sectors, then reads the range where none. One
+    arithmetic for the sensor (its draws) and the batched env's NumPy path (each env's)."""
+    distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
+    if noise is not None:
+        distance = np.where(present, np.clip(distance + noise, 0.0, sensor_range), distance)
+        if robot is not None:
+            robot = np.where(np.isfinite(robot), np.clip(robot + noise, 0.0, sensor_range),
+                             robot)
+    if lost is not None:
+        lost = lost & present
+        distance = np.where(lost, sensor_range, distance)
+        direction = np.where(lost[..., None], 0.0, direction)
+        present = present & ~lost
+        body = np.where(lost, -1, body)
+        if robot is not None:
+            robot = np.where(lost, np.inf, robot)
+    if robot is not None:
+        robot = np.where(np.isfinite(robot), robot, sensor_range)
+    return (SectorReadings(distance=distance, direction=direction, present=present,
+                           body=body), robot)
+
+
 class SectorRangeSensor(Sensor):
     """The paper's range sensor as observation fields (S = ``n_sectors``):
 
@@ -668,9 +697,12 @@ class SectorRangeSensor(Sensor):
             robot = self.robot_distances(env.world.positions, env.world.active,
                                          none=np.inf if noisy else self.range)
         if noisy:
-            rd, robot = self._corrupt(rd, rng, robot)
-            if robot is not None:
-                robot = np.where(np.isfinite(robot), robot, self.range)
+            shape = rd.distance.shape
+            noise = (self.kind_rng(rng, RANGE_NOISE).normal(0.0, self.range_noise, shape)
+                     if self.range_noise > 0.0 else None)
+            lost = (self.kind_rng(rng, DROPOUT).random(shape) < self.sector_dropout
+                    if self.sector_dropout > 0.0 else None)
+            rd, robot = corrupt_readings(rd, robot, self.range, noise, lost)
         self.readings = rd
         n = len(rd.distance)
         blocks = (rd.distance, rd.direction.reshape(n, -1), rd.present.astype(np.float64))
@@ -689,27 +721,3 @@ class SectorRangeSensor(Sensor):
             positions, np.ascontiguousarray(active, dtype=np.bool_), self.scanner.radius,
             self.range, self.n_sectors, _EDGE_EPS, float(none), out)
         return out
-
-    def _corrupt(self, rd: SectorReadings, rng: np.random.Generator,
-                 robot: np.ndarray | None = None) -> tuple[SectorReadings, np.ndarray | None]:
-        """The exact readings ``rd`` with range noise, then dropout (the class docstring); the
-        robot field ``robot`` (inf where none) with the same draws."""
-        distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
-        if self.range_noise > 0.0:
-            noise = self.kind_rng(rng, RANGE_NOISE).normal(0.0, self.range_noise,
-                                                              distance.shape)
-            distance = np.where(present, np.clip(distance + noise, 0.0, self.range), distance)
-            if robot is not None:
-                robot = np.where(np.isfinite(robot), np.clip(robot + noise, 0.0, self.range),
-                                 robot)
-        if self.sector_dropout > 0.0:
-            lost = self.kind_rng(rng, DROPOUT).random(distance.shape) < self.sector_dropout
-            lost &= present
-            distance = np.where(lost, self.range, distance)
-            direction = np.where(lost[..., None], 0.0, direction)
-            present = present & ~lost
-            body = np.where(lost, -1, body)
-            if robot is not None:
-                robot = np.where(lost, np.inf, robot)
-        return (SectorReadings(distance=distance, direction=direction, present=present,
-                               body=body), robot)

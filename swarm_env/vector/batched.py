@@ -88,7 +88,7 @@ from gymnasium import spaces
 
 from swarm_env import _jit, contacts, streams
 from swarm_env.env import SwarmEnv
-from swarm_env.memory import SwarmMemory
+from swarm_env.memory import SwarmMemory, heard_best
 from swarm_env.metrics import source_distance_stats
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
 from swarm_env.scenario import Forest, GapCourse, GoalReaching, MovingSource, ObstacleCourse
@@ -101,7 +101,7 @@ from swarm_env.sensors.sectors import (
     _KERNEL_ROBOTS,
     DROPOUT,
     RANGE_NOISE,
-    SectorReadings,
+    corrupt_readings,
 )
 from swarm_env.vector import kernels
 
@@ -781,8 +781,10 @@ def _measure_numpy(backend: _FastBackend, stepping: np.ndarray, first: np.ndarra
         if bk.robot_ranges:
             robot = sensor.robot_distances(where[k], bk.active[e],
                                            none=np.inf if noisy else bk.sensor_range)
-        if noisy:
-            rd, robot = _corrupt_numpy(bk, e, rd, robot)
+        if noisy:  # env e's draws (range noise 0 + σ·z, dropout draws below p)
+            rd, robot = corrupt_readings(
+                rd, robot, bk.sensor_range, bk.range_noise[e] if bk.range_sigma > 0.0 else None,
+                bk.dropout_draw[e] < bk.dropout_p if bk.dropout_p > 0.0 else None)
         keep = bk.sensing[e]  # rows not scanned keep their last readings
         bk.distance[e, keep], bk.direction[e, keep] = rd.distance[keep], rd.direction[keep]
         bk.present[e, keep], bk.body[e, keep] = rd.present[keep], rd.body[keep]
@@ -797,9 +799,9 @@ def _measure_numpy(backend: _FastBackend, stepping: np.ndarray, first: np.ndarra
 
 def _share_local_numpy(bk: _FastBackend, rows: np.ndarray, pb: np.ndarray, pbc: np.ndarray,
                        where: np.ndarray) -> None:
-    """:meth:`swarm_env.memory.SwarmMemory._share_local` per stepping env (its NumPy code)."""
-    n, delay = bk.n, bk.comm_delay
-    index = np.arange(n)
+    """:meth:`swarm_env.memory.SwarmMemory._share_local` per stepping env (its ring of the
+    last comm_delay + 1 steps, :func:`swarm_env.memory.heard_best`'s table)."""
+    delay = bk.comm_delay
     for k, e in enumerate(rows.tolist()):
         t = int(bk.step_count[e])
         slot = t % (delay + 1)
@@ -810,42 +812,10 @@ def _share_local_numpy(bk: _FastBackend, rows: np.ndarray, pb: np.ndarray, pbc: 
             bk.received[e], bk.received_cost[e] = pb[k], own
             continue
         old = (t - delay) % (delay + 1)
-        best, cost, at = bk.history_best[e, old], bk.history_cost[e, old], bk.history_where[e, old]
-        heard = np.ones((n, n), dtype=bool)
-        if bk.has_range:
-            d = at[:, None, :] - at[None, :, :]
-            heard = np.hypot(d[..., 0], d[..., 1]) <= bk.comm_range
-        table = np.where(heard, (cost * bk.delayed_growth)[None, :], np.inf)
-        table[index, index] = own
-        g = np.argmin(table, axis=1)
-        mine = g == index
-        bk.received[e] = np.where(mine[:, None], pb[k], best[g])
-        bk.received_cost[e] = table[index, g]
-
-
-def _corrupt_numpy(bk: _FastBackend, e: int, rd: SectorReadings,
-                   robot: np.ndarray | None) -> tuple[SectorReadings, np.ndarray | None]:
-    """:meth:`swarm_env.sensors.SectorRangeSensor._corrupt` with env e's draws (its code)."""
-    distance, direction, present, body = rd.distance, rd.direction, rd.present, rd.body
-    r = bk.sensor_range
-    if bk.range_sigma > 0.0:
-        noise = bk.range_noise[e]
-        distance = np.where(present, np.clip(distance + noise, 0.0, r), distance)
-        if robot is not None:
-            robot = np.where(np.isfinite(robot), np.clip(robot + noise, 0.0, r), robot)
-    if bk.dropout_p > 0.0:
-        lost = bk.dropout_draw[e] < bk.dropout_p
-        lost &= present
-        distance = np.where(lost, r, distance)
-        direction = np.where(lost[..., None], 0.0, direction)
-        present = present & ~lost
-        body = np.where(lost, -1, body)
-        if robot is not None:
-            robot = np.where(lost, np.inf, robot)
-    if robot is not None:
-        robot = np.where(np.isfinite(robot), robot, r)
-    return SectorReadings(distance=distance, direction=direction, present=present,
-                          body=body), robot
+        bk.received[e], bk.received_cost[e] = heard_best(
+            pb[k], own, bk.history_best[e, old], bk.history_cost[e, old],
+            bk.history_where[e, old], bk.comm_range if bk.has_range else None,
+            bk.delayed_growth)
 
 
 def _source_stats_numpy(bk: _FastBackend, e: int, d: np.ndarray) -> None:

@@ -24,7 +24,7 @@ its NumPy-only code:
 * scalar versions of what the single env does with NumPy only: the limited and delayed
   communication (:func:`share_local`, of :meth:`~swarm_env.memory.SwarmMemory._share_local`),
   the sensing noise (:func:`corrupt`, of
-  :meth:`~swarm_env.sensors.SectorRangeSensor._corrupt`, with :func:`clip`: ``np.clip``'s
+  :func:`~swarm_env.sensors.sectors.corrupt_readings`, with :func:`clip`: ``np.clip``'s
   comparisons, signed zeros included). These are second copies of the arithmetic, the same
   operations in the same order; ``tests/test_vector_options.py`` holds them to the single
   env's episodes. The noise draws themselves are made outside, per env, from the single
@@ -329,7 +329,7 @@ def share_local(t, delay, has_range, comm_range, delayed_growth, where, best, be
 
 def corrupt(sensing, sensor_range, range_noisy, range_noise, dropout_on, dropout_draw,  # noqa: ANN001, ANN201
             dropout_p, robot_ranges, distance, direction, present, body, robot):
-    """:meth:`swarm_env.sensors.SectorRangeSensor._corrupt` (and the robot field's last
+    """:func:`swarm_env.sensors.sectors.corrupt_readings` (and the robot field's last
     step) for the rows of one env with ``sensing``: range noise s + z clipped to
     [0, range] on present sectors (the robot field, inf where no robot, takes the same z),
     then dropout (draw < p on a present sector: empty, direction 0, body −1, robot field
