@@ -563,8 +563,8 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
     the walk reaches w (substeps if never). From there the velocity is w, so the vertices
     a − 1 … substeps − 1 lie on one straight segment, and the approach along a segment is at
     most that of its ends (the proof, step 1): only vertices 0 … a − 1 and the last matter, so
-    the walk stops at a and writes the last vertex in one step (the vertices between are not
-    written; the last one equals the sub-step sum up to rounding)."""
+    the walk stops at a and writes the last vertex in one step (the vertices a … substeps − 2
+    are not written; the last one equals the sub-step sum up to rounding)."""
     n_sub, h, max_dv = int(params[2]), params[3], params[4]
     gx = wx - vx
     gy = wy - vy
@@ -581,8 +581,6 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
         if reach >= distance:  # from here the velocity is w: the last vertex in one step
             sx += (n_sub - s) * wx
             sy += (n_sub - s) * wy
-            px[s] = h * sx  # (never read: the segment from s − 1 to the last vertex)
-            py[s] = h * sy
             px[n_sub - 1] = h * sx
             py[n_sub - 1] = h * sy
             return brake_distance(np.hypot(wx, wy), max_dv, h), s
@@ -1328,8 +1326,13 @@ class SafetyShield(BaseParallelWrapper):
             result = base.step(actions)
         finally:
             base._command_filter = None
-        infos = result[4]
-        untouched = None  # one report for this step's untouched robots, as env's "swarm" dict
+        self._report(result[4], agents)
+        return result
+
+    def _report(self, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:
+        """``infos[a]["safety_shield"]`` for the robots ``agents`` (the rows of ``_out``, in
+        order): one dict per scaled robot, one shared by this step's untouched robots."""
+        untouched = None
         for a, (scale, flag, _, _, change) in zip(agents, self._out.tolist(), strict=True):
             if flag == 0.0:
                 if untouched is None:
@@ -1339,7 +1342,6 @@ class SafetyShield(BaseParallelWrapper):
             else:
                 infos[a]["safety_shield"] = {"intervened": True, "scale": scale,
                                              "change": change, "infeasible": flag > 1.0}
-        return result
 
     def step(
         self, actions: Mapping[str, Any]
@@ -1382,16 +1384,12 @@ class SafetyShield(BaseParallelWrapper):
         if flagged < 0:  # a non-finite command
             return env.step(actions)
         self._out = out
-        rows = out.tolist()
         # behind another wrapper (directly on the env, _step_inside runs instead): λ scales
         # the command as the env saturates it, the rest pass as the float64 values the kernel
         # read (what the env reads), each a row array
         sent = actions if not flagged else dict(zip(keys, out[:, SAFE_X:SAFE_Y + 1],
                                                     strict=True))
         observations, rewards, terminations, truncations, infos = env.step(sent)
-        infos = dict(infos)
-        for a, (scale, f, _, _, change) in zip(keys, rows, strict=True):
-            infos[a] = {**infos.get(a, {}), "safety_shield": {
-                "intervened": f != 0.0, "scale": scale, "change": change,
-                "infeasible": f == 2.0}}
+        infos = {**infos, **{a: dict(infos.get(a, {})) for a in keys}}  # the wrapper's own
+        self._report(infos, keys)
         return observations, rewards, terminations, truncations, infos
