@@ -357,7 +357,7 @@ def interrupt_signals() -> Iterator[None]:
 def run_episodes(cfg: EvalConfig, progress: bool = True, *,
                  done: dict[tuple[str, int], EpisodeResult] | None = None,
                  journal: Journal | None = None,
-                 backend: Backend = batched_backend) -> dict[str, list[EpisodeResult]]:
+                 backend: Backend = BACKENDS[DEFAULT_BACKEND]) -> dict[str, list[EpisodeResult]]:
     """Run every (case, seed) pair not in ``done``, in parallel; results in seed order per case.
 
     Each finished episode is appended to ``journal`` (if given) before the next one is taken.
@@ -656,7 +656,8 @@ def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeRes
 
 def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
              plots: bool = True, resume: bool = False,
-             backend: Backend = batched_backend, quiet: bool = False) -> dict[str, Any]:
+             backend: Backend = BACKENDS[DEFAULT_BACKEND], quiet: bool = False
+             ) -> dict[str, Any]:
     """Run the evaluation; write the outputs under ``out`` if given; return the summary.
 
     With ``out``, finished episodes go to ``out/episodes.jsonl`` as they come, and ``resume``

@@ -55,7 +55,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -383,17 +383,20 @@ def paired_difference(case: list[dict[str, Any]], base: list[dict[str, Any]],
     a seeded generator), and the share of seeds where the case is at least as fit. Evidence
     beside the medians (the same seeds start both cases from the same placement), not a
     substitute for them. None when no seed is shared."""
+    from agents.stats import stratified_bootstrap_ci
+
     b = {e["seed"]: e["fitness"] for e in base}
     d = np.array([e["fitness"] - b[e["seed"]] for e in case if e["seed"] in b])
     if d.size == 0:
         return None
-    rng = np.random.default_rng(seed)
-    draws = d[rng.integers(0, d.size, (resamples, d.size))]
-    means, medians = draws.mean(axis=1), np.median(draws, axis=1)
-    return {"seeds": int(d.size), "mean": float(d.mean()),
-            "mean_ci": np.percentile(means, [2.5, 97.5]).tolist(),
-            "median": float(np.median(d)),
-            "median_ci": np.percentile(medians, [2.5, 97.5]).tolist(),
+    runs = d[:, None]  # one task, a run per seed: the bootstrap resamples the seeds
+
+    def interval(statistic: Callable[[np.ndarray], Any]) -> list[float]:
+        return list(stratified_bootstrap_ci(runs, lambda x: float(statistic(x)),
+                                            reps=resamples, seed=seed))
+
+    return {"seeds": int(d.size), "mean": float(d.mean()), "mean_ci": interval(np.mean),
+            "median": float(np.median(d)), "median_ci": interval(np.median),
             "at_least_base": float(np.mean(d >= 0.0)), "resamples": resamples}
 
 
