@@ -72,6 +72,20 @@ def _assert_same_step(ref: dict, venv: BatchedSwarmEnv, b: int, out: tuple | Non
     assert infos["acted"][b].sum() == len(ref["obs"])
 
 
+def _restart_single(env, obs_b: np.ndarray, seed: int) -> None:  # noqa: ANN001
+    """Reset the single env ``env`` with ``seed``; its first observation is the batched env's
+    row ``obs_b`` (env b restarted in this step)."""
+    o, _ = env.reset(seed=seed)
+    np.testing.assert_array_equal(obs_b, np.stack([o[a] for a in env.possible_agents]))
+
+
+def _step_single(env, actions_b: np.ndarray) -> tuple[list[tuple[str, int]], tuple]:  # noqa: ANN001
+    """Step the single env ``env`` with its live robots' rows of the batched env's actions
+    ``actions_b`` (N, 2): the (agent, row) pairs that acted and the step's five dicts."""
+    pairs = [(a, env.possible_agents.index(a)) for a in env.agents]
+    return pairs, env.step({a: actions_b[i] for a, i in pairs})
+
+
 def _check_identity(kw: dict, num_envs: int, seed: int, steps: int,
                     policy_case: str | None = None) -> None:
     """Batched (disabled autoreset) against the single env, every step, every env."""
@@ -161,28 +175,41 @@ def test_the_fallback_warns_and_equals_the_single_env(kw: dict) -> None:
         _check_identity({**kw, "max_steps": 30}, 2, 5, steps=30, policy_case="adapted_rpso_dvc")
 
 
-def _fingerprint(num_envs: int, seed: int, dynamics: str, steps: int) -> str:
-    venv = BatchedSwarmEnv(num_envs, dynamics=dynamics)
+def _fingerprint(kw_json: str, num_envs: int, seed: int, steps: int) -> str:
+    """A hash of ``steps`` DVC-driven steps of the batched env of ``kw_json`` (its keywords,
+    JSON, as a subprocess receives them): everything it returns, the positions and the swarm
+    metrics, automatic resets included."""
+    kw = json.loads(kw_json)
+    venv = BatchedSwarmEnv(num_envs, **kw)
+    assert venv.fast, venv.fallback_reason
     policy = make_policy("adapted_rpso_dvc", venv.template)
     policy.reset_envs(range(seed, seed + num_envs))
     obs, info = venv.reset(seed=seed)
     h = hashlib.sha256()
     for _ in range(steps):
         obs, r, te, tr, info = venv.step(policy.act_envs(obs, info["live"]))
-        for a in (obs, r, te, tr, venv.positions, info["live"]):
+        if info["reset"].any():
+            policy.reset_envs(info["seed"].tolist())
+        for a in (obs, r, te, tr, venv.positions, info["live"], *info["swarm"].values()):
             h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
 
 
+def _plain_fingerprints(args: list[tuple[str, int, int, int]], timeout: float) -> list[str]:
+    """:func:`_fingerprint` of each of ``args`` in a subprocess with SWARM_ENV_NO_NUMBA=1: the
+    NumPy path."""
+    code = ("import json, sys; from tests.test_vector import _fingerprint; "
+            "print(json.dumps([_fingerprint(*a) for a in json.loads(sys.argv[1])]))")
+    env = {**os.environ, "SWARM_ENV_NO_NUMBA": "1"}
+    out = subprocess.run([sys.executable, "-c", code, json.dumps(args)], cwd=ROOT, env=env,
+                         check=True, capture_output=True, text=True, timeout=timeout)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def test_numpy_path_gives_the_compiled_numbers() -> None:
     """SWARM_ENV_NO_NUMBA=1 (a subprocess): the NumPy path, the same fingerprint."""
-    code = ("import json; from tests.test_vector import _fingerprint; "
-            "print(json.dumps([_fingerprint(3, 4, d, 60) for d in ('ideal', 'physics')]))")
-    env = {**os.environ, "SWARM_ENV_NO_NUMBA": "1"}
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
-                         capture_output=True, text=True, timeout=600)
-    plain = json.loads(out.stdout.strip().splitlines()[-1])
-    assert plain == [_fingerprint(3, 4, d, 60) for d in ("ideal", "physics")]
+    args = [(json.dumps({"dynamics": d}), 3, 4, 60) for d in ("ideal", "physics")]
+    assert _plain_fingerprints(args, timeout=600) == [_fingerprint(*a) for a in args]
 
 
 # --- automatic reset ------------------------------------------------------------------------

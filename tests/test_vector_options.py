@@ -6,11 +6,7 @@ path (``SWARM_ENV_NO_NUMBA=1``)."""
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
@@ -22,7 +18,7 @@ from baselines.cases import make_policy
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.vector import BatchedFallbackWarning, BatchedSwarmEnv
 from tests.test_seams import Beacon
-from tests.test_vector import _check_identity
+from tests.test_vector import _check_identity, _fingerprint, _plain_fingerprints
 
 ROOT = Path(__file__).resolve().parents[1]
 NOISE = {"position_noise": 0.05, "cost_noise": 0.2, "range_noise": 0.1,
@@ -182,23 +178,6 @@ def test_automatic_resets_restart_every_option_from_its_seed(mode: str) -> None:
             k0 = start + len(episode) - 1
 
 
-def _fingerprint(kw_json: str, num_envs: int, seed: int, steps: int) -> str:
-    kw = json.loads(kw_json)
-    venv = BatchedSwarmEnv(num_envs, **kw)
-    assert venv.fast, venv.fallback_reason
-    policy = make_policy("adapted_rpso_dvc", venv.template)
-    policy.reset_envs(range(seed, seed + num_envs))
-    obs, info = venv.reset(seed=seed)
-    h = hashlib.sha256()
-    for _ in range(steps):
-        obs, r, te, tr, info = venv.step(policy.act_envs(obs, info["live"]))
-        if info["reset"].any():
-            policy.reset_envs(info["seed"].tolist())
-        for a in (obs, r, te, tr, venv.positions, info["live"], *info["swarm"].values()):
-            h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
-
-
 FINGERPRINTED = [
     {**NOISE, "robot_ranges": True, "comm_range": 5.0, "comm_delay": 2, "max_steps": 30,
      "dynamics": "ideal"},
@@ -214,13 +193,7 @@ def test_numpy_path_gives_the_compiled_numbers_with_options() -> None:
     resets included (the first configuration's episodes are 30 steps; in the goal's, every
     env arrives within 40 steps)."""
     args = [(json.dumps(kw), 3, 2, 50) for kw in FINGERPRINTED]
-    code = ("import json, sys; from tests.test_vector_options import _fingerprint; "
-            "print(json.dumps([_fingerprint(*a) for a in json.loads(sys.argv[1])]))")
-    env = {**os.environ, "SWARM_ENV_NO_NUMBA": "1"}
-    out = subprocess.run([sys.executable, "-c", code, json.dumps(args)], cwd=ROOT, env=env,
-                         check=True, capture_output=True, text=True, timeout=900)
-    plain = json.loads(out.stdout.strip().splitlines()[-1])
-    assert plain == [_fingerprint(*a) for a in args]
+    assert _plain_fingerprints(args, timeout=900) == [_fingerprint(*a) for a in args]
 
 
 def test_loop_runs_the_single_envs_on_request() -> None:

@@ -18,6 +18,7 @@ from swarm_env.vector import (
     BatchedVelocityBounds,
 )
 from swarm_env.wrappers import SafetyShield, VelocityBounds
+from tests.test_vector import _restart_single, _step_single
 
 B, N = 3, 6
 
@@ -67,16 +68,11 @@ def test_batched_shield_equals_the_single_shield(kw: dict, fast: bool, bounds: b
         report = info["safety_shield"]
         for b, env in enumerate(singles):
             if not info["acted"][b].any():  # next_step: env b restarts in this call
-                o, _ = env.reset(seed=20 + b + episode[b] * B)
-                np.testing.assert_array_equal(obs[b], np.stack([o[a] for a in
-                                                                env.possible_agents]))
+                _restart_single(env, obs[b], 20 + b + episode[b] * B)
                 assert not report["intervened"][b].any()
                 continue
-            names = list(env.agents)
-            index = [env.possible_agents.index(a) for a in names]
-            o, r, te, tr, inf = env.step({a: actions[b, i] for a, i in zip(names, index,
-                                                                             strict=True)})
-            for a, i in zip(names, index, strict=True):
+            pairs, (o, r, te, tr, inf) = _step_single(env, actions[b])
+            for a, i in pairs:
                 single = inf[a]["safety_shield"]
                 assert report["intervened"][b, i] == single["intervened"]
                 assert report["scale"][b, i] == single["scale"]

@@ -17,6 +17,7 @@ from agents.vec_env import BatchedVecEnv  # noqa: E402
 from swarm_env.config import SwarmConfig  # noqa: E402
 from swarm_env.vector import BatchedSwarmEnv, BatchedVelocityBounds  # noqa: E402
 from swarm_env.wrappers import VelocityBounds  # noqa: E402
+from tests.test_vector import _restart_single, _step_single  # noqa: E402
 
 B, N = 3, 6
 
@@ -46,15 +47,10 @@ def test_batched_bounds_equal_the_single_wrapper(mode: str, autoreset: str) -> N
         for b, env in enumerate(singles):
             if not info["acted"][b].any():  # next_step: the env restarts in this call
                 assert info["reset"][b]
-                o, _ = env.reset(seed=10 + b + (episode[b]) * B)
-                np.testing.assert_array_equal(obs[b], np.stack([o[a] for a in
-                                                                env.possible_agents]))
+                _restart_single(env, obs[b], 10 + b + episode[b] * B)
                 continue
-            names = list(env.agents)
-            index = [env.possible_agents.index(a) for a in names]
-            o, r, te, tr, inf = env.step({a: actions[b, i] for a, i in zip(names, index,
-                                                                             strict=True)})
-            for a, i in zip(names, index, strict=True):
+            pairs, (o, r, te, tr, inf) = _step_single(env, actions[b])
+            for a, i in pairs:
                 vb = inf[a]["velocity_bounds"]
                 np.testing.assert_array_equal(info["velocity_bounds"]["command"][b, i],
                                               vb["command"])
