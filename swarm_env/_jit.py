@@ -26,7 +26,7 @@ except ImportError:  # pragma: no cover - exercised when numba is absent
 
 AVAILABLE = numba is not None
 
-__all__ = ["AVAILABLE", "compile_with", "jit", "numba"]
+__all__ = ["AVAILABLE", "compile_with", "entry", "jit", "numba"]
 
 
 def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] | None:
@@ -38,12 +38,15 @@ def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] |
     return numba.njit(cache=True, nogil=True)(fn)
 
 
-def compile_with(fn: Callable[..., Any], *, inline: bool = False,
+def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: bool = True,
                  **callees: Callable[..., Any]) -> Callable[..., Any] | None:
     """``fn`` compiled with ``callees`` (compiled functions) in place of the plain globals of
     those names, so the plain functions stay plain (and testable against the compiled one);
     ``inline``: inlined into its callers (numba's own inlining, which a call to a separately
-    compiled function otherwise pays for); None without numba."""
+    compiled function otherwise pays for); ``refcounts=False``: compiled without numba's
+    reference-counting runtime, for a function that allocates no array (numba rejects one
+    that does, at compilation): numba otherwise wraps every array an inlined callee takes in
+    an atomic increment and decrement, ~20 % of the safety rule's time; None without numba."""
     if not AVAILABLE:
         return None
     namespace = {**fn.__globals__, **callees}
@@ -51,4 +54,17 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False,
     copy.__qualname__ = fn.__qualname__
     if inline:
         return numba.njit(cache=True, inline="always")(copy)
+    if not refcounts:
+        return numba.njit(cache=True, nogil=True, _nrt=False)(copy)
     return numba.njit(cache=True, nogil=True)(copy)
+
+
+def entry(kernel: Callable[..., Any], *args: Any) -> Callable[..., Any]:
+    """The compiled ``kernel``'s machine-code entry for the types of ``args`` (compiled or
+    loaded from the cache now): calling it skips numba's per-call dispatch on the argument
+    types (~1 µs inside an env step for seven arrays). It takes exactly those types (other
+    ones raise TypeError), so a caller keeps the dispatcher to fall back on; without numba,
+    or for a plain function, ``kernel`` itself."""
+    if not AVAILABLE or not isinstance(kernel, numba.core.registry.CPUDispatcher):
+        return kernel
+    return kernel.compile(tuple(numba.typeof(a) for a in args))

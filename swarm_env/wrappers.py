@@ -8,7 +8,7 @@ Appendix A), whatever the policy outputs. The formulas come from :mod:`swarm_env
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -1052,13 +1052,16 @@ if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tes
     _plan_worst_kernel = _jit.compile_with(
         _plan_worst, inline=True, _sup_arc_plan=_sup_arc_plan_kernel, _walk_plan=_walk_plan_kernel,
         _start_room=_start_room_kernel)
-    _plan_violation_kernel = _jit.compile_with(_plan_violation, _plan_worst=_plan_worst_kernel)
+    # the rule allocates nothing: compiled without reference counts (_jit.compile_with)
+    _plan_violation_kernel = _jit.compile_with(_plan_violation, refcounts=False,
+                                               _plan_worst=_plan_worst_kernel)
     _pair_root_kernel = _jit.compile_with(
-        _pair_root, _pair_term=_jit.compile_with(_pair_term, inline=True,
-                                                 brake_distance=brake_distance_kernel))
+        _pair_root, refcounts=False, _pair_term=_jit.compile_with(
+            _pair_term, inline=True, brake_distance=brake_distance_kernel))
     plan_scale_kernel = _jit.compile_with(
-        plan_scale, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
-        _sort_bounds=_jit.compile_with(_sort_bounds, _slack_bound=_slack_bound_kernel),
+        plan_scale, refcounts=False, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
+        _sort_bounds=_jit.compile_with(_sort_bounds, refcounts=False,
+                                       _slack_bound=_slack_bound_kernel),
         _plan_worst=_plan_worst_kernel, _plan_violation=_plan_violation_kernel,
         _pair_root=_pair_root_kernel, _itp_point=_jit.jit(_itp_point, inline=True))
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
@@ -1263,6 +1266,9 @@ class SafetyShield(BaseParallelWrapper):
         self._live_seen: list[int] | None = None  # the env's live index of _live_array
         self._live_array = np.zeros(0, dtype=np.int64)
         self._filter = self._scale_parsed  # the bound method, made once
+        # shield_parsed_kernel's compiled entry for the env's argument types (_jit.entry),
+        # resolved by the first step (None raises the TypeError that resolves it)
+        self._kernel: Callable[..., int] | None = None
 
     @property
     def last_scale(self) -> NDArray[np.float64]:
@@ -1309,39 +1315,25 @@ class SafetyShield(BaseParallelWrapper):
         world = base.world
         # λ times the command as the env saturates it, written into the scaled robots' rows;
         # the rest stay as parsed
-        shield_parsed_kernel(commands, self._live_array, world.positions, world.velocities,
-                             self._sensor.readings.distance, self._consts, self._out)
-        return commands
-
-    def _step_inside(self, actions: Any, agents: list[str]) -> tuple[
-            dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool],
-            dict[str, dict[str, Any]]]:
-        """The step when the shield wraps the env itself: the env parses and checks the
-        actions (naming bad input), the shield scales the parsed commands inside the env's
-        step (its ``_command_filter``, set for this call only), so the commands cross no
-        second dict; the same commands, bit for bit, as scaling the action dict."""
-        base = self._base
-        base._command_filter = self._filter
         try:
-            result = base.step(actions)
-        finally:
-            base._command_filter = None
-        self._report(result[4], agents)
-        return result
+            self._kernel(commands, self._live_array, world.positions, world.velocities,
+                         self._sensor.readings.distance, self._consts, self._out)
+        except TypeError:  # the first call, or arguments of other types than the entry's
+            self._kernel = _jit.entry(shield_parsed_kernel, commands, self._live_array,
+                                      world.positions, world.velocities,
+                                      self._sensor.readings.distance, self._consts, self._out)
+            shield_parsed_kernel(commands, self._live_array, world.positions, world.velocities,
+                                 self._sensor.readings.distance, self._consts, self._out)
+        return commands
 
     def _report(self, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:
         """``infos[a]["safety_shield"]`` for the robots ``agents`` (the rows of ``_out``, in
         order): one dict per scaled robot, one shared by this step's untouched robots."""
-        untouched = None
-        for a, (scale, flag, _, _, change) in zip(agents, self._out.tolist(), strict=True):
-            if flag == 0.0:
-                if untouched is None:
-                    untouched = {"intervened": False, "scale": 1.0, "change": 0.0,
-                                 "infeasible": False}
-                infos[a]["safety_shield"] = untouched
-            else:
-                infos[a]["safety_shield"] = {"intervened": True, "scale": scale,
-                                             "change": change, "infeasible": flag > 1.0}
+        untouched = {"intervened": False, "scale": 1.0, "change": 0.0, "infeasible": False}
+        # one row per agent by construction (zip's strict check costs ~0.3 µs a step here)
+        for a, (scale, flag, _, _, change) in zip(agents, self._out.tolist()):  # noqa: B905
+            infos[a]["safety_shield"] = untouched if flag == 0.0 else {
+                "intervened": True, "scale": scale, "change": change, "infeasible": flag > 1.0}
 
     def step(
         self, actions: Mapping[str, Any]
@@ -1357,8 +1349,18 @@ class SafetyShield(BaseParallelWrapper):
         names what is wrong."""
         env = self.env
         agents = env.agents
-        if env is self._base and agents:  # directly on the env: scale its parsed commands
-            return self._step_inside(actions, agents)
+        if env is self._base and agents:
+            # directly on the env: the env parses and checks the actions (naming bad input)
+            # and the shield scales the parsed commands inside its step (its _command_filter,
+            # set for this call only), so the commands cross no second dict: the same
+            # commands, bit for bit, as scaling the action dict
+            env._command_filter = self._filter
+            try:
+                result = env.step(actions)
+            finally:
+                env._command_filter = None
+            self._report(result[4], agents)
+            return result
         if (type(actions) is not dict and not isinstance(actions, Mapping)) or not agents \
                 or len(actions) != len(agents):
             return env.step(actions)
@@ -1384,7 +1386,7 @@ class SafetyShield(BaseParallelWrapper):
         if flagged < 0:  # a non-finite command
             return env.step(actions)
         self._out = out
-        # behind another wrapper (directly on the env, _step_inside runs instead): λ scales
+        # behind another wrapper (directly on the env, the branch above runs instead): λ scales
         # the command as the env saturates it, the rest pass as the float64 values the kernel
         # read (what the env reads), each a row array
         sent = actions if not flagged else dict(zip(keys, out[:, SAFE_X:SAFE_Y + 1],
