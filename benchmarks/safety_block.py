@@ -236,9 +236,12 @@ class ShieldReplayLoop(Variant):
                 given.append(actions)
                 obs = record.step(actions)[0]
                 # what the robots were sent: the kernel's float64 command where it scaled
-                # (rows in the live agents' order), the given action elsewhere
-                sent_log.append({a: list(row[2:4]) if row[1] != 0.0 else actions[a].copy()
-                                 for a, row in zip(live, record._out.tolist(), strict=True)})
+                # (rows in the live agents' order), the given action elsewhere; each an array
+                # as the given ones are (the env parses a list ~0.2 µs slower than an array,
+                # which would have stretched the bare side and hidden that much of the cost)
+                rows = record._out
+                sent_log.append({a: rows[j, 2:4].copy() if rows[j, 1] != 0.0
+                                 else actions[a].copy() for j, a in enumerate(live)})
             end = record.unwrapped.swarm_metrics()
             bare.reset(**kw)
             same = True
