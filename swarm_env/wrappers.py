@@ -564,11 +564,14 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
     a − 1 … substeps − 1 lie on one straight segment, and the approach along a segment is at
     most that of its ends (the proof, step 1): only vertices 0 … a − 1 and the last matter, so
     the walk stops at a and writes the last vertex in one step (the vertices a … substeps − 2
-    are not written; the last one equals the sub-step sum up to rounding)."""
+    are not written; the last one equals the sub-step sum up to rounding). |w − v| and the
+    speeds are sqrt(x² + y²) (a few ns) where the model's walk takes the C library's hypot
+    (~20 ns, ~15 % of the rule's time): the two differ by an ulp now and then, which moves
+    the plan by ~1e-16 m, 10¹³ times less than the margin."""
     n_sub, h, max_dv = int(params[2]), params[3], params[4]
     gx = wx - vx
     gy = wy - vy
-    distance = np.hypot(gx, gy)
+    distance = math.sqrt(gx * gx + gy * gy)
     scale = max(distance, 1e-300)
     dx = gx / scale
     dy = gy / scale
@@ -583,13 +586,13 @@ def _walk_plan(wx, wy, vx, vy, params, px, py):  # noqa: ANN001, ANN202
             sy += (n_sub - s) * wy
             px[n_sub - 1] = h * sx
             py[n_sub - 1] = h * sy
-            return brake_distance(np.hypot(wx, wy), max_dv, h), s
+            return brake_distance(math.sqrt(wx * wx + wy * wy), max_dv, h), s
         ux, uy = walk_velocity(wx, wy, vx, vy, dx, dy, distance, reach)
         sx += ux
         sy += uy
         px[s] = h * sx
         py[s] = h * sy
-    return brake_distance(np.hypot(ux, uy), max_dv, h), n_sub
+    return brake_distance(math.sqrt(ux * ux + uy * uy), max_dv, h), n_sub
 
 
 def _start_room(cons, sb, order, k, brake):  # noqa: ANN001, ANN202
@@ -1200,8 +1203,9 @@ class SafetyShield(BaseParallelWrapper):
     of each sector within range (exact, as ``swarm_env.sensors.sectors`` computes it; no noise); the
     robots move as their model's MotionBound states (saturation at max speed, velocity change
     at most max_dv per sub-step toward the command, no slip or disturbance) — the shield
-    predicts the path with the model's own walk function; static bodies do not move; the
-    margin exceeds the numerical slack (float32 observations, 1e-9 contact slack). Sensor
+    predicts the path with the model's own walk function (up to rounding); static bodies do
+    not move; the margin exceeds the numerical slack (float32 observations, 1e-9 contact
+    slack, the plan's rounding). Sensor
     noise larger than m, a robot whose real motion differs from its model's MotionBound (a
     weaker brake than stated), or a robot that ignores the rule breaks the proof
     (``python -m baselines.safety`` measures how much).

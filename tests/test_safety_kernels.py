@@ -425,10 +425,11 @@ def test_motion_bounds_of_the_models() -> None:
 
 def test_the_plan_walks_exactly_as_the_holonomic_model_moves() -> None:
     """One source of truth: the vertices the bound checks are the path the model drives. The
-    walk law sub-step by sub-step is the model's path bit for bit; ``_walk_plan`` stops once
-    the walk reaches the command, so the vertices before that are the path bit for bit, the
-    last one up to rounding (written in one step), and the sub-step it reports is where the
-    walk reaches w."""
+    walk law sub-step by sub-step is the model's path bit for bit; ``_walk_plan`` runs the
+    same law with |w − v| as sqrt(x² + y²) instead of the model's hypot (an ulp apart now and
+    then) and stops once the walk reaches the command, writing the last vertex in one step:
+    its vertices are the path to 1e-12 m (a walk error would show at the size of a sub-step,
+    ~1e-2 m), and the sub-step it reports is where its walk reaches w."""
     env = swarm_env.parallel_env(dynamics="physics")
     model = env.unwrapped.model
     world = env.unwrapped.world
@@ -453,9 +454,11 @@ def test_the_plan_walks_exactly_as_the_holonomic_model_moves() -> None:
             px, py = np.empty(n), np.empty(n)
             _, reached = wrappers._walk_plan(u[i, 0], u[i, 1], v[i, 0], v[i, 1], params, px,
                                              py)
-            assert reached == next((s for s in range(n) if (s + 1) * model.max_dv >= dist), n)
+            own = math.sqrt(gx * gx + gy * gy)  # the plan's |w − v|
+            assert reached == next((s for s in range(n) if (s + 1) * model.max_dv >= own), n)
             for s in range(min(reached, n)):
-                assert (px[s], py[s]) == (path[s + 1, i, 0], path[s + 1, i, 1])
+                assert px[s] == pytest.approx(path[s + 1, i, 0], abs=1e-12)
+                assert py[s] == pytest.approx(path[s + 1, i, 1], abs=1e-12)
             assert px[n - 1] == pytest.approx(path[n, i, 0], abs=1e-12)
             assert py[n - 1] == pytest.approx(path[n, i, 1], abs=1e-12)
 
