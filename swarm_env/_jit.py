@@ -62,9 +62,18 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
 def entry(kernel: Callable[..., Any], *args: Any) -> Callable[..., Any]:
     """The compiled ``kernel``'s machine-code entry for the types of ``args`` (compiled or
     loaded from the cache now): calling it skips numba's per-call dispatch on the argument
-    types (~1 µs inside an env step for seven arrays). It takes exactly those types (other
-    ones raise TypeError), so a caller keeps the dispatcher to fall back on; without numba,
-    or for a plain function, ``kernel`` itself."""
+    types (~1 µs inside an env step for seven arrays). The entry checks only each array's
+    dtype and number of dimensions (others raise TypeError, so a caller keeps the dispatcher
+    to fall back on), not its memory layout, so it is compiled for arrays of any layout
+    (strided access): a non-contiguous array is read right, where an entry for C-contiguous
+    ones would read its memory as if it were. Without numba, or for a plain function,
+    ``kernel`` itself."""
     if not AVAILABLE or not isinstance(kernel, numba.core.registry.CPUDispatcher):
         return kernel
-    return kernel.compile(tuple(numba.typeof(a) for a in args))
+    types_ = tuple(_any_layout(numba.typeof(a)) for a in args)
+    return kernel.compile(types_)
+
+
+def _any_layout(t: Any) -> Any:
+    """An array type with layout "A" (any strides); other types unchanged."""
+    return t.copy(layout="A") if isinstance(t, numba.types.Array) else t

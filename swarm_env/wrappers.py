@@ -1326,8 +1326,8 @@ class SafetyShield(BaseParallelWrapper):
             self._kernel = _jit.entry(shield_parsed_kernel, commands, self._live_array,
                                       world.positions, world.velocities,
                                       self._sensor.readings.distance, self._consts, self._out)
-            shield_parsed_kernel(commands, self._live_array, world.positions, world.velocities,
-                                 self._sensor.readings.distance, self._consts, self._out)
+            self._kernel(commands, self._live_array, world.positions, world.velocities,
+                         self._sensor.readings.distance, self._consts, self._out)
         return commands
 
     def _report(self, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:

@@ -1,0 +1,70 @@
+"""The compiler seam (``swarm_env._jit``): kernels without reference counts and the compiled
+entry that skips numba's per-call dispatch compute what the plain functions compute."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarm_env
+from swarm_env import _jit
+from swarm_env.wrappers import SafetyShield
+
+needs_numba = pytest.mark.skipif(not _jit.AVAILABLE, reason="numba not installed")
+
+
+def _weighted_sum(a, w):  # noqa: ANN001, ANN202
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * w[i]
+    return total
+
+
+def _allocates(n):  # noqa: ANN001, ANN202
+    return np.zeros(n).sum()
+
+
+@needs_numba
+def test_a_kernel_without_refcounts_computes_what_the_plain_function_does() -> None:
+    kernel = _jit.compile_with(_weighted_sum, refcounts=False)
+    a, w = np.linspace(0.0, 1.0, 7), np.linspace(2.0, -1.0, 7)
+    assert kernel(a, w) == _weighted_sum(a, w)
+
+
+@needs_numba
+def test_a_kernel_that_allocates_is_refused_without_refcounts() -> None:
+    kernel = _jit.compile_with(_allocates, refcounts=False)
+    with pytest.raises(_jit.numba.core.errors.TypingError):
+        kernel(3)
+
+
+@needs_numba
+def test_the_entry_takes_its_types_and_refuses_others() -> None:
+    kernel = _jit.compile_with(_weighted_sum)
+    a, w = np.arange(5.0), np.ones(5)
+    entry = _jit.entry(kernel, a, w)
+    assert entry is not kernel and entry(a, w) == kernel(a, w) == 10.0
+    with pytest.raises(TypeError):
+        entry(a.astype(np.float32), w)
+    assert _jit.entry(_weighted_sum, a, w) is _weighted_sum  # a plain function: itself
+
+
+def test_the_shield_recovers_when_the_envs_arrays_change_type() -> None:
+    """The shield calls its kernel through the entry the first step resolved; an array of
+    another type (its output rows made Fortran-ordered here) makes it resolve again, not
+    fail, and the reports stay those of a shield that never changed."""
+    shield = SafetyShield(swarm_env.parallel_env(dynamics="physics"))
+    other = SafetyShield(swarm_env.parallel_env(dynamics="physics"))
+    rng = np.random.default_rng(3)
+    for env in (shield, other):
+        env.reset(seed=4)
+    for t in range(20):
+        actions = {a: rng.uniform(-3.0, 3.0, 2) for a in shield.agents}
+        if t == 10:  # another layout; the live set is unchanged, so the buffer is kept
+            shield._out = np.asfortranarray(shield._out)
+        one, two = shield.step(actions), other.step(actions)
+        assert {a: i["safety_shield"] for a, i in one[4].items()} == \
+            {a: i["safety_shield"] for a, i in two[4].items()}
+        if not shield.agents:
+            break
+    assert not shield._out.flags.c_contiguous  # the step ran on the other layout
