@@ -1226,12 +1226,14 @@ class SafetyShield(BaseParallelWrapper):
     they share the env's ``"swarm"`` dict). Observations, rewards and spaces pass through
     unchanged. Directly around the env the per-step work is one compiled call inside the env's
     step (:func:`_shield_parsed`; plain Python without numba, the same numbers) and the
-    reports. Measured in the loop (``python -m benchmarks.step_rate --safety-only``, replay
-    without timers, 6 robots): ~3 µs for the call itself (the filter hook, numba's dispatch of
-    seven arrays), ~3 µs for the reports (a dict per scaled robot), and the rule: ~2.5 µs in
-    ``"ideal"`` mode, ~6.5 µs in ``"physics"`` with random actions, which scale ~4–5 of 6
-    robots a step (:func:`plan_scale`: the whole rule ~2.1 times and its term search ~6
-    times per scaled robot).
+    reports. The call goes through the kernel's compiled entry (``_jit.entry``: no per-call
+    type dispatch), and the rule's kernels are compiled without reference counts. Measured in
+    the loop (``python -m benchmarks.step_rate --safety-only``, replay without timers, 6
+    robots, ``"physics"`` with random actions, which scale ~4–5 of 6 robots a step): ~2 µs
+    for the wrapper, the filter hook and the call, ~5 µs for the rule (:func:`plan_scale`:
+    the whole rule ~1.8 times and its term search ~4.5 times per robot), ~3.5 µs for the
+    reports (a dict per scaled robot: Python inside a step whose ~80 µs of env work has
+    cycled the caches costs several times what it costs in a tight loop).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the
