@@ -15,7 +15,9 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
 ``replay``         the same cost without any timer inside the loop
                    (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
                    against the bare env replaying the commands the shield sent, whole loops on
-                   the CPU clock, the difference per step
+                   the CPU clock, the difference per step; and the share of the per-robot
+                   reports in it (a third env, shielded but reporting nothing, on the same
+                   actions)
 ``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
                    of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
@@ -191,9 +193,11 @@ class ShieldReplayLoop(Variant):
     passed to the env (copies of the very values and types); it then checks that the bare env
     replaying the sent commands ends every episode exactly where the shielded run did. ``run``
     times ``steps`` steps of each on this thread's CPU clock in lockstep blocks of
-    :data:`REPLAY_BLOCK` steps (the two sides' order alternating), so no timer call falls
-    inside a step; ``shield_seconds`` is the difference: the shield's whole cost (its Python
-    and kernel work, its method call) on identical episodes.
+    :data:`REPLAY_BLOCK` steps (the sides' order rotating), so no timer call falls inside a
+    step; ``shield_seconds`` is the difference: the shield's whole cost (its Python and kernel
+    work, its method call) on identical episodes. A third side, a shield whose reports are
+    switched off (its ``_report`` a no-op; the same commands), replays the given actions too:
+    ``reports_seconds`` is the full shield's time less its, the reports' share of the cost.
     """
 
     def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, actions: str,
@@ -214,6 +218,7 @@ class ShieldReplayLoop(Variant):
         policy = make_policy("adapted_rpso_dvc", record.unwrapped) if self.actions == "dvc" \
             else None
         self.episodes: list[tuple[dict[str, Any], list[dict], list[dict]]] = []
+        ends: list[Any] = []  # each recorded episode's final swarm metrics
         t = 0
         for k in range(REPLAY_EPISODES):
             kw = {"seed": k, "options": {"positions": self.start_positions[
@@ -243,6 +248,7 @@ class ShieldReplayLoop(Variant):
                 sent_log.append({a: rows[j, 2:4].copy() if rows[j, 1] != 0.0
                                  else actions[a].copy() for j, a in enumerate(live)})
             end = record.unwrapped.swarm_metrics()
+            ends.append(end)
             bare.reset(**kw)
             same = True
             for sent in sent_log:
@@ -254,7 +260,17 @@ class ShieldReplayLoop(Variant):
                 raise RuntimeError(f"{self.name}: the bare env replaying the sent commands "
                                    f"left episode {k} elsewhere ({bare.swarm_metrics()} vs {end})")
             self.episodes.append((kw, given, list(sent_log)))
-        self.shielded, self.bare = shielded, bare
+        unreported = self.make_env()
+        unreported._report = lambda infos, agents: None  # the same commands, no reports
+        for k, (kw, given, _) in enumerate(self.episodes):  # ... and the same episodes
+            unreported.reset(**kw)
+            for actions in given:
+                infos = unreported.step(actions)[4]
+            if unreported.agents or any("safety_shield" in i for i in infos.values()) \
+                    or unreported.unwrapped.swarm_metrics() != ends[k]:
+                raise RuntimeError(f"{self.name}: the shield without reports left episode {k} "
+                                   "elsewhere, or reported")
+        self.shielded, self.bare, self.unreported = shielded, bare, unreported
         self.meta["replay_episodes"] = len(self.episodes)
         self.meta["replay_steps"] = sum(len(g) for _, g, _ in self.episodes)
 
@@ -262,27 +278,29 @@ class ShieldReplayLoop(Variant):
         """``steps`` steps of both replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
         steps, the two sides' order alternating block by block (so load that comes and goes
         falls on both alike); each block timed as a whole (resets untimed)."""
-        shielded_env, bare_env = self.shielded, self.bare
-        spent = [0.0, 0.0]  # shielded, bare
+        shielded_env, bare_env, unreported = self.shielded, self.bare, self.unreported
+        spent = [0.0, 0.0, 0.0]  # shielded, bare, shielded without reports
         done = 0
         while done < steps:
             kw, given, sent = self.episodes[self._episode % len(self.episodes)]
             self._episode += 1
-            shielded_env.reset(**kw)
-            bare_env.reset(**kw)
+            for env in (shielded_env, bare_env, unreported):
+                env.reset(**kw)
             n = min(len(given), steps - done)
             for start in range(0, n, REPLAY_BLOCK):
                 stop = min(start + REPLAY_BLOCK, n)
                 self._block += 1
-                sides = ((0, shielded_env.step, given), (1, bare_env.step, sent))
-                for side, step, actions in (sides if self._block % 2 else sides[::-1]):
+                sides = ((0, shielded_env.step, given), (1, bare_env.step, sent),
+                         (2, unreported.step, given))
+                first = self._block % len(sides)
+                for side, step, actions in sides[first:] + sides[:first]:
                     c0 = _cpu()
                     for t in range(start, stop):
                         step(actions[t])
                     spent[side] += _cpu() - c0
             done += n
         return {"seconds": spent[0], "steps": steps, "bare_seconds": spent[1],
-                "shield_seconds": spent[0] - spent[1]}
+                "shield_seconds": spent[0] - spent[1], "reports_seconds": spent[0] - spent[2]}
 
 
 class CaseLoop(DVCLoop):
@@ -373,6 +391,7 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
             shield[f"{mode}_{actions}"].update({
                 "replay_error": rep.get("error"), "replay_step_cpu_us": rep.get("us_per_step"),
                 "replay_bare_cpu_us": rep.get("bare_us_per_step"), "replay_overhead_us": rover,
+                "replay_reports_us": rep.get("reports_us_per_step"),
                 "replay_within_budget": (rover["median"] <= SHIELD_BUDGET_US
                                          if rover and "median" in rover else None),
             })
@@ -410,19 +429,22 @@ def safety_markdown(section: dict[str, Any]) -> str:
               f"({REPLAY_EPISODES} recorded episodes, the same seeds; the bare replay is checked "
               "to end every episode where the shielded run did), timed on the CPU clock in "
               f"lockstep blocks of {REPLAY_BLOCK} steps whose order alternates; the overhead is "
-              "the difference per step.", "",
+              "the difference per step. Of which reports: the full shield less a shield with its "
+              "per-robot reports switched off, replaying the same actions in the same blocks.",
+              "",
               "| dynamics | actions | shielded replay CPU µs | bare replay CPU µs | shield "
-              "overhead CPU µs (median of rounds) | IQR | within "
-              f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---|"]
+              "overhead CPU µs (median of rounds) | IQR | of which reports µs | within "
+              f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---:|---|"]
     for row in section["shield"].values():
         if row.get("replay_overhead_us") is None:
             lines.append(f"| {row['mode']} | {row['actions']} | error: "
-                         f"{row.get('replay_error')} | | | | |")
+                         f"{row.get('replay_error')} | | | | | |")
             continue
         ok = {True: "yes", False: "**no**", None: "–"}[row["replay_within_budget"]]
+        reports = _med(row["replay_reports_us"]) if row.get("replay_reports_us") else "–"
         lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['replay_step_cpu_us'])} "
                      f"| {_med(row['replay_bare_cpu_us'])} | {_med(row['replay_overhead_us'])} "
-                     f"| {_iqr(row['replay_overhead_us'])} | {ok} |")
+                     f"| {_iqr(row['replay_overhead_us'])} | {reports} | {ok} |")
     lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
                                  "(observations, policy, env.step), CPU µs per step",
                                  "case").rstrip("\n")]

@@ -1231,9 +1231,10 @@ class SafetyShield(BaseParallelWrapper):
     the loop (``python -m benchmarks.step_rate --safety-only``, replay without timers, 6
     robots, ``"physics"`` with random actions, which scale ~4–5 of 6 robots a step): ~2 µs
     for the wrapper, the filter hook and the call, ~5 µs for the rule (:func:`plan_scale`:
-    the whole rule ~1.8 times and its term search ~4.5 times per robot), ~3.5 µs for the
-    reports (a dict per scaled robot: Python inside a step whose ~80 µs of env work has
-    cycled the caches costs several times what it costs in a tight loop).
+    the whole rule ~1.8 times and its term search ~4.5 times per robot), ~3 µs for the
+    reports (2.4 µs with DVC's commands, most robots sharing one dict: the per-robot loop
+    itself; Python inside a step whose ~80 µs of env work has cycled the caches costs several
+    times what it costs in a tight loop).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the
