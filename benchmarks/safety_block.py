@@ -209,16 +209,18 @@ class ShieldReplayLoop(Variant):
     def setup(self) -> None:
         from baselines.cases import make_policy
         from benchmarks.step_rate import _pool_of_actions
+        from swarm_env.wrappers import FLAG, SAFE_X, SAFE_Y
 
         shielded, bare = self.make_env(), self.make_env().unwrapped
         record = self.make_env()
+        unreported = self.make_env()
+        unreported._report = lambda infos, agents: None  # the same commands, no reports
         sent_log: list[dict[str, Any]] = []
         agents = list(record.possible_agents)
         pool = _pool_of_actions(record, agents, 512, seed=12345)
         policy = make_policy("adapted_rpso_dvc", record.unwrapped) if self.actions == "dvc" \
             else None
         self.episodes: list[tuple[dict[str, Any], list[dict], list[dict]]] = []
-        ends: list[Any] = []  # each recorded episode's final swarm metrics
         t = 0
         for k in range(REPLAY_EPISODES):
             kw = {"seed": k, "options": {"positions": self.start_positions[
@@ -245,10 +247,9 @@ class ShieldReplayLoop(Variant):
                 # as the given ones are (the env parses a list ~0.2 µs slower than an array,
                 # which would have stretched the bare side and hidden that much of the cost)
                 rows = record._out
-                sent_log.append({a: rows[j, 2:4].copy() if rows[j, 1] != 0.0
+                sent_log.append({a: rows[j, SAFE_X:SAFE_Y + 1].copy() if rows[j, FLAG] != 0.0
                                  else actions[a].copy() for j, a in enumerate(live)})
             end = record.unwrapped.swarm_metrics()
-            ends.append(end)
             bare.reset(**kw)
             same = True
             for sent in sent_log:
@@ -259,25 +260,22 @@ class ShieldReplayLoop(Variant):
             if not same or bare.agents or bare.swarm_metrics() != end:
                 raise RuntimeError(f"{self.name}: the bare env replaying the sent commands "
                                    f"left episode {k} elsewhere ({bare.swarm_metrics()} vs {end})")
-            self.episodes.append((kw, given, list(sent_log)))
-        unreported = self.make_env()
-        unreported._report = lambda infos, agents: None  # the same commands, no reports
-        for k, (kw, given, _) in enumerate(self.episodes):  # ... and the same episodes
-            unreported.reset(**kw)
+            unreported.reset(**kw)  # the shield without reports: the same episode, no report
             for actions in given:
                 infos = unreported.step(actions)[4]
             if unreported.agents or any("safety_shield" in i for i in infos.values()) \
-                    or unreported.unwrapped.swarm_metrics() != ends[k]:
+                    or unreported.unwrapped.swarm_metrics() != end:
                 raise RuntimeError(f"{self.name}: the shield without reports left episode {k} "
                                    "elsewhere, or reported")
+            self.episodes.append((kw, given, list(sent_log)))
         self.shielded, self.bare, self.unreported = shielded, bare, unreported
         self.meta["replay_episodes"] = len(self.episodes)
         self.meta["replay_steps"] = sum(len(g) for _, g, _ in self.episodes)
 
     def run(self, steps: int) -> dict[str, float]:
-        """``steps`` steps of both replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
-        steps, the two sides' order alternating block by block (so load that comes and goes
-        falls on both alike); each block timed as a whole (resets untimed)."""
+        """``steps`` steps of the three replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
+        steps, the sides' order rotating block by block (so load that comes and goes falls
+        on all alike); each block timed as a whole (resets untimed)."""
         shielded_env, bare_env, unreported = self.shielded, self.bare, self.unreported
         spent = [0.0, 0.0, 0.0]  # shielded, bare, shielded without reports
         done = 0

@@ -46,7 +46,9 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
     compiled function otherwise pays for); ``refcounts=False``: compiled without numba's
     reference-counting runtime, for a function that allocates no array (numba rejects one
     that does, at compilation): numba otherwise wraps every array an inlined callee takes in
-    an atomic increment and decrement, ~20 % of the safety rule's time; None without numba."""
+    an atomic increment and decrement, ~20 % of the safety rule's time (an inlined function
+    is compiled with its caller's setting, so the option applies to the others only); None
+    without numba."""
     if not AVAILABLE:
         return None
     namespace = {**fn.__globals__, **callees}

@@ -1326,11 +1326,10 @@ class SafetyShield(BaseParallelWrapper):
             self._kernel(commands, self._live_array, world.positions, world.velocities,
                          self._sensor.readings.distance, self._consts, self._out)
         except TypeError:  # the first call, or arguments of other types than the entry's
-            self._kernel = _jit.entry(shield_parsed_kernel, commands, self._live_array,
-                                      world.positions, world.velocities,
-                                      self._sensor.readings.distance, self._consts, self._out)
-            self._kernel(commands, self._live_array, world.positions, world.velocities,
-                         self._sensor.readings.distance, self._consts, self._out)
+            args = (commands, self._live_array, world.positions, world.velocities,
+                    self._sensor.readings.distance, self._consts, self._out)
+            self._kernel = _jit.entry(shield_parsed_kernel, *args)
+            self._kernel(*args)
         return commands
 
     def _report(self, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:
