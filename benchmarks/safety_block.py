@@ -15,9 +15,10 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
 ``replay``         the same cost without any timer inside the loop
                    (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
                    against the bare env replaying the commands the shield sent, whole loops on
-                   the CPU clock, the difference per step; and the share of the per-robot
-                   reports in it (a third env, shielded but reporting nothing, on the same
-                   actions)
+                   the CPU clock, the difference per step, split into the wrapper and the
+                   env's hook, the rule (the command filter) and the per-robot reports by two
+                   more shielded envs (one reporting nothing, one neither scaling nor
+                   reporting)
 ``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
                    of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
@@ -195,9 +196,14 @@ class ShieldReplayLoop(Variant):
     times ``steps`` steps of each on this thread's CPU clock in lockstep blocks of
     :data:`REPLAY_BLOCK` steps (the sides' order rotating), so no timer call falls inside a
     step; ``shield_seconds`` is the difference: the shield's whole cost (its Python and kernel
-    work, its method call) on identical episodes. A third side, a shield whose reports are
-    switched off (its ``_report`` a no-op; the same commands), replays the given actions too:
-    ``reports_seconds`` is the full shield's time less its, the reports' share of the cost.
+    work, its method call) on identical episodes. Two more sides split it: a shield whose
+    reports are switched off (its ``_report`` a no-op; the same commands) replays the given
+    actions, and a shield that neither scales nor reports (its command filter the identity,
+    so the env runs exactly the bare env's episode) replays the sent commands.
+    ``reports_seconds`` is the full shield's time less the first's (the reports' share),
+    ``rule_seconds`` the first's less the second's (the filter: its Python and the compiled
+    rule), ``hook_seconds`` the second's less the bare env's (the wrapper's step and the env's
+    filter hook).
     """
 
     def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, actions: str,
@@ -215,6 +221,9 @@ class ShieldReplayLoop(Variant):
         record = self.make_env()
         unreported = self.make_env()
         unreported._report = lambda infos, agents: None  # the same commands, no reports
+        hooked = self.make_env()  # the wrapper and the env's hook, no rule and no reports
+        hooked._report = lambda infos, agents: None
+        hooked._filter = lambda commands: commands
         sent_log: list[dict[str, Any]] = []
         agents = list(record.possible_agents)
         pool = _pool_of_actions(record, agents, 512, seed=12345)
@@ -267,29 +276,37 @@ class ShieldReplayLoop(Variant):
                     or unreported.unwrapped.swarm_metrics() != end:
                 raise RuntimeError(f"{self.name}: the shield without reports left episode {k} "
                                    "elsewhere, or reported")
+            hooked.reset(**kw)  # the hook alone on the sent commands: the bare env's episode
+            for sent in sent_log:
+                infos = hooked.step(sent)[4]
+            if hooked.agents or any("safety_shield" in i for i in infos.values()) \
+                    or hooked.unwrapped.swarm_metrics() != end:
+                raise RuntimeError(f"{self.name}: the shield without rule and reports left "
+                                   f"episode {k} elsewhere, or reported")
             self.episodes.append((kw, given, list(sent_log)))
-        self.shielded, self.bare, self.unreported = shielded, bare, unreported
+        self.shielded, self.bare, self.unreported, self.hooked = shielded, bare, unreported, hooked
         self.meta["replay_episodes"] = len(self.episodes)
         self.meta["replay_steps"] = sum(len(g) for _, g, _ in self.episodes)
 
     def run(self, steps: int) -> dict[str, float]:
-        """``steps`` steps of the three replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
+        """``steps`` steps of the four replays in lockstep, in blocks of :data:`REPLAY_BLOCK`
         steps, the sides' order rotating block by block (so load that comes and goes falls
         on all alike); each block timed as a whole (resets untimed)."""
-        shielded_env, bare_env, unreported = self.shielded, self.bare, self.unreported
-        spent = [0.0, 0.0, 0.0]  # shielded, bare, shielded without reports
+        # shielded, bare, shielded without reports, the wrapper and hook alone
+        envs = (self.shielded, self.bare, self.unreported, self.hooked)
+        spent = [0.0] * len(envs)
         done = 0
         while done < steps:
             kw, given, sent = self.episodes[self._episode % len(self.episodes)]
             self._episode += 1
-            for env in (shielded_env, bare_env, unreported):
+            for env in envs:
                 env.reset(**kw)
             n = min(len(given), steps - done)
+            sides = tuple(zip(range(len(envs)), (env.step for env in envs),
+                              (given, sent, given, sent), strict=True))
             for start in range(0, n, REPLAY_BLOCK):
                 stop = min(start + REPLAY_BLOCK, n)
                 self._block += 1
-                sides = ((0, shielded_env.step, given), (1, bare_env.step, sent),
-                         (2, unreported.step, given))
                 first = self._block % len(sides)
                 for side, step, actions in sides[first:] + sides[:first]:
                     c0 = _cpu()
@@ -298,7 +315,8 @@ class ShieldReplayLoop(Variant):
                     spent[side] += _cpu() - c0
             done += n
         return {"seconds": spent[0], "steps": steps, "bare_seconds": spent[1],
-                "shield_seconds": spent[0] - spent[1], "reports_seconds": spent[0] - spent[2]}
+                "shield_seconds": spent[0] - spent[1], "reports_seconds": spent[0] - spent[2],
+                "rule_seconds": spent[2] - spent[3], "hook_seconds": spent[3] - spent[1]}
 
 
 class CaseLoop(DVCLoop):
@@ -390,6 +408,8 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 "replay_error": rep.get("error"), "replay_step_cpu_us": rep.get("us_per_step"),
                 "replay_bare_cpu_us": rep.get("bare_us_per_step"), "replay_overhead_us": rover,
                 "replay_reports_us": rep.get("reports_us_per_step"),
+                "replay_rule_us": rep.get("rule_us_per_step"),
+                "replay_hook_us": rep.get("hook_us_per_step"),
                 "replay_within_budget": (rover["median"] <= SHIELD_BUDGET_US
                                          if rover and "median" in rover else None),
             })
@@ -427,22 +447,29 @@ def safety_markdown(section: dict[str, Any]) -> str:
               f"({REPLAY_EPISODES} recorded episodes, the same seeds; the bare replay is checked "
               "to end every episode where the shielded run did), timed on the CPU clock in "
               f"lockstep blocks of {REPLAY_BLOCK} steps whose order alternates; the overhead is "
-              "the difference per step. Of which reports: the full shield less a shield with its "
-              "per-robot reports switched off, replaying the same actions in the same blocks.",
+              "the difference per step. It is split by two more sides in the same blocks: a "
+              "shield with its per-robot reports switched off (the same actions: of which "
+              "reports = the full shield less it) and a shield that neither scales nor reports "
+              "(its command filter the identity, on the sent commands: of which wrapper and "
+              "hook = it less the bare env; of which rule = the shield without reports less "
+              "it: the filter's Python and the compiled rule).",
               "",
               "| dynamics | actions | shielded replay CPU µs | bare replay CPU µs | shield "
-              "overhead CPU µs (median of rounds) | IQR | of which reports µs | within "
-              f"{_fmt(section['shield_budget_us'])} µs |", "|---|---|---:|---:|---:|---:|---:|---|"]
+              "overhead CPU µs (median of rounds) | IQR | of which wrapper and hook µs | of "
+              "which rule µs | of which reports µs | within "
+              f"{_fmt(section['shield_budget_us'])} µs |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for row in section["shield"].values():
         if row.get("replay_overhead_us") is None:
             lines.append(f"| {row['mode']} | {row['actions']} | error: "
-                         f"{row.get('replay_error')} | | | | | |")
+                         f"{row.get('replay_error')} | | | | | | | |")
             continue
         ok = {True: "yes", False: "**no**", None: "–"}[row["replay_within_budget"]]
-        reports = _med(row["replay_reports_us"]) if row.get("replay_reports_us") else "–"
+        split = " | ".join(_med(row[k]) if row.get(k) else "–" for k in (
+            "replay_hook_us", "replay_rule_us", "replay_reports_us"))
         lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['replay_step_cpu_us'])} "
                      f"| {_med(row['replay_bare_cpu_us'])} | {_med(row['replay_overhead_us'])} "
-                     f"| {_iqr(row['replay_overhead_us'])} | {reports} | {ok} |")
+                     f"| {_iqr(row['replay_overhead_us'])} | {split} | {ok} |")
     lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
                                  "(observations, policy, env.step), CPU µs per step",
                                  "case").rstrip("\n")]

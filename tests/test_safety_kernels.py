@@ -540,13 +540,18 @@ def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> No
         assert row["replay_error"] is None
         shielded, bare = row["replay_step_cpu_us"]["median"], row["replay_bare_cpu_us"]["median"]
         assert 0 < bare and 0 < shielded and row["replay_overhead_us"]["n"] == 1
-        assert row["replay_reports_us"]["n"] == 1  # the shield less one without reports
+        # split three ways: the wrapper and hook, the rule, the reports (each one round)
+        parts = [row[f"replay_{k}_us"] for k in ("hook", "rule", "reports")]
+        assert all(p["n"] == 1 for p in parts)
+        assert sum(p["median"] for p in parts) == pytest.approx(
+            row["replay_overhead_us"]["median"])
     ratios = section["dvc_safe"]["rows"]
     assert ratios["dvcsafe_physics"]["ratio"]["n"] == 1
     assert ratios["dvcsaferobots_physics"]["ratio"]["n"] == 1
     text = safety_markdown(section)
     assert "shield overhead" in text and "DVC-safe ÷ DVC" in text
     assert "replaying recorded actions" in text and "of which reports" in text
+    assert "of which wrapper and hook" in text and "of which rule" in text
 
 
 def test_the_shield_replay_refuses_a_bare_env_that_does_not_replay_the_episode() -> None:
