@@ -14,8 +14,11 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    the issue's budget of 10 µs per step (:data:`SHIELD_BUDGET_US`)
 ``replay``         the same cost without any timer inside the loop
                    (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
-                   against the bare env replaying the commands the shield sent, whole loops on
-                   the CPU clock, the difference per step, split into the wrapper and the
+                   against the bare env replaying the commands the shield sent (random
+                   actions, DVC's commands, and the commands of the committed PPO model
+                   trained behind the shield, :data:`PPO_MODEL`, through its VelocityBounds),
+                   whole loops on the CPU clock, the difference per step, split into the
+                   wrapper and the
                    env's hook, the rule (the command filter) and the per-robot reports by two
                    more shielded envs (one reporting nothing, one neither scaling nor
                    reporting)
@@ -40,6 +43,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -67,6 +71,10 @@ SAFE_BUDGET = 1.2  # issue 13: DVC-safe costs at most 1.2x DVC per step
 REPLAY_EPISODES = 2  # recorded episodes the replay measurement cycles through
 REPLAY_BLOCK = 50  # steps per timed block of the replay (the two sides alternate block by block)
 MODES = ("ideal", "physics")
+REPLAY_ACTIONS = ("random", "dvc", "ppo")  # the replay's action sources
+IN_LOOP_ACTIONS = ("random", "dvc")  # the in-loop timed ones (ShieldRandomLoop, ShieldDVCLoop)
+# the committed PPO model trained behind the shield (agents.train --shield; results/ppo_shield)
+PPO_MODEL = Path(__file__).resolve().parent.parent / "results" / "ppo_shield"
 
 
 def _shielded(**kw: Any) -> Callable[[], Any]:
@@ -77,6 +85,16 @@ def _shielded(**kw: Any) -> Callable[[], Any]:
         return SafetyShield(swarm_env.parallel_env(**kw))
 
     return make
+
+
+def _ppo(mode: str) -> Callable[[], tuple[Any, Any]]:
+    """The committed shield-trained PPO model's env (its shield in the loop) and policy."""
+    def load() -> tuple[Any, Any]:
+        from agents.policy import load_model_case
+
+        return load_model_case(PPO_MODEL, {"dynamics": mode}, shield=True)
+
+    return load
 
 
 _cpu = time.thread_time  # this thread's CPU seconds: not stretched by other processes' load
@@ -207,50 +225,103 @@ class ShieldReplayLoop(Variant):
     """
 
     def __init__(self, name: str, group: str, make_env: Callable[[], Any], *, actions: str,
-                 start_positions: Sequence[np.ndarray], label: str = "") -> None:
+                 start_positions: Sequence[np.ndarray], label: str = "",
+                 model: Callable[[], tuple[Any, Any]] | None = None) -> None:
         super().__init__(name=name, group=group, label=label)
+        if actions not in REPLAY_ACTIONS or (actions == "ppo") != (model is not None):
+            raise ValueError(f"actions must be one of {REPLAY_ACTIONS} (a model for 'ppo' "
+                             f"only), got {actions!r} with model={model!r}")
         self.make_env, self.actions, self.start_positions = make_env, actions, start_positions
+        self.model = model
         self._episode = self._block = 0
 
-    def setup(self) -> None:
+    def _recorder(self) -> tuple[Any, Callable[[Any], Any], Callable[[Any], Any], list[dict]]:
+        """``(shield, reset, step, given)``: the shield the recorded episodes run through,
+        reset(kw) -> observations and step(observations) -> observations of the loop that
+        drives it, and the list each step appends the actions the shield was given to. For
+        ``"ppo"`` the loop is the trained model's own (its VelocityBounds around the shield,
+        ``agents.policy.load_model_case``); else the shield itself, stepped with the pool's
+        random actions or DVC's commands."""
+        given: list[dict] = []
+        if self.model is not None:
+            from swarm_env.wrappers import SafetyShield
+
+            outer, policy = self.model()
+            shield = outer
+            while not isinstance(shield, SafetyShield):
+                shield = shield.env
+            inner_step = shield.step
+
+            def capture(actions: Any) -> Any:  # what reaches the shield, as it arrives
+                given.append({a: np.array(v, copy=True) for a, v in actions.items()})
+                return inner_step(actions)
+
+            shield.step = capture
+
+            def reset(kw: dict[str, Any]) -> Any:
+                obs = outer.reset(**kw)[0]
+                policy.reset(kw["seed"])
+                return obs
+
+            def step(obs: Any) -> Any:
+                live = outer.agents
+                out = policy(np.stack([obs[a] for a in live]))
+                return outer.step({a: out[i] for i, a in enumerate(live)})[0]
+
+            return shield, reset, step, given
         from baselines.cases import make_policy
         from benchmarks.step_rate import _pool_of_actions
+
+        shield = self.make_env()
+        agents = list(shield.possible_agents)
+        pool = _pool_of_actions(shield, agents, 512, seed=12345)
+        dvc = make_policy("adapted_rpso_dvc", shield.unwrapped) if self.actions == "dvc" \
+            else None
+        count = [0]
+
+        def reset_own(kw: dict[str, Any]) -> Any:
+            obs = shield.reset(**kw)[0]
+            if dvc is not None:
+                dvc.reset(kw["seed"])
+            return obs
+
+        def step_own(obs: Any) -> Any:
+            live = shield.agents
+            if dvc is None:
+                actions = pool[count[0] % len(pool)]
+                count[0] += 1
+                if len(live) != len(agents):
+                    actions = {a: actions[a] for a in live}
+            else:
+                commands = dvc(np.stack([obs[a] for a in live]))
+                actions = {a: commands[i].copy() for i, a in enumerate(live)}
+            given.append(actions)
+            return shield.step(actions)[0]
+
+        return shield, reset_own, step_own, given
+
+    def setup(self) -> None:
         from swarm_env.wrappers import FLAG, SAFE_X, SAFE_Y
 
         shielded, bare = self.make_env(), self.make_env().unwrapped
-        record = self.make_env()
         unreported = self.make_env()
         unreported._report = lambda infos, agents: None  # the same commands, no reports
         hooked = self.make_env()  # the wrapper and the env's hook, no rule and no reports
         hooked._report = lambda infos, agents: None
         hooked._filter = lambda commands: commands
+        record, reset, step, given_log = self._recorder()
         sent_log: list[dict[str, Any]] = []
-        agents = list(record.possible_agents)
-        pool = _pool_of_actions(record, agents, 512, seed=12345)
-        policy = make_policy("adapted_rpso_dvc", record.unwrapped) if self.actions == "dvc" \
-            else None
         self.episodes: list[tuple[dict[str, Any], list[dict], list[dict]]] = []
-        t = 0
         for k in range(REPLAY_EPISODES):
             kw = {"seed": k, "options": {"positions": self.start_positions[
                 k % len(self.start_positions)]}}
-            obs, _ = record.reset(**kw)
-            if policy is not None:
-                policy.reset(k)
-            given: list[dict] = []
+            obs = reset(kw)
+            given_log.clear()
             sent_log.clear()
             while record.agents:
                 live = record.agents
-                if policy is None:
-                    actions = pool[t % len(pool)]
-                    t += 1
-                    if len(live) != len(agents):
-                        actions = {a: actions[a] for a in live}
-                else:
-                    commands = policy(np.stack([obs[a] for a in live]))
-                    actions = {a: commands[i].copy() for i, a in enumerate(live)}
-                given.append(actions)
-                obs = record.step(actions)[0]
+                obs = step(obs)
+                actions = given_log[-1]
                 # what the robots were sent: the kernel's float64 command where it scaled
                 # (rows in the live agents' order), the given action elsewhere; each an array
                 # as the given ones are (the env parses a list ~0.2 µs slower than an array,
@@ -258,6 +329,7 @@ class ShieldReplayLoop(Variant):
                 rows = record._out
                 sent_log.append({a: rows[j, SAFE_X:SAFE_Y + 1].copy() if rows[j, FLAG] != 0.0
                                  else actions[a].copy() for j, a in enumerate(live)})
+            given = list(given_log)
             end = record.unwrapped.swarm_metrics()
             bare.reset(**kw)
             same = True
@@ -368,11 +440,12 @@ def safety_variants(settings: Settings, starts: list[np.ndarray]) -> list[Varian
                                     label=f"{mode}, shield, random actions"))
         out.append(ShieldDVCLoop(f"shield_{mode}_dvc", "safety", _shielded(dynamics=mode),
                                  start_positions=starts, label=f"{mode}, shield, DVC"))
-        for actions in ("random", "dvc"):
+        for actions in REPLAY_ACTIONS:
             out.append(ShieldReplayLoop(f"replay_{mode}_{actions}", "safety",
                                         _shielded(dynamics=mode), actions=actions,
                                         start_positions=starts,
-                                        label=f"{mode}, shield replay, {actions}"))
+                                        label=f"{mode}, shield replay, {actions}",
+                                        model=_ppo(mode) if actions == "ppo" else None))
         for prefix, case, kw in (("dvc", "adapted_rpso_dvc", {}),
                                  ("dvcsafe", "adapted_rpso_dvc_safe", {}),
                                  ("dvcsaferobots", "adapted_rpso_dvc_safe",
@@ -389,7 +462,9 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
     shield: dict[str, Any] = {}
     modes = tuple(m for m in MODES if f"dvc_{m}" in res)
     for mode in modes:
-        for actions in ("random", "dvc"):
+        for actions in REPLAY_ACTIONS:
+            if f"shield_{mode}_{actions}" not in res and f"replay_{mode}_{actions}" not in res:
+                continue
             r = res.get(f"shield_{mode}_{actions}", {})
             over = r.get("shield_cpu_us_per_step")
             shield[f"{mode}_{actions}"] = {
@@ -434,6 +509,8 @@ def safety_markdown(section: dict[str, Any]) -> str:
              f"{_fmt(section['shield_budget_us'])} µs (CPU) |",
              "|---|---|---:|---:|---:|---:|---:|---|"]
     for row in section["shield"].values():
+        if row["actions"] not in IN_LOOP_ACTIONS:  # replayed only
+            continue
         if row["overhead_us"] is None:
             lines.append(f"| {row['mode']} | {row['actions']} | error: {row['error']} "
                          "| | | | | |")

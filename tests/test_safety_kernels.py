@@ -531,11 +531,13 @@ def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> No
     variants = safety_variants(settings, default_start_positions(1))
     run_interleaved(variants, settings, log=lambda _: None)
     section = safety_section({v.name: v.result() for v in variants})
-    for key in ("physics_random", "physics_dvc"):
+    assert set(section["shield"]) == {"physics_random", "physics_dvc", "physics_ppo"}
+    for key in ("physics_random", "physics_dvc", "physics_ppo"):
         row = section["shield"][key]
-        assert row["error"] is None
-        step, inner = row["step_us"]["median"], row["env_us"]["median"]
-        assert 0 < inner < step and row["overhead_us"]["n"] == 1
+        if key != "physics_ppo":  # PPO's commands are replayed only
+            assert row["error"] is None
+            step, inner = row["step_us"]["median"], row["env_us"]["median"]
+            assert 0 < inner < step and row["overhead_us"]["n"] == 1
         # the replay: its setup checked the bare env ends every episode as the shielded run
         assert row["replay_error"] is None
         shielded, bare = row["replay_step_cpu_us"]["median"], row["replay_bare_cpu_us"]["median"]
@@ -552,6 +554,7 @@ def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> No
     assert "shield overhead" in text and "DVC-safe ÷ DVC" in text
     assert "replaying recorded actions" in text and "of which reports" in text
     assert "of which wrapper and hook" in text and "of which rule" in text
+    assert "| physics | ppo |" in text
 
 
 def test_the_shield_replay_refuses_a_bare_env_that_does_not_replay_the_episode() -> None:
@@ -571,3 +574,16 @@ def test_the_shield_replay_refuses_a_bare_env_that_does_not_replay_the_episode()
                             start_positions=default_start_positions(1))
     with pytest.raises(RuntimeError, match="left episode 0 elsewhere"):
         loop.setup()
+
+
+def test_the_shield_replay_names_a_bad_action_source() -> None:
+    """An action source the replay does not know, or PPO without its model, is refused."""
+    from benchmarks.safety_block import ShieldReplayLoop
+    from benchmarks.step_rate import default_start_positions
+
+    starts = default_start_positions(1)
+    with pytest.raises(ValueError, match="'greedy'"):
+        ShieldReplayLoop("replay", "safety", SafetyShield, actions="greedy",
+                         start_positions=starts)
+    with pytest.raises(ValueError, match="'ppo'"):
+        ShieldReplayLoop("replay", "safety", SafetyShield, actions="ppo", start_positions=starts)
