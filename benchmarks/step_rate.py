@@ -610,8 +610,8 @@ def run_block(settings: Settings, out_dir: Path, name: str,
               name: section_of({v.name: v.result() for v in variants})}
     (out_dir / f"{name}.json").write_text(json.dumps(report, indent=1))
     m = machine
-    text = (f"`{report['command']}` — {m['date']}, {m['cpu_count']} CPUs, load average "
-            f"{_fmt((m.get('loadavg_start') or [math.nan])[0])} at start, "
+    text = (f"`{report['command']}` — {m['date']}, {m['cpu_count']} CPUs ({m['cpu_model']}), "
+            f"load average {_fmt((m.get('loadavg_start') or [math.nan])[0])} at start, "
             f"{_fmt((m.get('loadavg_end') or [math.nan])[0])} at end; "
             f"{settings.repeats} interleaved rounds.\n\n" + markdown_of(report[name]))
     (out_dir / f"{name}.md").write_text(text)
