@@ -29,7 +29,7 @@ test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow"
 
 reproduce: install
-	$(BIN)/python -m baselines.reproduce --out results $(REPRODUCE_ARGS)
+	$(BIN)/python -m baselines.reproduce --out results --bounds 20 $(REPRODUCE_ARGS)
 
 # The scenario studies (SPEC section 10) at their documented repeats; resumable (finished
 # studies and cells are kept): see baselines/suite.py and results/suite/README.md.

@@ -19,7 +19,8 @@ mode               env and controllers
                    separates what the retuning does from what the wheels do
 =================  ==========================================================================
 
-``make reproduce`` runs ``ideal``, ``physics`` and ``mecanum``; ``--modes`` picks others.
+``make reproduce`` runs every mode and ``--bounds 20`` (about three minutes on two cores), so
+the committed ``results/summary.md`` is what it writes; ``--modes`` picks a subset.
 With the mecanum mode the paper's Gazebo claims are checked on it (:func:`gazebo_claims`),
 and with more than one model a comparison table of every case is written.
 ``--bounds`` measures the speed and acceleration the robots execute under the adapted
@@ -70,7 +71,7 @@ MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
     "ideal_tuned": ({"dynamics": "ideal"},
                     PolicyParams(desired_speed=mecanum_desired_speed(RobotConfig.max_speed))),
 }
-DEFAULT_MODES: tuple[str, ...] = ("ideal", "physics", "mecanum")
+DEFAULT_MODES: tuple[str, ...] = tuple(MODES)  # every mode: summary.md is the whole page
 TITLES: dict[str, str] = {
     "ideal": "Results — ideal dynamics",
     "physics": "Results — physics dynamics (holonomic robots)",
@@ -166,10 +167,11 @@ def paired_table(out: Path, modes: Sequence[str], base: str = "ideal",
                  resamples: int = 2000) -> str:
     """Per case, each mode minus ``base`` on the same seeds (same starts, same policy draws):
     the mean paired difference of the final fitness and of the collided count with a 95 %
-    bootstrap interval (``resamples`` resamples of the seeds, seeded). An interval that
-    excludes 0 is a difference the 100 episodes resolve; one that holds 0 is not."""
+    bootstrap interval (``resamples`` resamples of the seeds). An interval that excludes 0 is
+    a difference the 100 episodes resolve; one that holds 0 is not. Each cell resamples from
+    its own stream (seeded by the mode's and the case's place in :data:`MODES` and
+    ``TABLE1_CASES``), so a cell's interval does not depend on which other modes were run."""
     ref = _episodes(out / base / "episodes.csv")
-    rng = np.random.default_rng(0)
     others = [m for m in modes if m != base and (out / m / "episodes.csv").exists()]
     rows = [f"Mode − {base}, same seeds: mean Δ final fitness in m [95 % bootstrap interval]; "
             "mean Δ collided robots [interval].\n",
@@ -183,6 +185,8 @@ def paired_table(out: Path, modes: Sequence[str], base: str = "ideal",
                 cells.append("–")
                 continue
             d = np.array([np.subtract(data[m][case, s], ref[case, s]) for s in seeds])
+            rng = np.random.default_rng(np.random.SeedSequence(
+                0, spawn_key=(list(MODES).index(m), TABLE1_CASES.index(case))))
             picks = rng.integers(0, len(d), size=(resamples, len(d)))
             boot = d[picks].mean(axis=1)
             lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
@@ -326,7 +330,8 @@ def _reproduce(args: argparse.Namespace, backend: Backend) -> int:
     """Run (or, with ``--report-only``, re-read) every mode and write the pages."""
     args.out.mkdir(parents=True, exist_ok=True)
     pages = ["# Paper reproduction: Table 1's seven cases\n",
-             "Made by `make reproduce` (`python -m baselines.reproduce`). Cases are named by "
+             "Made by `make reproduce` (`python -m baselines.reproduce --bounds 20`: every "
+             "mode, 100 repeats). Cases are named by "
              "ρ = c3/(c1 + c2): Table 1's printed labels are swapped (SPEC section 4).\n"]
     summaries = {}
     for mode in args.modes:

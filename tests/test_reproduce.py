@@ -49,3 +49,23 @@ def test_an_interrupted_reproduction_keeps_its_episodes_and_resumes(tmp_path):
     again = _run(out, "--resume")
     assert again.returncode == 0 and "already complete" in again.stderr
     assert (out / "ideal" / "episodes.csv").read_bytes() == before
+
+
+def test_a_paired_cell_does_not_depend_on_the_other_modes():
+    """Each cell of the paired table resamples from its own stream: the physics column is the
+    same whether the table holds every mode or only ideal and physics (the committed
+    episodes), and the intervals hold their means."""
+    from baselines.reproduce import MODES, paired_table
+
+    def physics_cells(modes: list[str]) -> list[str]:
+        rows = [r for r in paired_table(ROOT / "results", modes).splitlines()
+                if r.startswith("| ") and "RPSO" in r]
+        return [r.strip("| ").split(" | ")[1] for r in rows]
+
+    alone, beside = physics_cells(["ideal", "physics"]), physics_cells(list(MODES))
+    assert alone == beside and len(alone) == 7
+    for cell in alone:  # "+0.83 [+0.36, +1.30]; +0.01 [-0.12, +0.15]"
+        for part in cell.split("; "):
+            mean, lo, hi = (float(x) for x in part.replace("[", "").replace("]", "")
+                            .replace(",", "").split())
+            assert lo <= mean <= hi
