@@ -18,10 +18,9 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    actions, DVC's commands, and the commands of the committed PPO model
                    trained behind the shield, :data:`PPO_MODEL`, through its VelocityBounds),
                    whole loops on the CPU clock, the difference per step, split into the
-                   wrapper and the
-                   env's hook, the rule (the command filter) and the per-robot reports by two
-                   more shielded envs (one reporting nothing, one neither scaling nor
-                   reporting)
+                   wrapper and the env's hook, the rule (the command filter) and the
+                   per-robot reports by two more shielded envs (one reporting nothing, one
+                   neither scaling nor reporting)
 ``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
                    of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
