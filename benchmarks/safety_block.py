@@ -16,11 +16,11 @@ on the default course with 6 robots, in both dynamics, interleaved with the rest
                    (:class:`ShieldReplayLoop`): the shielded env replaying recorded actions
                    against the bare env replaying the commands the shield sent (random
                    actions, DVC's commands, and the commands of the committed PPO model
-                   trained behind the shield, :data:`PPO_MODEL`, through its VelocityBounds),
-                   whole loops on the CPU clock, the difference per step, split into the
-                   wrapper and the env's hook, the rule (the command filter) and the
-                   per-robot reports by two more shielded envs (one reporting nothing, one
-                   neither scaling nor reporting)
+                   trained behind the shield, ``baselines.safety.PPO_SHIELD_MODEL``,
+                   through its VelocityBounds), whole loops on the CPU clock, the difference
+                   per step, split into the wrapper and the env's hook, the rule (the command
+                   filter) and the per-robot reports by two more shielded envs (one reporting
+                   nothing, one neither scaling nor reporting)
 ``dvc_safe``       the whole control loop (stacking the observations, the policy, ``env.step``)
                    of ``adapted_rpso_dvc_safe`` per round ÷ the same loop of ``adapted_rpso_dvc``
                    (:func:`~benchmarks.step_rate.ratio_section`), on the default env and on the
@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -72,8 +71,6 @@ REPLAY_BLOCK = 50  # steps per timed block of the replay (the two sides alternat
 MODES = ("ideal", "physics")
 REPLAY_ACTIONS = ("random", "dvc", "ppo")  # the replay's action sources
 IN_LOOP_ACTIONS = ("random", "dvc")  # the in-loop timed ones (ShieldRandomLoop, ShieldDVCLoop)
-# the committed PPO model trained behind the shield (agents.train --shield; results/ppo_shield)
-PPO_MODEL = Path(__file__).resolve().parent.parent / "results" / "ppo_shield"
 
 
 def _shielded(**kw: Any) -> Callable[[], Any]:
@@ -90,10 +87,27 @@ def _ppo(mode: str) -> Callable[[], tuple[Any, Any]]:
     """The committed shield-trained PPO model's env (its shield in the loop) and policy."""
     def load() -> tuple[Any, Any]:
         from agents.policy import load_model_case
+        from baselines.safety import PPO_SHIELD_MODEL
 
-        return load_model_case(PPO_MODEL, {"dynamics": mode}, shield=True)
+        return load_model_case(PPO_SHIELD_MODEL, {"dynamics": mode}, shield=True)
 
     return load
+
+
+class _PoolPolicy:
+    """The policy interface over pre-sampled action dicts: each call returns the next dict's
+    actions of the env's live agents, in order, the pool cycling across episodes."""
+
+    def __init__(self, env: Any, pool: Sequence[dict[str, np.ndarray]]) -> None:
+        self.env, self.pool, self.calls = env, pool, 0
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to re-seed: the pool was sampled beforehand."""
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        actions = self.pool[self.calls % len(self.pool)]
+        self.calls += 1
+        return np.stack([actions[a] for a in self.env.agents])
 
 
 _cpu = time.thread_time  # this thread's CPU seconds: not stretched by other processes' load
@@ -237,67 +251,45 @@ class ShieldReplayLoop(Variant):
     def _recorder(self) -> tuple[Any, Callable[[Any], Any], Callable[[Any], Any], list[dict]]:
         """``(shield, reset, step, given)``: the shield the recorded episodes run through,
         reset(kw) -> observations and step(observations) -> observations of the loop that
-        drives it, and the list each step appends the actions the shield was given to. For
-        ``"ppo"`` the loop is the trained model's own (its VelocityBounds around the shield,
-        ``agents.policy.load_model_case``); else the shield itself, stepped with the pool's
-        random actions or DVC's commands."""
-        given: list[dict] = []
+        drives it, and the list each shield step appends the actions it was given to (copies,
+        as they arrive). For ``"ppo"`` the loop is the trained model's own (its VelocityBounds
+        around the shield, ``agents.policy.load_model_case``); else the shield itself, driven
+        by DVC or by the pool of random actions."""
+        from swarm_env.wrappers import SafetyShield
+
         if self.model is not None:
-            from swarm_env.wrappers import SafetyShield
-
             outer, policy = self.model()
-            shield = outer
-            while not isinstance(shield, SafetyShield):
-                shield = shield.env
-            inner_step = shield.step
+        else:
+            from baselines.cases import make_policy
+            from benchmarks.step_rate import _pool_of_actions
 
-            def capture(actions: Any) -> Any:  # what reaches the shield, as it arrives
-                given.append({a: np.array(v, copy=True) for a, v in actions.items()})
-                return inner_step(actions)
+            outer = self.make_env()
+            policy = make_policy("adapted_rpso_dvc", outer.unwrapped) if self.actions == "dvc" \
+                else _PoolPolicy(outer, _pool_of_actions(outer, list(outer.possible_agents),
+                                                         512, seed=12345))
+        shield = outer
+        while not isinstance(shield, SafetyShield):
+            shield = shield.env
+        given: list[dict] = []
+        inner_step = shield.step
 
-            shield.step = capture
+        def capture(actions: Any) -> Any:  # what reaches the shield, as it arrives
+            given.append({a: np.array(v, copy=True) for a, v in actions.items()})
+            return inner_step(actions)
 
-            def reset(kw: dict[str, Any]) -> Any:
-                obs = outer.reset(**kw)[0]
-                policy.reset(kw["seed"])
-                return obs
+        shield.step = capture
 
-            def step(obs: Any) -> Any:
-                live = outer.agents
-                out = policy(np.stack([obs[a] for a in live]))
-                return outer.step({a: out[i] for i, a in enumerate(live)})[0]
-
-            return shield, reset, step, given
-        from baselines.cases import make_policy
-        from benchmarks.step_rate import _pool_of_actions
-
-        shield = self.make_env()
-        agents = list(shield.possible_agents)
-        pool = _pool_of_actions(shield, agents, 512, seed=12345)
-        dvc = make_policy("adapted_rpso_dvc", shield.unwrapped) if self.actions == "dvc" \
-            else None
-        count = [0]
-
-        def reset_own(kw: dict[str, Any]) -> Any:
-            obs = shield.reset(**kw)[0]
-            if dvc is not None:
-                dvc.reset(kw["seed"])
+        def reset(kw: dict[str, Any]) -> Any:
+            obs = outer.reset(**kw)[0]
+            policy.reset(kw["seed"])
             return obs
 
-        def step_own(obs: Any) -> Any:
-            live = shield.agents
-            if dvc is None:
-                actions = pool[count[0] % len(pool)]
-                count[0] += 1
-                if len(live) != len(agents):
-                    actions = {a: actions[a] for a in live}
-            else:
-                commands = dvc(np.stack([obs[a] for a in live]))
-                actions = {a: commands[i].copy() for i, a in enumerate(live)}
-            given.append(actions)
-            return shield.step(actions)[0]
+        def step(obs: Any) -> Any:
+            live = outer.agents
+            out = policy(np.stack([obs[a] for a in live]))
+            return outer.step({a: out[i] for i, a in enumerate(live)})[0]
 
-        return shield, reset_own, step_own, given
+        return shield, reset, step, given
 
     def setup(self) -> None:
         from swarm_env.wrappers import FLAG, SAFE_X, SAFE_Y
