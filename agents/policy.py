@@ -41,6 +41,7 @@ SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which.
 from __future__ import annotations
 
 import json
+import math
 import pickle
 import re
 import zipfile
@@ -51,6 +52,7 @@ from typing import Any
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from swarm_env import _jit
 from swarm_env.config import SwarmConfig
 
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
@@ -159,23 +161,120 @@ class ObsNormalizer:
 _ACTIVATIONS = ("Tanh", "ReLU")
 
 
+_LINEAR, _TANH, _RELU = 0, 1, 2  # a layer's activation in the actor's kernel table
+_ACTIVATION_CODE = {None: _LINEAR, "Tanh": _TANH, "ReLU": _RELU}
+
+
+def _mlp_forward(obs, packed, table, out):  # noqa: ANN001, ANN202
+    """The MLP's forward pass for the float32 rows ``obs`` into ``out`` (n, last width), one
+    fixed sequence of IEEE operations: per layer l (``table[l]`` = width in, width out,
+    offset of Wᵀ (in × out, row by row), offset of the bias, activation code) and per output j,
+    acc_j = Σ_k x_k·W[j, k] summed in float64 in the order k = 0, 1, … (each product of two
+    float32 values is exact in float64), + b_j, rounded to float32; then tanh (the C library's,
+    in float64, rounded to float32) or max(·, 0). Rows are independent and the loop over j is
+    elementwise, so a vectorized and a scalar compilation give the same bits: there is no
+    reduction whose order a compiler or a BLAS could choose (torch's sgemm chooses it by CPU)."""
+    n = obs.shape[0]
+    width = 1
+    for layer in range(table.shape[0]):
+        width = max(width, table[layer, 0], table[layer, 1])
+    x = np.empty(width)
+    acc = np.empty(width)
+    for i in range(n):
+        n_in = table[0, 0]
+        for k in range(n_in):
+            x[k] = np.float64(obs[i, k])
+        for layer in range(table.shape[0]):
+            n_in = table[layer, 0]
+            n_out = table[layer, 1]
+            w = table[layer, 2]
+            b = table[layer, 3]
+            kind = table[layer, 4]
+            for j in range(n_out):
+                acc[j] = 0.0
+            for k in range(n_in):
+                xk = x[k]
+                row = w + k * n_out
+                for j in range(n_out):
+                    acc[j] += xk * packed[row + j]
+            for j in range(n_out):
+                y = np.float64(np.float32(acc[j] + packed[b + j]))
+                if kind == _TANH:
+                    y = np.float64(np.float32(math.tanh(y)))
+                elif kind == _RELU and not y > 0.0:
+                    y = 0.0
+                x[j] = y
+        for j in range(table[table.shape[0] - 1, 1]):
+            out[i, j] = np.float32(x[j])
+
+
+_mlp_forward_kernel = _jit.jit(_mlp_forward)
+
+
+def _mlp_forward_numpy(obs: np.ndarray, packed: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """:func:`_mlp_forward` without numba: the same operations in the same order, vectorized
+    over rows and outputs only (NumPy's elementwise float64 products and sums round as the
+    scalar ones; ``math.tanh`` element by element, since NumPy's own tanh is CPU-dispatched)."""
+    x = obs.astype(np.float64)
+    tanh = np.frompyfunc(math.tanh, 1, 1)
+    for n_in, n_out, w, b, kind in table.tolist():
+        weight = packed[w:w + n_in * n_out].reshape(n_in, n_out)
+        acc = np.zeros((x.shape[0], n_out))
+        for k in range(n_in):
+            acc += x[:, k:k + 1] * weight[k]
+        y = (acc + packed[b:b + n_out]).astype(np.float32).astype(np.float64)
+        if kind == _TANH:
+            y = tanh(y).astype(np.float64).astype(np.float32).astype(np.float64)
+        elif kind == _RELU:
+            y = np.where(y > 0.0, y, 0.0)
+        x = y
+    return x.astype(np.float32)
+
+
 class DeterministicActor:
-    """``predict(observations, deterministic=True)`` of an SB3 PPO/A2C MLP policy, bit for bit.
+    """``predict(observations, deterministic=True)`` of an SB3 PPO/A2C MLP policy, computed the
+    same way on every CPU.
 
     ``ActorCriticPolicy.predict`` with ``deterministic=True`` returns the Gaussian's mean
     ``action_net(policy_net(flatten(obs)))``, clipped to the action space's bounds (the policy
-    does not squash). This class computes exactly that: the same ``torch.nn.functional`` kernels
-    (``linear``, ``tanh``/``relu``) on the same float32 batch, without autograd, then the same
-    ``np.clip`` in float32. It holds detached copies of the weights taken at construction, so a
-    model trained further afterwards needs a new actor.
+    does not squash). This class computes that network on the same float32 weights and
+    inputs, each layer's outputs rounded to float32 as torch's are, but in one fixed order of
+    IEEE operations (:func:`_mlp_forward`: float64 sums in input order, the C library's tanh)
+    instead of torch's sgemm, whose summation order MKL picks by CPU: the same observations
+    give the same actions bit for bit on an Intel Xeon and an AMD EPYC (torch's differ there in
+    the last float32 bits, and chaotic episodes then part within a few hundred steps). Against
+    ``predict`` the actions differ by a float32 rounding or two (~1e-7 on actions of order 1;
+    tested). It holds its own copy of the weights, taken at construction, so a model trained
+    further afterwards needs a new actor.
     """
 
-    def __init__(self, layers: list[tuple[Any, Any, str | None]], low: np.ndarray,
-                 high: np.ndarray, action_shape: tuple[int, ...]) -> None:
-        import torch
-
-        self._torch = torch
-        self.layers = layers  # (weight, bias, activation after it or None)
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str | None]],
+                 low: np.ndarray, high: np.ndarray, action_shape: tuple[int, ...]) -> None:
+        blocks: list[np.ndarray] = []
+        rows: list[list[int]] = []
+        offset = 0
+        width = None
+        for weight, bias, activation in layers:
+            weight = np.asarray(weight, dtype=np.float32)
+            bias = np.asarray(bias, dtype=np.float32)
+            n_out, n_in = weight.shape
+            if bias.shape != (n_out,) or (width is not None and n_in != width):
+                raise ValueError(f"layer of weight {weight.shape} and bias {bias.shape} does not "
+                                 f"follow a layer of width {width}")
+            if activation not in _ACTIVATION_CODE:
+                raise ValueError(f"activation must be one of {list(_ACTIVATION_CODE)}, got "
+                                 f"{activation!r}")
+            rows.append([n_in, n_out, offset, offset + n_in * n_out,
+                         _ACTIVATION_CODE[activation]])
+            blocks += [weight.T.astype(np.float64).ravel(), bias.astype(np.float64)]
+            offset += n_in * n_out + n_out
+            width = n_out
+        if not rows:
+            raise ValueError("an actor needs at least one layer")
+        self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32), a)
+                       for w, b, a in layers]  # (weight, bias, activation after it or None)
+        self._packed = np.concatenate(blocks)
+        self._table = np.array(rows, dtype=np.int64)
         self.low = low
         self.high = high
         self.action_shape = action_shape
@@ -195,11 +294,12 @@ class DeterministicActor:
                 or not isinstance(policy.pi_features_extractor, FlattenExtractor)
                 or len(policy.observation_space.shape) != 1):
             return None
-        layers: list[tuple[Any, Any, str | None]] = []
+        layers: list[tuple[np.ndarray, np.ndarray, str | None]] = []
         for module in [*policy.mlp_extractor.policy_net, policy.action_net]:
             kind = type(module).__name__
             if kind == "Linear":
-                layers.append((module.weight.detach().clone(), module.bias.detach().clone(), None))
+                layers.append((module.weight.detach().cpu().numpy().copy(),
+                               module.bias.detach().cpu().numpy().copy(), None))
             elif kind in _ACTIVATIONS and layers and layers[-1][2] is None:
                 weight, bias, _ = layers[-1]
                 layers[-1] = (weight, bias, kind)
@@ -212,18 +312,16 @@ class DeterministicActor:
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """Actions (float32, clipped to the action space) for a float32 (n, obs_dim) batch."""
-        torch = self._torch
-        functional = torch.nn.functional
-        with torch.no_grad():
-            x = torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32))
-            for weight, bias, activation in self.layers:
-                x = functional.linear(x, weight, bias)
-                if activation == "Tanh":
-                    x = torch.tanh(x)
-                elif activation == "ReLU":
-                    x = functional.relu(x)
-            actions = x.numpy().reshape((-1, *self.action_shape))
-        return np.clip(actions, self.low, self.high)
+        obs = np.ascontiguousarray(observations, dtype=np.float32)
+        n_in = int(self._table[0, 0])
+        if obs.ndim != 2 or obs.shape[1] != n_in:
+            raise ValueError(f"observations must have shape (n, {n_in}), got {obs.shape}")
+        if _mlp_forward_kernel is None:
+            actions = _mlp_forward_numpy(obs, self._packed, self._table)
+        else:
+            actions = np.empty((obs.shape[0], int(self._table[-1, 1])), dtype=np.float32)
+            _mlp_forward_kernel(obs, self._packed, self._table, actions)
+        return np.clip(actions.reshape((-1, *self.action_shape)), self.low, self.high)
 
 
 class ModelPolicy:
