@@ -23,19 +23,22 @@ that acts as RLlib's default connectors do at inference (observations divided by
 scale, the distribution's deterministic action, unsquashed from [-1, 1] to the action space and
 clipped) — without starting Ray.
 
-**Inference speed.** ``model.predict`` costs ~300 µs or more per call for a 64×64 PPO MLP on 6
-robots (it switches the modules to eval mode, builds a distribution object, converts and checks
-the input), more than the physics env's whole step. :class:`DeterministicActor` runs the same
-deterministic forward pass — the mean action through the same ``torch`` kernels on the same
-float32 batch, under ``torch.no_grad`` — with the weights taken out of the modules once, so its
-actions are **bit-equal** to ``predict(deterministic=True)``, at 1/7 of its cost or less
-(``benchmarks.policy_rate``, ``results/safety/policy_rate.md``). NumPy on the same float32
-weights is faster still, but its matrix products and ``tanh`` round differently (up to ~4e-7 on
-actions of order 1); episodes are chaotic, so that would change which episode a seed gives, and
-the exact path is used.
+**Inference: fast, and the same on every CPU.** ``model.predict`` costs ~300 µs or more per
+call for a 64×64 PPO MLP on 6 robots (it switches the modules to eval mode, builds a
+distribution object, converts and checks the input), more than the physics env's whole step.
+Its float32 products also go through torch's sgemm, whose summation order (MKL's code path)
+depends on the CPU: the committed models give actions that differ in the last bits between an
+Intel Xeon and an AMD EPYC, and the episodes, which are chaotic, then part (by metres after a
+few hundred steps). :class:`DeterministicActor` computes the same deterministic action (the
+Gaussian's mean, then the same clip) in one compiled pass with one fixed order of IEEE
+operations (:func:`_mlp_forward`), so a seed gives the same episode on every x86-64 CPU and
+instruction set (tested against generic, AVX2 and AVX-512 compilations and the NumPy path),
+several times cheaper than ``predict`` (``benchmarks.policy_rate``,
+``results/safety/policy_rate.md``), and within a float32 rounding or two of it (~1e-6).
 :class:`ModelPolicy` uses it whenever the model's policy is of a structure it reproduces (an
 ``ActorCriticPolicy`` with a flatten extractor, Linear/Tanh/ReLU layers and a Gaussian head:
-SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which.
+SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which. (RLlib's
+module, :class:`RLlibPolicy`, still runs through torch.)
 """
 
 from __future__ import annotations
@@ -173,7 +176,10 @@ def _mlp_forward(obs, packed, table, out):  # noqa: ANN001, ANN202
     float32 values is exact in float64), + b_j, rounded to float32; then tanh (the C library's,
     in float64, rounded to float32) or max(·, 0). Rows are independent and the loop over j is
     elementwise, so a vectorized and a scalar compilation give the same bits: there is no
-    reduction whose order a compiler or a BLAS could choose (torch's sgemm chooses it by CPU)."""
+    reduction whose order a compiler or a BLAS could choose (torch's sgemm chooses it by CPU).
+    The one dependence left is the C library's tanh (glibc picks its expm1 by CPU feature, with
+    or without FMA); a last-bit float64 difference there would survive the rounding to float32
+    only for a value within that bit of a float32 tie."""
     n = obs.shape[0]
     width = 1
     for layer in range(table.shape[0]):
@@ -332,8 +338,9 @@ class ModelPolicy:
     terms for VelocityBounds "pso", velocities for "clip" and "none"). With a ``normalizer``
     (the training run's frozen :class:`ObsNormalizer`) the observations are normalized first.
     With ``fast`` (the default) the actions come from a :class:`DeterministicActor` when the
-    model's policy has a structure it reproduces (the same actions as ``model.predict``, several
-    times cheaper); ``self.fast`` tells whether it does.
+    model's policy has a structure it reproduces (``model.predict``'s actions up to float32
+    rounding, the same on every CPU, several times cheaper); ``self.fast`` tells whether it
+    does.
     """
 
     def __init__(self, model: Any, name: str = "model",
@@ -428,8 +435,9 @@ def load_model_case(
         shield: put the :class:`~swarm_env.wrappers.SafetyShield` in the loop (True), leave it
             out (False), or None: as ``config.json`` records it (``"shield": {"margin": m}``,
             what ``agents.train --shield`` writes), with the recorded margin.
-        fast: act through :class:`DeterministicActor` where it applies (the same actions as
-            ``predict``); False forces ``model.predict`` (the reference it is tested against).
+        fast: act through :class:`DeterministicActor` where it applies (``predict``'s actions
+            up to float32 rounding, the same bits on every CPU); False forces
+            ``model.predict`` (the reference it is tested against; CPU-dependent).
         beta: the action wrapper's β (Section 3.5 guideline) instead of the recorded one, for an
             env the recorded tuning cannot drive (e.g. a shorter Δt in physics, where the
             recorded β asks for more than the robot's ``max_accel``); the model then acts

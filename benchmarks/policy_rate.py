@@ -8,8 +8,10 @@ drifts over all of them alike), on the real observations of one physics episode 
 
 ==============  ==================================================================================
 ``predict``     ``model.predict(obs, deterministic=True)``: what ``ModelPolicy`` called before
-``actor``       ``DeterministicActor``: the same torch kernels, no autograd, weights held
-``numpy``       the same MLP in NumPy float32 (for the record: not bit-equal, so not used)
+``actor``       ``DeterministicActor``: the compiled forward pass in one fixed order of IEEE
+                operations, the same bits on every CPU (what ``ModelPolicy`` calls)
+``numpy``       the same MLP in NumPy float32 (BLAS: its rounding depends on the CPU; for the
+                record, not used)
 ``policy_*``    the whole ``ModelPolicy.__call__`` (normalization, float64 actions), fast or not
 ==============  ==================================================================================
 
@@ -32,7 +34,7 @@ import numpy as np
 
 
 def _numpy_forward(actor: Any) -> Callable[[np.ndarray], np.ndarray]:
-    layers = [(w.numpy().T.copy(), b.numpy().copy(), a) for w, b, a in actor.layers]
+    layers = [(np.asarray(w).T.copy(), np.asarray(b).copy(), a) for w, b, a in actor.layers]
 
     def forward(obs: np.ndarray) -> np.ndarray:
         x = obs
@@ -72,11 +74,15 @@ def measure(model_path: Path, rounds: int, calls: int) -> dict[str, Any]:
         "policy_predict": lambda i: slow(observations[i]),
         "policy_fast": lambda i: fast(observations[i]),
     }
-    exact = all(np.array_equal(actor(x), model.predict(x, deterministic=True)[0]) for x in inputs)
-    numpy_equal = sum(np.array_equal(numpy_forward(x), model.predict(x, deterministic=True)[0])
-                      for x in inputs)
-    numpy_err = max(float(np.abs(numpy_forward(x) - model.predict(x, deterministic=True)[0])
-                          .max()) for x in inputs)
+    predicted = [model.predict(x, deterministic=True)[0] for x in inputs]
+    agreement = {}
+    for name, forward in (("actor", actor), ("numpy", numpy_forward)):
+        got = [forward(x) for x in inputs]
+        agreement[name] = {
+            "bit_equal_calls": sum(bool(np.array_equal(g, p)) for g, p in zip(got, predicted,
+                                                                              strict=True)),
+            "max_abs_error": max(float(np.abs(g - p).max()) for g, p in zip(got, predicted,
+                                                                           strict=True))}
     names = list(variants)
     per_round: dict[str, list[float]] = {n: [] for n in names}
     n = len(inputs)
@@ -88,9 +94,8 @@ def measure(model_path: Path, rounds: int, calls: int) -> dict[str, Any]:
                 call(i % n)
             per_round[name].append((time.perf_counter() - start) / calls * 1e6)
     out: dict[str, Any] = {"model": str(model_path), "rounds": rounds, "calls": calls,
-                           "robots": int(inputs[0].shape[0]), "actor_bit_equal": exact,
-                           "numpy_bit_equal_calls": int(numpy_equal), "numpy_calls": n,
-                           "numpy_max_abs_error": numpy_err, "variants": {}}
+                           "robots": int(inputs[0].shape[0]), "calls_compared": n,
+                           "agreement_with_predict": agreement, "variants": {}}
     for name in names:
         v = np.array(per_round[name])
         ratio = np.array(per_round["predict"]) / v
@@ -110,10 +115,15 @@ def markdown(result: dict[str, Any]) -> str:
     for name, v in result["variants"].items():
         lines.append(f"| {name} | {v['us_median']:.1f} [{v['us_min']:.1f}, {v['us_max']:.1f}] | "
                      f"{v['predict_over_this_median']:.2f} |")
-    lines += ["", f"`actor` equals `predict` bit for bit on every call: "
-              f"{result['actor_bit_equal']}. NumPy float32 equals it on "
-              f"{result['numpy_bit_equal_calls']} of {result['numpy_calls']} calls (max |Δ| "
-              f"{result['numpy_max_abs_error']:.2g}): different summation order and tanh."]
+    agree = result["agreement_with_predict"]
+    lines += ["", "Against `predict` on every observation of the episode "
+              f"({result['calls_compared']} calls): " + "; ".join(
+                  f"`{name}` bit-equal on {a['bit_equal_calls']} calls, max |Δ| "
+                  f"{a['max_abs_error']:.2g}" for name, a in agree.items())
+              + ". `actor` rounds each layer to float32 as `predict` does, but sums in one fixed "
+              "order in float64, so it gives the same bits on every CPU "
+              "(`tests/test_policy_fast.py`); `predict` and `numpy` go through a BLAS whose "
+              "summation order depends on the CPU."]
     return "\n".join(lines) + "\n"
 
 

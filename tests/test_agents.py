@@ -174,7 +174,9 @@ def test_policy_normalizes_its_input_as_vec_normalize_does(trained: Path):
     np.testing.assert_array_equal(got, expected)
     assert np.all(got[-1] == 10.0)
     predicted, _ = policy.model.predict(expected, deterministic=True)
-    np.testing.assert_array_equal(policy(batch), predicted.astype(np.float64))
+    # the fast actor: predict up to float32 rounding (tests/test_policy_fast.py)
+    np.testing.assert_allclose(policy(batch), predicted.astype(np.float64), rtol=1e-5,
+                               atol=2e-6)
     # a checkpoint gets its own (earlier) statistics, not the final ones
     checkpoint = trained / "checkpoints" / "ppo_1000_steps.zip"
     assert vecnormalize_file(checkpoint).name == "ppo_vecnormalize_1000_steps.pkl"

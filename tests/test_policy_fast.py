@@ -1,11 +1,17 @@
-"""The fast SB3 inference path: ``DeterministicActor`` equals ``predict(deterministic=True)``.
+"""The fast SB3 inference path: ``DeterministicActor`` is ``predict(deterministic=True)`` up to
+float32 rounding, and the same bits on every CPU.
 
 Real models: the committed ``results/ppo`` and ``results/ppo_shield`` (64×64 tanh MLPs) and
-freshly built SB3 policies of other shapes; real observations from real episodes.
+freshly built SB3 policies of other shapes; real observations from real episodes; the ISA check
+compiles the kernel for other CPU targets in real subprocesses.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +23,20 @@ import torch  # noqa: E402
 from stable_baselines3 import PPO, SAC  # noqa: E402
 
 from agents.envs import make_env  # noqa: E402
-from agents.policy import DeterministicActor, ModelPolicy, load_model_case  # noqa: E402
+from agents.policy import (  # noqa: E402
+    DeterministicActor,
+    ModelPolicy,
+    _mlp_forward_kernel,
+    _mlp_forward_numpy,
+    load_model_case,
+)
 from swarm_env.config import SwarmConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = [ROOT / "results" / "ppo", ROOT / "results" / "ppo_shield"]
+# predict's float32 layers (torch's sgemm and tanh) and the actor's round differently: a float32
+# rounding or two per layer, ~7e-7 on the committed models' actions of order 1 (measured)
+CLOSE = {"rtol": 1e-5, "atol": 2e-6}
 
 
 def _batches(obs_dim: int, seed: int = 0) -> list[np.ndarray]:
@@ -35,21 +50,76 @@ def _batches(obs_dim: int, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
+def _digest(actor: DeterministicActor, obs_dim: int) -> str:
+    h = hashlib.sha256()
+    for batch in _batches(obs_dim, seed=7):
+        h.update(actor(batch).tobytes())
+    return h.hexdigest()
+
+
+_DIGEST_SCRIPT = """
+import sys
+sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
+from agents.policy import load_model_case
+from test_policy_fast import _digest
+env, policy = load_model_case({model!r}, {{"max_steps": 5}})
+print(_digest(policy.actor, policy.obs_dim))
+"""
+
+
 @pytest.mark.parametrize("path", MODELS, ids=lambda p: p.name)
-def test_committed_models_act_as_predict_bit_for_bit(path: Path):
+def test_committed_models_act_as_predict(path: Path):
     env, policy = load_model_case(path, {"max_steps": 40})
     assert policy.fast and isinstance(policy.actor, DeterministicActor)
     model = policy.model
     for batch in _batches(model.observation_space.shape[0]):
         expected, _ = model.predict(batch, deterministic=True)
         got = policy.actor(batch)
-        assert got.dtype == expected.dtype == np.float32
-        np.testing.assert_array_equal(got, expected)
+        assert got.dtype == expected.dtype == np.float32 and got.shape == expected.shape
+        np.testing.assert_allclose(got, expected, **CLOSE)
+
+
+def test_the_actor_gives_the_same_bits_for_every_cpu_target(tmp_path: Path):
+    """The kernel compiled for the generic x86-64, Haswell (AVX2, FMA) and Skylake-AVX512
+    targets, and the NumPy path without numba, all give the host compilation's bits: no
+    reduction order, fused multiply-add or vector width enters the result."""
+    _, policy = load_model_case(MODELS[1], {"max_steps": 5})
+    expected = _digest(policy.actor, policy.obs_dim)
+    script = _DIGEST_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"),
+                                   model=str(MODELS[1]))
+    runs = {"generic": {"NUMBA_CPU_NAME": "generic"}, "haswell": {"NUMBA_CPU_NAME": "haswell"},
+            "skylake-avx512": {"NUMBA_CPU_NAME": "skylake-avx512"},
+            "no numba": {"SWARM_ENV_NO_NUMBA": "1"}}
+    for name, extra in runs.items():
+        env = {**os.environ, **extra, "NUMBA_CACHE_DIR": str(tmp_path / name.replace(" ", "_"))}
+        out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        assert out.stdout.split()[-1] == expected, name
+
+
+@pytest.mark.skipif(_mlp_forward_kernel is None, reason="numba is not installed")
+@pytest.mark.parametrize("activation", [torch.nn.Tanh, torch.nn.ReLU])
+def test_the_kernel_and_the_numpy_path_agree_bit_for_bit(activation: type):
+    from agents.envs import make_vec_env
+
+    venv = make_vec_env(lambda: make_env(SwarmConfig().with_overrides(n_robots=2,
+                                                                       max_steps=5)), n_envs=1)
+    model = PPO("MlpPolicy", venv, seed=4, device="cpu",
+                policy_kwargs={"activation_fn": activation, "net_arch": [32, 16, 8]})
+    actor = DeterministicActor.from_policy(model.policy)
+    for batch in _batches(model.observation_space.shape[0], seed=3):
+        out = np.empty((batch.shape[0], 2), np.float32)
+        _mlp_forward_kernel(batch, actor._packed, actor._table, out)
+        np.testing.assert_array_equal(out, _mlp_forward_numpy(batch, actor._packed,
+                                                              actor._table))
+    venv.close()
 
 
 @pytest.mark.parametrize("dynamics", ["ideal", "physics"])
-def test_fast_and_predict_episodes_are_the_same(dynamics: str):
-    """On real observations (normalized as in training), step by step, the two paths agree."""
+def test_fast_and_predict_agree_on_an_episode(dynamics: str):
+    """On real observations (normalized as in training), step by step, the two paths agree to
+    float32 rounding (the episode follows the fast path's actions)."""
     env, fast = load_model_case(MODELS[1], {"dynamics": dynamics, "max_steps": 60})
     _, slow = load_model_case(MODELS[1], {"dynamics": dynamics, "max_steps": 60}, fast=False)
     assert fast.fast and not slow.fast
@@ -58,7 +128,7 @@ def test_fast_and_predict_episodes_are_the_same(dynamics: str):
     while env.agents:
         batch = np.stack([obs[a] for a in env.agents])
         a_fast, a_slow = fast(batch), slow(batch)
-        np.testing.assert_array_equal(a_fast, a_slow)
+        np.testing.assert_allclose(a_fast, a_slow, **CLOSE)
         assert a_fast.dtype == np.float64 and a_fast.shape == (len(env.agents), 2)
         obs, *_ = env.step(dict(zip(env.agents, a_fast, strict=True)))
         steps += 1
@@ -79,18 +149,34 @@ def test_other_mlp_shapes_act_as_predict(activation: type):
         activation.__name__] * 3 + [None]
     for batch in _batches(model.observation_space.shape[0], seed=1):
         expected, _ = model.predict(batch, deterministic=True)
-        np.testing.assert_array_equal(actor(batch), expected)
+        np.testing.assert_allclose(actor(batch), expected, **CLOSE)
     with torch.no_grad():  # outputs far outside [-1, 1]: the clip to the action space acts
         model.policy.action_net.weight.mul_(100.0)
     actor = DeterministicActor.from_policy(model.policy)
     clipped = 0
     for batch in _batches(model.observation_space.shape[0], seed=2):
         expected, _ = model.predict(batch, deterministic=True)
-        np.testing.assert_array_equal(actor(batch), expected)
+        # 100× the head's weights: 100× the rounding of its sums (where they cancel to ~0)
+        np.testing.assert_allclose(actor(batch), expected, rtol=CLOSE["rtol"],
+                                   atol=100 * CLOSE["atol"])
         clipped += int(np.sum(np.abs(expected) == 1.0))
     assert clipped > 100
     venv.close()
     env.close()
+
+
+def test_a_bad_layer_stack_or_batch_is_refused():
+    w = np.zeros((4, 3), np.float32)
+    with pytest.raises(ValueError, match="width 4"):
+        DeterministicActor([(w, np.zeros(4, np.float32), "Tanh"),
+                            (np.zeros((2, 5), np.float32), np.zeros(2, np.float32), None)],
+                           -np.ones(2), np.ones(2), (2,))
+    with pytest.raises(ValueError, match="activation"):
+        DeterministicActor([(w, np.zeros(4, np.float32), "GELU")], -np.ones(4), np.ones(4), (4,))
+    actor = DeterministicActor([(w, np.zeros(4, np.float32), None)], -np.ones(4), np.ones(4),
+                               (4,))
+    with pytest.raises(ValueError, match=r"\(n, 3\)"):
+        actor(np.zeros((2, 5), np.float32))
 
 
 def test_unsupported_policies_fall_back_to_predict():

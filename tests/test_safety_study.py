@@ -118,27 +118,15 @@ def test_bad_options_are_refused(capsys: pytest.CaptureFixture[str]):
     assert "--repeats" in capsys.readouterr().err
 
 
-# A PPO episode is bit for bit the same only where the actor's float32 layers round the same:
-# torch's linear goes through MKL's sgemm, whose code path depends on the CPU (the committed rows
-# were made on an Intel Xeon; on an AMD EPYC, Zen 4, the same code and lock give these seed-1
-# fitnesses, everything else equal; MKL_CBWR=COMPATIBLE or two threads give others again)
-OTHER_CPU_FITNESS = {("ideal", "ppo_shield_eval"): {43.1735173959813},
-                     ("physics_dt0.5", "ppo"): {45.57853094891104}}
-
-
 @pytest.mark.parametrize(("setting", "case"), [("physics", "dvc_safe"),
                                                ("ideal", "ppo_shield_eval"),
                                                ("physics_dt0.5", "ppo")])
 def test_the_code_reproduces_the_committed_rows(setting: str, case: str):
-    """The committed rows are this code's episodes (robot-field DVC-safe, the fast PPO actor,
-    the retuned wrapper at Δt = 0.5), bit for bit; a PPO row on a CPU whose sgemm rounds
-    differently is this code's episode there, bit for bit, with only the fitness moved
-    (:data:`OTHER_CPU_FITNESS`)."""
+    """The committed rows are this code's episodes (robot-field DVC-safe, the PPO actor, the
+    retuned wrapper at Δt = 0.5), bit for bit, on any CPU: the actor's forward pass has one
+    fixed order of operations (``agents.policy.DeterministicActor``)."""
     record = safety.runner(setting).run_episode(case, 1).record()
-    committed = _committed(setting, case, 2)[1]
-    if record != committed and record["fitness"] in OTHER_CPU_FITNESS.get((setting, case), ()):
-        committed = {**committed, "fitness": record["fitness"]}
-    assert record == committed
+    assert record == _committed(setting, case, 2)[1]
 
 
 def test_paired_difference_uses_only_shared_seeds_and_brackets_the_truth():
