@@ -167,68 +167,158 @@ _ACTIVATIONS = ("Tanh", "ReLU")
 _LINEAR, _TANH, _RELU = 0, 1, 2  # a layer's activation in the actor's kernel table
 _ACTIVATION_CODE = {None: _LINEAR, "Tanh": _TANH, "ReLU": _RELU}
 
+# tanh's odd Taylor series, tanh a = Σ_n 2^2n (2^2n − 1) B_2n a^(2n−1) / (2n)! (B: Bernoulli
+# numbers), n = 11 … 1 (highest first, for Horner in a²): for a < 1/4 the next term is below
+# 1e-17 of the sum
+_TANH_SERIES = (
+    9.691537956929451e-05,
+    -0.00023912911424355248,
+    0.000590027440945586,
+    -0.0014558343870513183,
+    0.003592128036572481,
+    -0.008863235529902197,
+    0.021869488536155203,
+    -0.05396825396825397,
+    0.13333333333333333,
+    -0.3333333333333333,
+    1.0,
+)
+_EXP_SERIES = (  # 1/k!, k = 13 … 0: exp r for |r| ≤ ln2/2 to ~5e-18 (the next term)
+    1.6059043836821613e-10,
+    2.08767569878681e-09,
+    2.505210838544172e-08,
+    2.755731922398589e-07,
+    2.7557319223985893e-06,
+    2.48015873015873e-05,
+    0.0001984126984126984,
+    0.001388888888888889,
+    0.008333333333333333,
+    0.041666666666666664,
+    0.16666666666666666,
+    0.5,
+    1.0,
+    1.0,
+)
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits (k·_LN2_HI is exact for |k| < 2^21)
+_LN2_LO = 1.90821492927058770002e-10  # ln 2 − _LN2_HI
+_INV_LN2 = 1.44269504088896338700e+00
+_POW2 = ((32.0, 2.0 ** -32), (16.0, 2.0 ** -16), (8.0, 2.0 ** -8), (4.0, 2.0 ** -4),
+         (2.0, 2.0 ** -2), (1.0, 2.0 ** -1))
 
-def _mlp_forward(obs, packed, table, out):  # noqa: ANN001, ANN202
+
+def _tanh(x):  # noqa: ANN001, ANN202
+    """tanh in float64 from + − × ÷, floor and copysign only (each exactly rounded by IEEE
+    754), so the same bits on every CPU, compiler and C library (a library's tanh may pick its
+    code by CPU: glibc's takes an FMA expm1 where it can). |x| < 1/4: the odd Taylor series
+    (:data:`_TANH_SERIES`); else (1 − t)/(1 + t) with t = e^(−2|x|) (|x| capped at 20, past
+    which tanh is 1 in float64): t = 2^k·e^r with k = round(−2|x|/ln 2), r by a two-part ln 2
+    (Cody and Waite), e^r by its Taylor series and 2^k as a product of exact powers of two.
+    Within a few float64 ulps of the true tanh (tested against the C library's), far inside
+    the float32 rounding that follows it. Straight-line (Horner unrolled, selects for the
+    branches) so that a loop over it vectorizes."""
+    a = min(abs(x), 20.0)
+    z = a * a
+    t = _TANH_SERIES
+    p = t[0]
+    p = p * z + t[1]
+    p = p * z + t[2]
+    p = p * z + t[3]
+    p = p * z + t[4]
+    p = p * z + t[5]
+    p = p * z + t[6]
+    p = p * z + t[7]
+    p = p * z + t[8]
+    p = p * z + t[9]
+    p = p * z + t[10]
+    small = a * p
+    y = -2.0 * a
+    k = np.floor(y * _INV_LN2 + 0.5)  # an integer in [−58, 0], as a float
+    r = (y - k * _LN2_HI) - k * _LN2_LO
+    c = _EXP_SERIES
+    e = c[0]
+    e = e * r + c[1]
+    e = e * r + c[2]
+    e = e * r + c[3]
+    e = e * r + c[4]
+    e = e * r + c[5]
+    e = e * r + c[6]
+    e = e * r + c[7]
+    e = e * r + c[8]
+    e = e * r + c[9]
+    e = e * r + c[10]
+    e = e * r + c[11]
+    e = e * r + c[12]
+    e = e * r + c[13]
+    m = -k
+    for bit, factor in _POW2:  # 2^k = Π of the powers 2^−bit whose bits make up −k
+        take = m >= bit
+        m = m - bit if take else m
+        e = e * factor if take else e
+    large = (1.0 - e) / (1.0 + e)
+    return math.copysign(small if a < 0.25 else large, x)
+
+
+def _mlp_forward(obs, weights, biases, table, out):  # noqa: ANN001, ANN202
     """The MLP's forward pass for the float32 rows ``obs`` into ``out`` (n, last width), one
     fixed sequence of IEEE operations: per layer l (``table[l]`` = width in, width out,
-    offset of Wᵀ (in × out, row by row), offset of the bias, activation code) and per output j,
+    activation code; ``weights[l, k, j]`` = W[j, k] and ``biases[l, j]``, float64 copies of the
+    float32 values, zero-padded to the widest layer) and per output j,
     acc_j = Σ_k x_k·W[j, k] summed in float64 in the order k = 0, 1, … (each product of two
-    float32 values is exact in float64), + b_j, rounded to float32; then tanh (the C library's,
-    in float64, rounded to float32) or max(·, 0). Rows are independent and the loop over j is
+    float32 values is exact in float64), + b_j, rounded to float32; then :func:`_tanh` (in
+    float64, rounded to float32) or max(·, 0). Rows are independent and the loops over j are
     elementwise, so a vectorized and a scalar compilation give the same bits: there is no
-    reduction whose order a compiler or a BLAS could choose (torch's sgemm chooses it by CPU).
-    The one dependence left is the C library's tanh (glibc picks its expm1 by CPU feature, with
-    or without FMA); a last-bit float64 difference there would survive the rounding to float32
-    only for a value within that bit of a float32 tie."""
-    n = obs.shape[0]
-    width = 1
-    for layer in range(table.shape[0]):
-        width = max(width, table[layer, 0], table[layer, 1])
+    reduction whose order a compiler or a BLAS could choose (torch's sgemm chooses it by CPU),
+    and no library call."""
+    width = weights.shape[1]
     x = np.empty(width)
     acc = np.empty(width)
-    for i in range(n):
-        n_in = table[0, 0]
-        for k in range(n_in):
+    last = table.shape[0] - 1
+    for i in range(obs.shape[0]):
+        for k in range(table[0, 0]):
             x[k] = np.float64(obs[i, k])
         for layer in range(table.shape[0]):
             n_in = table[layer, 0]
             n_out = table[layer, 1]
-            w = table[layer, 2]
-            b = table[layer, 3]
-            kind = table[layer, 4]
+            kind = table[layer, 2]
             for j in range(n_out):
                 acc[j] = 0.0
             for k in range(n_in):
                 xk = x[k]
-                row = w + k * n_out
                 for j in range(n_out):
-                    acc[j] += xk * packed[row + j]
+                    acc[j] += xk * weights[layer, k, j]
             for j in range(n_out):
-                y = np.float64(np.float32(acc[j] + packed[b + j]))
-                if kind == _TANH:
-                    y = np.float64(np.float32(math.tanh(y)))
-                elif kind == _RELU and not y > 0.0:
-                    y = 0.0
-                x[j] = y
-        for j in range(table[table.shape[0] - 1, 1]):
+                acc[j] = np.float64(np.float32(acc[j] + biases[layer, j]))
+            if kind == _TANH:
+                for j in range(n_out):
+                    x[j] = np.float64(np.float32(_tanh(acc[j])))
+            elif kind == _RELU:
+                for j in range(n_out):
+                    x[j] = acc[j] if acc[j] > 0.0 else 0.0
+            else:
+                for j in range(n_out):
+                    x[j] = acc[j]
+        for j in range(table[last, 1]):
             out[i, j] = np.float32(x[j])
 
 
-_mlp_forward_kernel = _jit.jit(_mlp_forward)
+# NumPy's error model: _tanh's division (by 1 + t ≥ 1) needs no zero check, whose raise
+# would keep the loops from being vectorized (4× slower)
+_mlp_forward_kernel = _jit.compile_with(_mlp_forward, numpy_errors=True,
+                                        _tanh=_jit.jit(_tanh, inline=True))
 
 
-def _mlp_forward_numpy(obs: np.ndarray, packed: np.ndarray, table: np.ndarray) -> np.ndarray:
+def _mlp_forward_numpy(obs: np.ndarray, weights: np.ndarray, biases: np.ndarray,
+                       table: np.ndarray) -> np.ndarray:
     """:func:`_mlp_forward` without numba: the same operations in the same order, vectorized
     over rows and outputs only (NumPy's elementwise float64 products and sums round as the
-    scalar ones; ``math.tanh`` element by element, since NumPy's own tanh is CPU-dispatched)."""
+    scalar ones), and :func:`_tanh` element by element (slow: the fallback)."""
     x = obs.astype(np.float64)
-    tanh = np.frompyfunc(math.tanh, 1, 1)
-    for n_in, n_out, w, b, kind in table.tolist():
-        weight = packed[w:w + n_in * n_out].reshape(n_in, n_out)
+    tanh = np.frompyfunc(_tanh, 1, 1)
+    for layer, (n_in, n_out, kind) in enumerate(table.tolist()):
         acc = np.zeros((x.shape[0], n_out))
         for k in range(n_in):
-            acc += x[:, k:k + 1] * weight[k]
-        y = (acc + packed[b:b + n_out]).astype(np.float32).astype(np.float64)
+            acc += x[:, k:k + 1] * weights[layer, k, :n_out]
+        y = (acc + biases[layer, :n_out]).astype(np.float32).astype(np.float64)
         if kind == _TANH:
             y = tanh(y).astype(np.float64).astype(np.float32).astype(np.float64)
         elif kind == _RELU:
@@ -256,9 +346,7 @@ class DeterministicActor:
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str | None]],
                  low: np.ndarray, high: np.ndarray, action_shape: tuple[int, ...]) -> None:
-        blocks: list[np.ndarray] = []
         rows: list[list[int]] = []
-        offset = 0
         width = None
         for weight, bias, activation in layers:
             weight = np.asarray(weight, dtype=np.float32)
@@ -270,16 +358,19 @@ class DeterministicActor:
             if activation not in _ACTIVATION_CODE:
                 raise ValueError(f"activation must be one of {list(_ACTIVATION_CODE)}, got "
                                  f"{activation!r}")
-            rows.append([n_in, n_out, offset, offset + n_in * n_out,
-                         _ACTIVATION_CODE[activation]])
-            blocks += [weight.T.astype(np.float64).ravel(), bias.astype(np.float64)]
-            offset += n_in * n_out + n_out
+            rows.append([n_in, n_out, _ACTIVATION_CODE[activation]])
             width = n_out
         if not rows:
             raise ValueError("an actor needs at least one layer")
         self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32), a)
                        for w, b, a in layers]  # (weight, bias, activation after it or None)
-        self._packed = np.concatenate(blocks)
+        widest = max(max(r[0], r[1]) for r in rows)
+        self._weights = np.zeros((len(rows), widest, widest))  # [l, k, j] = W_l[j, k]
+        self._biases = np.zeros((len(rows), widest))
+        for layer, (weight, bias, _) in enumerate(self.layers):
+            n_out, n_in = weight.shape
+            self._weights[layer, :n_in, :n_out] = weight.T
+            self._biases[layer, :n_out] = bias
         self._table = np.array(rows, dtype=np.int64)
         self.low = low
         self.high = high
@@ -323,10 +414,10 @@ class DeterministicActor:
         if obs.ndim != 2 or obs.shape[1] != n_in:
             raise ValueError(f"observations must have shape (n, {n_in}), got {obs.shape}")
         if _mlp_forward_kernel is None:
-            actions = _mlp_forward_numpy(obs, self._packed, self._table)
+            actions = _mlp_forward_numpy(obs, self._weights, self._biases, self._table)
         else:
             actions = np.empty((obs.shape[0], int(self._table[-1, 1])), dtype=np.float32)
-            _mlp_forward_kernel(obs, self._packed, self._table, actions)
+            _mlp_forward_kernel(obs, self._weights, self._biases, self._table, actions)
         return np.clip(actions.reshape((-1, *self.action_shape)), self.low, self.high)
 
 

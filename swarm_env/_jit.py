@@ -39,6 +39,7 @@ def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] |
 
 
 def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: bool = True,
+                 numpy_errors: bool = False,
                  **callees: Callable[..., Any]) -> Callable[..., Any] | None:
     """``fn`` compiled with ``callees`` (compiled functions) in place of the plain globals of
     those names, so the plain functions stay plain (and testable against the compiled one);
@@ -47,8 +48,11 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
     reference-counting runtime, for a function that allocates no array (numba rejects one
     that does, at compilation): numba otherwise wraps every array an inlined callee takes in
     an atomic increment and decrement, ~20 % of the safety rule's time (an inlined function
-    is compiled with its caller's setting, so the option applies to the others only); None
-    without numba."""
+    is compiled with its caller's setting, so the option applies to the others only);
+    ``numpy_errors``: NumPy's error model, a float division by zero gives inf or nan instead
+    of raising ZeroDivisionError (numba's check and raise inside a loop keep it from being
+    vectorized; for a function whose divisors cannot be zero, where the two models compute the
+    same); None without numba."""
     if not AVAILABLE:
         return None
     namespace = {**fn.__globals__, **callees}
@@ -56,9 +60,12 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
     copy.__qualname__ = fn.__qualname__
     if inline:
         return numba.njit(cache=True, inline="always")(copy)
+    options: dict[str, Any] = {"cache": True, "nogil": True}
     if not refcounts:
-        return numba.njit(cache=True, nogil=True, _nrt=False)(copy)
-    return numba.njit(cache=True, nogil=True)(copy)
+        options["_nrt"] = False
+    if numpy_errors:
+        options["error_model"] = "numpy"
+    return numba.njit(**options)(copy)
 
 
 def entry(kernel: Callable[..., Any], *args: Any) -> Callable[..., Any]:

@@ -110,9 +110,9 @@ def test_the_kernel_and_the_numpy_path_agree_bit_for_bit(activation: type):
     actor = DeterministicActor.from_policy(model.policy)
     for batch in _batches(model.observation_space.shape[0], seed=3):
         out = np.empty((batch.shape[0], 2), np.float32)
-        _mlp_forward_kernel(batch, actor._packed, actor._table, out)
-        np.testing.assert_array_equal(out, _mlp_forward_numpy(batch, actor._packed,
-                                                              actor._table))
+        _mlp_forward_kernel(batch, actor._weights, actor._biases, actor._table, out)
+        np.testing.assert_array_equal(out, _mlp_forward_numpy(batch, actor._weights,
+                                                              actor._biases, actor._table))
     venv.close()
 
 
