@@ -1229,12 +1229,12 @@ class SafetyShield(BaseParallelWrapper):
     reports. The call goes through the kernel's compiled entry (``_jit.entry``: no per-call
     type dispatch), and the rule's kernels are compiled without reference counts. Measured in
     the loop (``python -m benchmarks.step_rate --safety-only``, replay without timers, 6
-    robots, ``"physics"`` with random actions, which scale ~4–5 of 6 robots a step): ~2 µs
-    for the wrapper, the filter hook and the call, ~5 µs for the rule (:func:`plan_scale`:
-    the whole rule ~1.8 times and its term search ~4.5 times per robot), ~3 µs for the
-    reports (2.4 µs with DVC's commands, most robots sharing one dict: the per-robot loop
-    itself; Python inside a step whose ~80 µs of env work has cycled the caches costs several
-    times what it costs in a tight loop).
+    robots, ``"physics"`` with random actions, which scale ~4–5 of 6 robots a step; an AMD
+    EPYC, ``results/bench/safety.md``): ~1 µs for the wrapper and the filter hook, ~8 µs for
+    the rule (the filter's Python and :func:`plan_scale`: the whole rule ~1.8 times and its
+    term search ~4.5 times per robot; ~5 µs in a tight loop, since a step's ~80 µs of env
+    work has cycled the caches), ~3.5 µs for the reports (2.4 µs with DVC's commands, most
+    robots sharing one dict: the per-robot loop itself).
 
     Raises:
         ValueError: at construction, a margin that is not > 0, a range too short for the
