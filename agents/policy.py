@@ -37,8 +37,8 @@ several times cheaper than ``predict`` (``benchmarks.policy_rate``,
 ``results/safety/policy_rate.md``), and within a float32 rounding or two of it (~1e-6).
 :class:`ModelPolicy` uses it whenever the model's policy is of a structure it reproduces (an
 ``ActorCriticPolicy`` with a flatten extractor, Linear/Tanh/ReLU layers and a Gaussian head:
-SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which. (RLlib's
-module, :class:`RLlibPolicy`, still runs through torch.)
+SB3's PPO/A2C ``MlpPolicy``), else ``predict``; ``ModelPolicy.fast`` says which. An RLlib
+PPO module's actor goes through the same kernel (:func:`rllib_actor`, ``RLlibPolicy.fast``).
 """
 
 from __future__ import annotations
@@ -541,7 +541,7 @@ def load_model_case(
     from agents.envs import WRAPPERS, make_env
 
     if is_rllib_run(path):  # agents.train --backend rllib: its own loader
-        return load_rllib_case(path, env_overrides, wrapper, name=name, shield=shield)
+        return load_rllib_case(path, env_overrides, wrapper, name=name, shield=shield, fast=fast)
     file = model_file(path)
     config = load_config(file)
     algo = model_algo(file, config)
@@ -592,18 +592,58 @@ def is_rllib_run(path: str | Path) -> bool:
             or any((c / CHECKPOINT_META).is_file() for c in p.glob("checkpoints/ppo_*_steps")))
 
 
+def rllib_actor(module: Any) -> DeterministicActor | None:
+    """The deterministic actor of an RLlib PPO module (``DefaultPPOTorchRLModule``: its actor
+    encoder's Linear/Tanh/ReLU layers, then the ``pi`` head, whose outputs are a diagonal
+    Gaussian's means and log-stds), as a :class:`DeterministicActor` that outputs the means,
+    unclipped (RLlib's unsquash and clip follow in :class:`RLlibPolicy`); None if the module
+    is of another structure."""
+    try:
+        encoder = list(module.encoder.actor_encoder.net.mlp)
+        head = list(module.pi.net.mlp)
+        dist = module.get_inference_action_dist_cls()
+    except (AttributeError, TypeError):
+        return None
+    if dist.__name__ != "TorchDiagGaussian":
+        return None
+    layers: list[tuple[np.ndarray, np.ndarray, str | None]] = []
+    for layer in [*encoder, *head]:
+        kind = type(layer).__name__
+        if kind == "Linear" and layer.bias is not None:
+            layers.append((layer.weight.detach().cpu().numpy().copy(),
+                           layer.bias.detach().cpu().numpy().copy(), None))
+        elif kind in _ACTIVATIONS and layers and layers[-1][2] is None:
+            weight, bias, _ = layers[-1]
+            layers[-1] = (weight, bias, kind)
+        else:
+            return None
+    act_dim = int(np.prod(module.action_space.shape))
+    if not layers or layers[-1][2] is not None:
+        return None
+    weight, bias, _ = layers[-1]
+    if weight.shape[0] == 2 * act_dim:  # means, then log-stds: the action is the means
+        layers[-1] = (weight[:act_dim], bias[:act_dim], None)
+    elif weight.shape[0] != act_dim:  # a free log-std would leave the means alone
+        return None
+    unbounded = np.full(act_dim, np.inf, dtype=np.float32)
+    return DeterministicActor(layers, -unbounded, unbounded, (act_dim,))
+
+
 class RLlibPolicy:
     """An RLlib RLModule behind the swarm policy interface (deterministic actions).
 
     ``__call__`` maps (n, obs_dim) observations of the live robots to (n, act_dim) actions:
-    divided by ``obs_scale`` (if the run scaled them), ``forward_inference``, the action
+    divided by ``obs_scale`` (if the run scaled them), the actor's forward pass, the action
     distribution's deterministic sample (the Gaussian's mean), then RLlib's unsquash from
     [-1, 1] to ``action_space`` with clipping — what RLlib's ``normalize_actions=True``
-    (its default) does before the env sees the action.
+    (its default) does before the env sees the action. With ``fast`` (the default) the means
+    come from :func:`rllib_actor` where the module's structure allows (RLlib's PPO MLP): the
+    same bits on every CPU, ``forward_inference``'s up to float32 rounding; else, or with
+    ``fast=False``, from ``forward_inference`` through torch (CPU-dependent rounding).
     """
 
     def __init__(self, module: Any, action_space: Any, name: str = "rllib_ppo",
-                 obs_scale: np.ndarray | None = None) -> None:
+                 obs_scale: np.ndarray | None = None, fast: bool = True) -> None:
         self.module = module
         self.name = name
         self.obs_scale = obs_scale
@@ -612,14 +652,18 @@ class RLlibPolicy:
         self.obs_dim = int(module.observation_space.shape[0])
         self.seed: int | None = None
         self._dist = module.get_inference_action_dist_cls()
+        self.actor = rllib_actor(module) if fast else None
+
+    @property
+    def fast(self) -> bool:
+        """Whether the actions come from the :class:`DeterministicActor` (else torch)."""
+        return self.actor is not None
 
     def reset(self, seed: int | None = None) -> None:
         """Accept the episode seed (the policy is deterministic: nothing to re-seed)."""
         self.seed = seed
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
-        import torch
-
         obs = np.asarray(observations, dtype=np.float64)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(
@@ -628,10 +672,17 @@ class RLlibPolicy:
             return np.zeros((0, self.low.shape[0]))
         if self.obs_scale is not None:
             obs = obs / self.obs_scale
-        with torch.no_grad():
-            out = self.module.forward_inference({"obs": torch.from_numpy(obs.astype(np.float32))})
-            action = self._dist.from_logits(out["action_dist_inputs"]).to_deterministic().sample()
-        a = action.numpy().astype(np.float64).reshape(obs.shape[0], -1)
+        if self.actor is not None:
+            action = self.actor(obs.astype(np.float32))
+        else:
+            import torch
+
+            with torch.no_grad():
+                out = self.module.forward_inference(
+                    {"obs": torch.from_numpy(obs.astype(np.float32))})
+                action = self._dist.from_logits(
+                    out["action_dist_inputs"]).to_deterministic().sample().numpy()
+        a = np.asarray(action).astype(np.float64).reshape(obs.shape[0], -1)
         return np.clip(self.low + (a + 1.0) * (self.high - self.low) / 2.0, self.low, self.high)
 
 
@@ -642,12 +693,14 @@ def load_rllib_case(
     *,
     name: str | None = None,
     shield: bool | None = None,
+    fast: bool = True,
 ) -> tuple[ParallelEnv, RLlibPolicy]:
     """The env and the policy of an RLlib run, for :func:`~swarm_env.policy.rollout`.
 
     ``path`` is the run's ``--out`` folder (its newest checkpoint: :func:`agents.rllib.
     find_checkpoint`) or a checkpoint folder; the other arguments are those of
-    :func:`load_model_case`, read against the ``config.json`` saved in the checkpoint.
+    :func:`load_model_case`, read against the ``config.json`` saved in the checkpoint (``fast``:
+    :class:`RLlibPolicy`'s).
     """
     from ray.rllib.core.rl_module.rl_module import RLModule
 
@@ -683,4 +736,5 @@ def load_rllib_case(
     if obs_scale is not None and obs_scale.shape != module.observation_space.shape:
         raise ValueError(f"RLlib run {path}: obs_scale has shape {obs_scale.shape}, the module "
                          f"takes {module.observation_space.shape}")
-    return env, RLlibPolicy(module, module.action_space, name or "rllib_ppo", obs_scale)
+    return env, RLlibPolicy(module, module.action_space, name or "rllib_ppo", obs_scale,
+                            fast=fast)

@@ -203,3 +203,19 @@ def test_wrapper_beta_override_retunes_the_action_wrapper():
     assert env.tuning.omega == pytest.approx(0.6) and env.tuning.dt == 0.5
     with pytest.raises(ValueError, match="step 3"):  # the recorded β cannot drive Δt = 0.5
         load_model_case(MODELS[0], {"dynamics": "physics", "dt": 0.5})
+
+
+def test_the_committed_rllib_models_act_as_forward_inference():
+    """RLlib's PPO module through :func:`agents.policy.rllib_actor` (the same kernel, so the
+    same bits on every CPU) against its own torch ``forward_inference``."""
+    pytest.importorskip("ray.rllib")
+    from agents.policy import load_rllib_case
+
+    run = ROOT / "results" / "compare" / "runs" / "rllib_ppo" / "seed_0"
+    _, fast = load_rllib_case(run, {"max_steps": 5})
+    _, slow = load_rllib_case(run, {"max_steps": 5}, fast=False)
+    assert fast.fast and not slow.fast
+    for batch in _batches(fast.obs_dim, seed=5):
+        got = fast(batch)
+        assert got.dtype == np.float64 and got.shape == (batch.shape[0], 2)
+        np.testing.assert_allclose(got, slow(batch), **CLOSE)

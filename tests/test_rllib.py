@@ -226,5 +226,9 @@ def _check_policy_is_rllib_inference(out: Path, elsewhere: Path) -> None:
     mean = inputs[:, :2].numpy()  # a diagonal Gaussian: the first half is the mean
     np.testing.assert_allclose(actions, np.clip(mean, -1, 1), rtol=1e-5, atol=1e-6)
     assert np.all(np.abs(actions) <= 1.0)
+    assert policy.fast  # the means from agents.policy.rllib_actor, not torch
+    _, through_torch = load_rllib_case(out, fast=False)
+    assert not through_torch.fast
+    np.testing.assert_allclose(actions, through_torch(batch), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="another meaning"):
         load_rllib_case(out, wrapper="clip")
