@@ -2,12 +2,13 @@
 
 A kernel is written once as plain Python next to the code it accelerates (its *owner*: the
 sector sensor, the holonomic robot model, the contact pass, the swarm memory, the observation
-layout, a baseline policy) and compiled here when numba is installed (the ``fast`` extra).
-Each compiled kernel computes exactly what its owner's plain path computes — the same
-operations in the same order — so episodes are bit for bit the same with and without numba
-(``tests/test_golden.py`` runs whole episodes both ways; each kernel has its own equality
-test). They exist because a step works on arrays of a few dozen elements, where NumPy is bound
-by per-call overhead. Set ``SWARM_ENV_NO_NUMBA=1`` to run the plain paths only.
+layout, a baseline policy, the safety rule, a learned policy's actor) and compiled here when
+numba is installed (the ``fast`` extra). Each compiled kernel computes exactly what its
+owner's plain path computes — the same operations in the same order — so episodes are bit for
+bit the same with and without numba (``tests/test_golden.py`` runs whole episodes both ways;
+each kernel has its own equality test). They exist because a step works on arrays of a few
+dozen elements, where NumPy is bound by per-call overhead. Set ``SWARM_ENV_NO_NUMBA=1`` to run
+the plain paths only.
 """
 
 from __future__ import annotations
