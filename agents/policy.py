@@ -206,6 +206,14 @@ _POW2 = ((32.0, 2.0 ** -32), (16.0, 2.0 ** -16), (8.0, 2.0 ** -8), (4.0, 2.0 ** 
          (2.0, 2.0 ** -2), (1.0, 2.0 ** -1))
 
 
+def _horner(coefficients, x):  # noqa: ANN001, ANN202
+    """Σ_i c_i x^(n−1−i) for the coefficients (c_0, …, c_(n−1)), highest power first (Horner)."""
+    p = 0.0
+    for c in coefficients:
+        p = p * x + c
+    return p
+
+
 def _tanh(x):  # noqa: ANN001, ANN202
     """tanh in float64 from + − × ÷, floor and copysign only (each exactly rounded by IEEE
     754), so the same bits on every CPU, compiler and C library (a library's tanh may pick its
@@ -214,41 +222,14 @@ def _tanh(x):  # noqa: ANN001, ANN202
     which tanh is 1 in float64): t = 2^k·e^r with k = round(−2|x|/ln 2), r by a two-part ln 2
     (Cody and Waite), e^r by its Taylor series and 2^k as a product of exact powers of two.
     Within a few float64 ulps of the true tanh (tested against the C library's), far inside
-    the float32 rounding that follows it. Straight-line (Horner unrolled, selects for the
-    branches) so that a loop over it vectorizes."""
+    the float32 rounding that follows it. Branch-free (selects) so that a loop over it
+    vectorizes."""
     a = min(abs(x), 20.0)
-    z = a * a
-    t = _TANH_SERIES
-    p = t[0]
-    p = p * z + t[1]
-    p = p * z + t[2]
-    p = p * z + t[3]
-    p = p * z + t[4]
-    p = p * z + t[5]
-    p = p * z + t[6]
-    p = p * z + t[7]
-    p = p * z + t[8]
-    p = p * z + t[9]
-    p = p * z + t[10]
-    small = a * p
+    small = a * _horner(_TANH_SERIES, a * a)
     y = -2.0 * a
     k = np.floor(y * _INV_LN2 + 0.5)  # an integer in [−58, 0], as a float
     r = (y - k * _LN2_HI) - k * _LN2_LO
-    c = _EXP_SERIES
-    e = c[0]
-    e = e * r + c[1]
-    e = e * r + c[2]
-    e = e * r + c[3]
-    e = e * r + c[4]
-    e = e * r + c[5]
-    e = e * r + c[6]
-    e = e * r + c[7]
-    e = e * r + c[8]
-    e = e * r + c[9]
-    e = e * r + c[10]
-    e = e * r + c[11]
-    e = e * r + c[12]
-    e = e * r + c[13]
+    e = _horner(_EXP_SERIES, r)
     m = -k
     for bit, factor in _POW2:  # 2^k = Π of the powers 2^−bit whose bits make up −k
         take = m >= bit
@@ -303,8 +284,8 @@ def _mlp_forward(obs, weights, biases, table, out):  # noqa: ANN001, ANN202
 
 # NumPy's error model: _tanh's division (by 1 + t ≥ 1) needs no zero check, whose raise
 # would keep the loops from being vectorized (4× slower)
-_mlp_forward_kernel = _jit.compile_with(_mlp_forward, numpy_errors=True,
-                                        _tanh=_jit.jit(_tanh, inline=True))
+_tanh_kernel = _jit.compile_with(_tanh, inline=True, _horner=_jit.jit(_horner, inline=True))
+_mlp_forward_kernel = _jit.compile_with(_mlp_forward, numpy_errors=True, _tanh=_tanh_kernel)
 
 
 def _mlp_forward_numpy(obs: np.ndarray, weights: np.ndarray, biases: np.ndarray,

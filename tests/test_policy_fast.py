@@ -232,17 +232,15 @@ def test_the_actor_tanh_is_within_a_few_ulps_and_the_same_compiled():
     xs = np.concatenate([rng.uniform(-1, 1, 20000), rng.uniform(-25, 25, 20000),
                          rng.normal(0, 0.05, 5000), [0.25, -0.25, np.nextafter(0.25, 0), 19.9,
                                                      20.0, 21.0, 1e4, 1e-300, 5e-324]])
-    compiled = _mlp_forward_kernel is not None
-    if compiled:
-        import numba
+    from agents.policy import _tanh_kernel
 
-        fast_tanh = numba.njit(_tanh)
+    compiled = _tanh_kernel is not None
     for x in xs:
         got, ref = _tanh(float(x)), math.tanh(float(x))
         assert abs(got - ref) <= 4 * math.ulp(ref), x
         assert np.float32(got) == np.float32(ref), x
         assert _tanh(-float(x)) == -got
         if compiled:
-            assert fast_tanh(float(x)) == got
+            assert _tanh_kernel(float(x)) == got
     assert _tanh(np.inf) == 1.0 and _tanh(-np.inf) == -1.0
     assert math.copysign(1.0, _tanh(-0.0)) == -1.0
