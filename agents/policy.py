@@ -308,6 +308,26 @@ def _mlp_forward_numpy(obs: np.ndarray, weights: np.ndarray, biases: np.ndarray,
     return x.astype(np.float32)
 
 
+def _torch_layers(modules: list[Any]) -> list[tuple[np.ndarray, np.ndarray, str | None]] | None:
+    """``(weight, bias, activation after it or None)`` of a torch MLP given as its modules in
+    order (Linear layers with a bias, each followed by at most one Tanh or ReLU, a Linear
+    last), float32 copies; None for any other structure."""
+    layers: list[tuple[np.ndarray, np.ndarray, str | None]] = []
+    for module in modules:
+        kind = type(module).__name__
+        if kind == "Linear" and module.bias is not None:
+            layers.append((module.weight.detach().cpu().numpy().copy(),
+                           module.bias.detach().cpu().numpy().copy(), None))
+        elif kind in _ACTIVATIONS and layers and layers[-1][2] is None:
+            weight, bias, _ = layers[-1]
+            layers[-1] = (weight, bias, kind)
+        else:
+            return None
+    if not layers or layers[-1][2] is not None:  # the output layer is linear
+        return None
+    return layers
+
+
 class DeterministicActor:
     """``predict(observations, deterministic=True)`` of an SB3 PPO/A2C MLP policy, computed the
     same way on every CPU.
@@ -372,18 +392,8 @@ class DeterministicActor:
                 or not isinstance(policy.pi_features_extractor, FlattenExtractor)
                 or len(policy.observation_space.shape) != 1):
             return None
-        layers: list[tuple[np.ndarray, np.ndarray, str | None]] = []
-        for module in [*policy.mlp_extractor.policy_net, policy.action_net]:
-            kind = type(module).__name__
-            if kind == "Linear":
-                layers.append((module.weight.detach().cpu().numpy().copy(),
-                               module.bias.detach().cpu().numpy().copy(), None))
-            elif kind in _ACTIVATIONS and layers and layers[-1][2] is None:
-                weight, bias, _ = layers[-1]
-                layers[-1] = (weight, bias, kind)
-            else:
-                return None
-        if not layers or layers[-1][2] is not None:  # the action head is linear
+        layers = _torch_layers([*policy.mlp_extractor.policy_net, policy.action_net])
+        if layers is None:
             return None
         space = policy.action_space
         return cls(layers, space.low, space.high, tuple(space.shape))
@@ -587,20 +597,10 @@ def rllib_actor(module: Any) -> DeterministicActor | None:
         return None
     if dist.__name__ != "TorchDiagGaussian":
         return None
-    layers: list[tuple[np.ndarray, np.ndarray, str | None]] = []
-    for layer in [*encoder, *head]:
-        kind = type(layer).__name__
-        if kind == "Linear" and layer.bias is not None:
-            layers.append((layer.weight.detach().cpu().numpy().copy(),
-                           layer.bias.detach().cpu().numpy().copy(), None))
-        elif kind in _ACTIVATIONS and layers and layers[-1][2] is None:
-            weight, bias, _ = layers[-1]
-            layers[-1] = (weight, bias, kind)
-        else:
-            return None
-    act_dim = int(np.prod(module.action_space.shape))
-    if not layers or layers[-1][2] is not None:
+    layers = _torch_layers([*encoder, *head])
+    if layers is None:
         return None
+    act_dim = int(np.prod(module.action_space.shape))
     weight, bias, _ = layers[-1]
     if weight.shape[0] == 2 * act_dim:  # means, then log-stds: the action is the means
         layers[-1] = (weight[:act_dim], bias[:act_dim], None)
