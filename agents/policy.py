@@ -282,9 +282,9 @@ def _mlp_forward(obs, weights, biases, table, out):  # noqa: ANN001, ANN202
             out[i, j] = np.float32(x[j])
 
 
+_tanh_kernel = _jit.compile_with(_tanh, inline=True, _horner=_jit.jit(_horner, inline=True))
 # NumPy's error model: _tanh's division (by 1 + t ≥ 1) needs no zero check, whose raise
 # would keep the loops from being vectorized (4× slower)
-_tanh_kernel = _jit.compile_with(_tanh, inline=True, _horner=_jit.jit(_horner, inline=True))
 _mlp_forward_kernel = _jit.compile_with(_mlp_forward, numpy_errors=True, _tanh=_tanh_kernel)
 
 
@@ -336,7 +336,7 @@ class DeterministicActor:
     ``action_net(policy_net(flatten(obs)))``, clipped to the action space's bounds (the policy
     does not squash). This class computes that network on the same float32 weights and
     inputs, each layer's outputs rounded to float32 as torch's are, but in one fixed order of
-    IEEE operations (:func:`_mlp_forward`: float64 sums in input order, the C library's tanh)
+    IEEE operations (:func:`_mlp_forward`: float64 sums in input order, its own :func:`_tanh`)
     instead of torch's sgemm, whose summation order MKL picks by CPU: the same observations
     give the same actions bit for bit on an Intel Xeon and an AMD EPYC (torch's differ there in
     the last float32 bits, and chaotic episodes then part within a few hundred steps). Against
@@ -347,11 +347,11 @@ class DeterministicActor:
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str | None]],
                  low: np.ndarray, high: np.ndarray, action_shape: tuple[int, ...]) -> None:
+        self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32), a)
+                       for w, b, a in layers]  # (weight, bias, activation after it or None)
         rows: list[list[int]] = []
         width = None
-        for weight, bias, activation in layers:
-            weight = np.asarray(weight, dtype=np.float32)
-            bias = np.asarray(bias, dtype=np.float32)
+        for weight, bias, activation in self.layers:
             n_out, n_in = weight.shape
             if bias.shape != (n_out,) or (width is not None and n_in != width):
                 raise ValueError(f"layer of weight {weight.shape} and bias {bias.shape} does not "
@@ -363,8 +363,6 @@ class DeterministicActor:
             width = n_out
         if not rows:
             raise ValueError("an actor needs at least one layer")
-        self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32), a)
-                       for w, b, a in layers]  # (weight, bias, activation after it or None)
         widest = max(max(r[0], r[1]) for r in rows)
         self._weights = np.zeros((len(rows), widest, widest))  # [l, k, j] = W_l[j, k]
         self._biases = np.zeros((len(rows), widest))
