@@ -332,20 +332,17 @@ class ShieldReplayLoop(Variant):
             if not same or bare.agents or bare.swarm_metrics() != end:
                 raise RuntimeError(f"{self.name}: the bare env replaying the sent commands "
                                    f"left episode {k} elsewhere ({bare.swarm_metrics()} vs {end})")
-            unreported.reset(**kw)  # the shield without reports: the same episode, no report
-            for actions in given:
-                infos = unreported.step(actions)[4]
-            if unreported.agents or any("safety_shield" in i for i in infos.values()) \
-                    or unreported.unwrapped.swarm_metrics() != end:
-                raise RuntimeError(f"{self.name}: the shield without reports left episode {k} "
-                                   "elsewhere, or reported")
-            hooked.reset(**kw)  # the hook alone on the sent commands: the bare env's episode
-            for sent in sent_log:
-                infos = hooked.step(sent)[4]
-            if hooked.agents or any("safety_shield" in i for i in infos.values()) \
-                    or hooked.unwrapped.swarm_metrics() != end:
-                raise RuntimeError(f"{self.name}: the shield without rule and reports left "
-                                   f"episode {k} elsewhere, or reported")
+            # the shield without reports on the given actions, and the hook alone on the sent
+            # commands: each the same episode, and no report
+            for env, actions, what in ((unreported, given, "the shield without reports"),
+                                       (hooked, sent_log, "the shield without rule and reports")):
+                env.reset(**kw)
+                for step_actions in actions:
+                    infos = env.step(step_actions)[4]
+                if env.agents or any("safety_shield" in i for i in infos.values()) \
+                        or env.unwrapped.swarm_metrics() != end:
+                    raise RuntimeError(f"{self.name}: {what} left episode {k} elsewhere, or "
+                                       "reported")
             self.episodes.append((kw, given, list(sent_log)))
         self.shielded, self.bare, self.unreported, self.hooked = shielded, bare, unreported, hooked
         self.meta["replay_episodes"] = len(self.episodes)
