@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
-import multiprocessing as mp
 import os
 import resource
 import sys
@@ -46,13 +45,13 @@ from baselines.evaluate import (
     EvalConfig,
     Finished,
     Task,
-    _init_pool_worker,
     _init_worker,
     _run_one,
     run_episodes,
     summarize,
     write_outputs,
 )
+from baselines.pool import worker_pool
 from swarm_env.env import SwarmEnv
 from swarm_env.policy import EpisodeResult
 from swarm_env.vector import BatchedSwarmEnv, fallback_reason
@@ -173,18 +172,10 @@ def batched_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
         return
     if jobs:
         _warm_up(jobs[0][2], jobs[0][0])
-    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    pool = ctx.Pool(min(workers, len(jobs) + len(single)), initializer=_init_pool_worker)
-    try:
+    with worker_pool(min(workers, len(jobs) + len(single)), initializer=_init_worker) as pool:
         for chunk in pool.imap_unordered(_run_chunk, jobs, chunksize=1):
             yield from chunk
         yield from pool.imap_unordered(_run_one, single, chunksize=1)
-    except BaseException:
-        pool.terminate()
-        pool.join()
-        raise
-    pool.close()
-    pool.join()
 
 
 # --- the reproduction through the batched env --------------------------------------------

@@ -40,8 +40,9 @@ what                     behaviour
                          field of ``EpisodeResult``; JSON floats round-trip exactly) and
                          ``{"kind": "stop", "signal"}`` on an interrupt. Deleted once the final
                          outputs are written: they hold all of it
-Ctrl-C / SIGTERM         workers ignore SIGINT; the parent stops them (``terminate``), keeps the
-                         journal, prints one line (``interrupted: kept 312 of 700 episodes in
+Ctrl-C / SIGTERM         workers ignore SIGINT; the parent stops them (``terminate``; a signal
+                         during the pool's start waits until it is whole, ``baselines.pool``),
+                         keeps the journal, prints one line (``interrupted: kept 312 of 700 episodes in
                          OUT/episodes.jsonl; finish with --resume``) and exits 130 (SIGINT) or
                          143 (SIGTERM), with or without ``--workers 1``. A second signal while
                          stopping exits at once. No final outputs are written
@@ -103,6 +104,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
+from baselines.pool import worker_pool
 from swarm_env.cli import add_env_options, env_overrides
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
@@ -224,15 +226,6 @@ def _init_worker() -> None:
         torch.set_num_threads(1)
 
 
-def _init_pool_worker() -> None:
-    """A pool worker: leave Ctrl-C to the parent, die on the parent's ``terminate``."""
-    # A terminal's Ctrl-C reaches the whole process group; a worker that raised
-    # KeyboardInterrupt would leave the pool waiting for it forever.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked copy of main's handler must go
-    _init_worker()
-
-
 def local_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
     """The tasks in this process (``workers == 1``) or on a pool of ``workers`` processes."""
     if not tasks:
@@ -245,17 +238,9 @@ def local_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
         finally:
             _WORKER_CACHE.clear()
         return
-    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    pool = ctx.Pool(min(workers, len(tasks)), initializer=_init_pool_worker)
-    try:
+    with worker_pool(min(workers, len(tasks)), initializer=_init_worker) as pool:
         # chunksize 1: each episode comes back (and is journaled) as soon as it finishes
         yield from pool.imap_unordered(_run_one, tasks, chunksize=1)
-    except BaseException:
-        pool.terminate()  # an interrupt or a failed episode: stop the rest now
-        pool.join()
-        raise
-    pool.close()
-    pool.join()
 
 
 def ray_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:

@@ -36,7 +36,6 @@ cpu_s                  the CPU time of the episode in its process (a load-indepe
 from __future__ import annotations
 
 import csv
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -48,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from baselines.cases import PolicyParams, make_policy
+from baselines.pool import worker_pool
 from swarm_env.policy import act
 
 __all__ = ["Cell", "episode_record", "median_iqr", "read_rows", "run_cells", "write_rows"]
@@ -159,9 +159,6 @@ def _run_task(task: tuple[Cell, str, int]) -> tuple[str, str, int, dict[str, Any
 
 
 def _pool_init() -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
@@ -233,8 +230,7 @@ def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, 
             for task in tasks:
                 finish(*_run_task(task))
         elif tasks:
-            ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-            with ctx.Pool(min(workers, len(tasks)), initializer=_pool_init) as pool:
+            with worker_pool(min(workers, len(tasks)), initializer=_pool_init) as pool:
                 for result in pool.imap_unordered(_run_task, tasks, chunksize=1):
                     finish(*result)
     finally:

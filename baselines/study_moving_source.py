@@ -31,14 +31,14 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import multiprocessing as mp
-import sys
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from baselines.pool import worker_pool
 
 __all__ = ["DEFAULT_REPEATS", "Episode", "goal_study", "moving_source_study", "run_episodes"]
 
@@ -83,8 +83,7 @@ def run_episodes(tasks: Sequence[Task], workers: int = 1) -> list[Episode]:
     """Every task, in order, on ``workers`` processes (1: this one)."""
     if workers <= 1:
         return [run_one(t) for t in tasks]
-    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    with ctx.Pool(workers) as pool:
+    with worker_pool(workers) as pool:
         return pool.map(run_one, tasks, chunksize=4)
 
 
