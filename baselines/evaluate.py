@@ -42,10 +42,10 @@ what                     behaviour
                          outputs are written: they hold all of it
 Ctrl-C / SIGTERM         workers ignore SIGINT; the parent stops them (``terminate``; a signal
                          during the pool's start waits until it is whole, ``baselines.pool``),
-                         keeps the journal, prints one line (``interrupted: kept 312 of 700 episodes in
-                         OUT/episodes.jsonl; finish with --resume``) and exits 130 (SIGINT) or
-                         143 (SIGTERM), with or without ``--workers 1``. A second signal while
-                         stopping exits at once. No final outputs are written
+                         keeps the journal, prints one line (``interrupted: kept 312 of 700
+                         episodes in OUT/episodes.jsonl; finish with --resume``) and exits 130
+                         (SIGINT) or 143 (SIGTERM), with or without ``--workers 1``. A second
+                         signal while stopping exits at once. No final outputs are written
 ``--resume``             reads the journal, checks that its config equals this run's (else exit 2
                          naming every differing key and both values), runs only the missing
                          (case, seed) pairs and writes the final outputs: ``episodes.csv`` and

@@ -123,6 +123,24 @@ def _as_course(course: Course | str | Path | Sequence[Sequence[float]] | None,
     return Course.from_circles(course, base=config.course)
 
 
+def _config_of_sensors(config: SwarmConfig, sensors: Sequence[Sensor]) -> SwarmConfig:
+    """``config`` with its sensor section taken from the given SectorRangeSensor, if any:
+    what reads ``config.sensor`` (the safety rule's range and sectors, DVC's empty-sector
+    distance, the renderer) must see the sensor the robots carry, not the default one."""
+    sector = next((s for s in sensors if isinstance(s, SectorRangeSensor)), None)
+    if sector is None:
+        return config
+    carried = {"sensor_range": sector.range, "n_sectors": sector.n_sectors,
+               "range_noise": sector.range_noise, "sector_dropout": sector.sector_dropout,
+               "robot_ranges": sector.robot_ranges}
+    sc = config.sensor
+    if carried == {"sensor_range": sc.range, "n_sectors": sc.n_sectors,
+                   "range_noise": sc.range_noise, "sector_dropout": sc.sector_dropout,
+                   "robot_ranges": sc.robot_ranges}:
+        return config
+    return config.with_overrides(**carried)
+
+
 class SwarmEnv(ParallelEnv):
     """The swarm obstacle course (see the module docstring for spaces, rewards and episodes).
 
@@ -133,6 +151,8 @@ class SwarmEnv(ParallelEnv):
             file written by ``Course.save``, or a list of ``(x, y, radius)`` circles.
         sensors: the exteroceptive sensors, in layout order (default: one
             :class:`~swarm_env.sensors.SectorRangeSensor` with the config's range and sectors).
+            A SectorRangeSensor given here sets the config's sensor section (``env.config``
+            describes the sensor the robots carry).
         render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
         show_sectors: draw each robot's sector readings when rendering.
         **overrides: flat config keywords applied on top of ``config``: ``n_robots``,
@@ -169,6 +189,12 @@ class SwarmEnv(ParallelEnv):
         if not isinstance(config, SwarmConfig):
             raise ConfigError(f"config must be a SwarmConfig, got {config!r}")
         self.config = config.with_overrides(**overrides) if overrides else config
+        if sensors is not None:
+            sensors = tuple(sensors)
+            for sensor in sensors:
+                if not isinstance(sensor, Sensor):
+                    raise ConfigError(f"sensors must be Sensor objects, got {sensor!r}")
+            self.config = _config_of_sensors(self.config, sensors)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
@@ -206,8 +232,6 @@ class SwarmEnv(ParallelEnv):
         self._all_sensors = (self.odometry, self.cost_sensor, *self.sensors)
         names = [s.name for s in self._all_sensors]
         for sensor in self._all_sensors:
-            if not isinstance(sensor, Sensor):
-                raise ConfigError(f"sensors must be Sensor objects, got {sensor!r}")
             if names.count(sensor.name) > 1:
                 raise ConfigError(f"two sensors are named {sensor.name!r}: a sensor's name is "
                                   "its random stream and must be unique")

@@ -1247,6 +1247,14 @@ class SafetyShield(BaseParallelWrapper):
         base = env.unwrapped
         if not hasattr(base, "readings") or not hasattr(base, "config"):
             raise ValueError(f"env must wrap a swarm_env SwarmEnv, got {type(base).__name__}")
+        layer = env
+        while layer is not base:  # the shield must see velocity commands, not normalized ones
+            if isinstance(layer, VelocityBounds):
+                raise ValueError("SafetyShield must sit inside VelocityBounds, "
+                                 "VelocityBounds(SafetyShield(env)): got "
+                                 "SafetyShield(VelocityBounds(...)), whose actions are "
+                                 "normalized, not velocities")
+            layer = layer.env
         sensor = next((s for s in getattr(base, "sensors", ()) if isinstance(
             s, SectorRangeSensor)), None)
         if sensor is None:

@@ -15,6 +15,7 @@ import swarm_env
 from baselines.cases import make_policy
 from baselines.safe import AdaptedRPSODVCSafe, safe_sector_scale
 from swarm_env.policy import act, rollout
+from swarm_env.sensors import SectorRangeSensor
 from swarm_env.wrappers import SafetyModel, SafetyShield, VelocityBounds
 
 MODES = ("ideal", "physics")
@@ -191,6 +192,30 @@ def test_shield_composes_with_velocity_bounds() -> None:
         obs, _, term, _, infos = env.step({a: np.ones(2) for a in env.agents})
         assert not any(term.values())
         assert all("safety_shield" in i and "velocity_bounds" in i for i in infos.values())
+
+
+def test_the_shield_refuses_to_sit_outside_velocity_bounds() -> None:
+    with pytest.raises(ValueError, match=r"VelocityBounds\(SafetyShield\(env\)\)"):
+        SafetyShield(VelocityBounds(swarm_env.parallel_env()))
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("n_sectors, sensor_range", [(4, 3.0), (8, 2.5)])
+def test_the_shield_bounds_by_the_sensor_the_robots_carry(mode: str, n_sectors: int,
+                                                          sensor_range: float) -> None:
+    """A sensor given to the env (not the config's default) sets the sectors and range the
+    rule reads: random commands behind the shield still never collide."""
+    sensor = SectorRangeSensor(range=sensor_range, n_sectors=n_sectors)
+    base = swarm_env.parallel_env(dynamics=mode, max_steps=120, sensors=[sensor])
+    assert (base.config.sensor.n_sectors, base.config.sensor.range) == (n_sectors, sensor_range)
+    env = SafetyShield(base)
+    assert env.model.sensor_range == sensor_range and env._arcs.shape == (n_sectors, 5)
+    rng = np.random.default_rng(n_sectors)
+    for seed in range(3):
+        env.reset(seed=seed)
+        while env.agents:
+            _, _, term, _, _ = env.step({a: rng.uniform(-3.0, 3.0, 2) for a in env.agents})
+            assert not any(term.values()), (seed, base.step_count)
 
 
 def test_bad_margin_and_short_range_are_errors() -> None:

@@ -131,6 +131,20 @@ def test_policies_read_the_layout_whatever_it_holds():
     assert one.fitness == two.fitness and one.collided == two.collided
 
 
+def test_a_sensor_that_is_not_a_sensor_is_named():
+    with pytest.raises(swarm_env.ConfigError, match="sensors must be Sensor objects, got 'x'"):
+        swarm_env.parallel_env(sensors=[SectorRangeSensor(), "x"])
+
+
+def test_a_given_sector_sensor_sets_the_config_it_runs_on():
+    sensor = SectorRangeSensor(2.5, 4, range_noise=0.01, robot_ranges=True)
+    env = swarm_env.parallel_env(sensors=[sensor])
+    sc = env.config.sensor
+    assert (sc.range, sc.n_sectors, sc.range_noise, sc.robot_ranges) == (2.5, 4, 0.01, True)
+    default = swarm_env.parallel_env(sensors=[SectorRangeSensor()])
+    assert default.config == swarm_env.parallel_env().config
+
+
 def test_sensor_names_must_be_unique():
     with pytest.raises(swarm_env.ConfigError, match="beacon"):
         swarm_env.parallel_env(sensors=[Beacon(), Beacon()])
