@@ -23,6 +23,7 @@ class                  what it holds
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
@@ -30,15 +31,19 @@ Dynamics = Literal["physics", "ideal"]
 DYNAMICS_MODES: tuple[str, ...] = ("physics", "ideal")
 
 
+_MAX_GROWTH_EXPONENT = 700.0  # e^700 is finite in float64 (the largest is e^709.78)
+
+
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and the value."""
 
 
 def _finite(owner: str, name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{owner}.{name} must be a number, got {value!r}") from None
+    # a number as given (int, float, NumPy scalar), not a string float() would parse: the
+    # field keeps the value it was given, and a "3" would fail later, far from here
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{owner}.{name} must be a number, got {value!r}")
+    number = float(value)
     if not math.isfinite(number):
         raise ConfigError(f"{owner}.{name} must be finite, got {value!r}")
     return number
@@ -227,6 +232,9 @@ class CourseConfig:
             _positive(own, name, getattr(self, name))
         for name in ("jitter_x", "jitter_y_fraction", "min_gap", "start_min_separation"):
             _non_negative(own, name, getattr(self, name))
+        if self.jitter_y_fraction > 0.5:  # Course.generate keeps every gap >= min_gap up to 1/2
+            raise ConfigError(f"{own}.jitter_y_fraction must be <= 0.5 (so every free gap stays "
+                              f">= min_gap), got {self.jitter_y_fraction!r}")
         if self.x_max <= self.x_min:
             raise ConfigError(f"{own}.x_max must be > x_min={self.x_min}, got {self.x_max!r}")
         object.__setattr__(self, "layer_x", tuple(float(x) for x in self.layer_x))
@@ -533,6 +541,13 @@ class SwarmConfig:
                 f"max_speed={self.robot.max_speed}: robots may close {closing:.3f} m per sub-step, "
                 f"not less than the smallest contact distance {smallest:.3f} m"
             )
+        # the decaying memory multiplies every stored cost by e^(λΔt) per step (memory.py)
+        exponent = float(self.memory.decay) * float(self.episode.dt)
+        if exponent > _MAX_GROWTH_EXPONENT:
+            raise ConfigError(
+                f"MemoryConfig.decay={self.memory.decay!r} with EpisodeConfig.dt="
+                f"{self.episode.dt!r}: the per-step growth e^(decay·dt) = e^{exponent:.4g} "
+                f"overflows a float (decay·dt must be <= {_MAX_GROWTH_EXPONENT})")
 
         if not isinstance(self.scenario, str) or not self.scenario:
             raise ConfigError(

@@ -323,6 +323,14 @@ def test_bad_reset_positions():
         ({"start_min_separation": 0.5}, "start_min_separation"),
         ({"course_seed": -1}, "seed"),
         ({"no_such_field": 1}, "no_such_field"),
+        # a number as a string or a bool is not a number (float() would take both)
+        ({"max_speed": "3"}, "max_speed must be a number, got '3'"),
+        ({"collision_penalty": "10"}, "collision_penalty must be a number"),
+        ({"dt": True}, "dt must be a number, got True"),
+        ({"comm_range": True}, "comm_range must be a number"),
+        ({"x_min": "-6"}, "x_min must be a number"),
+        ({"jitter_y_fraction": 0.6}, "jitter_y_fraction must be <= 0.5"),
+        ({"memory": "decay", "memory_decay": 1e3}, "decay=1000.0 with EpisodeConfig.dt=1"),
     ],
 )
 def test_invalid_config_fails_at_construction(kwargs, field):
