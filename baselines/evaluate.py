@@ -90,6 +90,7 @@ import gzip
 import io
 import json
 import multiprocessing as mp
+import numbers
 import os
 import signal
 import sys
@@ -104,6 +105,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
+from baselines.policies import _desired_speed
 from baselines.pool import worker_pool
 from swarm_env.cli import add_env_options, env_overrides
 from swarm_env.config import ConfigError, SwarmConfig
@@ -125,15 +127,22 @@ class EvalConfig:
     wrapper: str = "pso"  # action wrapper of learned models ("pso", "clip" or "none")
 
     def __post_init__(self) -> None:
-        if self.repeats < 1:
-            raise ConfigError(f"repeats must be >= 1, got {self.repeats}")
-        if self.workers < 0:
-            raise ConfigError(f"workers must be >= 0, got {self.workers}")
+        for name, least in (("repeats", 1), ("seed", 0), ("workers", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) \
+                    or value < least:
+                raise ConfigError(f"{name} must be an integer >= {least}, got {value!r}")
+        if not self.cases:
+            raise ConfigError("cases must name at least one case, got none")
         known = set(ALL_CASES) | set(self.models)
         unknown = [c for c in self.cases if c not in known]
         if unknown:
             raise ConfigError(f"unknown cases {unknown}; known: {sorted(known)}")
-        SwarmConfig().with_overrides(**self.env)  # validate the env keywords now
+        env = SwarmConfig().with_overrides(**self.env)  # validate the env keywords now
+        try:  # the scripted controllers' speed against this env's robots, before any episode
+            _desired_speed(self.policy.desired_speed, env.robot.max_speed)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
 
     @property
     def seeds(self) -> list[int]:

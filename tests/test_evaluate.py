@@ -5,11 +5,13 @@ from __future__ import annotations
 import csv
 import gzip
 import json
+import re
 import subprocess
 import sys
 
 import pytest
 
+from baselines.cases import PolicyParams
 from baselines.claims import check_claims
 from baselines.evaluate import EvalConfig, evaluate, main
 from swarm_env.config import ConfigError
@@ -72,6 +74,31 @@ def test_bad_options_fail_with_a_clear_error(capsys):
         EvalConfig(repeats=0)
     with pytest.raises(ConfigError, match="dt"):
         EvalConfig(env={"dt": -1.0})
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"seed": -1}, "seed must be an integer >= 0, got -1"),
+    ({"seed": 1.5}, "seed must be an integer >= 0, got 1.5"),
+    ({"repeats": 2.5}, "repeats must be an integer >= 1, got 2.5"),
+    ({"repeats": True}, "repeats must be an integer >= 1, got True"),
+    ({"workers": -1}, "workers must be an integer >= 0, got -1"),
+    ({"cases": ()}, "cases must name at least one case"),
+    ({"policy": PolicyParams(desired_speed=100.0)}, "desired_speed = 100.0 exceeds the robot's "
+                                                    "max speed 3.0"),
+    ({"policy": PolicyParams(desired_speed=2.0), "env": {"max_speed": 1.5}}, "max speed 1.5"),
+])
+def test_a_bad_evaluation_config_is_refused_before_any_episode(kwargs, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        EvalConfig(**kwargs)
+
+
+def test_the_command_line_names_a_bad_seed_or_speed(tmp_path, capsys):
+    for args, message in ((["--seed", "-1"], "error: seed must be an integer >= 0, got -1"),
+                          (["--desired-speed", "100"], "error: desired_speed = 100.0 exceeds")):
+        assert main(["--out", str(tmp_path / "x"), "--repeats", "1", *args]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err
+        assert not (tmp_path / "x").exists()
 
 
 def _fake(cases):
