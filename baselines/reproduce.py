@@ -306,15 +306,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         backend = get_backend(args.backend, args.address)
+        if args.bounds < 0:
+            raise ConfigError(f"--bounds must be >= 0 episodes, got {args.bounds}")
+        configs = {mode: _mode_config(args, mode) for mode in args.modes}  # checked up front
+        missing = [str(args.out / mode / "summary.json") for mode in args.modes
+                   if args.report_only and not (args.out / mode / "summary.json").exists()]
+        if missing:
+            raise ConfigError(f"--report-only needs a finished run in --out {args.out}: "
+                              f"missing {', '.join(missing)}")
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     try:
         with interrupt_signals():
             if args.report_only:
-                return _reproduce(args, backend)
+                return _reproduce(args, backend, configs)
             with backend_session(args.backend, args.workers, args.address):
-                return _reproduce(args, backend)
+                return _reproduce(args, backend, configs)
     except Interrupted as err:
         print(err, file=sys.stderr)
         return err.exit_code
@@ -326,21 +334,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def _reproduce(args: argparse.Namespace, backend: Backend) -> int:
-    """Run (or, with ``--report-only``, re-read) every mode and write the pages."""
+def _mode_config(args: argparse.Namespace, mode: str) -> EvalConfig:
+    """The evaluation of one mode (its env and controller parameters, the command's options)."""
+    env, params = MODES[mode]
+    env = dict(env)
+    if args.max_steps is not None:
+        env["max_steps"] = args.max_steps
+    return EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers, env=env,
+                      policy=params)
+
+
+def _reproduce(args: argparse.Namespace, backend: Backend,
+               configs: dict[str, EvalConfig]) -> int:
+    """Run (or, with ``--report-only``, re-read) every mode of ``configs`` and write the
+    pages."""
     args.out.mkdir(parents=True, exist_ok=True)
     pages = ["# Paper reproduction: Table 1's seven cases\n",
              "Made by `make reproduce` (`python -m baselines.reproduce --bounds 20`: every "
              "mode, 100 repeats). Cases are named by "
              "ρ = c3/(c1 + c2): Table 1's printed labels are swapped (SPEC section 4).\n"]
     summaries = {}
-    for mode in args.modes:
-        env, params = MODES[mode]
-        env = dict(env)
-        if args.max_steps is not None:
-            env["max_steps"] = args.max_steps
-        cfg = EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers,
-                         env=env, policy=params)
+    for mode, cfg in configs.items():
         if args.report_only:
             summary = json.loads((args.out / mode / "summary.json").read_text())
         else:

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).parents[1]
 OPTIONS = ["--modes", "ideal", "physics", "--repeats", "6", "--max-steps", "150",
            "--workers", "2"]
@@ -69,3 +71,19 @@ def test_a_paired_cell_does_not_depend_on_the_other_modes():
             mean, lo, hi = (float(x) for x in part.replace("[", "").replace("]", "")
                             .replace(",", "").split())
             assert lo <= mean <= hi
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--repeats", "0"], "repeats must be an integer >= 1, got 0"),
+    (["--max-steps", "0"], "EpisodeConfig.max_steps must be an integer >= 1, got 0"),
+    (["--workers", "-1"], "workers must be an integer >= 0, got -1"),
+    (["--bounds", "-1"], "--bounds must be >= 0 episodes, got -1"),
+    (["--report-only", "--modes", "ideal"], "--report-only needs a finished run"),
+])
+def test_bad_options_are_named_before_anything_runs(tmp_path, capsys, args, message):
+    from baselines.reproduce import main
+
+    assert main(["--out", str(tmp_path / "out"), *args]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {message}" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
