@@ -69,6 +69,7 @@ from agents.train import (
     _signals_deferred,
     _versions,
     _write_json,
+    check_hyperparameter,
     check_resume_config,
     tensorboard_run,
 )
@@ -111,9 +112,8 @@ def resolve_hyperparameters(overrides: dict[str, Any] | None = None) -> dict[str
             raise ValueError(f"hyperparameter {key!r} does not apply to the rllib backend; "
                              f"known: {sorted(params)}")
         params[key] = list(value) if key == "net_arch" else value
-    for key in ("train_batch_size", "batch_size", "n_epochs"):
-        if not isinstance(params[key], int) or params[key] < 1:
-            raise ValueError(f"{key} must be an integer >= 1, got {params[key]!r}")
+    for key, value in params.items():
+        check_hyperparameter(key, value)
     if params["batch_size"] > params["train_batch_size"]:
         raise ValueError(f"batch_size {params['batch_size']} exceeds train_batch_size "
                          f"{params['train_batch_size']}")

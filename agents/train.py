@@ -502,7 +502,51 @@ def resolve_hyperparameters(algo: str, overrides: dict[str, Any] | None = None) 
                 f"hyperparameter {key!r} does not apply to {algo}; known: {sorted(params)}"
             )
         params[key] = list(value) if key == "net_arch" else value
+    for key, value in params.items():
+        check_hyperparameter(key, value)
     return params
+
+
+# each hyperparameter's admissible values: (kind, low, high, low inclusive); net_arch apart
+_RANGES: dict[str, tuple[type, float, float, bool]] = {
+    "learning_rate": (float, 0.0, math.inf, False),
+    "gamma": (float, 0.0, 1.0, False),  # (0, 1]
+    "gae_lambda": (float, 0.0, 1.0, True),  # [0, 1]
+    "ent_coef": (float, 0.0, math.inf, True),
+    "n_steps": (int, 1, math.inf, True),
+    "batch_size": (int, 1, math.inf, True),
+    "n_epochs": (int, 1, math.inf, True),
+    "buffer_size": (int, 1, math.inf, True),
+    "learning_starts": (int, 0, math.inf, True),
+    "gradient_steps": (int, 1, math.inf, True),
+    # RLlib's own (agents.rllib)
+    "train_batch_size": (int, 1, math.inf, True),
+    "clip_range": (float, 0.0, math.inf, False),
+    "vf_clip": (float, 0.0, math.inf, False),
+    "kl_coeff": (float, 0.0, math.inf, True),
+}
+
+
+def check_hyperparameter(key: str, value: Any) -> None:
+    """ValueError naming ``key`` and ``value`` unless the trainer (SB3's or RLlib's) can
+    train with it: a nan or a 0 there fails mid-training, and an out-of-range γ trains
+    silently on a meaningless return."""
+    if key == "net_arch":
+        if not value or any(isinstance(w, bool) or not isinstance(w, int) or w < 1
+                            for w in value):
+            raise ValueError(f"hyperparameter net_arch must be one or more layer widths >= 1, "
+                             f"got {value!r}")
+        return
+    kind, low, high, closed = _RANGES[key]
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if kind is int and not isinstance(value, int):
+        number = False
+    inside = number and math.isfinite(value) and (low <= value if closed else low < value) \
+        and value <= high
+    if not inside:
+        what = "an integer" if kind is int else "a number"
+        span = f"{'[' if closed else '('}{low:g}, {high:g}{']' if high < math.inf else ')'}"
+        raise ValueError(f"hyperparameter {key} must be {what} in {span}, got {value!r}")
 
 
 def _versions() -> dict[str, str | None]:
@@ -657,6 +701,9 @@ def train(
     params = resolve_hyperparameters(algo, hyperparameters)
     if not isinstance(timesteps, int) or timesteps < 1:
         raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
+    for name, value, least in (("seed", seed, 0), ("threads", threads, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     if checkpoint_every < 0:
         raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every!r}")
     if normalize_reward is None:

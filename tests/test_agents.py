@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -312,6 +313,49 @@ def test_sac_trains_briefly_and_loads_as_a_case(tmp_path: Path):
     obs, _ = env.reset(seed=0)
     commands = policy(np.stack([obs[a] for a in env.agents]))
     assert commands.shape == (2, 2) and np.all(np.abs(commands) <= 1.0)
+
+
+@pytest.mark.parametrize("algo, overrides, message", [
+    ("ppo", {"n_steps": 0}, "n_steps must be an integer in [1, inf), got 0"),
+    ("ppo", {"batch_size": 2.5}, "batch_size must be an integer in [1, inf), got 2.5"),
+    ("ppo", {"n_epochs": 0}, "n_epochs must be an integer"),
+    ("ppo", {"gamma": float("nan")}, "gamma must be a number in (0, 1], got nan"),
+    ("ppo", {"gamma": 2.0}, "gamma must be a number in (0, 1], got 2.0"),
+    ("ppo", {"gae_lambda": 1.5}, "gae_lambda must be a number in [0, 1]"),
+    ("ppo", {"ent_coef": -0.1}, "ent_coef must be a number in [0, inf)"),
+    ("ppo", {"learning_rate": 0.0}, "learning_rate must be a number in (0, inf)"),
+    ("ppo", {"net_arch": [0]}, "net_arch must be one or more layer widths >= 1, got [0]"),
+    ("ppo", {"net_arch": []}, "net_arch must be one or more layer widths"),
+    ("sac", {"learning_starts": -1}, "learning_starts must be an integer in [0, inf)"),
+    ("td3", {"buffer_size": 0}, "buffer_size must be an integer"),
+])
+def test_a_hyperparameter_out_of_range_is_named(algo, overrides, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        resolve_hyperparameters(algo, overrides)
+
+
+def test_rllib_hyperparameters_are_checked_the_same_way():
+    from agents.rllib import resolve_hyperparameters as rllib_hyperparameters
+
+    rllib_hyperparameters()  # the defaults pass
+    for overrides, message in (({"gamma": float("nan")}, "gamma must be a number in (0, 1]"),
+                               ({"train_batch_size": 0}, "train_batch_size must be an integer"),
+                               ({"clip_range": -1.0}, "clip_range must be a number in (0, inf)")):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            rllib_hyperparameters(overrides)
+
+
+@pytest.mark.parametrize("option, message", [
+    (["--threads", "0"], "error: threads must be an integer >= 1, got 0"),
+    (["--seed", "-1"], "error: seed must be an integer >= 0, got -1"),
+    (["--gamma", "nan"], "error: hyperparameter gamma must be a number in (0, 1], got nan"),
+])
+def test_the_command_line_names_a_bad_training_option(tmp_path, option, message):
+    proc = subprocess.run([sys.executable, "-m", "agents.train", "--timesteps", "100", "--out",
+                           str(tmp_path / "run"), *option], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_wrapper_mismatch_and_bad_hyperparameters_fail_clearly(trained: Path):
