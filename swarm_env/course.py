@@ -52,7 +52,15 @@ class Course:
     target_size: float = 4.0
 
     def __post_init__(self) -> None:
-        obstacles = np.array(self.obstacles, dtype=np.float64).reshape(-1, 3)
+        try:
+            obstacles = np.array(self.obstacles, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(f"Course.obstacles must be (x, y, radius) triples, got "
+                              f"{self.obstacles!r}") from None
+        if obstacles.size % 3 or (obstacles.size and obstacles.shape[-1] != 3):
+            raise ConfigError(f"Course.obstacles must be (x, y, radius) triples, got an array "
+                              f"of shape {obstacles.shape}")
+        obstacles = obstacles.reshape(-1, 3)
         if not np.isfinite(obstacles).all():
             raise ConfigError("Course.obstacles must be finite (x, y, radius) triples")
         if (obstacles[:, 2] <= 0).any():
@@ -71,6 +79,12 @@ class Course:
                 f"Course walls must enclose an area, got x_min={self.x_min}, "
                 f"x_max={self.x_max}, half_height={self.half_height}"
             )
+        outside = ((obstacles[:, 0] < self.x_min) | (obstacles[:, 0] > self.x_max)
+                   | (np.abs(obstacles[:, 1]) > self.half_height))
+        if outside.any():
+            raise ConfigError(
+                f"Course.obstacles centre {tuple(obstacles[outside][0].tolist())} lies outside "
+                f"the walls (x in [{self.x_min}, {self.x_max}], |y| <= {self.half_height})")
 
     # --- construction ----------------------------------------------------------------------
     @classmethod
@@ -124,7 +138,7 @@ class Course:
         """
         c = base or CourseConfig()
         return cls(
-            obstacles=np.asarray(circles, dtype=np.float64).reshape(-1, 3),
+            obstacles=circles,  # checked and shaped by __post_init__
             x_min=c.x_min,
             x_max=c.x_max,
             half_height=c.half_height,

@@ -330,6 +330,9 @@ def test_bad_reset_positions():
         ({"comm_range": True}, "comm_range must be a number"),
         ({"x_min": "-6"}, "x_min must be a number"),
         ({"jitter_y_fraction": 0.6}, "jitter_y_fraction must be <= 0.5"),
+        ({"course": [[1000.0, 0.0, 1.0]]}, r"centre \(1000.0, 0.0, 1.0\) lies outside the walls"),
+        ({"course": [[1.0, 2.0]]}, r"obstacles must be \(x, y, radius\) triples.*\(1, 2\)"),
+        ({"course": 5}, r"obstacles must be \(x, y, radius\) triples"),
         ({"memory": "decay", "memory_decay": 1e3}, "decay=1000.0 with EpisodeConfig.dt=1"),
     ],
 )
