@@ -296,6 +296,9 @@ class SwarmEnv(ParallelEnv):
             self._np_random = streams.generator(self._seed_sequence)
             self._sensor_rngs = [streams.source_generator(self._seed_sequence, s.name)
                                  for s in self._all_sensors]
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict (e.g. {{'positions': array}}) or "
+                             f"None, got {options!r}")
         options = options or {}
         unknown = set(options) - {"positions"}
         if unknown:  # PettingZoo's API test passes arbitrary options: warn, do not fail
@@ -467,7 +470,11 @@ class SwarmEnv(ParallelEnv):
         raise KeyError(f"missing actions for live agents {missing}")
 
     def _check_positions(self, positions: Any) -> np.ndarray:
-        p = np.asarray(positions, dtype=np.float64)
+        try:
+            p = np.asarray(positions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"options['positions'] must be a finite ({self.n_robots}, 2) array "
+                             f"of numbers, got {positions!r}") from None
         if p.shape != (self.n_robots, 2) or not np.isfinite(p).all():
             raise ValueError(
                 f"options['positions'] must be a finite ({self.n_robots}, 2) array, got {p.shape}"

@@ -8,6 +8,7 @@ Appendix A), whatever the policy outputs. The formulas come from :mod:`swarm_env
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -435,6 +436,8 @@ class SafetyModel:
         if not isinstance(robot, RobotModel) or not hasattr(base, "config"):
             raise ValueError(f"env must wrap a swarm_env SwarmEnv with a robot model, got "
                              f"{type(base).__name__}")
+        if isinstance(margin, bool) or not isinstance(margin, numbers.Real):
+            raise ValueError(f"margin must be a finite distance > 0 (m), got {margin!r}")
         margin = float(margin)
         if not math.isfinite(margin) or margin <= 0.0:
             raise ValueError(f"margin must be a finite distance > 0 (m), got {margin!r}")

@@ -293,6 +293,10 @@ def test_bad_reset_positions():
         with pytest.raises(ValueError, match=r"robot 1 at .* not inside the walls"):
             e.reset(options={"positions": [[0.0, 0.0], outside]})
     e.reset(options={"positions": [[0.0, 0.0], [c.x_min + 0.5, 0.0]]})  # touching is allowed
+    with pytest.raises(ValueError, match=r"options\['positions'\] must be .* got 'abc'"):
+        e.reset(options={"positions": "abc"})
+    with pytest.raises(ValueError, match="reset options must be a dict .* got 'positions'"):
+        e.reset(options="positions")
 
 
 @pytest.mark.parametrize(

@@ -4,6 +4,7 @@ shield never collide, safe commands pass unchanged, interventions are reported."
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import numpy as np
@@ -219,8 +220,10 @@ def test_the_shield_bounds_by_the_sensor_the_robots_carry(mode: str, n_sectors: 
 
 
 def test_bad_margin_and_short_range_are_errors() -> None:
-    with pytest.raises(ValueError):
-        SafetyShield(swarm_env.parallel_env(), margin=0.0)
+    for margin in (0.0, -1.0, float("nan"), "0.01", "abc", None, True):
+        with pytest.raises(ValueError, match=f"margin must be a finite distance > 0 .m., "
+                                             f"got {re.escape(repr(margin))}"):
+            SafetyShield(swarm_env.parallel_env(), margin=margin)
     with pytest.raises(ValueError):  # braking from 3 m/s needs more than half a 1 m range
         SafetyShield(swarm_env.parallel_env(dynamics="physics", sensor_range=1.0))
 
