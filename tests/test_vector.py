@@ -308,6 +308,14 @@ def test_bad_input_names_the_env_and_robot() -> None:
         venv.reset(seed=0, options={"positions": outside})
     with pytest.raises(ValueError, match="3 ints"):
         venv.reset(seed=[1, 2])
+    for seed, message in ((1.5, "got 1.5"), ("abc", "got 'abc'"),
+                          (2**63 - 1, "below 2..62 - num_envs .* got 9223372036854775807"),
+                          (2**64, "got 18446744073709551616"),
+                          ([0, 1, 2**62], r"seed\[2\] \(env 2\) must be an integer in \[0, "
+                                          r"2..62\), got 4611686018427387904"),
+                          ([0, -1, 2], r"seed\[1\] \(env 1\).* got -1")):
+        with pytest.raises(ValueError, match=message):
+            venv.reset(seed=seed)
     with pytest.raises(ValueError, match=r"seed\[1\] \(env 1\)"):
         venv.reset(seed=[1, -2, 3])
     with pytest.raises(ValueError, match="num_envs"):

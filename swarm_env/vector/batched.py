@@ -113,6 +113,7 @@ _FAST_SCENARIOS = (ObstacleCourse, Forest, GapCourse, MovingSource, GoalReaching
 _SHARED_MOTIONS = ("linear", "circle")  # the source's path depends on the time only
 _KNOWN_MOTIONS = ("static", *_SHARED_MOTIONS, "waypoints")  # waypoints: a path per env
 _FAST_MODELS = (IdealModel, HolonomicModel)
+_MAX_SEED = 2**62  # episode seeds are int64 and grow by num_envs per episode
 SWARM_KEYS: tuple[str, ...] = ("fitness", "n_collided", "n_operational", "collided_fraction",
                                "layers_passed")
 
@@ -299,7 +300,13 @@ class BatchedSwarmEnv:
             return base + np.arange(b, dtype=np.int64)
         if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
             streams.root(int(seed))  # the single env's check: a non-negative integer
+            if int(seed) + b > _MAX_SEED:
+                raise ValueError(f"seed must be below 2**62 - num_envs in the batched env (its "
+                                 f"episode seeds are int64), got {seed!r}")
             return int(seed) + np.arange(b, dtype=np.int64)
+        if isinstance(seed, str | bytes) or not isinstance(seed, Sequence | np.ndarray):
+            raise ValueError(f"seed must be an int, None or {b} ints (one per env), got "
+                             f"{seed!r}")
         seeds = list(seed)
         if len(seeds) != b:
             raise ValueError(f"seed must be an int, None or {b} ints (one per env), got "
@@ -307,8 +314,10 @@ class BatchedSwarmEnv:
         for i, s in enumerate(seeds):
             try:
                 streams.root(s)
-            except ValueError:
-                raise ValueError(f"seed[{i}] (env {i}) must be a non-negative integer, "
+                if int(s) >= _MAX_SEED:
+                    raise ValueError
+            except (TypeError, ValueError):
+                raise ValueError(f"seed[{i}] (env {i}) must be an integer in [0, 2**62), "
                                  f"got {s!r}") from None
         return np.array(seeds, dtype=np.int64)
 
