@@ -269,10 +269,28 @@ class StudyInterrupted(KeyboardInterrupt):
                 "run the same command again to finish")
 
 
+class RawFileError(ValueError):
+    """A file under ``OUT/raw`` that is not a raw file of this study (named)."""
+
+
+def _read_raw(path: Path) -> dict[str, Any]:
+    """One raw file (written whole by :func:`_save`); RawFileError naming it if it is not
+    one."""
+    try:
+        data = json.loads(path.read_text())
+        if not data.get("refused"):
+            for r in data["episodes"]:
+                int(r["seed"])
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise RawFileError(f"{path} is not a raw file of baselines.safety ({type(err).__name__}: "
+                         f"{err}); move it away to run its episodes again") from None
+    return data
+
+
 def _load(path: Path) -> dict[int, dict[str, Any]]:
     if not path.is_file():
         return {}
-    data = json.loads(path.read_text())
+    data = _read_raw(path)
     if data.get("refused"):
         return {}
     return {int(r["seed"]): r for r in data["episodes"]}
@@ -408,7 +426,7 @@ def summarize(out: Path) -> dict[str, Any]:
             path = out / "raw" / setting / f"{case}.json"
             if not path.is_file():
                 continue
-            data = json.loads(path.read_text())
+            data = _read_raw(path)
             if data.get("refused"):
                 summary.setdefault(setting, {})[case] = {"refused": data["refused"]}
                 continue
@@ -602,8 +620,6 @@ def _figure(out: Path, summary: dict[str, Any]) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 done, 2 bad options, 130/143 interrupted (the raw files kept)."""
-    import threading
-
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("results/safety"))
@@ -626,6 +642,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = list(FAILURES) if args.failures else args.settings
     cases = args.cases or list(FAILURE_CASES if args.failures else CASES)
     timings: dict[str, Any] = {}
+    if args.report_only and not (args.out / "raw").is_dir():
+        print(f"error: --report-only needs the raw files of a run in --out {args.out} "
+              f"(no {args.out / 'raw'})", file=sys.stderr)
+        return 2
+    try:
+        return _main(args, settings, cases, timings)
+    except RawFileError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def _main(args: argparse.Namespace, settings: list[str], cases: list[str],
+          timings: dict[str, Any]) -> int:
+    """Run what is missing (unless ``--report-only``) and write the report."""
+    import threading
+
     if not args.report_only:
         signals = interrupt_signals() if threading.current_thread() is threading.main_thread() \
             else None

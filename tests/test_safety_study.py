@@ -118,6 +118,22 @@ def test_bad_options_are_refused(capsys: pytest.CaptureFixture[str]):
     assert "--repeats" in capsys.readouterr().err
 
 
+def test_a_missing_run_or_a_broken_raw_file_is_named(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]):
+    assert safety.main(["--report-only", "--out", str(tmp_path / "none")]) == 2
+    assert "--report-only needs the raw files of a run" in capsys.readouterr().err
+    broken = tmp_path / "run" / "raw" / "ideal" / "dvc.json"
+    broken.parent.mkdir(parents=True)
+    for text in ("{not json", '{"episodes": [{"fitness": 1.0}]}'):
+        broken.write_text(text)
+        for args in (["--report-only"], ["--settings", "ideal", "--cases", "dvc",
+                                         "--repeats", "1"]):
+            assert safety.main([*args, "--out", str(tmp_path / "run")]) == 2
+            err = capsys.readouterr().err
+            assert f"error: {broken} is not a raw file of baselines.safety" in err, err
+        assert broken.read_text() == text  # nothing overwritten
+
+
 @pytest.mark.parametrize(("setting", "case"), [("physics", "dvc_safe"),
                                                ("ideal", "ppo_shield_eval"),
                                                ("physics_dt0.5", "ppo")])
