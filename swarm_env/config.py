@@ -630,17 +630,22 @@ class SwarmConfig:
         parts: dict[str, dict[str, Any]] = {}
         top: dict[str, Any] = {}
         course_fields = {f.name for f in fields(CourseConfig)}
+        given: dict[tuple[str, str], str] = {}  # (part, field) -> the keyword that set it
         for key, value in overrides.items():
             target = self.FLAT_FIELDS.get(key, "course" if key in course_fields else "?")
             if target is None:
                 top[key] = value
-            elif target == "?":
+                continue
+            if target == "?":
                 known = sorted(set(self.FLAT_FIELDS) | course_fields)
                 raise ConfigError(f"unknown config keyword {key!r}; known: {', '.join(known)}")
-            elif isinstance(target, tuple):
-                parts.setdefault(target[0], {})[target[1]] = value
-            else:
-                parts.setdefault(target, {})[key] = value
+            part, name = target if isinstance(target, tuple) else (target, key)
+            if (part, name) in given:  # two spellings of one field (course_seed and seed)
+                other = given[part, name]
+                raise ConfigError(f"{other}={overrides[other]!r} and {key}={value!r} both set "
+                                  f"{part}.{name}: give one")
+            given[part, name] = key
+            parts.setdefault(part, {})[name] = value
         for part, changes in parts.items():
             if part == "course":
                 changes = {

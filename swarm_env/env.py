@@ -185,7 +185,7 @@ class SwarmEnv(ParallelEnv):
         show_sectors: bool = False,
         **overrides: Any,
     ) -> None:
-        config = config or SwarmConfig()
+        config = SwarmConfig() if config is None else config
         if not isinstance(config, SwarmConfig):
             raise ConfigError(f"config must be a SwarmConfig, got {config!r}")
         self.config = config.with_overrides(**overrides) if overrides else config
@@ -201,7 +201,9 @@ class SwarmEnv(ParallelEnv):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.show_sectors = bool(show_sectors)
+        if not isinstance(show_sectors, bool):
+            raise ConfigError(f"show_sectors must be True or False, got {show_sectors!r}")
+        self.show_sectors = show_sectors
         cfg = self.config
         self.scenario: Scenario = make_scenario(cfg, _as_course(course, cfg))
         self.course = self.scenario.course

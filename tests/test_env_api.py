@@ -337,6 +337,9 @@ def test_bad_reset_positions():
         ({"course": [[1000.0, 0.0, 1.0]]}, r"centre \(1000.0, 0.0, 1.0\) lies outside the walls"),
         ({"course": [[1.0, 2.0]]}, r"obstacles must be \(x, y, radius\) triples.*\(1, 2\)"),
         ({"course": 5}, r"obstacles must be \(x, y, radius\) triples"),
+        ({"seed": 3, "course_seed": 4}, "seed=3 and course_seed=4 both set course.seed"),
+        ({"config": {}}, "config must be a SwarmConfig, got {}"),
+        ({"show_sectors": "no"}, "show_sectors must be True or False, got 'no'"),
         ({"memory": "decay", "memory_decay": 1e3}, "decay=1000.0 with EpisodeConfig.dt=1"),
     ],
 )
