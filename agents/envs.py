@@ -62,6 +62,7 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 import swarm_env
 from swarm_env.config import SwarmConfig
+from swarm_env.wrappers import DEFAULT_MARGIN
 
 WRAPPERS: tuple[str, ...] = ("pso", "clip", "none")
 
@@ -72,7 +73,7 @@ def make_env(
     max_speed: float | None = None,
     beta: float = 0.9,
     shield: bool = False,
-    shield_margin: float = 1e-3,
+    shield_margin: float = DEFAULT_MARGIN,
 ) -> ParallelEnv:
     """The (possibly wrapped) SwarmEnv a model acts in.
 

@@ -74,6 +74,7 @@ from agents.train import (
     tensorboard_run,
 )
 from swarm_env.config import SwarmConfig
+from swarm_env.wrappers import DEFAULT_MARGIN
 
 __all__ = ["HYPERPARAMETERS", "RESUME_KEYS", "find_checkpoint", "ray_session", "train_rllib"]
 
@@ -342,7 +343,7 @@ def train_rllib(
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
     probe = make_env(config, wrapper, wrapper_max_speed, beta, shield=shield_margin is not None,
-                     shield_margin=shield_margin or 1e-3)
+                     shield_margin=shield_margin or DEFAULT_MARGIN)
     scale = observation_scale(probe) if normalize else None
     spec = env_spec(config, wrapper, wrapper_max_speed, beta, shield_margin,
                     obs_scale=None if scale is None else scale.tolist())

@@ -34,6 +34,7 @@ from pettingzoo import ParallelEnv
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from swarm_env.config import SwarmConfig
+from swarm_env.wrappers import DEFAULT_MARGIN
 
 __all__ = ["FinishedEpisodeError", "SwarmMultiAgentEnv", "env_spec", "observation_scale"]
 
@@ -94,7 +95,7 @@ class SwarmMultiAgentEnv(MultiAgentEnv):
         margin = spec.get("shield_margin")
         self.env = make_env(env_config, spec.get("wrapper", "pso"), spec.get("max_speed"),
                             spec.get("beta", 0.9), shield=margin is not None,
-                            shield_margin=1e-3 if margin is None else float(margin))
+                            shield_margin=DEFAULT_MARGIN if margin is None else float(margin))
         scale = spec.get("obs_scale")
         self.obs_scale = None if scale is None else np.asarray(scale, dtype=np.float64)
         self.possible_agents = list(self.env.possible_agents)

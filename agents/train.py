@@ -188,6 +188,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_env.config import ConfigError, SwarmConfig
+from swarm_env.wrappers import DEFAULT_MARGIN
 
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
 BACKENDS: tuple[str, ...] = ("sb3", "rllib")
@@ -716,7 +717,7 @@ def train(
                          "(install the rl extra, or pass --no-tensorboard)")
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
-    shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or 1e-3}
+    shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or DEFAULT_MARGIN}
     if vec_env is not None and vec_env not in VEC_ENVS:
         raise ValueError(f"vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
     probe = make_env(config, wrapper, wrapper_max_speed, beta, **shield)  # validates it now
@@ -993,8 +994,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="TensorBoard event files in OUT/tb")
     p.add_argument("--shield", action="store_true",
                    help="train behind swarm_env.wrappers.SafetyShield (recorded in config.json)")
-    p.add_argument("--shield-margin", type=float, default=1e-3,
-                   help="the shield's margin, m (with --shield)")
+    p.add_argument("--shield-margin", type=float, default=None,
+                   help=f"the shield's margin, m (with --shield; default {DEFAULT_MARGIN})")
     p.add_argument("--vec-env", choices=VEC_ENVS, default=None,
                    help="sb3: batched (agents.vec_env, default) or supersuit (agents.envs; the "
                         "default when resuming a run recorded with it)")
@@ -1054,7 +1055,14 @@ def _train_rllib(args: argparse.Namespace, hyperparameters: dict[str, Any]) -> T
         hyperparameters=hyperparameters, checkpoint_every=args.checkpoint_every,
         resume=args.resume, normalize=args.normalize, tensorboard=args.tensorboard,
         address=args.address, num_cpus=args.num_cpus,
-        shield_margin=args.shield_margin if args.shield else None, verbose=args.verbose)
+        shield_margin=_shield_margin(args), verbose=args.verbose)
+
+
+def _shield_margin(args: argparse.Namespace) -> float | None:
+    """The shield's margin of the command line: None without ``--shield``."""
+    if not args.shield:
+        return None
+    return DEFAULT_MARGIN if args.shield_margin is None else args.shield_margin
 
 
 def resume_command(argv: Sequence[str]) -> str:
@@ -1093,6 +1101,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             if wrong:
                 raise ValueError(f"options {wrong} do not apply to {what}")
+            if args.shield_margin is not None and not args.shield:
+                raise ValueError(f"--shield-margin {args.shield_margin} needs --shield")
+            ray_only = [name for name, value, default in (
+                ("--env-runners", args.env_runners, 1), ("--address", args.address, None),
+                ("--num-cpus", args.num_cpus, None)) if value != default]
+            if ray_only and args.backend != "rllib":
+                raise ValueError(f"options {ray_only} apply to --backend rllib only")
             if args.backend == "rllib":
                 result = _train_rllib(args, given)
             else:
@@ -1104,7 +1119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 threads=args.threads, normalize=args.normalize,
                 normalize_reward=args.normalize_reward, clip_obs=args.clip_obs,
                 resume=args.resume,
-                shield_margin=args.shield_margin if args.shield else None,
+                shield_margin=_shield_margin(args),
                 tensorboard=args.tensorboard, vec_env=args.vec_env,
             )
         except TrainingInterrupted as stop:

@@ -838,6 +838,9 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     for key in models:
         if key not in cases:
             cases.append(key)
+    if args.model_wrapper and not models:
+        raise ConfigError(f"--model-wrapper {args.model_wrapper} needs --model (it wraps "
+                          "learned models only)")
     wrapper = args.model_wrapper or "auto"
     return EvalConfig(
         cases=tuple(cases),

@@ -82,6 +82,7 @@ import numpy as np
 from baselines.policies import AdaptedRPSODVC, _env_info
 from swarm_env import _jit
 from swarm_env.wrappers import (
+    DEFAULT_MARGIN,
     STATIC_FACTOR,
     SafetyModel,
     plan_scale,
@@ -220,7 +221,7 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
 
     @classmethod
     def from_env(  # type: ignore[override]
-        cls, env: Any, *, desired_speed: float | None = None, margin: float = 1e-3,
+        cls, env: Any, *, desired_speed: float | None = None, margin: float = DEFAULT_MARGIN,
         **params: Any,
     ) -> AdaptedRPSODVCSafe:
         """Build from the env (layout, Δt, range, max speed, the robot model's motion bound;

@@ -81,7 +81,7 @@ from baselines.evaluate import (
     get_backend,
     interrupt_signals,
 )
-from swarm_env.cli import ENV_OPTIONS
+from swarm_env.cli import ENV_OPTIONS, parse_flag
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
 
 __all__ = ["DEFAULT_CASE", "PARAMETERS", "Sweep", "SweepCell", "SweepError", "main",
@@ -165,7 +165,12 @@ def parse_value(name: str, text: str) -> Any:
     if isinstance(default, tuple):
         kind = int if default and isinstance(default[0], int) else float
         return tuple(_number(name, part, kind) for part in text.split("/"))
-    if isinstance(default, bool) or not isinstance(default, int | float | str):
+    if isinstance(default, bool):  # a switch, spelled as on the command line: 1/0, true/false
+        try:
+            return parse_flag(text)
+        except argparse.ArgumentTypeError as err:
+            raise SweepError(f"sweep parameter {name}: {err}") from None
+    if not isinstance(default, int | float | str):
         raise SweepError(f"sweep parameter {name} cannot be swept (a {type(default).__name__})")
     if isinstance(default, str):
         return text
@@ -661,6 +666,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise SweepError(f"--heatmap {x},{y}: needs two different swept parameters "
                                  f"(swept: {', '.join(sweep.swept)})")
         mark = parse_fixed(args.mark) if args.mark else None
+        for name, value in (mark or {}).items():  # a mark that boxes no cell is a typo
+            if name not in sweep.swept:
+                raise SweepError(f"--mark {name}={value}: {name} is not swept (swept: "
+                                 f"{', '.join(sweep.swept)})")
+            if sweep.grid is not None and value not in sweep.grid[name]:
+                raise SweepError(f"--mark {name}={value}: not one of the grid's values "
+                                 f"{list(sweep.grid[name])}")
         backend = get_backend(args.backend, args.address)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)

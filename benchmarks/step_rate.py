@@ -1141,14 +1141,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="interleaved rounds (default 7, --quick 3)")
     p.add_argument("--profile", action="store_true",
                    help="also write a pyinstrument profile of the default env loop")
-    p.add_argument("--models-only", action="store_true",
-                   help="only the robot-model block (writes models.json and models.md)")
-    p.add_argument("--scenarios-only", action="store_true",
-                   help="only the scenario block (writes scenarios.json and scenarios.md)")
-    p.add_argument("--safety-only", action="store_true",
-                   help="only the safety block (writes safety.json and safety.md)")
-    p.add_argument("--batched-only", action="store_true",
-                   help="only the batched block (writes batched.json and batched.md)")
+    alone = p.add_mutually_exclusive_group()  # one block alone, or every block
+    alone.add_argument("--models-only", action="store_true",
+                       help="only the robot-model block (writes models.json and models.md)")
+    alone.add_argument("--scenarios-only", action="store_true",
+                       help="only the scenario block (writes scenarios.json and scenarios.md)")
+    alone.add_argument("--safety-only", action="store_true",
+                       help="only the safety block (writes safety.json and safety.md)")
+    alone.add_argument("--batched-only", action="store_true",
+                       help="only the batched block (writes batched.json and batched.md)")
     p.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     return p
 

@@ -23,7 +23,7 @@ from typing import Any
 
 from swarm_env.config import CourseConfig, SwarmConfig
 
-__all__ = ["ENV_OPTIONS", "add_env_options", "env_overrides", "option_name"]
+__all__ = ["ENV_OPTIONS", "add_env_options", "env_overrides", "option_name", "parse_flag"]
 
 _COURSE = [f.name for f in fields(CourseConfig) if f.name != "seed"]  # seed is --course-seed
 ENV_OPTIONS: tuple[str, ...] = tuple(SwarmConfig.FLAT_FIELDS) + tuple(_COURSE)
@@ -44,7 +44,7 @@ def _default(name: str) -> Any:
     return getattr(getattr(defaults, target), name)
 
 
-def _flag(text: str) -> bool:
+def parse_flag(text: str) -> bool:
     """A switch option's value: 1/true/yes/on or 0/false/no/off."""
     value = text.strip().lower()
     if value in ("1", "true", "yes", "on"):
@@ -65,7 +65,7 @@ def add_env_options(parser: argparse.ArgumentParser) -> None:
                                help=f"default {value}")
             continue
         if isinstance(value, bool):  # e.g. robot_ranges: --robot-ranges 1
-            group.add_argument(option_name(name), type=_flag, default=None,
+            group.add_argument(option_name(name), type=parse_flag, default=None,
                                help=f"default {int(value)} (1 on, 0 off)")
             continue
         if isinstance(value, tuple):  # e.g. gap_widths: one or more numbers

@@ -357,6 +357,7 @@ class VelocityBounds(BaseParallelWrapper):
 # =============================================================================================
 _TWO_PI = 2.0 * math.pi
 _ARC_SLACK = 1e-6  # radians each arc is widened by: the sensor's sector-edge tolerance is 1e-9
+DEFAULT_MARGIN = 1e-3  # m: the free distance the safe bound keeps unless told otherwise
 ROUNDING = 1e-9  # m: how far below its margin float rounding may leave a gap the rule kept
 # A vertex p with |p| ≤ (b − c·E)·_QUICK meets the bound b: the arc's approach p·n as computed
 # exceeds |p| by a few ulps at most (rounded unit vectors and dot product), far less than 1e-9,
@@ -420,7 +421,7 @@ class SafetyModel:
     robot_model: str = "holonomic"
 
     @classmethod
-    def from_env(cls, env: Any, margin: float = 1e-3,
+    def from_env(cls, env: Any, margin: float = DEFAULT_MARGIN,
                  assume_holonomic: bool = False) -> SafetyModel:
         """The model of a SwarmEnv (or a wrapper of it), its motion from the env's robot model.
 
@@ -1244,7 +1245,7 @@ class SafetyShield(BaseParallelWrapper):
             braking reserve, or a robot model that exposes no MotionBound (named).
     """
 
-    def __init__(self, env: ParallelEnv, margin: float = 1e-3) -> None:
+    def __init__(self, env: ParallelEnv, margin: float = DEFAULT_MARGIN) -> None:
         if not isinstance(env, ParallelEnv):
             raise ValueError(f"env must be a PettingZoo ParallelEnv, got {type(env).__name__}")
         base = env.unwrapped

@@ -349,6 +349,9 @@ def test_rllib_hyperparameters_are_checked_the_same_way():
     (["--threads", "0"], "error: threads must be an integer >= 1, got 0"),
     (["--seed", "-1"], "error: seed must be an integer >= 0, got -1"),
     (["--gamma", "nan"], "error: hyperparameter gamma must be a number in (0, 1], got nan"),
+    (["--shield-margin", "0.01"], "error: --shield-margin 0.01 needs --shield"),
+    (["--env-runners", "8", "--num-cpus", "99"], "error: options ['--env-runners', "
+                                                 "'--num-cpus'] apply to --backend rllib only"),
 ])
 def test_the_command_line_names_a_bad_training_option(tmp_path, option, message):
     proc = subprocess.run([sys.executable, "-m", "agents.train", "--timesteps", "100", "--out",

@@ -142,3 +142,12 @@ def test_summarize() -> None:
     s = summarize([3.0, 1.0, 2.0, math.nan])
     assert (s["median"], s["min"], s["max"], s["n"]) == (2.0, 1.0, 3.0, 3)
     assert summarize([]) == {"n": 0}
+
+
+def test_one_block_alone_at_a_time(capsys: pytest.CaptureFixture[str]) -> None:
+    from benchmarks.step_rate import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--models-only", "--safety-only"])
+    assert stop.value.code == 2
+    assert "--safety-only: not allowed with argument --models-only" in capsys.readouterr().err

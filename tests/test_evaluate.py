@@ -94,6 +94,8 @@ def test_a_bad_evaluation_config_is_refused_before_any_episode(kwargs, message):
 
 def test_the_command_line_names_a_bad_seed_or_speed(tmp_path, capsys):
     for args, message in ((["--seed", "-1"], "error: seed must be an integer >= 0, got -1"),
+                          (["--model-wrapper", "clip"], "error: --model-wrapper clip needs "
+                                                        "--model"),
                           (["--desired-speed", "100"], "error: desired_speed = 100.0 exceeds")):
         assert main(["--out", str(tmp_path / "x"), "--repeats", "1", *args]) == 2
         err = capsys.readouterr().err

@@ -112,6 +112,9 @@ def test_values_are_typed_like_their_defaults():
     (["--grid", "alpha=0.5,0.9", "--heatmap", "alpha,beta"], "--heatmap alpha,beta: needs"),
     (["--grid", "alpha=0.5", "--repeats", "0"], "--repeats must be >= 1, got 0"),
     (["--grid", "alpha=0.5", "--backend", "local", "--address", "h:1"], "needs --backend ray"),
+    (["--grid", "alpha=0.5,0.9", "--mark", "gamma=7"], "--mark gamma=7.0: gamma is not swept"),
+    (["--grid", "alpha=0.5,0.9", "--mark", "alpha=0.7"], "not one of the grid's values [0.5, "),
+    (["--grid", "robot_ranges=0,maybe"], "robot_ranges: expected 1 or 0 (true/false), got "),
 ], ids=lambda v: v if isinstance(v, str) else None)
 def test_bad_names_and_values_are_errors_naming_them(tmp_path, capsys, options, message):
     assert main(["--out", str(tmp_path / "x"), *options]) == 2
@@ -187,3 +190,10 @@ def test_the_overhead_measurement_runs():
 
     result = measure_overhead(cells=2)
     assert result["cells"] == 2 and result["sweep_s"] > 0 and result["episodes_alone_s"] > 0
+
+
+def test_a_switch_is_swept_as_on_the_command_line():
+    from baselines.sweep import parse_value
+
+    assert [parse_value("robot_ranges", t) for t in ("1", "0", "true", "off")] == [
+        True, False, True, False]

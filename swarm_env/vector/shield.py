@@ -26,7 +26,14 @@ from numpy.typing import NDArray
 
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.vector.batched import BatchedSwarmEnv, acting_actions
-from swarm_env.wrappers import CHANGE, FLAG, SCALE, SafetyShield, shield_parsed_kernel
+from swarm_env.wrappers import (
+    CHANGE,
+    DEFAULT_MARGIN,
+    FLAG,
+    SCALE,
+    SafetyShield,
+    shield_parsed_kernel,
+)
 
 __all__ = ["BatchedSafetyShield"]
 
@@ -48,7 +55,7 @@ class BatchedSafetyShield:
             non-finite action of a robot that acts (naming env and robot).
     """
 
-    def __init__(self, env: BatchedSwarmEnv, margin: float = 1e-3) -> None:
+    def __init__(self, env: BatchedSwarmEnv, margin: float = DEFAULT_MARGIN) -> None:
         if not isinstance(env, BatchedSwarmEnv):
             raise ValueError(f"env must be a swarm_env.vector.BatchedSwarmEnv, got "
                              f"{type(env).__name__}")
