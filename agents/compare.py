@@ -105,6 +105,9 @@ class CompareConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+        if isinstance(self.eval_seed, bool) or not isinstance(self.eval_seed, int) \
+                or self.eval_seed < 0:
+            raise ConfigError(f"eval_seed must be an integer >= 0, got {self.eval_seed!r}")
         if self.workers < 0 or self.env_runners < 0:
             raise ConfigError(f"workers and env_runners must be >= 0, got {self.workers}, "
                               f"{self.env_runners}")

@@ -74,6 +74,9 @@ def test_compare_cli_and_bad_options(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "algo_seeds" in capsys.readouterr().err
     assert main(["--out", str(tmp_path / "x"), "--algo-seeds", "sb3_ppo"]) == 2
     assert "ALGO=N" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path / "x"), "--eval-seed", "-1"]) == 2  # before training
+    assert "eval_seed must be an integer >= 0, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.slow
