@@ -101,6 +101,9 @@ def test_the_command_line_names_a_bad_seed_or_speed(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err
         assert not (tmp_path / "x").exists()
+    (tmp_path / "file").write_text("")
+    assert main(["--out", str(tmp_path / "file"), "--repeats", "1"]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
 
 
 def _fake(cases):
