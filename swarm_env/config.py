@@ -31,6 +31,7 @@ Dynamics = Literal["physics", "ideal"]
 DYNAMICS_MODES: tuple[str, ...] = ("physics", "ideal")
 
 
+MAX_SUBSTEPS = 100_000  # physics sub-steps per controller step (dt / physics_dt)
 _MAX_GROWTH_EXPONENT = 700.0  # e^700 is finite in float64 (the largest is e^709.78)
 
 
@@ -299,6 +300,10 @@ class EpisodeConfig:
                 f"EpisodeConfig.physics_dt={self.physics_dt} must divide dt={self.dt} "
                 "into a whole number of sub-steps"
             )
+        if ratio > MAX_SUBSTEPS:  # the step's sub-step buffers and loops are this long
+            raise ConfigError(
+                f"EpisodeConfig.dt={self.dt} with physics_dt={self.physics_dt} makes "
+                f"{round(ratio)} physics sub-steps per step, more than {MAX_SUBSTEPS}")
 
     @property
     def substeps(self) -> int:

@@ -340,6 +340,7 @@ def test_bad_reset_positions():
         ({"seed": 3, "course_seed": 4}, "seed=3 and course_seed=4 both set course.seed"),
         ({"config": {}}, "config must be a SwarmConfig, got {}"),
         ({"show_sectors": "no"}, "show_sectors must be True or False, got 'no'"),
+        ({"dt": 1e9}, "makes 10000000000 physics sub-steps per step, more than 100000"),
         ({"memory": "decay", "memory_decay": 1e3}, "decay=1000.0 with EpisodeConfig.dt=1"),
     ],
 )
