@@ -230,6 +230,8 @@ class Sweep:
             raise SweepError(f"--sample must be >= 1, got {self.sample}")
         if self.repeats < 1:
             raise SweepError(f"--repeats must be >= 1, got {self.repeats}")
+        if self.sample_seed < 0:
+            raise SweepError(f"--seed (the sample's seed) must be >= 0, got {self.sample_seed}")
         swept = self.swept
         if not swept:
             raise SweepError("the sweep varies no parameter")

@@ -115,6 +115,8 @@ def test_values_are_typed_like_their_defaults():
     (["--grid", "alpha=0.5,0.9", "--mark", "gamma=7"], "--mark gamma=7.0: gamma is not swept"),
     (["--grid", "alpha=0.5,0.9", "--mark", "alpha=0.7"], "not one of the grid's values [0.5, "),
     (["--grid", "robot_ranges=0,maybe"], "robot_ranges: expected 1 or 0 (true/false), got "),
+    (["--sample", "2", "--range", "alpha=0.5:0.9", "--seed", "-1"],
+     "--seed (the sample's seed) must be >= 0, got -1"),
 ], ids=lambda v: v if isinstance(v, str) else None)
 def test_bad_names_and_values_are_errors_naming_them(tmp_path, capsys, options, message):
     assert main(["--out", str(tmp_path / "x"), *options]) == 2
