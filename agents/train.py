@@ -740,8 +740,12 @@ def train(
             "vec_env": vec_env,
         }, point.config_path)
         if point.timesteps >= timesteps:
+            cut = " (a run interrupted after collecting them: its last update may be cut " \
+                "short; run again without --resume to train it whole)" if point.config.get(
+                    "status") == "interrupted" else ""
             raise ResumeError(f"--resume: {point.model} is already at {point.timesteps} "
-                              f"timesteps >= --timesteps {timesteps}; ask for a larger total")
+                              f"timesteps >= --timesteps {timesteps}; ask for a larger "
+                              f"total{cut}")
         if point.timesteps % n_slots:
             raise ResumeError(f"--resume: {point.model} has {point.timesteps} timesteps, not a "
                               f"multiple of the {n_slots} slots")
@@ -1125,6 +1129,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         except TrainingInterrupted as stop:
             c = stop.result.config
             files = ", ".join(str(p) for p in stop.result.saved)
+            if c["timesteps_done"] >= c["timesteps"]:  # nothing left for --resume to collect
+                print(f"agents.train: {caught.name} after all {c['timesteps']} timesteps were "
+                      f"collected ({c['timesteps_done']}), before the run ended (its last "
+                      f"update may be cut short): saved {files} (config.json status "
+                      "interrupted); --resume has nothing left to train: run again without "
+                      "--resume, or resume to a larger --timesteps", file=sys.stderr)
+                return caught.exit_code
             print(f"agents.train: {caught.name} at {c['timesteps_done']} of {c['timesteps']} "
                   f"timesteps: saved {files} (config.json status interrupted); resume with: "
                   f"{resume_command(argv)}", file=sys.stderr)

@@ -248,7 +248,9 @@ def test_resume_errors_name_what_is_wrong(interrupted, tmp_path: Path):
     with pytest.raises(ResumeError, match="hyperparameters.n_steps"):
         train("ppo", 10_000, 0, 1, "pso", out, {"max_steps": 50},
               hyperparameters={"n_steps": 64, "batch_size": 64}, resume=True)
-    with pytest.raises(ResumeError, match="already at"):
+    with pytest.raises(ResumeError, match="already at .*a run interrupted after collecting "
+                                          "them: its last update may be cut short; run again "
+                                          "without --resume"):
         train("ppo", 10, 0, 1, "pso", out, {"max_steps": 50},
               hyperparameters={"n_steps": 32, "batch_size": 64}, resume=True)
 
