@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -326,9 +327,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Interrupted as err:
         print(err, file=sys.stderr)
         return err.exit_code
-    except KeyboardInterrupt:  # between evaluations: nothing of a mode was lost
-        print("interrupted; finish with --resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:  # between evaluations: nothing of a mode was lost
+        signum = int(getattr(err, "signum", signal.SIGINT))
+        name = "" if signum == signal.SIGINT else f" ({signal.Signals(signum).name})"
+        print(f"interrupted{name}; finish with --resume", file=sys.stderr)
+        return 128 + signum
     except ResumeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -51,6 +51,7 @@ acceleration, and the recorded β stays.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -306,46 +307,54 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
     :func:`baselines.evaluate.interrupt_signals`), after saving what finished.
     """
     timings: dict[str, Any] = {}
-    for setting in settings:
-        study = runner(setting, models)
-        extra = _setting_record(setting, cases, study)
-        for case in cases:
-            path = out / "raw" / setting / f"{case}.json"
-            done = _load(path)
-            todo = [(case, s, study) for s in range(repeats) if s not in done]
-            if not todo:
-                continue
-            reason = refusal(case, study.env, study.models)
-            if reason is not None:  # recorded, and reported in the tables
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(json.dumps({"setting": setting, "case": case,
-                                            "env": SETTINGS[setting], "refused": reason,
-                                            "episodes": []}) + "\n")
-                print(f"{setting}/{case}: refused: {reason}", file=sys.stderr)
-                continue
-            start = last = time.perf_counter()
-            finished = backend(todo, workers)
-            ran = 0
-            try:
-                for _, episode in finished:
-                    done[episode.seed] = episode.record()  # type: ignore[attr-defined]
-                    ran += 1
-                    if time.perf_counter() - last > SAVE_EVERY_S:
-                        _save(path, setting, case, done, extra.get(case))
-                        last = time.perf_counter()
-            except KeyboardInterrupt as err:
-                raise StudyInterrupted(int(getattr(err, "signum", 2)), f"{setting}/{case}",
-                                       len(done)) from None
-            finally:
-                close = getattr(finished, "close", None)
-                if close is not None:
-                    close()
-                _save(path, setting, case, done, extra.get(case))
-                _CACHE.clear()
-            wall = time.perf_counter() - start
-            timings[f"{setting}/{case}"] = {"episodes": ran, "wall_s": round(wall, 1),
-                                            "workers": workers}
-            print(f"{setting}/{case}: {ran} episodes in {wall:.1f} s", file=sys.stderr)
+    where, kept = "the start", 0  # what an interrupt outside the episodes names
+    try:
+        for setting in settings:
+            where, kept = setting, 0
+            study = runner(setting, models)
+            extra = _setting_record(setting, cases, study)
+            for case in cases:
+                path = out / "raw" / setting / f"{case}.json"
+                done = _load(path)
+                where, kept = f"{setting}/{case}", len(done)
+                todo = [(case, s, study) for s in range(repeats) if s not in done]
+                if not todo:
+                    continue
+                reason = refusal(case, study.env, study.models)
+                if reason is not None:  # recorded, and reported in the tables
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    path.write_text(json.dumps({"setting": setting, "case": case,
+                                                "env": SETTINGS[setting], "refused": reason,
+                                                "episodes": []}) + "\n")
+                    print(f"{setting}/{case}: refused: {reason}", file=sys.stderr)
+                    continue
+                start = last = time.perf_counter()
+                finished = backend(todo, workers)
+                ran = 0
+                try:
+                    for _, episode in finished:
+                        done[episode.seed] = episode.record()  # type: ignore[attr-defined]
+                        ran += 1
+                        if time.perf_counter() - last > SAVE_EVERY_S:
+                            _save(path, setting, case, done, extra.get(case))
+                            last = time.perf_counter()
+                except KeyboardInterrupt as err:
+                    raise StudyInterrupted(int(getattr(err, "signum", 2)), f"{setting}/{case}",
+                                           len(done)) from None
+                finally:
+                    close = getattr(finished, "close", None)
+                    if close is not None:
+                        close()
+                    _save(path, setting, case, done, extra.get(case))
+                    _CACHE.clear()
+                wall = time.perf_counter() - start
+                timings[f"{setting}/{case}"] = {"episodes": ran, "wall_s": round(wall, 1),
+                                                "workers": workers}
+                print(f"{setting}/{case}: {ran} episodes in {wall:.1f} s", file=sys.stderr)
+    except KeyboardInterrupt as err:  # building a case, a refusal check: nothing lost
+        if isinstance(err, StudyInterrupted):
+            raise
+        raise StudyInterrupted(int(getattr(err, "signum", 2)), where, kept) from None
     return timings
 
 
@@ -658,21 +667,25 @@ def _main(args: argparse.Namespace, settings: list[str], cases: list[str],
     """Run what is missing (unless ``--report-only``) and write the report."""
     import threading
 
-    if not args.report_only:
-        signals = interrupt_signals() if threading.current_thread() is threading.main_thread() \
-            else None
-        try:
-            if signals is None:
+    signals = interrupt_signals() if threading.current_thread() is threading.main_thread() \
+        else contextlib.nullcontext()
+    try:
+        with signals:
+            if not args.report_only:
                 timings = run(args.out, settings, cases, args.repeats, args.workers,
                               BACKENDS[args.backend])
-            else:
-                with signals:
-                    timings = run(args.out, settings, cases, args.repeats, args.workers,
-                                  BACKENDS[args.backend])
-        except StudyInterrupted as err:
-            print(err, file=sys.stderr)
-            return 128 + err.signum
-    write_report(args.out, summarize(args.out), timings)
+            try:
+                write_report(args.out, summarize(args.out), timings)
+            except KeyboardInterrupt as err:  # --report-only rewrites every file of it
+                if isinstance(err, StudyInterrupted):
+                    raise
+                signum = int(getattr(err, "signum", 2))
+                print("interrupted while writing the report: every episode is kept in the raw "
+                      "files; run again with --report-only to write it", file=sys.stderr)
+                return 128 + signum
+    except StudyInterrupted as err:
+        print(err, file=sys.stderr)
+        return 128 + err.signum
     return 0
 
 

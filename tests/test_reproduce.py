@@ -87,3 +87,23 @@ def test_bad_options_are_named_before_anything_runs(tmp_path, capsys, args, mess
     err = capsys.readouterr().err
     assert f"error: {message}" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_sigterm_between_modes_exits_143_and_names_it(tmp_path, capsys, monkeypatch):
+    """A real SIGTERM where no evaluation runs (between modes, or the pages)."""
+    import os
+
+    from baselines import reproduce
+
+    def between(*_: object) -> int:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises before this ends
+        return 0
+
+    monkeypatch.setattr(reproduce, "_reproduce", between)
+    try:
+        code = reproduce.main(["--out", str(tmp_path / "out"), "--modes", "ideal"])
+    except KeyboardInterrupt as escaped:
+        pytest.fail(f"the interrupt escaped: {escaped!r}")
+    assert code == 143
+    assert "interrupted (SIGTERM); finish with --resume" in capsys.readouterr().err

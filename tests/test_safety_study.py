@@ -7,7 +7,9 @@ Real episodes, real process pools; the committed ``results/safety/raw`` files ar
 from __future__ import annotations
 
 import json
+import os
 import pickle
+import signal
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -79,6 +81,28 @@ def test_an_interrupt_keeps_the_finished_episodes(tmp_path: Path):
     assert "run the same command again" in str(err.value)
     assert _stored(tmp_path, "ideal", "random_shield") == _committed("ideal", "random_shield", 2)
     assert not list((tmp_path / "raw" / "ideal").glob("*.tmp"))
+
+
+def test_a_signal_while_a_case_is_being_built_is_an_interrupt_too(tmp_path: Path,
+                                                                   monkeypatch, capsys):
+    """A real SIGINT and SIGTERM, sent while the case's refusal check builds it (the PPO
+    cases take seconds there): one line, 130/143, nothing lost."""
+    real = safety.refusal
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        def signalled(*args, signum=signum):  # noqa: ANN002, ANN202
+            os.kill(os.getpid(), signum)
+            return real(*args)
+
+        monkeypatch.setattr(safety, "refusal", signalled)
+        try:
+            code = safety.main(["--settings", "ideal", "--cases", "dvc", "--repeats", "2",
+                                "--out", str(tmp_path)])
+        except KeyboardInterrupt as escaped:  # not pytest's to stop on
+            pytest.fail(f"the interrupt escaped the study: {escaped!r}")
+        assert code == 128 + signum
+        err = capsys.readouterr().err
+        assert "interrupted in ideal/dvc: kept 0 episodes" in err and "Traceback" not in err
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
 def test_episode_records_are_safety_episodes():
