@@ -37,9 +37,10 @@ from __future__ import annotations
 
 import csv
 import os
+import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -156,6 +157,22 @@ def _run_task(task: tuple[Cell, str, int]) -> tuple[str, str, int, dict[str, Any
     record = episode_record(env, policy, seed, cell.curve_every_s)
     record["cpu_s"] = round(time.process_time() - start, 4)  # this process's CPU time only
     return cell.key, case, seed, record
+
+
+def interruptible(run: Callable[[], int], kept: str) -> int:
+    """``run()`` (a study's command line) under :func:`baselines.evaluate.interrupt_signals`:
+    SIGINT or SIGTERM stops the workers and prints one line, ``interrupted: {kept}``, and the
+    exit code is 130 or 143 instead of a traceback (and orphaned workers' broken pipes)."""
+    from baselines.evaluate import interrupt_signals
+
+    try:
+        with interrupt_signals():
+            return run()
+    except KeyboardInterrupt as err:
+        signum = int(getattr(err, "signum", signal.SIGINT))
+        name = "" if signum == signal.SIGINT else f" ({signal.Signals(signum).name})"
+        print(f"interrupted{name}: {kept}", file=sys.stderr)
+        return 128 + signum
 
 
 def _pool_init() -> None:

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.study_common import interruptible
 from baselines.study_moving_source import BASE_ENV, Task, _write_csv, run_episodes
 
 __all__ = ["DEFAULT_REPEATS", "comms_study"]
@@ -134,10 +135,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--dynamics", default="ideal", choices=["ideal", "physics"])
     args = p.parse_args(argv)
     start = time.perf_counter()
-    comms_study(args.out, args.repeats, args.workers, env={"dynamics": args.dynamics})
-    print((args.out / "results.md").read_text())
-    print(f"wall time {time.perf_counter() - start:.0f} s; outputs in {args.out}")
-    return 0
+
+    def study() -> int:
+        comms_study(args.out, args.repeats, args.workers, env={"dynamics": args.dynamics})
+        print((args.out / "results.md").read_text())
+        print(f"wall time {time.perf_counter() - start:.0f} s; outputs in {args.out}")
+        return 0
+
+    return interruptible(study, "this study writes its files at the end, so none were "
+                                "written; run the same command again")
 
 
 if __name__ == "__main__":

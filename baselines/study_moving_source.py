@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from baselines.pool import worker_pool
+from baselines.study_common import interruptible
 
 __all__ = ["DEFAULT_REPEATS", "Episode", "goal_study", "moving_source_study", "run_episodes"]
 
@@ -339,13 +340,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     start = time.perf_counter()
     env = {"dynamics": args.dynamics}
-    if args.goal:
-        goal_study(args.out, args.repeats, args.workers, env=env)
-    else:
-        moving_source_study(args.out, args.repeats, args.workers, env=env)
-    print((args.out / "results.md").read_text())
-    print(f"wall time {time.perf_counter() - start:.0f} s; outputs in {args.out}")
-    return 0
+
+    def study() -> int:
+        if args.goal:
+            goal_study(args.out, args.repeats, args.workers, env=env)
+        else:
+            moving_source_study(args.out, args.repeats, args.workers, env=env)
+        print((args.out / "results.md").read_text())
+        print(f"wall time {time.perf_counter() - start:.0f} s; outputs in {args.out}")
+        return 0
+
+    return interruptible(study, "this study writes its files at the end, so none were "
+                                "written; run the same command again")
 
 
 if __name__ == "__main__":

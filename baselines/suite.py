@@ -61,6 +61,7 @@ from baselines import (
     study_noise,
     study_scale,
 )
+from baselines.study_common import interruptible
 
 DEFAULT_REPEATS = 20
 DEFAULT_OUT = Path("results/suite")
@@ -266,13 +267,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.repeats < 1:
         p.error("--repeats must be >= 1")
     start = time.perf_counter()
-    records = run_suite(args.out, args.repeats, args.workers, args.only,
-                        progress=not args.quiet, quick=args.quick, refresh=args.refresh)
-    for r in records:
-        state = "kept" if r.get("skipped") else f"{r['wall_time_s']:.0f} s"
-        print(f"{r['study']}: {state}")
-    print(f"suite: {time.perf_counter() - start:.0f} s this session; {args.out / 'summary.md'}")
-    return 0
+
+    def suite() -> int:
+        records = run_suite(args.out, args.repeats, args.workers, args.only,
+                            progress=not args.quiet, quick=args.quick, refresh=args.refresh)
+        for r in records:
+            state = "kept" if r.get("skipped") else f"{r['wall_time_s']:.0f} s"
+            print(f"{r['study']}: {state}")
+        print(f"suite: {time.perf_counter() - start:.0f} s this session; "
+              f"{args.out / 'summary.md'}")
+        return 0
+
+    return interruptible(suite, f"the finished studies and cells are kept in {args.out}; run "
+                                "the same command again to finish")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
 import warnings
 from pathlib import Path
 
@@ -91,3 +94,27 @@ def test_a_registered_study_is_one_line(tmp_path, monkeypatch):
     assert "a finding" in (tmp_path / "summary.md").read_text()
     with pytest.raises(ValueError, match="unknown studies"):
         suite.run_suite(tmp_path, 1, 1, only=["nope"], progress=False)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_study_command_interrupted_prints_one_line_and_exits_128_plus_the_signal(
+        signum, capsys):
+    """A real signal mid-run, pool workers running (what the suite and the study CLIs do)."""
+    from baselines.pool import worker_pool
+    from baselines.study_common import interruptible
+
+    def study() -> int:
+        with worker_pool(2) as pool:
+            pool.map(abs, range(4))
+            os.kill(os.getpid(), signum)
+            time.sleep(5)  # the handler raises before this ends
+        return 0
+
+    try:
+        code = interruptible(study, "what was kept")
+    except KeyboardInterrupt as escaped:
+        pytest.fail(f"the interrupt escaped: {escaped!r}")
+    assert code == 128 + signum
+    name = "" if signum == signal.SIGINT else " (SIGTERM)"
+    assert capsys.readouterr().err == f"interrupted{name}: what was kept\n"
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handlers are restored
