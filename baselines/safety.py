@@ -323,9 +323,11 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
                 reason = refusal(case, study.env, study.models)
                 if reason is not None:  # recorded, and reported in the tables
                     path.parent.mkdir(parents=True, exist_ok=True)
-                    path.write_text(json.dumps({"setting": setting, "case": case,
-                                                "env": SETTINGS[setting], "refused": reason,
-                                                "episodes": []}) + "\n")
+                    tmp = path.with_suffix(".json.tmp")  # whole or not at all, as _save
+                    tmp.write_text(json.dumps({"setting": setting, "case": case,
+                                               "env": SETTINGS[setting], "refused": reason,
+                                               "episodes": []}) + "\n")
+                    tmp.replace(path)
                     print(f"{setting}/{case}: refused: {reason}", file=sys.stderr)
                     continue
                 start = last = time.perf_counter()
