@@ -94,9 +94,10 @@ import numbers
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from types import FrameType
@@ -304,8 +305,7 @@ class Interrupted(KeyboardInterrupt):
         return 128 + self.signum
 
     def __str__(self) -> str:
-        head = "interrupted" if self.signum == signal.SIGINT else (
-            f"interrupted ({signal.Signals(self.signum).name})")
+        head = interrupt_head(self.signum)
         if self.journal is None:
             return f"{head}: {self.kept} of {self.total} episodes had finished; none kept " \
                    "(no output folder)"
@@ -321,8 +321,25 @@ class _Signal(KeyboardInterrupt):
         self.signum = signum
 
 
-def _signum(err: BaseException) -> int:
+def signum_of(err: BaseException) -> int:
+    """The signal an interrupt came from (a plain KeyboardInterrupt: SIGINT)."""
     return int(getattr(err, "signum", signal.SIGINT))
+
+
+def interrupt_head(signum: int) -> str:
+    """The first word of a command's interrupt line: ``interrupted``, naming any signal but
+    SIGINT (``interrupted (SIGTERM)``)."""
+    return "interrupted" if signum == signal.SIGINT else (
+        f"interrupted ({signal.Signals(signum).name})")
+
+
+def cli_signals() -> AbstractContextManager[None]:
+    """A command line's signal handling: :func:`interrupt_signals` in the main thread, none
+    elsewhere (Python lets only the main thread set handlers; a caller in a thread keeps its
+    own)."""
+    if threading.current_thread() is threading.main_thread():
+        return interrupt_signals()
+    return nullcontext()
 
 
 @contextmanager
@@ -387,7 +404,7 @@ def run_episodes(cfg: EvalConfig, progress: bool = True, *,
         kept = len(results)
         if journal is not None:  # the signal may land between a journal line and `results`:
             kept = journal.episodes()  # count what a resume will find
-        raise Interrupted(_signum(err), kept, total,
+        raise Interrupted(signum_of(err), kept, total,
                           journal.path if journal is not None else None) from None
     finally:
         close = getattr(finished, "close", None)
@@ -717,7 +734,7 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
             raise
         # before the episodes (reading the journal) or after them (writing the outputs)
         state = read_journal(path) if path is not None and path.exists() else None
-        raise Interrupted(_signum(err), len(state.episodes) if state else 0, total,
+        raise Interrupted(signum_of(err), len(state.episodes) if state else 0, total,
                           path if state else None) from None
 
 
@@ -858,8 +875,6 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 done, 2 bad options or an unfit journal, 130/143 interrupted."""
-    import threading
-
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
@@ -869,10 +884,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    signals = (interrupt_signals() if threading.current_thread() is threading.main_thread()
-               else _no_signals())
     try:
-        with signals:
+        with cli_signals():
             summary = evaluate(cfg, args.out, progress=not args.quiet,
                                plots=not args.no_plots, resume=args.resume,
                                backend=backend)
@@ -881,7 +894,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return err.exit_code
     except KeyboardInterrupt as err:  # a signal outside evaluate (nothing of it was lost)
         print("interrupted", file=sys.stderr)
-        return 128 + _signum(err)
+        return 128 + signum_of(err)
     except ResumeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -891,10 +904,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"wall time {summary['wall_time_s']:.1f} s; outputs in {args.out}")
     return 0
 
-
-@contextmanager
-def _no_signals() -> Iterator[None]:
-    yield
 
 
 if __name__ == "__main__":

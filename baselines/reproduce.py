@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -57,7 +56,9 @@ from baselines.evaluate import (
     backend_session,
     evaluate,
     get_backend,
+    interrupt_head,
     interrupt_signals,
+    signum_of,
 )
 from swarm_env.config import ConfigError, RobotConfig
 from swarm_env.tuning import from_guideline, mecanum_desired_speed
@@ -328,10 +329,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(err, file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt as err:  # between evaluations: nothing of a mode was lost
-        signum = int(getattr(err, "signum", signal.SIGINT))
-        name = "" if signum == signal.SIGINT else f" ({signal.Signals(signum).name})"
-        print(f"interrupted{name}; finish with --resume", file=sys.stderr)
-        return 128 + signum
+        print(f"{interrupt_head(signum_of(err))}; finish with --resume", file=sys.stderr)
+        return 128 + signum_of(err)
     except ResumeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -51,7 +51,6 @@ acceleration, and the recorded β stays.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -63,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.evaluate import BACKENDS, Backend, interrupt_signals, local_backend
+from baselines.evaluate import BACKENDS, Backend, cli_signals, local_backend, signum_of
 from swarm_env.policy import EpisodeResult
 
 CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield", "dvc_shield_5cm",
@@ -341,7 +340,7 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
                             _save(path, setting, case, done, extra.get(case))
                             last = time.perf_counter()
                 except KeyboardInterrupt as err:
-                    raise StudyInterrupted(int(getattr(err, "signum", 2)), f"{setting}/{case}",
+                    raise StudyInterrupted(signum_of(err), f"{setting}/{case}",
                                            len(done)) from None
                 finally:
                     close = getattr(finished, "close", None)
@@ -356,7 +355,7 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
     except KeyboardInterrupt as err:  # building a case, a refusal check: nothing lost
         if isinstance(err, StudyInterrupted):
             raise
-        raise StudyInterrupted(int(getattr(err, "signum", 2)), where, kept) from None
+        raise StudyInterrupted(signum_of(err), where, kept) from None
     return timings
 
 
@@ -652,39 +651,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     settings = list(FAILURES) if args.failures else args.settings
     cases = args.cases or list(FAILURE_CASES if args.failures else CASES)
-    timings: dict[str, Any] = {}
     if args.report_only and not (args.out / "raw").is_dir():
         print(f"error: --report-only needs the raw files of a run in --out {args.out} "
               f"(no {args.out / 'raw'})", file=sys.stderr)
         return 2
     try:
-        return _main(args, settings, cases, timings)
+        return _main(args, settings, cases)
     except RawFileError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
 
-def _main(args: argparse.Namespace, settings: list[str], cases: list[str],
-          timings: dict[str, Any]) -> int:
+def _main(args: argparse.Namespace, settings: list[str], cases: list[str]) -> int:
     """Run what is missing (unless ``--report-only``) and write the report."""
-    import threading
-
-    signals = interrupt_signals() if threading.current_thread() is threading.main_thread() \
-        else contextlib.nullcontext()
+    timings: dict[str, Any] = {}
     try:
-        with signals:
+        with cli_signals():
             if not args.report_only:
                 timings = run(args.out, settings, cases, args.repeats, args.workers,
                               BACKENDS[args.backend])
             try:
                 write_report(args.out, summarize(args.out), timings)
             except KeyboardInterrupt as err:  # --report-only rewrites every file of it
-                if isinstance(err, StudyInterrupted):
-                    raise
-                signum = int(getattr(err, "signum", 2))
                 print("interrupted while writing the report: every episode is kept in the raw "
                       "files; run again with --report-only to write it", file=sys.stderr)
-                return 128 + signum
+                return 128 + signum_of(err)
     except StudyInterrupted as err:
         print(err, file=sys.stderr)
         return 128 + err.signum

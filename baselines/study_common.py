@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import csv
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -163,16 +162,14 @@ def interruptible(run: Callable[[], int], kept: str) -> int:
     """``run()`` (a study's command line) under :func:`baselines.evaluate.interrupt_signals`:
     SIGINT or SIGTERM stops the workers and prints one line, ``interrupted: {kept}``, and the
     exit code is 130 or 143 instead of a traceback (and orphaned workers' broken pipes)."""
-    from baselines.evaluate import interrupt_signals
+    from baselines.evaluate import interrupt_head, interrupt_signals, signum_of
 
     try:
         with interrupt_signals():
             return run()
     except KeyboardInterrupt as err:
-        signum = int(getattr(err, "signum", signal.SIGINT))
-        name = "" if signum == signal.SIGINT else f" ({signal.Signals(signum).name})"
-        print(f"interrupted{name}: {kept}", file=sys.stderr)
-        return 128 + signum
+        print(f"{interrupt_head(signum_of(err))}: {kept}", file=sys.stderr)
+        return 128 + signum_of(err)
 
 
 def _pool_init() -> None:

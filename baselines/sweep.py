@@ -58,7 +58,6 @@ import io
 import itertools
 import json
 import math
-import signal
 import sys
 import time
 from collections.abc import Iterator, Sequence
@@ -79,7 +78,9 @@ from baselines.evaluate import (
     batched_backend,
     evaluate,
     get_backend,
+    interrupt_head,
     interrupt_signals,
+    signum_of,
 )
 from swarm_env.cli import ENV_OPTIONS, parse_flag
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
@@ -402,7 +403,7 @@ class SweepInterrupted(Interrupted):
         self.done, self.cells, self.key = done, cells, key
 
     def __str__(self) -> str:
-        head = "interrupted" if self.signum == signal.SIGINT else "interrupted (SIGTERM)"
+        head = interrupt_head(self.signum)
         kept = (f"kept {self.kept} of {self.total} episodes in {self.journal}"
                 if self.journal is not None else "kept none of its episodes")
         return (f"{head}: {self.done} of {self.cells} cells finished; cell {self.key} {kept}; "
@@ -688,10 +689,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(err, file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt as err:  # between cells or in the Ray start: nothing was lost
-        signum = int(getattr(err, "signum", signal.SIGINT))
         print("interrupted: the finished cells are kept; run the same command again to "
               "finish", file=sys.stderr)
-        return 128 + signum
+        return 128 + signum_of(err)
     except ResumeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
