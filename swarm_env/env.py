@@ -130,15 +130,10 @@ def _config_of_sensors(config: SwarmConfig, sensors: Sequence[Sensor]) -> SwarmC
     sector = next((s for s in sensors if isinstance(s, SectorRangeSensor)), None)
     if sector is None:
         return config
-    carried = {"sensor_range": sector.range, "n_sectors": sector.n_sectors,
-               "range_noise": sector.range_noise, "sector_dropout": sector.sector_dropout,
-               "robot_ranges": sector.robot_ranges}
-    sc = config.sensor
-    if carried == {"sensor_range": sc.range, "n_sectors": sc.n_sectors,
-                   "range_noise": sc.range_noise, "sector_dropout": sc.sector_dropout,
-                   "robot_ranges": sc.robot_ranges}:
-        return config
-    return config.with_overrides(**carried)
+    carried = config.with_overrides(
+        sensor_range=sector.range, n_sectors=sector.n_sectors, range_noise=sector.range_noise,
+        sector_dropout=sector.sector_dropout, robot_ranges=sector.robot_ranges)
+    return config if carried == config else carried  # the same config object when it agrees
 
 
 class SwarmEnv(ParallelEnv):
