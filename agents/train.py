@@ -34,7 +34,8 @@ it is, then ``python -m agents.train`` exits with 130 (SIGINT) or 143 (SIGTERM),
 saved in ``--out``          on interrupt
 ==========================  ==================================================================
 ``model.zip``               the model at the interrupt (``num_timesteps`` = transitions
-                            collected so far, including those of PPO's unfinished rollout)
+                            stored so far; PPO's: at the start of the rollout in progress,
+                            see below)
 ``vecnormalize.pkl``        the statistics at the interrupt, when normalizing
 ``replay_buffer.pkl``       SAC/TD3: the replay buffer
 ``config.json``             completed with ``status`` ``"interrupted"``, ``timesteps_done``,
@@ -48,6 +49,16 @@ save (a second or less) is ignored. The progress bar and the vector env are clos
 ``KeyboardInterrupt`` whose ``result`` is the :class:`TrainResult` of what was saved — so a
 caller looping over runs stops too. SIGTERM reaches that path only under
 :func:`interrupt_signals` (``main`` installs it; Python's default SIGTERM kills the process).
+
+*PPO's rollout in progress* is not saved (SB3 does not save its rollout buffer), so an
+interrupted PPO run is saved as of that rollout's start: ``num_timesteps`` is set back to the
+count at the rollout's start unless the rollout's update had finished, and ``--resume``
+collects that rollout again. An interrupt during a rollout or its update therefore never
+leaves transitions counted but not trained on, and one during the last rollout's update still
+leaves a run to resume (before, such a run was saved at ``--timesteps`` with a partial last
+update, and ``--resume`` had nothing left to do). What is kept of the cut rollout: the part of
+its update that ran (the weights and the optimizer state at the interrupt), and the
+observations ``VecNormalize`` counted while collecting it.
 
 **Resuming.** ``--resume [PATH]`` (``train(..., resume=PATH)``) continues a run until
 ``--timesteps`` in total:
@@ -89,11 +100,13 @@ resumes of one point with one seed are identical (CPU). The differences: the env
 at a reset (SB3's ``load`` discards the last observation; the episodes in progress are lost,
 and the resumed part seeds the vector env, torch, numpy and the action space from
 ``SeedSequence([seed, n])``, not from the generators' states at the interrupt, which are not
-saved); PPO loses the rollout in progress at the interrupt or checkpoint (its transitions are
-counted in ``num_timesteps`` but never trained on, as the rollout buffer is not saved — even a
-checkpoint on a rollout boundary is written during collection, before that rollout's update,
-so a run resumed from ``ppo_64_steps.zip`` of 32-transition rollouts makes one update fewer
-than the uninterrupted run by the same total); ``VecNormalize``'s running discounted return
+saved); a run resumed from a PPO *checkpoint* loses the rollout in progress at the checkpoint
+(its transitions are counted in the checkpoint's ``num_timesteps`` but never trained on, as the
+rollout buffer is not saved — even a checkpoint on a rollout boundary is written during
+collection, before that rollout's update, so a run resumed from ``ppo_64_steps.zip`` of
+32-transition rollouts makes one update fewer than the uninterrupted run by the same total;
+an interrupted run's ``model.zip`` has no such loss, see *Interrupts*); ``VecNormalize``'s
+running discounted return
 (reward scaling) restarts at 0 while its statistics are kept; and SAC/TD3 resumed without their
 buffer learn from a new one.
 
@@ -625,6 +638,40 @@ def EpisodeStats() -> Any:  # noqa: N802 - a class factory, used like a class
     return _EpisodeStats()
 
 
+def RolloutStart() -> Any:  # noqa: N802 - a class factory, used like a class
+    """An SB3 callback that notes ``num_timesteps`` and the update count at each rollout's start,
+    so that an interrupted on-policy run is saved as of the rollout in progress's start
+    (:meth:`reconcile`; the module docstring's *Interrupts*).
+
+    SB3's on-policy loop counts each step of a rollout in ``num_timesteps`` as it is collected
+    and trains on the rollout only once it is whole; the rollout buffer is not saved. A model
+    saved at an interrupt during a rollout or its update would count transitions no update
+    used, and one cut in the last rollout's update would already be at the total.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _RolloutStart(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.start: int | None = None  # num_timesteps at the last rollout's start
+            self.updates = 0  # the model's _n_updates then
+
+        def _on_rollout_start(self) -> None:
+            self.start = int(self.model.num_timesteps)
+            self.updates = int(self.model._n_updates)
+
+        def _on_step(self) -> bool:
+            return True
+
+        def reconcile(self, model: Any) -> None:
+            """Set ``num_timesteps`` back to the last rollout's start unless its update ran to
+            the end (the update count moved on): the rollout is then collected again."""
+            if self.start is not None and int(model._n_updates) == self.updates:
+                model.num_timesteps = self.start
+
+    return _RolloutStart()
+
+
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
@@ -859,6 +906,9 @@ def train(
     start = time.perf_counter()
     interrupted = False
     stores = _StoreCounter(getattr(model, "replay_buffer", None))
+    rollouts = RolloutStart() if getattr(model, "rollout_buffer", None) is not None else None
+    if rollouts is not None:  # on-policy (PPO): an interrupt goes back to its rollout's start
+        callbacks.append(rollouts)
     try:
         try:
             model.learn(timesteps - start_steps, callback=callbacks or None, tb_log_name=algo,
@@ -866,6 +916,8 @@ def train(
         except KeyboardInterrupt:
             interrupted = True
             stores.reconcile(model, start_steps, vec_env.num_envs)
+            if rollouts is not None:
+                rollouts.reconcile(model)
         finally:
             stores.detach()
             if bar is not None and hasattr(bar, "pbar"):
@@ -1131,10 +1183,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             files = ", ".join(str(p) for p in stop.result.saved)
             if c["timesteps_done"] >= c["timesteps"]:  # nothing left for --resume to collect
                 print(f"agents.train: {caught.name} after all {c['timesteps']} timesteps were "
-                      f"collected ({c['timesteps_done']}), before the run ended (its last "
-                      f"update may be cut short): saved {files} (config.json status "
-                      "interrupted); --resume has nothing left to train: run again without "
-                      "--resume, or resume to a larger --timesteps", file=sys.stderr)
+                      f"collected ({c['timesteps_done']}), before the run ended (an "
+                      f"off-policy run's last gradient steps may be cut short): saved {files} "
+                      "(config.json status interrupted); --resume has nothing left to train: "
+                      "run again without --resume, or resume to a larger --timesteps",
+                      file=sys.stderr)
                 return caught.exit_code
             print(f"agents.train: {caught.name} at {c['timesteps_done']} of {c['timesteps']} "
                   f"timesteps: saved {files} (config.json status interrupted); resume with: "

@@ -102,7 +102,10 @@ def test_sigint_saves_model_statistics_and_config_and_exits_130(interrupted):
     assert not list(out.rglob(".*.tmp"))  # no half-written file left
     cfg = _config(out)
     assert cfg["status"] == "interrupted" and cfg["wall_time_s"] > 0
-    assert cfg["timesteps_done"] >= FIRST_CHECKPOINT and cfg["timesteps_done"] % 6 == 0
+    # saved as of the start of the rollout in progress at the signal, which came after the
+    # first checkpoint (498, inside the rollout of 384…576)
+    assert cfg["timesteps_done"] % PPO_ROLLOUT == 0
+    assert cfg["timesteps_done"] >= FIRST_CHECKPOINT // PPO_ROLLOUT * PPO_ROLLOUT
     assert cfg["saved"] == ["model.zip", "vecnormalize.pkl"] and cfg["replay_buffer"] is None
     assert _config(out / "checkpoints")["status"] == "interrupted"
     from stable_baselines3 import PPO
@@ -292,3 +295,80 @@ def test_an_interrupt_between_sb3s_step_count_and_its_store_saves_a_consistent_r
                    progress_bar=False, verbose=0, resume=out)
     assert result.model.num_timesteps == done + 40
     assert result.model.replay_buffer.pos * 2 == done + 40
+
+
+TINY_ROLLOUT = 16 * 2  # TINY_PPO's n_steps on SMALL_ENV's 2 robot slots
+
+
+def _interrupted_ppo(out: Path, monkeypatch: pytest.MonkeyPatch, target: str, at: int) -> dict:
+    """A tiny PPO run of 3 rollouts, a KeyboardInterrupt raised at the ``at``-th call of
+    ``OnPolicyAlgorithm.<target>`` (the run's saved config)."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+    from stable_baselines3.ppo import PPO
+
+    owner = PPO if target == "train" else OnPolicyAlgorithm
+    original = getattr(owner, target)
+    calls = [0]
+
+    def interrupted(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        calls[0] += 1
+        if calls[0] == at:
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    with monkeypatch.context() as m:
+        m.setattr(owner, target, interrupted)
+        with pytest.raises(TrainingInterrupted) as caught:
+            train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", out, dict(SMALL_ENV),
+                  hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
+    return caught.value.result.config
+
+
+@pytest.mark.parametrize(("target", "at", "saved_at"), [
+    ("train", 3, 2 * TINY_ROLLOUT),  # in the last rollout's update: the run was at the total
+    ("_update_info_buffer", 2 * 16 + 8, 2 * TINY_ROLLOUT),  # 8 steps into the third rollout
+])
+def test_an_interrupted_ppo_run_is_saved_at_its_rollouts_start_and_resumes_every_update(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, target: str, at: int, saved_at: int):
+    """PPO's rollout buffer is not saved: an interrupt during a rollout or its update saves the
+    run as of that rollout's start, and --resume collects it again, so the resumed run makes
+    the uninterrupted run's updates, to the same total."""
+    full = train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", tmp_path / "full", dict(SMALL_ENV),
+                 hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
+    out = tmp_path / "cut"
+    cfg = _interrupted_ppo(out, monkeypatch, target, at)
+    assert cfg["status"] == "interrupted" and cfg["timesteps_done"] == saved_at
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "model.zip", device="cpu").num_timesteps == saved_at
+    resumed = train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", out, dict(SMALL_ENV),
+                    hyperparameters=TINY_PPO, progress_bar=False, verbose=0, resume=True)
+    assert resumed.config["resumed_from"]["timesteps"] == saved_at
+    assert resumed.model.num_timesteps == full.model.num_timesteps == 3 * TINY_ROLLOUT
+    assert resumed.model._n_updates == full.model._n_updates == 3
+
+
+def test_an_interrupt_after_a_ppo_update_ran_to_the_end_keeps_its_rollout(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """An interrupt after an update ran to its end, before the next rollout's start (SB3
+    resets the rollout buffer there), keeps the count: that update used the whole rollout."""
+    from stable_baselines3.common.buffers import RolloutBuffer
+
+    reset = RolloutBuffer.reset
+    starts = [0]
+
+    def interrupted_reset(self):  # noqa: ANN001, ANN202
+        if self.full:  # a collected rollout, trained on: the next one is about to start
+            starts[0] += 1
+            if starts[0] == 2:  # after the second update
+                raise KeyboardInterrupt
+        return reset(self)
+
+    with monkeypatch.context() as m:
+        m.setattr(RolloutBuffer, "reset", interrupted_reset)
+        with pytest.raises(TrainingInterrupted) as caught:
+            train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", tmp_path / "cut", dict(SMALL_ENV),
+                  hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
+    cfg = caught.value.result.config
+    assert cfg["timesteps_done"] == 2 * TINY_ROLLOUT
+    assert caught.value.result.model._n_updates == 2
