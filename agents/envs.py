@@ -62,9 +62,9 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 import swarm_env
 from swarm_env.config import SwarmConfig
-from swarm_env.wrappers import DEFAULT_MARGIN
+from swarm_env.wrappers import ACTION_WRAPPERS, DEFAULT_MARGIN
 
-WRAPPERS: tuple[str, ...] = ("pso", "clip", "none")
+WRAPPERS: tuple[str, ...] = ACTION_WRAPPERS  # the make_env wrapper names
 
 
 def make_env(

@@ -201,7 +201,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_env.config import ConfigError, SwarmConfig
-from swarm_env.wrappers import DEFAULT_MARGIN
+from swarm_env.wrappers import ACTION_WRAPPERS, DEFAULT_MARGIN
 
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
 BACKENDS: tuple[str, ...] = ("sb3", "rllib")
@@ -1024,7 +1024,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="SB3 timesteps (robot transitions over every slot)")
     p.add_argument("--seed", type=int, default=0, help="seed of torch/numpy/random and the envs")
     p.add_argument("--n-envs", type=int, default=4, help="env copies (n_robots slots each)")
-    p.add_argument("--wrapper", choices=["pso", "clip", "none"], default="pso",
+    p.add_argument("--wrapper", choices=ACTION_WRAPPERS, default="pso",
                    help="action wrapper: VelocityBounds mode, or none")
     p.add_argument("--wrapper-max-speed", type=float, default=None,
                    help="VelocityBounds' desired max speed U (default 0.9 × --max-speed)")

@@ -112,6 +112,7 @@ from swarm_env.cli import add_env_options, env_overrides
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.policy import EpisodeResult, rollout
+from swarm_env.wrappers import ACTION_WRAPPERS
 
 
 @dataclass(frozen=True)
@@ -125,7 +126,7 @@ class EvalConfig:
     env: dict[str, Any] = field(default_factory=dict)  # flat env keywords
     policy: PolicyParams = field(default_factory=PolicyParams)
     models: dict[str, str] = field(default_factory=dict)  # case key -> model path
-    wrapper: str = "pso"  # action wrapper of learned models ("pso", "clip" or "none")
+    wrapper: str = "pso"  # action wrapper of learned models (ACTION_WRAPPERS, or "auto")
 
     def __post_init__(self) -> None:
         for name, least in (("repeats", 1), ("seed", 0), ("workers", 0)):
@@ -135,6 +136,9 @@ class EvalConfig:
                 raise ConfigError(f"{name} must be an integer >= {least}, got {value!r}")
         if not self.cases:
             raise ConfigError("cases must name at least one case, got none")
+        if self.wrapper not in (*ACTION_WRAPPERS, "auto"):
+            raise ConfigError(f"wrapper must be one of {[*ACTION_WRAPPERS, 'auto']}, got "
+                              f"{self.wrapper!r}")
         known = set(ALL_CASES) | set(self.models)
         unknown = [c for c in self.cases if c not in known]
         if unknown:
@@ -766,7 +770,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_options(p)
     p.add_argument("--model", action="append", default=[], metavar="[CASE=]PATH",
                    help="a trained SB3 model as one more case (default key: its algorithm)")
-    p.add_argument("--model-wrapper", choices=["pso", "clip", "none"], default=None,
+    p.add_argument("--model-wrapper", choices=ACTION_WRAPPERS, default=None,
                    help="action wrapper of the model (default: as saved beside it, else pso)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

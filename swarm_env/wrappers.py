@@ -30,9 +30,9 @@ from swarm_env.robots.holonomic import (
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.tuning import Tuning, from_guideline
 
-__all__ = ["STATIC_FACTOR", "SafetyModel", "SafetyShield", "VelocityBounds", "bounded_command",
-           "brake_factor", "plan_scale", "plan_scale_kernel", "plan_scratch", "reachable_box",
-           "safe_scale", "sector_arcs"]
+__all__ = ["ACTION_WRAPPERS", "STATIC_FACTOR", "SafetyModel", "SafetyShield", "VelocityBounds",
+           "bounded_command", "brake_factor", "plan_scale", "plan_scale_kernel", "plan_scratch",
+           "reachable_box", "safe_scale", "sector_arcs"]
 
 # Relative slack when comparing a given tuning with the env (dt, physical limits).
 _RTOL = 1e-9
@@ -350,6 +350,11 @@ class VelocityBounds(BaseParallelWrapper):
                 },
             }
         return observations, rewards, terminations, truncations, infos
+
+
+# The action interfaces a policy (a learned model) is trained and run under: the two
+# VelocityBounds modes, and "none", the bare env's velocity commands.
+ACTION_WRAPPERS: tuple[str, ...] = (*VelocityBounds.MODES, "none")
 
 
 # =============================================================================================

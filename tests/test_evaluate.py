@@ -86,6 +86,7 @@ def test_bad_options_fail_with_a_clear_error(capsys):
     ({"policy": PolicyParams(desired_speed=100.0)}, "desired_speed = 100.0 exceeds the robot's "
                                                     "max speed 3.0"),
     ({"policy": PolicyParams(desired_speed=2.0), "env": {"max_speed": 1.5}}, "max speed 1.5"),
+    ({"wrapper": "bogus"}, "wrapper must be one of ['pso', 'clip', 'none', 'auto'], got 'bogus'"),
 ])
 def test_a_bad_evaluation_config_is_refused_before_any_episode(kwargs, message):
     with pytest.raises(ConfigError, match=re.escape(message)):
