@@ -53,10 +53,8 @@ import json
 import math
 import os
 import shutil
-import signal
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -164,15 +162,14 @@ def ray_session(out: Path, address: str | None = None, num_cpus: int | None = No
         kwargs.update(_temp_dir=str(temp), num_cpus=num_cpus)
     else:
         kwargs["address"] = address
-    main_thread = threading.current_thread() is threading.main_thread()
-    sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
+    from baselines.ray_backend import signal_handlers_kept
+
     try:
-        ray.init(**kwargs)
-        if main_thread:  # ray.init installs its own SIGTERM handler; keep the caller's
-            signal.signal(signal.SIGTERM, sigterm)
+        with signal_handlers_kept():  # ray.init installs its own SIGTERM handler
+            ray.init(**kwargs)
         yield
     finally:
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(Exception), signal_handlers_kept():  # and shutdown resets it
             ray.shutdown()
         trainable.DEFAULT_STORAGE_PATH = previous_storage
         if link_dir is not None:

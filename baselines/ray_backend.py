@@ -197,13 +197,13 @@ def ray_session(workers: int, address: str | None = None, *,
                        runtime_env={"env_vars": env_vars, "py_modules": modules})
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
-        saved = _signal_handlers()
-        ray.init(**options)
-        _restore_signal_handlers(saved)
+        with signal_handlers_kept():
+            ray.init(**options)
         yield _cpus()
     finally:
         if ray.is_initialized():
-            ray.shutdown()
+            with signal_handlers_kept():
+                ray.shutdown()
         if temp is not None:
             _remove_session_folder(temp)
 
@@ -211,24 +211,35 @@ def ray_session(workers: int, address: str | None = None, *,
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def _signal_handlers() -> dict[int, Any]:
-    return {signum: signal.getsignal(signum) for signum in _SIGNALS}
-
-
-def _restore_signal_handlers(saved: dict[int, Any]) -> None:
-    """Put the SIGINT/SIGTERM handlers from before ``ray.init`` back in force.
+@contextmanager
+def signal_handlers_kept() -> Iterator[None]:
+    """Run the block (``ray.init`` or ``ray.shutdown``), then put the SIGINT/SIGTERM handlers
+    from before it back in force (in the main thread; elsewhere none can be set).
 
     ``ray.init`` replaces the driver's SIGTERM handler (with one that exits 15, below it a
-    C-level one that dumps a stack and aborts): registering the saved handlers again keeps
-    the evaluation's interrupt behaviour (one line, exit 143, the journal kept).
+    C-level one that dumps a stack and aborts), and ``ray.shutdown`` resets SIGTERM to the
+    kernel's default below Python, which still reports its own handler: a SIGTERM after the
+    session would kill the process silently. Registering the saved handlers again keeps the
+    commands' interrupt behaviour (one line, exit 143, what was finished kept). A SIGTERM that
+    Ray's handler turned into ``SystemExit(15)`` inside the block goes to the saved handler
+    instead (the commands' handlers raise their interrupt; one that returns leaves the
+    SystemExit as it was). Also used by ``agents.rllib``.
     """
     import threading
 
-    if threading.current_thread() is not threading.main_thread():
-        return
-    for signum, handler in saved.items():
-        if handler is not None:
-            signal.signal(signum, handler)
+    main = threading.current_thread() is threading.main_thread()
+    saved = {signum: signal.getsignal(signum) for signum in _SIGNALS} if main else {}
+    try:
+        yield
+    except SystemExit as stop:
+        handler = saved.get(signal.SIGTERM)
+        if stop.code == signal.SIGTERM and callable(handler):
+            handler(signal.SIGTERM, None)
+        raise
+    finally:
+        for signum, handler in saved.items():
+            if handler is not None:
+                signal.signal(signum, handler)
 
 
 def _cpus() -> int:

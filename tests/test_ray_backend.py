@@ -216,3 +216,63 @@ def test_address_joins_a_running_ray_and_equals_the_local_backend(tmp_path):
         head.stdin.close()
         head.wait(timeout=60)
     _same(tmp_path / "local", tmp_path / "ray")
+
+
+SIGNALS_KEPT = """
+import os, signal, sys, tempfile, time
+from baselines.ray_backend import ray_session
+caught = []
+signal.signal(signal.SIGTERM, lambda signum, frame: caught.append(signum))
+root = tempfile.mkdtemp(prefix="rays-", dir="/tmp")
+with ray_session(1, temp_root=root):
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.2)
+os.rmdir(root)
+os.kill(os.getpid(), signal.SIGTERM)  # after ray.shutdown
+time.sleep(0.2)
+print(len(caught))
+"""
+
+
+def test_the_drivers_sigterm_handler_holds_during_and_after_a_ray_session():
+    """ray.init replaces the driver's SIGTERM handler and ray.shutdown resets SIGTERM to the
+    kernel's default below Python: the session puts the driver's handler back both times (a
+    SIGTERM after the session used to kill the process silently)."""
+    done = subprocess.run([sys.executable, "-c", SIGNALS_KEPT], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert done.stdout.split() == ["2"]
+
+
+SIGTERM_IN_INIT = """
+import os, signal, sys, tempfile, threading, time
+from baselines.ray_backend import _processes_using, ray_session
+class Stop(Exception):
+    pass
+def ours(signum, frame):
+    raise Stop(signum)
+signal.signal(signal.SIGTERM, ours)
+def send_once_ray_took_sigterm():  # inside ray.init: its handler is in force
+    while signal.getsignal(signal.SIGTERM) is ours:
+        time.sleep(0.001)
+    os.kill(os.getpid(), signal.SIGTERM)
+threading.Thread(target=send_once_ray_took_sigterm, daemon=True).start()
+root = tempfile.mkdtemp(prefix="rays-", dir="/tmp")
+try:
+    with ray_session(1, temp_root=root):
+        print("entered")
+except Stop as stop:
+    print("stopped", stop.args[0], signal.getsignal(signal.SIGTERM) is ours)
+print(sorted(os.listdir(root)), _processes_using(root))
+os.rmdir(root)
+"""
+
+
+def test_a_sigterm_inside_ray_init_reaches_the_drivers_handler():
+    """ray.init's own SIGTERM handler turns a SIGTERM during the init into SystemExit(15): the
+    session hands it to the driver's handler instead (the commands' interrupt line and exit
+    143), and leaves no Ray process or session folder behind."""
+    done = subprocess.run([sys.executable, "-c", SIGTERM_IN_INIT], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert done.stdout.splitlines() == ["stopped 15 True", "[] []"], done.stdout
