@@ -30,10 +30,18 @@ AVAILABLE = numba is not None
 __all__ = ["AVAILABLE", "compile_with", "entry", "jit", "numba"]
 
 
+# fn.__code__ -> the callees and options compile_with compiled it with: numba's on-disk cache is
+# keyed by a function's file and qualified name, not by the callees put in its globals, so a
+# second copy with other callees or options would silently run the first one's machine code
+_COMPILED: dict[types.CodeType, tuple[Any, ...]] = {}
+
+
 def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] | None:
-    """``fn`` compiled (cached, without the GIL), or None without numba."""
+    """``fn`` compiled (cached, without the GIL), or None without numba; one way only, as
+    :func:`compile_with` (this is its form without callees or options)."""
     if not AVAILABLE:
         return None
+    _compiled_once(fn, (inline, True, False, ()))
     if inline:
         return numba.njit(cache=True, inline="always")(fn)
     return numba.njit(cache=True, nogil=True)(fn)
@@ -53,9 +61,14 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
     ``numpy_errors``: NumPy's error model, a float division by zero gives inf or nan instead
     of raising ZeroDivisionError (numba's check and raise inside a loop keep it from being
     vectorized; for a function whose divisors cannot be zero, where the two models compute the
-    same); None without numba."""
+    same); None without numba.
+
+    A function is compiled one way only: a second call for it with other callees or options
+    is a ValueError (numba's cache would give the second copy the first one's code)."""
     if not AVAILABLE:
         return None
+    _compiled_once(fn, (inline, refcounts, numpy_errors,
+                        tuple(sorted(callees.items(), key=lambda kv: kv[0]))))
     namespace = {**fn.__globals__, **callees}
     copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
     copy.__qualname__ = fn.__qualname__
@@ -67,6 +80,14 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
     if numpy_errors:
         options["error_model"] = "numpy"
     return numba.njit(**options)(copy)
+
+
+def _compiled_once(fn: Callable[..., Any], how: tuple[Any, ...]) -> None:
+    """Record how ``fn`` is compiled; ValueError if it already was, another way."""
+    if _COMPILED.setdefault(fn.__code__, how) != how:
+        raise ValueError(f"{fn.__qualname__} is already compiled with other callees or "
+                         "options: numba's cache, keyed by the function's file and name, would "
+                         "give this copy the other one's machine code")
 
 
 def entry(kernel: Callable[..., Any], *args: Any) -> Callable[..., Any]:

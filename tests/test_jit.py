@@ -20,6 +20,13 @@ def _weighted_sum(a, w):  # noqa: ANN001, ANN202
     return total
 
 
+def _weighted_total(a, w):  # noqa: ANN001, ANN202 - _weighted_sum, compiled the other way
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * w[i]
+    return total
+
+
 def _allocates(n):  # noqa: ANN001, ANN202
     return np.zeros(n).sum()
 
@@ -31,6 +38,29 @@ def test_a_kernel_without_refcounts_computes_what_the_plain_function_does() -> N
     assert kernel(a, w) == _weighted_sum(a, w)
 
 
+def _offset(x):  # noqa: ANN001, ANN202
+    return x
+
+
+def _shifted(x):  # noqa: ANN001, ANN202
+    return _offset(x) + 1.0
+
+
+@needs_numba
+def test_a_function_is_compiled_with_one_set_of_callees_only() -> None:
+    """numba's cache is keyed by a function's file and name, not by the callees compile_with
+    puts in its globals: a second copy with another callee would run the first one's code
+    (measured: both copies returned the first's value), so it is refused."""
+    one = _jit.numba.njit(lambda x: 1.0)
+    first = _jit.compile_with(_shifted, _offset=one)
+    assert first(0.0) == 2.0
+    assert _jit.compile_with(_shifted, _offset=one)(0.0) == 2.0  # the same callees: allowed
+    with pytest.raises(ValueError, match="_shifted is already compiled with other callees"):
+        _jit.compile_with(_shifted, _offset=_jit.numba.njit(lambda x: 2.0))
+    with pytest.raises(ValueError, match="_shifted is already compiled with other callees"):
+        _jit.compile_with(_shifted, refcounts=False, _offset=one)
+
+
 @needs_numba
 def test_a_kernel_that_allocates_is_refused_without_refcounts() -> None:
     kernel = _jit.compile_with(_allocates, refcounts=False)
@@ -40,7 +70,7 @@ def test_a_kernel_that_allocates_is_refused_without_refcounts() -> None:
 
 @needs_numba
 def test_the_entry_takes_its_types_and_refuses_others() -> None:
-    kernel = _jit.compile_with(_weighted_sum)
+    kernel = _jit.compile_with(_weighted_total)
     a, w = np.arange(5.0), np.ones(5)
     entry = _jit.entry(kernel, a, w)
     assert entry is not kernel and entry(a, w) == kernel(a, w) == 10.0

@@ -41,6 +41,7 @@ SAC_ARGS = ["--algo", "sac", "--n-envs", "1", "--n-robots", "2", "--max-steps", 
             "--checkpoint-every", "100"]
 SMALL_ENV = {"n_robots": 2, "max_steps": 50}
 TINY_PPO = {"n_steps": 16, "batch_size": 32, "n_epochs": 1, "net_arch": [16, 16]}
+TINY_ROLLOUT = 16 * 2  # TINY_PPO's n_steps on SMALL_ENV's 2 robot slots
 
 
 def _cli(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
@@ -212,7 +213,10 @@ def test_train_saves_then_raises_training_interrupted(tmp_path: Path):
     assert isinstance(caught.value, KeyboardInterrupt)
     assert result.config["status"] == "interrupted" == _config(out)["status"]
     assert result.saved == [out / "model.zip", out / "vecnormalize.pkl"]
-    assert result.model.num_timesteps == result.config["timesteps_done"] >= 64
+    # the signal came after the checkpoint at 64, written in the second rollout (32…64): saved
+    # as of that rollout's start or a later one's
+    assert result.model.num_timesteps == result.config["timesteps_done"] >= TINY_ROLLOUT
+    assert result.config["timesteps_done"] % TINY_ROLLOUT == 0
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
@@ -295,9 +299,6 @@ def test_an_interrupt_between_sb3s_step_count_and_its_store_saves_a_consistent_r
                    progress_bar=False, verbose=0, resume=out)
     assert result.model.num_timesteps == done + 40
     assert result.model.replay_buffer.pos * 2 == done + 40
-
-
-TINY_ROLLOUT = 16 * 2  # TINY_PPO's n_steps on SMALL_ENV's 2 robot slots
 
 
 def _interrupted_ppo(out: Path, monkeypatch: pytest.MonkeyPatch, target: str, at: int) -> dict:
