@@ -52,13 +52,14 @@ caller looping over runs stops too. SIGTERM reaches that path only under
 
 *PPO's rollout in progress* is not saved (SB3 does not save its rollout buffer), so an
 interrupted PPO run is saved as of that rollout's start: ``num_timesteps`` is set back to the
-count at the rollout's start unless the rollout's update had finished, and ``--resume``
-collects that rollout again. An interrupt during a rollout or its update therefore never
-leaves transitions counted but not trained on, and one during the last rollout's update still
-leaves a run to resume (before, such a run was saved at ``--timesteps`` with a partial last
-update, and ``--resume`` had nothing left to do). What is kept of the cut rollout: the part of
-its update that ran (the weights and the optimizer state at the interrupt), and the
-observations ``VecNormalize`` counted while collecting it.
+count at the rollout's start unless the rollout's update had finished (all its epochs), and
+``--resume`` collects that rollout again. An interrupt during a rollout or its update
+therefore never leaves transitions counted but not trained on, and one during the last
+rollout's update still leaves a run to resume (before, such a run was saved at
+``--timesteps`` with a partial last update, and ``--resume`` had nothing left to do). What is
+kept of the cut rollout: the epochs of its update that ran (the weights, the optimizer state
+and ``_n_updates`` at the interrupt), and the observations ``VecNormalize`` counted while
+collecting it.
 
 **Resuming.** ``--resume [PATH]`` (``train(..., resume=PATH)``) continues a run until
 ``--timesteps`` in total:
@@ -665,8 +666,12 @@ def RolloutStart() -> Any:  # noqa: N802 - a class factory, used like a class
 
         def reconcile(self, model: Any) -> None:
             """Set ``num_timesteps`` back to the last rollout's start unless its update ran to
-            the end (the update count moved on): the rollout is then collected again."""
-            if self.start is not None and int(model._n_updates) == self.updates:
+            the end: the rollout is then collected again. SB3's PPO counts ``_n_updates`` per
+            epoch, so the update is whole when it has moved on by ``n_epochs`` (A2C: by one).
+            A PPO update stopped early by ``target_kl`` (not one of our hyperparameters) would
+            count as cut, and its rollout would be collected again."""
+            epochs = int(getattr(model, "n_epochs", 1))
+            if self.start is not None and int(model._n_updates) - self.updates < epochs:
                 model.num_timesteps = self.start
 
     return _RolloutStart()

@@ -349,6 +349,39 @@ def test_an_interrupted_ppo_run_is_saved_at_its_rollouts_start_and_resumes_every
     assert resumed.model._n_updates == full.model._n_updates == 3
 
 
+def test_an_interrupt_between_a_ppo_updates_epochs_collects_its_rollout_again(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """SB3's PPO counts _n_updates per epoch: an interrupt after the first of the last
+    update's two epochs is a cut update (saved as of its rollout's start); the resumed run
+    adds that epoch to the uninterrupted run's updates (it did run)."""
+    from stable_baselines3.common.buffers import RolloutBuffer
+
+    hp = {**TINY_PPO, "n_epochs": 2}
+    full = train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", tmp_path / "full", dict(SMALL_ENV),
+                 hyperparameters=hp, progress_bar=False, verbose=0)
+    get = RolloutBuffer.get
+    calls = [0]
+
+    def interrupted_get(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        calls[0] += 1  # once per epoch: the third update's second epoch is the sixth
+        if calls[0] == 6:
+            raise KeyboardInterrupt
+        return get(self, *args, **kwargs)
+
+    out = tmp_path / "cut"
+    with monkeypatch.context() as m:
+        m.setattr(RolloutBuffer, "get", interrupted_get)
+        with pytest.raises(TrainingInterrupted) as caught:
+            train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", out, dict(SMALL_ENV), hyperparameters=hp,
+                  progress_bar=False, verbose=0)
+    assert caught.value.result.config["timesteps_done"] == 2 * TINY_ROLLOUT
+    assert caught.value.result.model._n_updates == 5
+    resumed = train("ppo", 3 * TINY_ROLLOUT, 0, 1, "pso", out, dict(SMALL_ENV),
+                    hyperparameters=hp, progress_bar=False, verbose=0, resume=True)
+    assert resumed.model.num_timesteps == full.model.num_timesteps == 3 * TINY_ROLLOUT
+    assert (full.model._n_updates, resumed.model._n_updates) == (6, 7)
+
+
 def test_an_interrupt_after_a_ppo_update_ran_to_the_end_keeps_its_rollout(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     """An interrupt after an update ran to its end, before the next rollout's start (SB3
