@@ -107,9 +107,8 @@ rollout buffer is not saved — even a checkpoint on a rollout boundary is writt
 collection, before that rollout's update, so a run resumed from ``ppo_64_steps.zip`` of
 32-transition rollouts makes one update fewer than the uninterrupted run by the same total;
 an interrupted run's ``model.zip`` has no such loss, see *Interrupts*); ``VecNormalize``'s
-running discounted return
-(reward scaling) restarts at 0 while its statistics are kept; and SAC/TD3 resumed without their
-buffer learn from a new one.
+running discounted return (reward scaling) restarts at 0 while its statistics are kept; and
+SAC/TD3 resumed without their buffer learn from a new one.
 
 **Parameter sharing.** Every robot is one slot of one SB3 vector env: ``n_envs`` copies of
 the env × ``n_robots`` slots, all acting through the same network. ``--timesteps`` counts
