@@ -13,9 +13,11 @@ the plain paths only.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import types
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 try:
@@ -43,8 +45,11 @@ def jit(fn: Callable[..., Any], *, inline: bool = False) -> Callable[..., Any] |
         return None
     _compiled_once(fn, (inline, True, False, ()))
     if inline:
-        return numba.njit(cache=True, inline="always")(fn)
-    return numba.njit(cache=True, nogil=True)(fn)
+        kernel = numba.njit(cache=True, inline="always")(fn)
+    else:
+        kernel = numba.njit(cache=True, nogil=True)(fn)
+    kernel._swarm_sources = frozenset({fn.__code__.co_filename})
+    return kernel
 
 
 def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: bool = True,
@@ -64,22 +69,55 @@ def compile_with(fn: Callable[..., Any], *, inline: bool = False, refcounts: boo
     same); None without numba.
 
     A function is compiled one way only: a second call for it with other callees or options
-    is a ValueError (numba's cache would give the second copy the first one's code)."""
+    is a ValueError (numba's cache would give the second copy the first one's code).
+
+    numba's cache checks only ``fn``'s own source file, while the machine code holds its
+    callees' too: a cached kernel kept running the old code of a callee from another module
+    after that module changed (measured: the shield's rule kept the old braking law of
+    ``swarm_env.robots.holonomic``). So a kernel whose callees come, directly or through
+    their own callees, from other files is cached under its name plus a digest of those
+    files: any change to one of them compiles it anew."""
     if not AVAILABLE:
         return None
     _compiled_once(fn, (inline, refcounts, numpy_errors,
                         tuple(sorted(callees.items(), key=lambda kv: kv[0]))))
     namespace = {**fn.__globals__, **callees}
     copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
-    copy.__qualname__ = fn.__qualname__
+    own = fn.__code__.co_filename
+    sources = frozenset({own}).union(*(_sources_of(c) for c in callees.values()))
+    copy.__qualname__ = fn.__qualname__ + _digest(sorted(sources - {own}))
     if inline:
-        return numba.njit(cache=True, inline="always")(copy)
-    options: dict[str, Any] = {"cache": True, "nogil": True}
-    if not refcounts:
-        options["_nrt"] = False
-    if numpy_errors:
-        options["error_model"] = "numpy"
-    return numba.njit(**options)(copy)
+        kernel = numba.njit(cache=True, inline="always")(copy)
+    else:
+        options: dict[str, Any] = {"cache": True, "nogil": True}
+        if not refcounts:
+            options["_nrt"] = False
+        if numpy_errors:
+            options["error_model"] = "numpy"
+        kernel = numba.njit(**options)(copy)
+    kernel._swarm_sources = sources
+    return kernel
+
+
+def _sources_of(kernel: Any) -> frozenset[str]:
+    """The source files a compiled callee's machine code comes from (its own, and its
+    callees' when it was made by :func:`jit` or :func:`compile_with`)."""
+    found = getattr(kernel, "_swarm_sources", None)
+    if found is not None:
+        return found
+    py_func = getattr(kernel, "py_func", None)
+    return frozenset({py_func.__code__.co_filename}) if py_func is not None else frozenset()
+
+
+def _digest(files: list[str]) -> str:
+    """``""`` for no files, else ``"_"`` and 16 hex digits of a digest of their names and
+    contents (a suffix of the cached kernel's name)."""
+    if not files:
+        return ""
+    digest = hashlib.sha1()
+    for name in files:
+        digest.update(name.encode() + b"\0" + Path(name).read_bytes() + b"\0")
+    return "_" + digest.hexdigest()[:16]
 
 
 def _compiled_once(fn: Callable[..., Any], how: tuple[Any, ...]) -> None:

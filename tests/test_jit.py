@@ -3,6 +3,10 @@ entry that skips numba's per-call dispatch compute what the plain functions comp
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -98,3 +102,42 @@ def test_the_shield_recovers_when_the_envs_arrays_change_type() -> None:
         if not shield.agents:
             break
     assert not shield._out.flags.c_contiguous  # the step ran on the other layout
+
+
+DEPENDENCY = "def offset(x):\n    return x + {}\n"
+USER = """
+import dependency
+from swarm_env import _jit
+
+offset_kernel = _jit.jit(dependency.offset)
+
+
+def doubled(x):
+    return offset(x) * 2.0
+
+
+doubled_kernel = _jit.compile_with(doubled, offset=offset_kernel)
+print(doubled_kernel(1.0))
+"""
+
+
+@needs_numba
+def test_a_cached_kernel_is_compiled_anew_when_a_callees_module_changes(tmp_path: Path) -> None:
+    """numba's cache checks only a kernel's own file: without the digest of its callees'
+    files in its cached name, the second run below printed the first run's 4.0 (the old
+    callee, from the cache; measured on the shield's rule and the braking law)."""
+    (tmp_path / "user.py").write_text(USER)
+    root = Path(__file__).resolve().parents[1]
+
+    def run() -> str:
+        done = subprocess.run([sys.executable, "-c", "import user"], cwd=tmp_path,
+                              env={"PYTHONPATH": f"{tmp_path}:{root}", "PATH": "/usr/bin:/bin"},
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout.strip()
+
+    (tmp_path / "dependency.py").write_text(DEPENDENCY.format(1.0))
+    assert run() == "4.0"
+    assert run() == "4.0"  # from the cache
+    (tmp_path / "dependency.py").write_text(DEPENDENCY.format(2.0))
+    assert run() == "6.0"

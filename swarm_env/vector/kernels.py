@@ -37,20 +37,14 @@ the flattened (B·N, ·) rows, with a loop over envs where the single env works 
 
 from __future__ import annotations
 
-import hashlib
 import math
-import types
-from pathlib import Path
 
 import numpy as np
 
 from swarm_env import _jit, contacts
-from swarm_env import memory as _memory
 from swarm_env.memory import _update as _memory_update
 from swarm_env.memory import _update_kernel as _memory_update_kernel
-from swarm_env.robots import holonomic as _holonomic
 from swarm_env.robots.holonomic import _controller, _controller_kernel
-from swarm_env.sensors import sectors as _sectors
 from swarm_env.sensors.sectors import (
     _robot_sectors,
     _robot_sectors_kernel,
@@ -477,35 +471,23 @@ def measure(stepping, first, step_count, dt, positions, active, collided, source
 
 
 # --- compiled ------------------------------------------------------------------------------
-def _compile(fn, modules, **callees):  # noqa: ANN001, ANN202
-    """:func:`swarm_env._jit.compile_with`, cached under a name carrying a digest of the
-    source of ``modules``: numba's cache checks only ``fn``'s own file, so a cached batched
-    pass would keep running the old code of a kernel it calls from another module after that
-    module changed (measured: it does)."""
-    if not _jit.AVAILABLE:
-        return None
-    digest = hashlib.sha1(b"".join(Path(m.__file__).read_bytes() for m in modules))
-    namespace = {**fn.__globals__, **callees}
-    copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
-    copy.__qualname__ = f"{fn.__qualname__}_{digest.hexdigest()[:16]}"
-    return _jit.numba.njit(cache=True, nogil=True)(copy)
-
-
 _resolve = contacts.resolve_contacts  # plain: the list version, which also reads arrays
 if _jit.AVAILABLE:
     pairwise_sum_kernel = _jit.compile_with(pairwise_sum, _block_sum=_jit.jit(_block_sum))
     candidate_pairs_kernel = _jit.compile_with(candidate_pairs)
-    advance_kernel = _compile(advance, (contacts, _holonomic), _controller=_controller_kernel,
-                              candidate_pairs=candidate_pairs_kernel,
-                              _resolve=contacts.resolve_kernel)
+    # (compile_with caches each under a digest of its callees' files: a change to the contact
+    # pass, the robot model, the memory or the sensor compiles the batched passes anew)
+    advance_kernel = _jit.compile_with(advance, _controller=_controller_kernel,
+                                       candidate_pairs=candidate_pairs_kernel,
+                                       _resolve=contacts.resolve_kernel)
     clip_kernel = _jit.jit(clip, inline=True)
     share_local_kernel = _jit.jit(share_local)
     corrupt_kernel = _jit.compile_with(corrupt, clip=clip_kernel)
-    measure_kernel = _compile(measure, (_memory, _sectors),
-                              _memory_update=_memory_update_kernel, _sense_dense=_sense_kernel,
-                              _robot_sectors=_robot_sectors_kernel,
-                              pairwise_sum=pairwise_sum_kernel, share_local=share_local_kernel,
-                              corrupt=corrupt_kernel)
+    measure_kernel = _jit.compile_with(measure, _memory_update=_memory_update_kernel,
+                                       _sense_dense=_sense_kernel,
+                                       _robot_sectors=_robot_sectors_kernel,
+                                       pairwise_sum=pairwise_sum_kernel,
+                                       share_local=share_local_kernel, corrupt=corrupt_kernel)
 else:  # pragma: no cover - exercised with SWARM_ENV_NO_NUMBA=1
     pairwise_sum_kernel = candidate_pairs_kernel = advance_kernel = measure_kernel = None
     clip_kernel = share_local_kernel = corrupt_kernel = None
