@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import re
 import signal
 import subprocess
@@ -147,8 +148,9 @@ def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupt
     out = tmp_path / "sweep"
     command = [sys.executable, "-m", "baselines.sweep", "--out", str(out), *GRID, "--mark",
                "alpha=0.9", "beta=0.8"]
+    # faulthandler: a sweep that hangs after the signal dumps every thread's stack on SIGABRT
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, env={**os.environ, "PYTHONFAULTHANDLER": "1"})
 
     def cut_mid_cell() -> bool:  # one cell finished, another one's journal holding episodes
         journals = {j.parent for j in out.glob(f"cells/*/{JOURNAL_NAME}")}
@@ -165,7 +167,13 @@ def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupt
             time.sleep(0.005)
         assert proc.poll() is None, "the sweep ended before the signal"
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:  # a rare hang (two full runs so far): keep the evidence
+            proc.send_signal(signal.SIGABRT)
+            _, err = proc.communicate(timeout=30)
+            pytest.fail("the sweep did not exit within 30 s of SIGINT; its stderr, with the "
+                        f"threads' stacks at SIGABRT:\n{err[-8000:]}")
     finally:
         if proc.poll() is None:
             proc.kill()
