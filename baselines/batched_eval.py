@@ -51,7 +51,7 @@ from baselines.evaluate import (
     summarize,
     write_outputs,
 )
-from baselines.pool import worker_pool
+from baselines.pool import results_of, worker_pool
 from swarm_env.env import SwarmEnv
 from swarm_env.policy import EpisodeResult
 from swarm_env.vector import BatchedSwarmEnv, fallback_reason
@@ -173,9 +173,9 @@ def batched_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
     if jobs:
         _warm_up(jobs[0][2], jobs[0][0])
     with worker_pool(min(workers, len(jobs) + len(single)), initializer=_init_worker) as pool:
-        for chunk in pool.imap_unordered(_run_chunk, jobs, chunksize=1):
+        for chunk in results_of(pool.imap_unordered(_run_chunk, jobs, chunksize=1)):
             yield from chunk
-        yield from pool.imap_unordered(_run_one, single, chunksize=1)
+        yield from results_of(pool.imap_unordered(_run_one, single, chunksize=1))
 
 
 # --- the reproduction through the batched env --------------------------------------------

@@ -107,7 +107,7 @@ import numpy as np
 
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
 from baselines.policies import _desired_speed
-from baselines.pool import worker_pool
+from baselines.pool import results_of, worker_pool
 from swarm_env.cli import add_env_options, env_overrides
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
@@ -254,7 +254,7 @@ def local_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
         return
     with worker_pool(min(workers, len(tasks)), initializer=_init_worker) as pool:
         # chunksize 1: each episode comes back (and is journaled) as soon as it finishes
-        yield from pool.imap_unordered(_run_one, tasks, chunksize=1)
+        yield from results_of(pool.imap_unordered(_run_one, tasks, chunksize=1))
 
 
 def ray_backend(tasks: Sequence[Task], workers: int) -> Iterator[Finished]:

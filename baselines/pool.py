@@ -18,6 +18,16 @@ waits in the kernel and is handled once the pool is whole, inside the block that
 it. The workers unblock both signals first thing. A worker ignores SIGINT, which a terminal
 sends to the whole process group, so the parent alone decides, and it dies on SIGTERM, which is
 how ``Pool.terminate`` stops it.
+
+Nor must an interrupt land inside the pool's locks. The main thread waits for results in a
+``threading.Condition`` on a plain lock, which the pool's result and task threads take too. A
+signal handler that raises while the main thread re-acquires that lock leaves the ``with``
+block releasing a lock another thread holds; that thread's ``notify`` then fails ("cannot
+notify on un-acquired lock"), the thread dies, its sentinels are never sent, and the idle
+workers keep the task queue's lock, so ``Pool.terminate`` waits forever (a rare hang of the
+interrupted-sweep test, with an exception in the task-handler thread at ``set_length``).
+:func:`results_of` therefore waits for each result in short slices during which a signal is
+only noted, and hands a noted signal to its handler between two slices, outside every lock.
 """
 
 from __future__ import annotations
@@ -25,11 +35,13 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from multiprocessing.pool import Pool
+from multiprocessing.pool import IMapIterator, Pool
+from typing import Any
 
-__all__ = ["INTERRUPTS", "worker_pool"]
+__all__ = ["INTERRUPTS", "results_of", "worker_pool"]
 
 INTERRUPTS = frozenset({signal.SIGINT, signal.SIGTERM})
 _MASKABLE = hasattr(signal, "pthread_sigmask")
@@ -76,3 +88,52 @@ def worker_pool(processes: int, initializer: Callable[[], None] | None = None
         raise
     pool.close()
     pool.join()
+
+
+def results_of(results: IMapIterator, poll: float = 0.05) -> Iterator[Any]:
+    """The items of a pool's ``imap`` or ``imap_unordered`` iterator, each waited for in slices
+    of ``poll`` seconds with SIGINT's and SIGTERM's handlers swapped for one that only notes
+    the signal (module docstring); after each slice the handlers are put back and a noted
+    signal goes to its own handler, here, outside the pool's locks (at most ``poll`` s late).
+    Blocking the signals instead would not do: the kernel hands a process's signal to any
+    thread that does not block it (a progress bar's monitor thread), and the main thread then
+    runs the Python handler wherever it is. Outside the main thread (where handlers cannot be
+    set, and none run) the iterator as it is. ``chunksize`` 1 only: with larger chunks
+    ``imap`` returns a plain generator, which cannot wait in slices (TypeError)."""
+    if not isinstance(results, IMapIterator):
+        raise TypeError(f"results_of takes the iterator of imap or imap_unordered with "
+                        f"chunksize 1, got {type(results).__name__}")
+    if threading.current_thread() is not threading.main_thread():
+        yield from results
+        return
+    noted: list[int] = []
+
+    def note(signum: int, frame: Any) -> None:
+        noted.append(signum)
+
+    while True:
+        held = {s: signal.signal(s, note) for s in INTERRUPTS if signal.getsignal(s) is not None}
+        try:
+            item = results.next(timeout=poll)
+            done = False
+        except mp.TimeoutError:
+            continue
+        except StopIteration:
+            done = True
+        finally:
+            for signum, handler in held.items():
+                signal.signal(signum, handler)
+            if noted:
+                _deliver(noted.pop(0), held)
+        if done:
+            return
+        yield item
+
+
+def _deliver(signum: int, handlers: dict[int, Any]) -> None:
+    """Hand a signal noted by :func:`results_of` to the handler it was noted for."""
+    handler = handlers.get(signum)
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        signal.raise_signal(signum)  # the default action (its handler is back in force)

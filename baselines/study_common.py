@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from baselines.cases import PolicyParams, make_policy
-from baselines.pool import worker_pool
+from baselines.pool import results_of, worker_pool
 from swarm_env.policy import act
 
 __all__ = ["Cell", "episode_record", "median_iqr", "read_rows", "run_cells", "write_rows"]
@@ -245,7 +245,7 @@ def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, 
                 finish(*_run_task(task))
         elif tasks:
             with worker_pool(min(workers, len(tasks)), initializer=_pool_init) as pool:
-                for result in pool.imap_unordered(_run_task, tasks, chunksize=1):
+                for result in results_of(pool.imap_unordered(_run_task, tasks, chunksize=1)):
                     finish(*result)
     finally:
         _CACHE.clear()

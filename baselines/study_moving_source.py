@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.pool import worker_pool
+from baselines.pool import results_of, worker_pool
 from baselines.study_common import interruptible
 
 __all__ = ["DEFAULT_REPEATS", "Episode", "goal_study", "moving_source_study", "run_episodes"]
@@ -85,7 +85,7 @@ def run_episodes(tasks: Sequence[Task], workers: int = 1) -> list[Episode]:
     if workers <= 1:
         return [run_one(t) for t in tasks]
     with worker_pool(workers) as pool:
-        return pool.map(run_one, tasks, chunksize=4)
+        return list(results_of(pool.imap(run_one, tasks, chunksize=1)))
 
 
 def _quartiles(values: Iterable[float]) -> tuple[float, float, float]:

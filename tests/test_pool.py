@@ -11,11 +11,13 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
 
-from baselines.pool import INTERRUPTS, worker_pool
+from baselines.pool import INTERRUPTS, results_of, worker_pool
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -115,3 +117,53 @@ def test_a_pool_of_no_workers_is_refused(processes):
     with pytest.raises(ValueError, match=f"processes must be >= 1, got {processes}"), \
             worker_pool(processes):
         pass
+
+
+class _Stop(Exception):
+    pass
+
+
+def _slow(x: int) -> int:
+    time.sleep(0.5)
+    return x
+
+
+def _raise_stop(signum, frame):  # noqa: ANN001, ANN202
+    raise _Stop(signum)
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="POSIX signal masks")
+def test_an_interrupt_while_waiting_for_results_is_raised_outside_the_pools_locks():
+    """The main thread waits for a pool's results in a Condition on a plain lock that the
+    pool's threads take too; a handler raising inside that wait can release a lock another
+    thread holds (baselines.pool's docstring). results_of waits with the signals blocked, so
+    a real SIGINT sent mid-wait is raised from results_of itself, never from inside
+    threading's wait, promptly, and the pool still terminates."""
+    previous = signal.signal(signal.SIGINT, _raise_stop)
+    timer = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT))
+    try:
+        with pytest.raises(_Stop) as caught, worker_pool(2) as pool:
+            timer.start()
+            start = time.monotonic()
+            for _ in results_of(pool.imap_unordered(_slow, range(8), chunksize=1)):
+                pass
+        elapsed = time.monotonic() - start
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
+    frames = []
+    tb = caught.tb
+    while tb is not None:
+        frames.append(tb.tb_frame.f_code.co_name)
+        tb = tb.tb_next
+    assert frames[-3:] == ["results_of", "_deliver", "_raise_stop"], frames  # not in wait
+    assert elapsed < 0.45  # before the first result: within a poll of the signal
+    assert pool._state == "TERMINATE"  # noqa: SLF001
+
+
+def test_results_of_gives_every_result_in_the_pools_order():
+    with worker_pool(2) as pool:
+        assert list(results_of(pool.imap(abs, range(-20, 0)))) == list(range(20, 0, -1))
+        assert sorted(results_of(pool.imap_unordered(abs, range(-9, 0)))) == list(range(1, 10))
+        with pytest.raises(TypeError, match="chunksize 1, got generator"):
+            next(results_of(pool.imap(abs, range(4), chunksize=2)))
