@@ -115,18 +115,15 @@ def results_of(results: IMapIterator, poll: float = 0.05) -> Iterator[Any]:
         held = {s: signal.signal(s, note) for s in INTERRUPTS if signal.getsignal(s) is not None}
         try:
             item = results.next(timeout=poll)
-            done = False
         except mp.TimeoutError:
             continue
         except StopIteration:
-            done = True
-        finally:
+            return
+        finally:  # runs before the continue and the return: a noted signal is handled first
             for signum, handler in held.items():
                 signal.signal(signum, handler)
             if noted:
                 _deliver(noted.pop(0), held)
-        if done:
-            return
         yield item
 
 

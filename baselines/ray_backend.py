@@ -46,6 +46,7 @@ from typing import Any
 import ray
 
 from baselines.evaluate import Finished, Task, _run_one
+from baselines.pool import INTERRUPTS
 
 __all__ = ["PACKAGES", "RayBackend", "code_fingerprint", "ray_session"]
 
@@ -208,9 +209,6 @@ def ray_session(workers: int, address: str | None = None, *,
             _remove_session_folder(temp)
 
 
-_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
 @contextmanager
 def signal_handlers_kept() -> Iterator[None]:
     """Run the block (``ray.init`` or ``ray.shutdown``), then put the SIGINT/SIGTERM handlers
@@ -228,7 +226,7 @@ def signal_handlers_kept() -> Iterator[None]:
     import threading
 
     main = threading.current_thread() is threading.main_thread()
-    saved = {signum: signal.getsignal(signum) for signum in _SIGNALS} if main else {}
+    saved = {signum: signal.getsignal(signum) for signum in INTERRUPTS} if main else {}
     try:
         yield
     except SystemExit as stop:

@@ -158,6 +158,11 @@ def _run_task(task: tuple[Cell, str, int]) -> tuple[str, str, int, dict[str, Any
     return cell.key, case, seed, record
 
 
+# what interruptible says of a study that writes its files only at its end
+NOTHING_WRITTEN = "this study writes its files at the end, so none were written; run the same " \
+    "command again"
+
+
 def interruptible(run: Callable[[], int], kept: str) -> int:
     """``run()`` (a study's command line) under :func:`baselines.evaluate.interrupt_signals`:
     SIGINT or SIGTERM stops the workers and prints one line, ``interrupted: {kept}``, and the

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.study_common import interruptible
+from baselines.study_common import NOTHING_WRITTEN, interruptible
 from baselines.study_moving_source import BASE_ENV, Task, _write_csv, run_episodes
 
 __all__ = ["DEFAULT_REPEATS", "comms_study"]
@@ -142,8 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wall time {time.perf_counter() - start:.0f} s; outputs in {args.out}")
         return 0
 
-    return interruptible(study, "this study writes its files at the end, so none were "
-                                "written; run the same command again")
+    return interruptible(study, NOTHING_WRITTEN)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from baselines.pool import results_of, worker_pool
-from baselines.study_common import interruptible
+from baselines.study_common import NOTHING_WRITTEN, interruptible
 
 __all__ = ["DEFAULT_REPEATS", "Episode", "goal_study", "moving_source_study", "run_episodes"]
 
@@ -350,8 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wall time {time.perf_counter() - start:.0f} s; outputs in {args.out}")
         return 0
 
-    return interruptible(study, "this study writes its files at the end, so none were "
-                                "written; run the same command again")
+    return interruptible(study, NOTHING_WRITTEN)
 
 
 if __name__ == "__main__":
