@@ -897,7 +897,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(err, file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt as err:  # a signal outside evaluate (nothing of it was lost)
-        print("interrupted", file=sys.stderr)
+        print(interrupt_head(signum_of(err)), file=sys.stderr)
         return 128 + signum_of(err)
     except ResumeError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -183,6 +183,22 @@ def test_interrupted_message_names_the_counts():
     assert err.exit_code == 143 and isinstance(err, KeyboardInterrupt)
 
 
+@pytest.mark.parametrize("signum, line", [(signal.SIGINT, "interrupted"),
+                                           (signal.SIGTERM, "interrupted (SIGTERM)")])
+def test_a_signal_outside_the_episodes_names_itself(tmp_path, monkeypatch, capsys, signum,
+                                                    line):
+    """A signal that reaches the command line outside ``evaluate``'s episodes (its handler's
+    exception, not an :class:`Interrupted`) gives the one line that names it, and 128 + its
+    number."""
+    def stopped(*args, **kwargs):
+        signal.raise_signal(signum)  # through the command's own handler (cli_signals)
+        raise AssertionError("the handler did not raise")
+
+    monkeypatch.setattr("baselines.evaluate.evaluate", stopped)
+    assert main(["--out", str(tmp_path / "x"), "--repeats", "1", "--quiet"]) == 128 + signum
+    assert capsys.readouterr().err == line + "\n"
+
+
 def test_cases_by_commas_spaces_or_both():
     def cases(*values: str) -> tuple[str, ...]:
         args = build_parser().parse_args(["--out", "x", "--cases", *values])
