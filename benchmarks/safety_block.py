@@ -56,6 +56,7 @@ from benchmarks.step_rate import (
     _med,
     _perf,
     _swarm_factory,
+    per_round_ratio,
     ratio_markdown,
     ratio_section,
     summarize,
@@ -461,6 +462,11 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 "overhead_wall_us": r.get("shield_us_per_step"),
                 "step_cpu_us": r.get("cpu_us_per_step"), "env_cpu_us": r.get("env_cpu_us_per_step"),
                 "overhead_us": over,
+                # ÷ the inner env.step of the same rounds: the share of a step, which moves
+                # far less with the host's speed than the µs do
+                "overhead_fraction": per_round_ratio(
+                    r.get("shield_cpu_us_per_step_rounds", []),
+                    r.get("env_cpu_us_per_step_rounds", [])),
                 "within_budget": (over["median"] <= SHIELD_BUDGET_US
                                   if over and "median" in over else None),
                 "mean_episode_steps": r.get("mean_episode_steps"),
@@ -470,6 +476,9 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
             shield[f"{mode}_{actions}"].update({
                 "replay_error": rep.get("error"), "replay_step_cpu_us": rep.get("us_per_step"),
                 "replay_bare_cpu_us": rep.get("bare_us_per_step"), "replay_overhead_us": rover,
+                "replay_overhead_fraction": per_round_ratio(
+                    rep.get("shield_us_per_step_rounds", []),
+                    rep.get("bare_us_per_step_rounds", [])),
                 "replay_reports_us": rep.get("reports_us_per_step"),
                 "replay_rule_us": rep.get("rule_us_per_step"),
                 "replay_hook_us": rep.get("hook_us_per_step"),
@@ -486,27 +495,36 @@ def safety_section(res: dict[str, dict[str, Any]]) -> dict[str, Any]:
             "policy_us": policy}
 
 
+def _share(s: dict[str, Any] | None) -> str:
+    """A per-round ratio's median as a percentage (– when there is none)."""
+    return f"{100.0 * s['median']:.1f} %" if s and "median" in s else "–"
+
+
 def safety_markdown(section: dict[str, Any]) -> str:
     """The two tables of :func:`safety_section`."""
     lines = ["## Collision-free control: the shield's overhead (6 robots)", "",
              "CPU µs are this thread's CPU time (`time.thread_time`), which other processes' "
              "load does not stretch; wall µs the usual `perf_counter`. Each timer call (~0.5 µs) "
              "adds to the overhead, never to the inner step.", "",
+             "The overhead ÷ the inner step is per round, then the median: the share of a "
+             "step the shield adds, which a faster or slower host moves far less than the µs.",
+             "",
              "| dynamics | actions | shielded step CPU µs | inner env.step CPU µs | shield "
-             "overhead CPU µs (median of rounds) | IQR | overhead wall µs | within "
-             f"{_fmt(section['shield_budget_us'])} µs (CPU) |",
-             "|---|---|---:|---:|---:|---:|---:|---|"]
+             "overhead CPU µs (median of rounds) | IQR | overhead ÷ inner step | overhead wall "
+             f"µs | within {_fmt(section['shield_budget_us'])} µs (CPU) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---|"]
     for row in section["shield"].values():
         if row["actions"] not in IN_LOOP_ACTIONS:  # replayed only
             continue
         if row["overhead_us"] is None:
             lines.append(f"| {row['mode']} | {row['actions']} | error: {row['error']} "
-                         "| | | | | |")
+                         "| | | | | | |")
             continue
         ok = {True: "yes", False: "**no**", None: "–"}[row["within_budget"]]
         lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['step_cpu_us'])} | "
                      f"{_med(row['env_cpu_us'])} | {_med(row['overhead_us'])} | "
-                     f"{_iqr(row['overhead_us'])} | {_med(row['overhead_wall_us'])} | {ok} |")
+                     f"{_iqr(row['overhead_us'])} | {_share(row.get('overhead_fraction'))} | "
+                     f"{_med(row['overhead_wall_us'])} | {ok} |")
     lines += ["", "The same cost without timers inside the loop: the shielded env replaying "
               "recorded actions against the bare env replaying the commands the shield sent "
               f"({REPLAY_EPISODES} recorded episodes, the same seeds; the bare replay is checked "
@@ -520,21 +538,22 @@ def safety_markdown(section: dict[str, Any]) -> str:
               "it: the filter's Python and the compiled rule).",
               "",
               "| dynamics | actions | shielded replay CPU µs | bare replay CPU µs | shield "
-              "overhead CPU µs (median of rounds) | IQR | of which wrapper and hook µs | of "
-              "which rule µs | of which reports µs | within "
+              "overhead CPU µs (median of rounds) | IQR | overhead ÷ bare step | of which "
+              "wrapper and hook µs | of which rule µs | of which reports µs | within "
               f"{_fmt(section['shield_budget_us'])} µs |",
-              "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for row in section["shield"].values():
         if row.get("replay_overhead_us") is None:
             lines.append(f"| {row['mode']} | {row['actions']} | error: "
-                         f"{row.get('replay_error')} | | | | | | | |")
+                         f"{row.get('replay_error')} | | | | | | | | |")
             continue
         ok = {True: "yes", False: "**no**", None: "–"}[row["replay_within_budget"]]
         split = " | ".join(_med(row[k]) if row.get(k) else "–" for k in (
             "replay_hook_us", "replay_rule_us", "replay_reports_us"))
         lines.append(f"| {row['mode']} | {row['actions']} | {_med(row['replay_step_cpu_us'])} "
                      f"| {_med(row['replay_bare_cpu_us'])} | {_med(row['replay_overhead_us'])} "
-                     f"| {_iqr(row['replay_overhead_us'])} | {split} | {ok} |")
+                     f"| {_iqr(row['replay_overhead_us'])} "
+                     f"| {_share(row.get('replay_overhead_fraction'))} | {split} | {ok} |")
     lines += ["", ratio_markdown(section["dvc_safe"], "DVC-safe ÷ DVC, whole control loop "
                                  "(observations, policy, env.step), CPU µs per step",
                                  "case").rstrip("\n")]

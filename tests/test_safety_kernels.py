@@ -542,6 +542,12 @@ def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> No
         assert row["replay_error"] is None
         shielded, bare = row["replay_step_cpu_us"]["median"], row["replay_bare_cpu_us"]["median"]
         assert 0 < bare and 0 < shielded and row["replay_overhead_us"]["n"] == 1
+        # the overhead as a share of the bare step, from the same round
+        assert row["replay_overhead_fraction"]["median"] == pytest.approx(
+            row["replay_overhead_us"]["median"] / bare)
+        if key != "physics_ppo":
+            assert row["overhead_fraction"]["median"] == pytest.approx(
+                row["overhead_us"]["median"] / row["env_cpu_us"]["median"])
         # split three ways: the wrapper and hook, the rule, the reports (each one round)
         parts = [row[f"replay_{k}_us"] for k in ("hook", "rule", "reports")]
         assert all(p["n"] == 1 for p in parts)
@@ -555,6 +561,9 @@ def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> No
     assert "replaying recorded actions" in text and "of which reports" in text
     assert "of which wrapper and hook" in text and "of which rule" in text
     assert "| physics | ppo |" in text
+    assert "overhead ÷ bare step" in text and "overhead ÷ inner step" in text
+    share = f"{100 * section['shield']['physics_ppo']['replay_overhead_fraction']['median']:.1f} %"
+    assert share in text.split("| physics | ppo |")[1].splitlines()[0]
 
 
 def test_the_shield_replay_refuses_a_bare_env_that_does_not_replay_the_episode() -> None:
