@@ -73,6 +73,8 @@ longer replay the env's stream.
 
 from __future__ import annotations
 
+import copy
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -123,17 +125,44 @@ def _as_course(course: Course | str | Path | Sequence[Sequence[float]] | None,
     return Course.from_circles(course, base=config.course)
 
 
-def _config_of_sensors(config: SwarmConfig, sensors: Sequence[Sensor]) -> SwarmConfig:
+def _config_of_sensors(config: SwarmConfig, sensors: Sequence[Sensor],
+                       overrides: Mapping[str, Any]) -> SwarmConfig:
     """``config`` with its sensor section taken from the given SectorRangeSensor, if any:
     what reads ``config.sensor`` (the safety rule's range and sectors, DVC's empty-sector
-    distance, the renderer) must see the sensor the robots carry, not the default one."""
+    distance, the renderer) must see the sensor the robots carry, not the default one. A
+    sensor keyword among ``overrides`` that says otherwise than that sensor is a ConfigError
+    naming both (one of the two would be dropped)."""
     sector = next((s for s in sensors if isinstance(s, SectorRangeSensor)), None)
     if sector is None:
         return config
-    carried = config.with_overrides(
-        sensor_range=sector.range, n_sectors=sector.n_sectors, range_noise=sector.range_noise,
-        sector_dropout=sector.sector_dropout, robot_ranges=sector.robot_ranges)
-    return config if carried == config else carried  # the same config object when it agrees
+    carried = {"sensor_range": sector.range, "n_sectors": sector.n_sectors,
+               "range_noise": sector.range_noise, "sector_dropout": sector.sector_dropout,
+               "robot_ranges": sector.robot_ranges}
+    for key, value in carried.items():
+        if key in overrides and getattr(config.with_overrides(**{key: overrides[key]}).sensor,
+                                        _SENSOR_FIELD.get(key, key)) != value:
+            raise ConfigError(f"{key}={overrides[key]!r} disagrees with the SectorRangeSensor "
+                              f"given in sensors ({key} {value!r}): set it on the sensor, or "
+                              "drop one of the two")
+    out = config.with_overrides(**carried)
+    return config if out == config else out  # the same config object when it agrees
+
+
+# the SensorConfig field behind a flat keyword whose name differs from it
+_SENSOR_FIELD = {"sensor_range": "range"}
+
+
+def _own_sensor(sensor: Sensor, env: SwarmEnv) -> Sensor:
+    """``sensor``, or a deep copy of it if another live env carries it already: a sensor holds
+    its env's course and readings (``attach``, ``measure``) and its noise streams, so one
+    object in two envs (``gymnasium.make_vec(..., sensors=[...])`` passes the same list to
+    every copy) would sense the wrong course and replay its noise."""
+    owner = sensor.__dict__.get("_carried_by")
+    carrier = owner() if owner is not None else None
+    if carrier is not None and carrier is not env:
+        sensor = copy.deepcopy(sensor)
+    sensor.__dict__["_carried_by"] = weakref.ref(env)
+    return sensor
 
 
 class SwarmEnv(ParallelEnv):
@@ -147,7 +176,10 @@ class SwarmEnv(ParallelEnv):
         sensors: the exteroceptive sensors, in layout order (default: one
             :class:`~swarm_env.sensors.SectorRangeSensor` with the config's range and sectors).
             A SectorRangeSensor given here sets the config's sensor section (``env.config``
-            describes the sensor the robots carry).
+            describes the sensor the robots carry; a sensor keyword that disagrees with it
+            is a ConfigError). A sensor another env carries already is deep-copied (a sensor
+            holds its env's course, readings and noise streams): ``env.sensors`` are the
+            ones this env measures with.
         render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
         show_sectors: draw each robot's sector readings when rendering.
         **overrides: flat config keywords applied on top of ``config``: ``n_robots``,
@@ -189,7 +221,8 @@ class SwarmEnv(ParallelEnv):
             for sensor in sensors:
                 if not isinstance(sensor, Sensor):
                     raise ConfigError(f"sensors must be Sensor objects, got {sensor!r}")
-            self.config = _config_of_sensors(self.config, sensors)
+            self.config = _config_of_sensors(self.config, sensors, overrides)
+            sensors = tuple(_own_sensor(sensor, self) for sensor in sensors)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "

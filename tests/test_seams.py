@@ -145,6 +145,66 @@ def test_a_given_sector_sensor_sets_the_config_it_runs_on():
     assert default.config == swarm_env.parallel_env().config
 
 
+def test_a_sensor_keyword_that_disagrees_with_the_given_sensor_is_refused():
+    """Either the keyword or the sensor would be dropped: the env names both instead."""
+    with pytest.raises(swarm_env.ConfigError, match=r"range_noise=0.05 disagrees with the "
+                       r"SectorRangeSensor given in sensors \(range_noise 0.0\)"):
+        swarm_env.parallel_env(sensors=[SectorRangeSensor()], range_noise=0.05)
+    with pytest.raises(swarm_env.ConfigError, match=r"sensor_range=5.0 .*\(sensor_range 3.0\)"):
+        swarm_env.parallel_env(sensors=[SectorRangeSensor()], sensor_range=5.0)
+    with pytest.raises(swarm_env.ConfigError, match="n_sectors=8"):
+        swarm_env.parallel_env(sensors=[SectorRangeSensor()], n_sectors=8)
+    # keywords that agree (an int for a float included) are fine
+    env = swarm_env.parallel_env(sensors=[SectorRangeSensor(2.0, 8)], sensor_range=2,
+                                 n_sectors=8, sector_dropout=0)
+    assert (env.config.sensor.range, env.config.sensor.n_sectors) == (2.0, 8)
+
+
+def test_a_sensor_two_envs_are_given_is_copied_for_the_second():
+    """A sensor holds its env's course, readings and noise streams: the second env carries a
+    copy (``gymnasium.make_vec`` passes the same ``sensors`` list to every copy), and both
+    envs sense their own course with their own noise, as separate sensors would."""
+    import gymnasium
+
+    def readings(env, seed, steps=4):
+        env.reset(seed=seed)
+        out = []
+        for _ in range(steps):
+            env.step({a: np.array([0.5, 0.0]) for a in env.agents})
+            out.append(env.sensors[0].readings.distance.copy())
+        return out
+
+    sensor = SectorRangeSensor(range_noise=0.1)
+    first = swarm_env.parallel_env(sensors=[sensor])
+    second = swarm_env.parallel_env(scenario="gap_course", sensors=[sensor])
+    assert first.sensors[0] is sensor and second.sensors[0] is not sensor
+    alone = [swarm_env.parallel_env(sensors=[SectorRangeSensor(range_noise=0.1)]),
+             swarm_env.parallel_env(scenario="gap_course",
+                                    sensors=[SectorRangeSensor(range_noise=0.1)])]
+    first.reset(seed=3)
+    second.reset(seed=4)
+    for _ in range(4):  # stepped in turn, as a sync vector env steps its copies
+        for env in (first, second):
+            env.step({a: np.array([0.5, 0.0]) for a in env.agents})
+    got = [env.sensors[0].readings.distance for env in (first, second)]
+    want = [readings(env, seed)[-1] for env, seed in zip(alone, (3, 4), strict=True)]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    # once the first env is gone, its sensor is free for another one
+    del first
+    import gc
+
+    gc.collect()
+    third = swarm_env.parallel_env(sensors=[sensor])
+    assert third.sensors[0] is sensor
+    # through Gymnasium: one sensors list for both copies, a sensor of its own in each
+    vec = gymnasium.make_vec("swarm_env/SwarmCentral-v0", num_envs=2, vectorization_mode="sync",
+                             sensors=[SectorRangeSensor(range_noise=0.1)])
+    one, two = (e.unwrapped.swarm for e in vec.envs)
+    assert one.sensors[0] is not two.sensors[0]
+    vec.close()
+
+
 def test_sensor_names_must_be_unique():
     with pytest.raises(swarm_env.ConfigError, match="beacon"):
         swarm_env.parallel_env(sensors=[Beacon(), Beacon()])
