@@ -27,6 +27,8 @@ import numbers
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
+import numpy as np
+
 Dynamics = Literal["physics", "ideal"]
 DYNAMICS_MODES: tuple[str, ...] = ("physics", "ideal")
 
@@ -238,7 +240,12 @@ class CourseConfig:
                               f">= min_gap), got {self.jitter_y_fraction!r}")
         if self.x_max <= self.x_min:
             raise ConfigError(f"{own}.x_max must be > x_min={self.x_min}, got {self.x_max!r}")
-        object.__setattr__(self, "layer_x", tuple(float(x) for x in self.layer_x))
+        for name in ("layer_x", "layer_counts"):  # sequences; a string would split into chars
+            value = getattr(self, name)
+            if isinstance(value, str | bytes) or np.ndim(value) != 1:
+                raise ConfigError(f"{own}.{name} must be a sequence of numbers, got {value!r}")
+        object.__setattr__(self, "layer_x", tuple(_finite(own, "layer_x", x)
+                                                  for x in self.layer_x))
         object.__setattr__(self, "layer_counts", tuple(self.layer_counts))
         if len(self.layer_x) != len(self.layer_counts):
             raise ConfigError(
@@ -343,7 +350,8 @@ class MemoryConfig:
         mode: ``"static"`` — a stored cost never changes (the paper's PSO, which assumes an
             immutable environment, Problem 3); ``"decay"`` — every stored cost grows by the
             factor e^(λΔt) each controller step, so a stale best is eventually replaced by a
-            fresh measurement (the paper's candidate fix). Costs must be ≥ 0 (distances).
+            fresh measurement (the paper's candidate fix). Costs must be ≥ 0 (distances):
+            with ``cost_noise`` (readings below 0) it is a ConfigError.
         decay: λ in 1/s (flat keyword ``memory_decay``); only with ``mode="decay"``. λ = 0
             makes ``"decay"`` the static memory exactly.
         comm_range: r_c in m: a robot's global best y_g is the best personal best among the
@@ -546,13 +554,28 @@ class SwarmConfig:
                 f"max_speed={self.robot.max_speed}: robots may close {closing:.3f} m per sub-step, "
                 f"not less than the smallest contact distance {smallest:.3f} m"
             )
-        # the decaying memory multiplies every stored cost by e^(λΔt) per step (memory.py)
+        # the decaying memory multiplies every stored cost by e^(λΔt) per step, and a cost
+        # received k steps late by e^(λkΔt) (memory.py)
         exponent = float(self.memory.decay) * float(self.episode.dt)
         if exponent > _MAX_GROWTH_EXPONENT:
             raise ConfigError(
                 f"MemoryConfig.decay={self.memory.decay!r} with EpisodeConfig.dt="
                 f"{self.episode.dt!r}: the per-step growth e^(decay·dt) = e^{exponent:.4g} "
                 f"overflows a float (decay·dt must be <= {_MAX_GROWTH_EXPONENT})")
+        delayed = exponent * self.memory.comm_delay
+        if self.memory.mode == "decay" and delayed > _MAX_GROWTH_EXPONENT:
+            raise ConfigError(
+                f"MemoryConfig.decay={self.memory.decay!r} with EpisodeConfig.dt="
+                f"{self.episode.dt!r} and MemoryConfig.comm_delay={self.memory.comm_delay}: a "
+                f"delayed cost's growth e^(decay·dt·comm_delay) = e^{delayed:.4g} overflows a "
+                f"float (decay·dt·comm_delay must be <= {_MAX_GROWTH_EXPONENT})")
+        if self.memory.mode == "decay" and self.memory.decay > 0 and self.sensor.cost_noise > 0:
+            raise ConfigError(
+                f"MemoryConfig.mode='decay' (memory_decay={self.memory.decay!r}) with "
+                f"SensorConfig.cost_noise={self.sensor.cost_noise!r}: the decay ages a cost by "
+                "multiplying it by e^(decay·dt), which makes a cost worse only if it is >= 0, "
+                "and noisy readings fall below 0 (an aged one would grow ever more attractive); "
+                "use one of the two")
 
         if not isinstance(self.scenario, str) or not self.scenario:
             raise ConfigError(

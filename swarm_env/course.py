@@ -20,7 +20,14 @@ from typing import Any
 import numpy as np
 
 from swarm_env import _jit
-from swarm_env.config import ConfigError, CourseConfig
+from swarm_env.config import ConfigError, CourseConfig, _finite
+
+
+def _point(name: str, value: Any) -> tuple[float, float]:
+    """A course point (x, y) of two finite numbers, or a ConfigError naming ``name``."""
+    if isinstance(value, str | bytes) or np.ndim(value) != 1 or len(value) != 2:
+        raise ConfigError(f"Course.{name} must be 2 numbers (x, y), got {value!r}")
+    return _finite("Course", name, value[0]), _finite("Course", name, value[1])
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -67,18 +74,33 @@ class Course:
             bad = obstacles[obstacles[:, 2] <= 0][0]
             raise ConfigError(f"Course.obstacles radius must be > 0, got {tuple(bad)}")
         object.__setattr__(self, "obstacles", _readonly(obstacles))
-        object.__setattr__(self, "layer_x", tuple(sorted(float(x) for x in self.layer_x)))
+        # the scalars and points as CourseConfig checks them (a course given explicitly or
+        # read from JSON bypasses CourseConfig): finite numbers, not strings float() parses
+        for name in ("x_min", "x_max", "half_height", "start_size", "target_size"):
+            object.__setattr__(self, name, _finite("Course", name, getattr(self, name)))
+        if isinstance(self.layer_x, str | bytes) or np.ndim(self.layer_x) != 1:
+            raise ConfigError(f"Course.layer_x must be a sequence of numbers, got "
+                              f"{self.layer_x!r}")
+        object.__setattr__(self, "layer_x", tuple(sorted(
+            _finite("Course", "layer_x", x) for x in self.layer_x)))
         object.__setattr__(self, "_layer_array", np.array(self.layer_x, dtype=np.float64))
-        object.__setattr__(self, "source", (float(self.source[0]), float(self.source[1])))
+        object.__setattr__(self, "source", _point("source", self.source))
         object.__setattr__(self, "_source_array", np.array(self.source, dtype=np.float64))
-        object.__setattr__(
-            self, "start_center", (float(self.start_center[0]), float(self.start_center[1]))
-        )
+        object.__setattr__(self, "start_center", _point("start_center", self.start_center))
         if not (self.x_max > self.x_min and self.half_height > 0):
             raise ConfigError(
                 f"Course walls must enclose an area, got x_min={self.x_min}, "
                 f"x_max={self.x_max}, half_height={self.half_height}"
             )
+        for name in ("start_size", "target_size"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"Course.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("source", "start_center"):
+            x, y = getattr(self, name)
+            if not (self.x_min < x < self.x_max and abs(y) < self.half_height):
+                raise ConfigError(f"Course.{name} must lie inside the walls (x in "
+                                  f"({self.x_min}, {self.x_max}), |y| < {self.half_height}), "
+                                  f"got {(x, y)!r}")
         outside = ((obstacles[:, 0] < self.x_min) | (obstacles[:, 0] > self.x_max)
                    | (np.abs(obstacles[:, 1]) > self.half_height))
         if outside.any():

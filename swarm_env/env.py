@@ -17,7 +17,7 @@ Reward (per robot)            ``progress_weight`` · (cost[k] − cost[k+1]) −
                               on the step the robot collides; cost = distance to the source
 Starting state                robots at rest, uniform in the start square, centres
                               ≥ ``start_min_separation`` apart (seeded by ``reset(seed=...)``);
-                              the square (and the course) grow with N beyond 9 robots
+                              the square (and the course) grow with N beyond 6 robots
 Termination                   a robot is terminated on the step it collides and leaves ``agents``
 Truncation                    every remaining robot at ``max_steps`` controller steps
 Infos (per robot)             ``collided``, ``cost``, and ``swarm``: the swarm metrics (eq. 42)

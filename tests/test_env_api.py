@@ -7,6 +7,7 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
+import json  # noqa: E402
 import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -342,6 +343,12 @@ def test_bad_reset_positions():
         ({"show_sectors": "no"}, "show_sectors must be True or False, got 'no'"),
         ({"dt": 1e9}, "makes 10000000000 physics sub-steps per step, more than 100000"),
         ({"memory": "decay", "memory_decay": 1e3}, "decay=1000.0 with EpisodeConfig.dt=1"),
+        # a string is not a sequence of layers (it split into its characters)
+        ({"layer_x": "79", "layer_counts": (5, 5)}, "layer_x must be a sequence of numbers"),
+        ({"layer_x": ("7", "12.5"), "layer_counts": (5, 5)}, "layer_x must be a number, "
+                                                             "got '7'"),
+        ({"scenario": "forest", "layer_x": (), "layer_counts": ()},
+         r"CourseConfig.layer_x must name at least one layer, got \(\)"),
     ],
 )
 def test_invalid_config_fails_at_construction(kwargs, field):
@@ -375,6 +382,40 @@ def test_course_file_roundtrip(tmp_path):
     env = swarm_env.parallel_env(course=path)
     np.testing.assert_array_equal(env.course.obstacles, course.obstacles)
     assert env.course.layer_x == course.layer_x
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("source", [float("nan"), 0.0], "Course.source must be finite, got nan"),
+    ("source", [500.0, 0.0], r"Course.source must lie inside the walls .* got \(500.0, 0.0\)"),
+    ("source", [1.0], r"Course.source must be 2 numbers \(x, y\), got \[1.0\]"),
+    ("start_center", [float("nan"), 0.0], "Course.start_center must be finite"),
+    ("half_height", float("inf"), "Course.half_height must be finite, got inf"),
+    ("layer_x", [float("nan")], "Course.layer_x must be finite, got nan"),
+    ("layer_x", "79", "Course.layer_x must be a sequence of numbers, got '79'"),
+    ("target_size", -3.0, r"Course.target_size must be > 0, got -3.0"),
+    ("x_min", "-6", "Course.x_min must be a number, got '-6'"),
+])
+def test_a_course_file_is_checked_as_a_course_config_is(tmp_path, key, value, message):
+    """A course read from JSON (or built directly) bypasses CourseConfig: its fields get the
+    same checks, each error naming the field and the bad value."""
+    data = Course.generate().to_dict()
+    data[key] = value
+    path = tmp_path / "course.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match=message):
+        swarm_env.parallel_env(course=path)
+
+
+def test_a_course_given_explicitly_still_describes_its_scenario():
+    """``describe()`` of a scenario whose course came from outside (no wall or band of its
+    own built) says so instead of failing."""
+    gap = swarm_env.parallel_env(scenario="gap_course", course=[(20.0, 5.0, 0.5)])
+    assert gap.scenario.describe()["openings_y"] is None
+    forest = swarm_env.parallel_env(scenario="forest", course=Course.from_circles(
+        [(20.0, 5.0, 0.5)], layer_x=()))
+    assert forest.scenario.describe()["density_reached"] == 0.0
+    built = swarm_env.parallel_env(scenario="gap_course").scenario.describe()
+    assert built["wall_x"] is not None and len(built["openings_y"]) > 0
 
 
 @pytest.mark.skipif(__import__("swarm_env.layout").layout._fill_kernel is None,

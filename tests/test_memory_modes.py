@@ -147,6 +147,23 @@ def test_memory_options_are_validated_and_flat():
         SwarmConfig().with_overrides(comm_range=-2.0)
 
 
+def test_decay_refuses_what_its_ageing_cannot_handle():
+    """Ageing multiplies a cost by e^(λΔt): a noisy reading below 0 would grow more attractive
+    (measured: one robot at the source, λ = 0.05, σ = 0.5, a best of −13.9 after 60 steps),
+    and a delay k raises the factor to e^(λkΔt), which must not overflow."""
+    with pytest.raises(ConfigError, match=r"mode='decay' \(memory_decay=0.05\) with "
+                                          r"SensorConfig.cost_noise=0.5"):
+        SwarmConfig().with_overrides(memory="decay", memory_decay=0.05, cost_noise=0.5)
+    # λ = 0 is the static memory exactly: noise is fine there, as with the static memory
+    SwarmConfig().with_overrides(memory="decay", memory_decay=0.0, cost_noise=0.5)
+    SwarmConfig().with_overrides(cost_noise=0.5)
+    with pytest.raises(ConfigError, match=r"comm_delay=800: a delayed cost's growth "
+                                          r"e\^\(decay·dt·comm_delay\) = e\^800 overflows"):
+        SwarmConfig().with_overrides(memory="decay", memory_decay=1.0, comm_delay=800)
+    cfg = SwarmConfig().with_overrides(memory="decay", memory_decay=1.0, comm_delay=700)
+    SwarmMemory(6, config=cfg.memory, dt=cfg.episode.dt)  # e^700 is a float
+
+
 def test_the_command_line_spells_them_with_dashes():
     from baselines.evaluate import build_parser, config_from_args
 

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.config import ConfigError
 from swarm_env.course import Course
 from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
 
@@ -87,14 +88,17 @@ class Forest(ObstacleCourse):
 
     def make_course(self) -> Course:
         c = course_for(self.config.course, self.config.n_robots)
+        if not c.layer_x:
+            raise ConfigError("the forest fills the band from the first to the last layer_x: "
+                              "CourseConfig.layer_x must name at least one layer, got ()")
         f = self.config.forest
         circles = forest_obstacles((c.layer_x[0], c.layer_x[-1]), c.half_height,
                                    c.obstacle_radius, f.density, f.min_gap, c.seed)
         return Course.from_circles(circles, base=c)
 
     def describe(self) -> dict[str, Any]:
-        c = self.course
-        area = (c.layer_x[-1] - c.layer_x[0]) * 2.0 * c.half_height
+        c = self.course  # a course given explicitly may have no layers
+        area = (c.layer_x[-1] - c.layer_x[0]) * 2.0 * c.half_height if c.layer_x else 0.0
         return {"name": self.name, "density": self.config.forest.density,
                 "min_gap": self.config.forest.min_gap, "n_obstacles": len(c.obstacles),
                 "density_reached": len(c.obstacles) / area if area > 0 else 0.0}

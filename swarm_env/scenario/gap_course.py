@@ -89,5 +89,8 @@ class GapCourse(ObstacleCourse):
         return Course.from_circles(circles, base=c, layer_x=(wall_x,))
 
     def describe(self) -> dict[str, Any]:
+        # a course given explicitly (``course=...``) was not built here: no wall of ours
+        openings = getattr(self, "openings", None)
         return {"name": self.name, "widths": list(self.config.gap.widths),
-                "wall_x": self.course.layer_x[0], "openings_y": self.openings.tolist()}
+                "wall_x": self.course.layer_x[0] if openings is not None else None,
+                "openings_y": openings.tolist() if openings is not None else None}
