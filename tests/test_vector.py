@@ -282,6 +282,19 @@ def test_reset_positions_and_seeding() -> None:
     np.testing.assert_array_equal(a[2], _reset_obs(11))
 
 
+def test_an_unseeded_reset_continues_each_envs_seed_sequence() -> None:
+    """After ``reset(seed=s)`` an unseeded ``reset()`` starts env b's next episode of its
+    sequence s + b + k·B (as an autoreset would), not a fresh seed from the OS: a run stays a
+    function of its first seed, as a Gymnasium env's unseeded reset continues its generator."""
+    venv = BatchedSwarmEnv(2, autoreset_mode="disabled")
+    venv.reset(seed=5)
+    obs, info = venv.reset()
+    assert info["seed"].tolist() == [7, 8]
+    np.testing.assert_array_equal(obs[1], _reset_obs(8))
+    _, info = venv.reset(options={"reset_mask": np.array([True, False])})
+    assert info["seed"].tolist() == [9, 8]
+
+
 # --- bad input ------------------------------------------------------------------------------
 def test_bad_input_names_the_env_and_robot() -> None:
     venv = BatchedSwarmEnv(3)
@@ -568,3 +581,40 @@ def test_evaluate_backend_batched_gives_the_local_files_and_resumes(tmp_path: Pa
         summary.pop("wall_time_s")
         summaries.append(summary)
     assert summaries[0] == summaries[1] == summaries[2]
+
+
+def test_a_scenario_of_ones_own_ends_its_episodes_by_its_own_done(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A registered scenario runs on the loop fallback; its ``done`` ends the batched episode
+    where it ends the single env's (before ``max_steps`` here), and the autoreset follows."""
+    from swarm_env.scenario import _REGISTRY, ObstacleCourse, register_scenario
+
+    class Short(ObstacleCourse):
+        name = "test_short_episodes"
+
+        def done(self, step: int) -> bool:
+            return step >= 3
+
+    register_scenario(Short)
+    try:
+        with pytest.warns(BatchedFallbackWarning, match="test_short_episodes"):
+            venv = BatchedSwarmEnv(2, scenario="test_short_episodes", max_steps=50)
+        assert not venv.fast
+        obs, info = venv.reset(seed=0)
+        zeros = np.zeros((2, venv.n_robots, 2))
+        for k in range(1, 4):
+            obs, _, terms, truncs, info = venv.step(zeros)
+            assert truncs.all() == (k == 3) and not terms.any(), k
+        assert info["episode_over"].all()
+        obs, _, _, truncs, info = venv.step(zeros)  # next_step: the envs start again
+        assert info["reset"].all() and not truncs.any()
+        assert (info["seed"] == [2, 3]).all() and (info["step"] == 0).all()
+        # the fast path keeps max_steps, and refuses a scenario whose done() differs
+        from swarm_env.vector.batched import fallback_reason
+
+        assert fallback_reason(swarm_env.parallel_env(max_steps=7)) is None
+        monkeypatch.setattr(ObstacleCourse, "done", Short.done)
+        assert "ends its episodes by a done() of its own" in fallback_reason(
+            swarm_env.parallel_env())
+    finally:
+        _REGISTRY.pop("test_short_episodes")

@@ -59,6 +59,10 @@ def test_seed_applies_at_the_next_reset_per_swarm() -> None:
     again.seed(7)
     np.testing.assert_array_equal(again.reset(), first)
     assert [info["seed"] for info in vec.reset_infos[::6]] == [7, 8]
+    # a later reset without seed() (a second model.learn()) continues the swarms' seed
+    # sequences, as DummyVecEnv's unseeded resets continue their envs' generators
+    np.testing.assert_array_equal(vec.reset(), again.reset())
+    assert [info["seed"] for info in vec.reset_infos[::6]] == [9, 10]
     with pytest.raises(ValueError, match=r"shape \(12, 2\)"):
         vec.step(np.zeros((6, 2)))
 

@@ -11,7 +11,8 @@ a broad phase of our own hands it a superset.
 
 ============================  ==================================================================
 ``reset(seed, options)``      ``seed``: an int s (env b gets s + b), a sequence of B ints, or
-                              None (a fresh base from the OS). ``options``: ``positions``
+                              None: each env's next seed of its sequence (below; a fresh
+                              base from the OS at the first reset). ``options``: ``positions``
                               (B, N, 2) start positions; ``reset_mask`` (B,) bool: reset only
                               those envs. Returns observations (B, N, obs_dim) float32, infos
 ``step(actions)``             ``actions`` (B, N, 2) world-frame velocity commands (m/s),
@@ -36,7 +37,9 @@ infos                         ``live`` (B, N): robots that act in the next step 
 
 **Automatic reset** (``autoreset_mode``, Gymnasium's :class:`~gymnasium.vector.AutoresetMode`
 names). After ``reset(seed=s)`` the k-th automatic reset of env b (k = 1, 2, …) uses seed
-s + b + k·B, so the envs run the seeds s, s + 1, … without overlap, deterministically.
+s + b + k·B, so the envs run the seeds s, s + 1, … without overlap, deterministically. An
+unseeded ``reset()`` continues the same way (each reset env's next k), as an unseeded reset
+continues a Gymnasium env's generator: the run stays a function of the first seed.
 
 * ``"next_step"`` (default, Gymnasium's default): the step that ends an env's episode returns
   its last observation (``episode_over[b]``); the next ``step`` ignores env b's actions and
@@ -91,7 +94,14 @@ from swarm_env.env import SwarmEnv
 from swarm_env.memory import SwarmMemory, heard_best
 from swarm_env.metrics import source_distance_stats
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
-from swarm_env.scenario import Forest, GapCourse, GoalReaching, MovingSource, ObstacleCourse
+from swarm_env.scenario import (
+    Forest,
+    GapCourse,
+    GoalReaching,
+    MovingSource,
+    ObstacleCourse,
+    Scenario,
+)
 from swarm_env.sensors import CostSensor, Odometry, SectorRangeSensor
 from swarm_env.sensors.cost import COST_NOISE
 from swarm_env.sensors.odometry import POSITION_NOISE
@@ -129,6 +139,8 @@ def fallback_reason(env: SwarmEnv) -> str | None:
     if type(env.scenario) not in _FAST_SCENARIOS:
         return (f"scenario={env.scenario.name!r} (the fast path has "
                 f"{[c.name for c in _FAST_SCENARIOS]})")
+    if type(env.scenario).done is not Scenario.done:  # the fast path ends at max_steps
+        return f"scenario={env.scenario.name!r} ends its episodes by a done() of its own"
     if isinstance(env.scenario, MovingSource) and env.scenario.motion not in _KNOWN_MOTIONS:
         return f"source_motion={env.scenario.motion!r} (the fast path has {_KNOWN_MOTIONS})"
     if (type(env.memory) is not SwarmMemory or type(env.odometry) is not Odometry
@@ -280,8 +292,11 @@ class BatchedSwarmEnv:
                                  f"{mask.dtype} {mask.shape}")
         if not self._started and not mask.all():
             raise ValueError("the first reset must reset every env (no reset_mask)")
-        self._base_seeds[mask] = self._seeds(seed)[mask]
-        self._episodes[mask] = 0
+        if seed is None and self._started:  # continue each env's sequence (module docstring)
+            self._episodes[mask] += 1
+        else:
+            self._base_seeds[mask] = self._seeds(seed)[mask]
+            self._episodes[mask] = 0
         positions = None
         if "positions" in options:
             positions = np.asarray(options["positions"], dtype=np.float64)
@@ -340,7 +355,7 @@ class BatchedSwarmEnv:
         acted = self.live & stepping[:, None]
         backend = self._backend
         reward, collided = backend.step(acting_actions(actions, acted), stepping, acted)
-        truncated = stepping & (backend.step_count >= self.max_steps)
+        truncated = stepping & backend.done()  # each env's scenario.done, as the single env
         terminations = acted & ~backend.active
         truncations = acted & backend.active & truncated[:, None]
         rewards = np.where(acted, reward, 0.0)
@@ -624,6 +639,11 @@ class _FastBackend:
         self._measure(mask, mask)
         self._fill()
 
+    def done(self) -> np.ndarray:
+        """(B,) whether each env's episode ends at its step count: the fast path's scenarios
+        keep :meth:`~swarm_env.scenario.Scenario.done`'s rule, ``max_steps`` steps."""
+        return self.step_count >= self.env.max_steps
+
     def step(self, actions: np.ndarray, stepping: np.ndarray,
              acted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One step of the stepping envs under ``actions`` (B, N, 2), 0 for the robots that
@@ -894,6 +914,11 @@ class _LoopBackend:
             self._read(e)
             self.obs[e, ~acted[e]] = 0.0  # as the fast path: disabled before the step
         return reward, collided
+
+    def done(self) -> np.ndarray:
+        """(B,) whether each env's own scenario ends its episode at its step count (a
+        scenario of one's own may end it before or after ``max_steps``)."""
+        return np.array([env.scenario.done(env.step_count) for env in self.envs])
 
     def metrics(self) -> dict[str, np.ndarray]:
         keys = list(self._metrics[0])
