@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from baselines.cases import CASE_LABELS
+from baselines.cases import CASE_LABELS, TABLE1_CASES
 
 RHOS = ("0.5", "1", "2")
 # "Progresses fastest at first": judged on the median fitness after 10 steps, the open field
@@ -45,8 +45,9 @@ def check_claims(summary: dict[str, Any]) -> list[Claim]:
     s = summary
     n = s["n_robots"]
     layers = s["layer_x"]
-    table1 = [c for c in CASE_LABELS if c in s["cases"] and c not in ("pso", "adapted_pso")
-              and (c.startswith("original_rpso") or c.startswith("adapted_rpso"))]
+    # Table 1's seven cases only: the PSO baselines and our own additions (the safe DVC)
+    # are not the paper's comparison, so they never decide "best", "lowest" or "the others"
+    table1 = [c for c in TABLE1_CASES if c in s["cases"]]
     claims: list[Claim] = []
     have = lambda *cases: all(_get(s, c) is not None for c in cases)  # noqa: E731
 

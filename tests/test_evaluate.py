@@ -131,3 +131,7 @@ def test_claims_logic_reports_failures():
     bad["cases"]["adapted_rpso_rho1"]["collided"]["mean"] = 6.5  # not falling with ρ
     results = {c.number: c.holds for c in check_claims(bad)}
     assert results["1"] is False and results["4b"] is False and results["2"] is True
+    # a case outside Table 1 (the safe DVC, faster here) is not in the paper's comparison
+    extra = json.loads(json.dumps(good))
+    extra["cases"]["adapted_rpso_dvc_safe"] = _fake({"x": (0, 0.0, 40, 0.5)})["cases"]["x"]
+    assert all(c.holds for c in check_claims(extra))
