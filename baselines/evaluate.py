@@ -87,6 +87,7 @@ from __future__ import annotations
 import argparse
 import csv
 import gzip
+import hashlib
 import io
 import json
 import multiprocessing as mp
@@ -139,6 +140,10 @@ class EvalConfig:
         if self.wrapper not in (*ACTION_WRAPPERS, "auto"):
             raise ConfigError(f"wrapper must be one of {[*ACTION_WRAPPERS, 'auto']}, got "
                               f"{self.wrapper!r}")
+        shadowed = sorted(set(self.models) & set(ALL_CASES))
+        if shadowed:
+            raise ConfigError(f"models {shadowed} are named as scripted cases; give the "
+                              "models other keys (--model KEY=PATH)")
         known = set(ALL_CASES) | set(self.models)
         unknown = [c for c in self.cases if c not in known]
         if unknown:
@@ -463,6 +468,45 @@ def _check_same_config(stored: dict[str, Any], cfg: EvalConfig, where: Path) -> 
                           "run with the same options, or delete it to start over")
 
 
+def model_digest(path: str | Path) -> str:
+    """sha256 over the files a model case loads from ``path``: an ``agents.train`` model's
+    zip, its ``config.json`` and its observation statistics; every file of an RLlib run
+    folder. The same path with other contents (a retrained model) gives another digest."""
+    from agents.policy import is_rllib_run, model_file, vecnormalize_file
+
+    p = Path(path)
+    if is_rllib_run(p):
+        files = sorted(f for f in p.rglob("*") if f.is_file())
+    else:
+        zip_file = model_file(p)
+        files = [zip_file, zip_file.parent / "config.json", vecnormalize_file(zip_file)]
+    digest = hashlib.sha256()
+    for f in files:
+        if f is not None and f.is_file():
+            digest.update(f.name.encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()
+
+
+def model_digests(cfg: EvalConfig) -> dict[str, str]:
+    """:func:`model_digest` of each model case of ``cfg``, by case key."""
+    return {key: model_digest(path) for key, path in sorted(cfg.models.items())}
+
+
+def _check_same_models(stored: dict[str, str] | None, cfg: EvalConfig, where: Path) -> None:
+    """A resume must run the models the journal's episodes ran: a file changed since then
+    (same path, other contents) is a ResumeError naming the case (journals written before
+    the digests were kept pass unchecked)."""
+    if stored is None:
+        return
+    now = model_digests(cfg)
+    changed = [key for key in now if key in stored and stored[key] != now[key]]
+    if changed:
+        raise ResumeError(f"cannot resume: the model files of {changed} "
+                          f"({', '.join(str(cfg.models[k]) for k in changed)}) changed since "
+                          f"{where} began; its episodes ran the old ones: delete it to start "
+                          "over")
+
+
 _EPISODE_FIELDS = tuple(f.name for f in fields(EpisodeResult))
 
 
@@ -495,9 +539,11 @@ class Journal:
 
     @classmethod
     def new(cls, path: Path, cfg: EvalConfig) -> Journal:
-        """A fresh journal of ``cfg`` (replacing any file at ``path``)."""
+        """A fresh journal of ``cfg`` (replacing any file at ``path``), with the digest of
+        every model's files (:func:`model_digest`: a resume refuses a model that changed)."""
         return cls(path, {"kind": "header", "format": "baselines.evaluate", "version": 1,
-                          "config": result_config(cfg)}, 0)
+                          "config": result_config(cfg),
+                          "model_digests": model_digests(cfg)}, 0)
 
     @classmethod
     def reopen(cls, path: Path, state: JournalState) -> Journal:
@@ -541,6 +587,7 @@ class JournalState:
     sessions: int
     valid_bytes: int  # the length without a partial last line
     dropped_partial: bool
+    model_digests: dict[str, str] | None = None  # None: a journal from before they were kept
 
 
 def read_journal(path: Path) -> JournalState | None:
@@ -588,7 +635,7 @@ def read_journal(path: Path) -> JournalState | None:
                               "twice with different results")
         episodes[key] = result
     return JournalState(records[0]["config"], episodes, sum(times.values()), sessions, cut,
-                        cut < len(data))
+                        cut < len(data), records[0].get("model_digests"))
 
 
 def _note(message: str) -> None:
@@ -707,6 +754,7 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
                 journal = Journal.new(path, cfg)
             else:
                 _check_same_config(state.config, cfg, path)
+                _check_same_models(state.model_digests, cfg, path)
                 if state.dropped_partial:
                     note(f"resume: dropped a partial last line of {path} (cut mid-write; "
                           "that episode runs again)")
@@ -820,7 +868,10 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _parse_models(specs: Sequence[str]) -> dict[str, str]:
+    """``--model [KEY=]PATH`` options by case key; a key given twice (two models of one
+    algorithm: name them) or a scripted case's name is a ConfigError."""
     models: dict[str, str] = {}
+    given: dict[str, str] = {}
     for spec in specs:
         if "=" in spec:
             key, path = spec.split("=", 1)
@@ -829,15 +880,22 @@ def _parse_models(specs: Sequence[str]) -> dict[str, str]:
             key = _model_key(path)
         if not Path(path).exists():
             raise ConfigError(f"--model {spec}: no such file {path}")
+        if key in models:
+            raise ConfigError(f"--model {spec}: the case key {key!r} is --model "
+                              f"{given[key]}'s already; name them, --model KEY=PATH")
         models[key] = path
+        given[key] = spec
     return models
 
 
 def _model_key(path: str) -> str:
-    cfg = Path(path).with_name("config.json")
+    """A model's case key: its algorithm from the ``config.json`` beside the zip (or in the
+    run folder), lowercased; else the file's stem."""
+    p = Path(path)
+    cfg = (p if p.is_dir() else p.parent) / "config.json"
     if cfg.exists():
         return str(json.loads(cfg.read_text()).get("algo", "model")).lower()
-    return Path(path).stem
+    return p.stem
 
 
 def split_cases(values: Sequence[str]) -> list[str]:

@@ -248,3 +248,38 @@ def test_an_interrupt_right_after_a_journal_line_counts_that_episode(tmp_path):
             run_episodes(CFG, progress=False, journal=journal, backend=backend)
         journal.close()
         assert caught.value.kept == 4 == len(read_journal(path).episodes), name
+
+
+def test_a_resume_refuses_a_model_whose_files_changed(tmp_path):
+    """The journal's header keeps a digest of each model's files: a retrained model at the
+    same path would mix two models' episodes in one row, so the resume is refused."""
+    import shutil
+
+    model = tmp_path / "model"
+    shutil.copytree(ROOT / "results" / "ppo", model, ignore=shutil.ignore_patterns("eval", "*.gif"))
+    cfg = EvalConfig(cases=("ppo",), repeats=2, workers=1, models={"ppo": str(model)},
+                     env={"max_steps": 5})
+    out = tmp_path / "out"
+    out.mkdir()
+    Journal.new(out / JOURNAL_NAME, cfg).close()  # begun, nothing finished yet
+    (model / "config.json").write_text((model / "config.json").read_text() + " ")
+    with pytest.raises(ResumeError, match=r"the model files of \['ppo'\] .* changed since"):
+        evaluate(cfg, out, progress=False, plots=False, resume=True)
+    # the same files: the resume runs
+    Journal.new(out / JOURNAL_NAME, cfg).close()
+    evaluate(cfg, out, progress=False, plots=False, resume=True)
+    rows = (out / "episodes.csv").read_text().splitlines()[1:]
+    assert sorted(r.split(",")[1] for r in rows) == ["0", "1"]
+
+
+def test_model_keys_that_collide_are_refused(tmp_path, capsys):
+    """Two models of one algorithm would share the key ``ppo`` (the first dropped), and a
+    model named as a scripted case would replace it under the scripted case's label."""
+    ppo, shielded = ROOT / "results" / "ppo" / "model.zip", ROOT / "results" / "ppo_shield"
+    assert main(["--out", str(tmp_path / "x"), "--model", str(ppo), "--model",
+                 str(shielded)]) == 2
+    err = capsys.readouterr().err
+    assert f"--model {shielded}: the case key 'ppo' is --model {ppo}'s already" in err
+    assert main(["--out", str(tmp_path / "x"), "--model", f"pso={ppo}"]) == 2
+    assert "models ['pso'] are named as scripted cases" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
