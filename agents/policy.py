@@ -626,8 +626,9 @@ class RLlibPolicy:
         self.module = module
         self.name = name
         self.obs_scale = obs_scale
-        self.low = np.asarray(action_space.low, dtype=np.float64)
-        self.high = np.asarray(action_space.high, dtype=np.float64)
+        # in the space's dtype (float32): RLlib's unsquash computes in it, and so do we
+        self.low = np.asarray(action_space.low)
+        self.high = np.asarray(action_space.high)
         self.obs_dim = int(module.observation_space.shape[0])
         self.seed: int | None = None
         self._dist = module.get_inference_action_dist_cls()
@@ -661,8 +662,12 @@ class RLlibPolicy:
                     {"obs": torch.from_numpy(obs.astype(np.float32))})
                 action = self._dist.from_logits(
                     out["action_dist_inputs"]).to_deterministic().sample().numpy()
-        a = np.asarray(action).astype(np.float64).reshape(obs.shape[0], -1)
-        return np.clip(self.low + (a + 1.0) * (self.high - self.low) / 2.0, self.low, self.high)
+        # RLlib's unsquash (space_utils.unsquash_action) in the space's dtype, as its
+        # connector sends the env the action in training; the env reads it as float64
+        a = np.asarray(action).astype(self.low.dtype).reshape(obs.shape[0], -1)
+        unsquashed = np.clip(self.low + (a + 1.0) * (self.high - self.low) / 2.0, self.low,
+                             self.high)
+        return unsquashed.astype(np.float64)
 
 
 def load_rllib_case(

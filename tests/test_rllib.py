@@ -230,5 +230,10 @@ def _check_policy_is_rllib_inference(out: Path, elsewhere: Path) -> None:
     _, through_torch = load_rllib_case(out, fast=False)
     assert not through_torch.fast
     np.testing.assert_allclose(actions, through_torch(batch), rtol=1e-5, atol=1e-6)
+    # the unsquash itself is RLlib's, bit for bit (in the space's float32, as in training)
+    from ray.rllib.utils.spaces.space_utils import unsquash_action
+
+    space = env.action_space(env.agents[0])
+    np.testing.assert_array_equal(through_torch(batch), unsquash_action(mean, space))
     with pytest.raises(ValueError, match="another meaning"):
         load_rllib_case(out, wrapper="clip")
