@@ -141,19 +141,49 @@ class BatchedVecEnv(VecEnv):
         self.venv.close()
 
     # --- the VecEnv plumbing (one process: every slot shares the batched env) ---------------
+    def _all_slots(self, indices: VecEnvIndices, what: str) -> list[int]:
+        """The slots of ``indices``, which must be all of them: every slot is a robot of one
+        shared batched env, so no call can reach some slots and not the others."""
+        slots = list(self._get_indices(indices))
+        if sorted(slots) != list(range(self.num_envs)):
+            raise ValueError(f"{what} with indices={indices!r}: BatchedVecEnv's {self.num_envs} "
+                             "slots are robots of one batched env, so it acts on all of them "
+                             "or none (indices=None)")
+        return slots
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """Per slot: ``render_mode`` None, the spaces the slot's robot has (SB3's per-env
+        spaces), else the batched env's attribute (the same object for every slot)."""
+        slots = self._get_indices(indices)
         if attr_name == "render_mode":
-            return [None for _ in self._get_indices(indices)]
-        value = getattr(self.venv, attr_name)
-        return [value for _ in self._get_indices(indices)]
+            return [None for _ in slots]
+        if attr_name in ("observation_space", "action_space"):
+            value = getattr(self, attr_name)
+        else:
+            value = getattr(self.venv, attr_name)
+        return [value for _ in slots]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set the batched env's attribute (all slots share it: ``indices`` must be all)."""
+        self._all_slots(indices, f"set_attr({attr_name!r})")
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        method = getattr(self.venv, method_name)
-        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        """Call the batched env's method once (all slots share it: ``indices`` must be all);
+        its result stands for every slot."""
+        slots = self._all_slots(indices, f"env_method({method_name!r})")
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        return [result for _ in slots]
+
+    def set_options(self, options: list[dict] | dict | None = None) -> None:
+        """Only no options: the batched env's resets take none per slot (a robot's slot
+        cannot reset alone), and SB3 would drop them silently at the next reset."""
+        given = [options] if isinstance(options, dict) else list(options or [])
+        if any(given):
+            raise ValueError(f"BatchedVecEnv takes no reset options (its slots are robots "
+                             f"of one batched env), got {options!r}")
+        super().set_options(None)
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

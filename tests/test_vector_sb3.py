@@ -106,3 +106,27 @@ def test_final_swarm_metrics_equal_the_supersuit_chains_for_the_goal_scenario() 
         if ended == 2:
             break
     assert ended == 2
+
+
+def test_the_vecenv_plumbing_acts_on_the_shared_batched_env_once() -> None:
+    """Every slot is a robot of one batched env: a method runs once for all (not once per
+    slot, nor on all for one slot's index), the per-slot spaces are the slots', and reset
+    options (which no slot can take alone) are refused rather than dropped at the reset."""
+    vec = BatchedVecEnv(2)
+    vec.seed(0)
+    vec.reset()
+    calls = []
+    vec.venv.probe = lambda: calls.append(1) or "ok"
+    assert vec.env_method("probe") == ["ok"] * 12 and len(calls) == 1
+    with pytest.raises(ValueError, match=r"env_method\('reset'\) with indices=\[5\]: "
+                                         r"BatchedVecEnv's 12 slots"):
+        vec.env_method("reset", indices=[5])
+    with pytest.raises(ValueError, match="indices=0"):
+        vec.set_attr("probe", None, indices=0)
+    assert vec.get_attr("observation_space", indices=[3]) == [vec.observation_space]
+    assert vec.get_attr("action_space")[0].shape == (2,)
+    with pytest.raises(ValueError, match="takes no reset options"):
+        vec.set_options({"positions": np.zeros((2, 6, 2))})
+    vec.set_options(None)
+    vec.set_options([{}] * 12)
+    vec.reset()
