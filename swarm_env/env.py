@@ -165,6 +165,11 @@ def _own_sensor(sensor: Sensor, env: SwarmEnv) -> Sensor:
     return sensor
 
 
+# NumPy dtype kinds an action may have: float, signed and unsigned integer, bool (an integer
+# in NumPy and Python alike, and what a stack with float rows makes of it anyway)
+_REAL_KINDS = "fiub"
+
+
 class SwarmEnv(ParallelEnv):
     """The swarm obstacle course (see the module docstring for spaces, rewards and episodes).
 
@@ -456,8 +461,10 @@ class SwarmEnv(ParallelEnv):
         # Fast path: exactly the live agents, each a finite (2,) command.
         agents = self.agents
         if len(actions) == len(agents):
-            try:
-                values = np.array(list(actions.values()), dtype=np.float64)
+            try:  # real numbers only: no strings float() would parse, no complex
+                values = np.array(list(actions.values()))
+                values = values.astype(np.float64, copy=False) \
+                    if values.dtype.kind in _REAL_KINDS else None
             except (TypeError, ValueError):
                 values = None
             if values is not None and values.shape == (len(agents), 2) and np.isfinite(
@@ -489,9 +496,12 @@ class SwarmEnv(ParallelEnv):
                     "send actions only for env.agents"
                 )
             try:
-                value = np.asarray(action, dtype=np.float64)
+                given = np.asarray(action)
+                value = given.astype(np.float64) if given.dtype.kind in _REAL_KINDS else None
             except (TypeError, ValueError):
-                raise ValueError(f"action for {agent!r} is not numeric: {action!r}") from None
+                value = None
+            if value is None:
+                raise ValueError(f"action for {agent!r} must be real numbers, got {action!r}")
             if value.shape != (2,):
                 raise ValueError(f"action for {agent!r} must have shape (2,), got {value.shape}")
             if not np.isfinite(value).all():

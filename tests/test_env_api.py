@@ -246,9 +246,16 @@ def test_wrong_shape_action(env, bad):
         env.step(ok(env, robot_2=bad))
 
 
-def test_non_numeric_action(env):
-    with pytest.raises(ValueError, match="robot_0.*numeric"):
-        env.step(ok(env, robot_0="fast"))
+@pytest.mark.parametrize("bad", ["fast", ["1.0", "0.5"], np.array([1 + 2j, 0.0]),
+                                 [None, 1.0]])
+def test_an_action_that_is_not_real_numbers_is_named(env, bad):
+    """Strings that float() would parse and complex numbers (whose imaginary part a cast
+    drops) are not commands; integers (bools among them, as in NumPy) are."""
+    with pytest.raises(ValueError, match="action for 'robot_0' must be real numbers"):
+        env.step(ok(env, robot_0=bad))
+    env.step(ok(env, robot_0=np.array([1, 0])))
+    env.step(ok(env, robot_0=np.array([True, False])))
+    env.step(ok(env, robot_0=np.array([1.0, 0.0], dtype=np.float32)))
 
 
 def test_unknown_agent(env):

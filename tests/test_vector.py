@@ -301,6 +301,10 @@ def test_bad_input_names_the_env_and_robot() -> None:
     with pytest.raises(RuntimeError, match="before reset"):
         venv.step(np.zeros((3, 6, 2)))
     venv.reset(seed=0)
+    for bad in (np.full((3, 6, 2), "1.0"), np.zeros((3, 6, 2), dtype=complex)):
+        with pytest.raises(ValueError, match=rf"numeric \(3, 6, 2\) array, got ndarray of "
+                                             rf"{bad.dtype}"):
+            venv.step(bad)
     with pytest.raises(ValueError, match=r"shape \(3, 6, 2\)"):
         venv.step(np.zeros((3, 6)))
     bad = np.zeros((3, 6, 2))

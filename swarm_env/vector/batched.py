@@ -169,10 +169,14 @@ def acting_actions(actions: Any, acting: np.ndarray) -> np.ndarray:
     first acting row that is not finite. One check for the batched env and its wrappers."""
     b, n = acting.shape
     try:
-        a = np.asarray(actions, dtype=np.float64)
+        given = np.asarray(actions)
     except (TypeError, ValueError):
+        given = None
+    if given is None or given.dtype.kind not in "fiub":  # not strings, not complex
         raise ValueError(f"actions must be a numeric ({b}, {n}, 2) array, got "
-                         f"{type(actions).__name__}") from None
+                         f"{type(actions).__name__}"
+                         + (f" of {given.dtype}" if given is not None else ""))
+    a = given.astype(np.float64, copy=False)
     if a.shape != (b, n, 2):
         raise ValueError(f"actions must have shape ({b}, {n}, 2) (num_envs, n_robots, 2), "
                          f"got {a.shape}")
