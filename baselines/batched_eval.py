@@ -21,7 +21,10 @@ study's own episode runner (:class:`~baselines.evaluate.EpisodeRunner`).
 
 ``python -m baselines.batched_eval --compare results`` times the paper's reproduction
 (7 cases × 100 repeats × 2 modes) through it and checks its ``episodes.csv`` and
-``fitness_curves.csv.gz`` against the committed ones byte for byte.
+``fitness_curves.csv.gz`` against the committed ones byte for byte. Bad options (``--repeats``
+< 1, ``--workers`` < 0, a ``--modes`` value that is not a dynamics mode, a ``--compare`` folder
+without a mode's two CSVs, a ``--json`` path whose folder does not exist) are one line
+``error: …`` and exit 2, before any episode runs; exit 1 means a comparison found a difference.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from baselines.evaluate import (
     write_outputs,
 )
 from baselines.pool import results_of, worker_pool
+from swarm_env.config import ConfigError
 from swarm_env.env import SwarmEnv
 from swarm_env.policy import EpisodeResult
 from swarm_env.vector import BatchedSwarmEnv, fallback_reason
@@ -192,8 +196,35 @@ def _cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _configs(args: argparse.Namespace) -> list[tuple[str, EvalConfig]]:
+    """Each mode's evaluation, every option checked before anything runs (ConfigError naming
+    the option and the value)."""
+    for name in ("repeats", "workers"):
+        try:
+            EvalConfig(cases=TABLE1_CASES, **{name: getattr(args, name)})
+        except ConfigError as err:
+            raise ConfigError(f"--{name}: {err}") from None
+    configs = []
+    for mode in args.modes:
+        try:
+            configs.append((mode, EvalConfig(cases=TABLE1_CASES, repeats=args.repeats,
+                                             workers=args.workers, env={"dynamics": mode})))
+        except ConfigError as err:
+            raise ConfigError(f"--modes {mode}: {err}") from None
+        if args.compare is not None:
+            missing = [str(args.compare / mode / name)
+                       for name in ("episodes.csv", "fitness_curves.csv.gz")
+                       if not (args.compare / mode / name).is_file()]
+            if missing:
+                raise ConfigError(f"--compare {args.compare}: no {', '.join(missing)}")
+    if args.json is not None and (args.json.is_dir() or not args.json.parent.is_dir()):
+        raise ConfigError(f"--json {args.json}: not a file in an existing folder")
+    return configs
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Time the reproduction through :func:`batched_backend`; compare with stored CSVs."""
+    """Time the reproduction through :func:`batched_backend`; compare with stored CSVs: 0 the
+    same (or nothing compared), 1 a difference, 2 a bad option."""
     p = argparse.ArgumentParser(prog="python -m baselines.batched_eval",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=100)
@@ -204,12 +235,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "must be identical")
     p.add_argument("--json", type=Path, default=None, help="write the timings here")
     args = p.parse_args(argv)
+    try:
+        configs = _configs(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     rows, ok = [], True
     total = 0.0
     cpu_start = _cpu_seconds()
-    for mode in args.modes:
-        cfg = EvalConfig(cases=TABLE1_CASES, repeats=args.repeats, workers=args.workers,
-                         env={"dynamics": mode})
+    for mode, cfg in configs:
         start = time.perf_counter()
         results = run_episodes(cfg, progress=False, backend=batched_backend)
         wall = time.perf_counter() - start

@@ -20,7 +20,11 @@ mode               env and controllers
 =================  ==========================================================================
 
 ``make reproduce`` runs every mode and ``--bounds 20`` (about three minutes on two cores), so
-the committed ``results/summary.md`` is what it writes; ``--modes`` picks a subset.
+the committed ``results/summary.md`` is what it writes; ``--modes`` picks a subset. The page's
+first line says what its modes ran (:func:`page_header`: the modes, the repeats and seeds, the
+episode length when not the env's, from each mode's ``summary.json``), so a subset or a short
+run is never labelled as the full reproduction. An ``--out`` that is a file is an error (exit 2),
+as every bad option, before anything runs.
 With the mecanum mode the paper's Gazebo claims are checked on it (:func:`gazebo_claims`),
 and with more than one model a comparison table of every case is written.
 ``--bounds`` measures the speed and acceleration the robots execute under the adapted
@@ -60,7 +64,7 @@ from baselines.evaluate import (
     interrupt_signals,
     signum_of,
 )
-from swarm_env.config import ConfigError, RobotConfig
+from swarm_env.config import ConfigError, RobotConfig, SwarmConfig
 from swarm_env.tuning import from_guideline, mecanum_desired_speed
 
 MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
@@ -74,6 +78,8 @@ MODES: dict[str, tuple[dict[str, Any], PolicyParams]] = {
                     PolicyParams(desired_speed=mecanum_desired_speed(RobotConfig.max_speed))),
 }
 DEFAULT_MODES: tuple[str, ...] = tuple(MODES)  # every mode: summary.md is the whole page
+DEFAULT_REPEATS = 100
+MAKE_BOUNDS = 20  # make reproduce's --bounds
 TITLES: dict[str, str] = {
     "ideal": "Results — ideal dynamics",
     "physics": "Results — physics dynamics (holonomic robots)",
@@ -268,6 +274,58 @@ def bounds_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def _max_steps(summary: dict[str, Any]) -> int:
+    """The episode length a mode's ``summary.json`` ran (its env keywords over the defaults)."""
+    config = summary.get("config", {})
+    episode = (config.get("env") or {}).get("episode") or {}
+    if "max_steps" in episode:
+        return int(episode["max_steps"])
+    overrides = config.get("env_overrides") or {}
+    return SwarmConfig().with_overrides(**overrides).episode.max_steps
+
+
+def page_header(summaries: dict[str, dict[str, Any]], bounds: int) -> str:
+    """``summary.md``'s first paragraph: what its modes ran (from their summaries) and the
+    command that runs it; ``make reproduce``'s own words for ``make reproduce``'s run."""
+    modes = list(summaries)
+    seeds = {m: list(s.get("seeds", [])) for m, s in summaries.items()}
+    repeats = {len(v) for v in seeds.values()}
+    firsts = {v[0] if v else 0 for v in seeds.values()}
+    steps = {_max_steps(s) for s in summaries.values()}
+    default_steps = SwarmConfig().episode.max_steps
+    every = modes == list(DEFAULT_MODES)
+    if every and repeats == {DEFAULT_REPEATS} and firsts == {0} and steps == {default_steps} \
+            and bounds == MAKE_BOUNDS:
+        return (f"Made by `make reproduce` (`python -m baselines.reproduce --bounds {bounds}`: "
+                f"every mode, {DEFAULT_REPEATS} repeats).")
+    uniform = len(repeats) == 1 and len(firsts) == 1
+    command = "python -m baselines.reproduce"
+    if not every:
+        command += " --modes " + " ".join(modes)
+    what = ["every mode" if every else "modes " + ", ".join(modes)]
+    if uniform:
+        (r,), (first,) = repeats, firsts
+        if r != DEFAULT_REPEATS:
+            command += f" --repeats {r}"
+        what.append(f"{r} repeats (seeds {first} … {first + r - 1})")
+    else:
+        what.append("repeats " + ", ".join(
+            f"{m} {len(v)} (seeds {v[0]} … {v[-1]})" if v else f"{m} 0"
+            for m, v in seeds.items()))
+    if len(steps) == 1:
+        (n,) = steps
+        if n != default_steps:
+            command += f" --max-steps {n}"
+            what.append(f"{n}-step episodes")
+    else:
+        what.append("episode lengths " + ", ".join(
+            f"{m} {_max_steps(s)}" for m, s in summaries.items()))
+    if bounds:
+        command += f" --bounds {bounds}"
+    made = f"`{command}`" if uniform and len(steps) == 1 else "`python -m baselines.reproduce`"
+    return f"Made by {made}: {', '.join(what)}."
+
+
 def record_dvc_episode(out: Path, seed: int = 0, every: int = 5) -> Path:
     """A GIF of one DVC episode on the default course (ideal dynamics), every ``every`` steps."""
     import swarm_env
@@ -310,6 +368,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         backend = get_backend(args.backend, args.address)
         if args.bounds < 0:
             raise ConfigError(f"--bounds must be >= 0 episodes, got {args.bounds}")
+        if args.out.exists() and not args.out.is_dir():
+            raise ConfigError(f"--out {args.out} is a file, not a folder")
         configs = {mode: _mode_config(args, mode) for mode in args.modes}  # checked up front
         missing = [str(args.out / mode / "summary.json") for mode in args.modes
                    if args.report_only and not (args.out / mode / "summary.json").exists()]
@@ -351,10 +411,7 @@ def _reproduce(args: argparse.Namespace, backend: Backend,
     """Run (or, with ``--report-only``, re-read) every mode of ``configs`` and write the
     pages."""
     args.out.mkdir(parents=True, exist_ok=True)
-    pages = ["# Paper reproduction: Table 1's seven cases\n",
-             "Made by `make reproduce` (`python -m baselines.reproduce --bounds 20`: every "
-             "mode, 100 repeats). Cases are named by "
-             "ρ = c3/(c1 + c2): Table 1's printed labels are swapped (SPEC section 4).\n"]
+    pages = ["# Paper reproduction: Table 1's seven cases\n", ""]  # the header once run
     summaries = {}
     for mode, cfg in configs.items():
         if args.report_only:
@@ -367,6 +424,8 @@ def _reproduce(args: argparse.Namespace, backend: Backend,
         pages.append(f"![Figure 5, {mode}]({mode}/fitness.png)\n\n"
                      f"![Figure 6, {mode}]({mode}/collisions.png)\n")
         print(f"{mode}: wall time {summary['wall_time_s']:.1f} s", file=sys.stderr)
+    pages[1] = (page_header(summaries, args.bounds) + " Cases are named by ρ = c3/(c1 + c2): "
+                "Table 1's printed labels are swapped (SPEC section 4).\n")
     if {"ideal", "physics"} <= set(summaries):
         pages.append("## Ideal vs physics dynamics\n")
         pages.append(physics_claim_markdown(summaries["ideal"], summaries["physics"]))

@@ -4,13 +4,22 @@
 *setting* of :data:`SETTINGS` (the default course in ``"ideal"`` and ``"physics"`` mode, 30
 robots, Δt = 0.5 s) and writes ``results/safety/``:
 
-* ``raw/<setting>/<case>.json`` — per-seed final fitness and robots lost (the study resumes
-  from these: a case whose file holds every requested seed is not run again);
+* ``raw/<setting>/<case>.json`` — per-seed final fitness and robots lost, and the setting's
+  env (the study resumes from these: a case whose file holds every requested seed is not run
+  again; a file whose env, or PPO wrapper β, is not the setting's now is refused before
+  anything runs, naming the file and the difference, exit 2);
 * ``summary.json`` and ``results.md`` — per setting and case: robots lost (the total over all
   episodes, and the episodes with any loss), median fitness [q1, q3], shield interventions;
 * ``fitness_vs_lost.png`` — median fitness against robots lost per episode, one point per case;
 * ``failure_modes.md`` — the safe cases under the *failure settings* of :data:`FAILURES`
   (sensing noise, other robot models), each naming the assumption of the proof it breaks.
+
+The report covers every raw file under ``OUT/raw``, each row with its episodes. A run reports
+its own settings × cases over seeds 0 … R − 1 of its ``--repeats`` R: a raw file that holds more
+(an earlier run at more repeats) keeps them, the report leaves them out and says so on stderr,
+so a row never counts other episodes than the command asked for. The raw files of other
+settings and cases, and ``--report-only`` (which takes no ``--repeats``), report every stored
+seed.
 
 The episodes run on :mod:`baselines.evaluate`'s backends (``--backend``, a key of
 :data:`baselines.evaluate.BACKENDS`; ``local`` is a process pool of ``--workers``): a task is
@@ -62,7 +71,14 @@ from typing import Any
 
 import numpy as np
 
-from baselines.evaluate import BACKENDS, Backend, cli_signals, local_backend, signum_of
+from baselines.evaluate import (
+    BACKENDS,
+    Backend,
+    cli_signals,
+    config_differences,
+    local_backend,
+    signum_of,
+)
 from swarm_env.policy import EpisodeResult
 
 CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield", "dvc_shield_5cm",
@@ -113,6 +129,7 @@ WIDE_MARGIN = 0.05  # m: the margin of ``dvc_shield_5cm`` (5 σ of the 1 cm rang
 PPO_MODEL = Path("results/ppo")
 PPO_SHIELD_MODEL = Path("results/ppo_shield")
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
+DEFAULT_REPEATS = 1000
 
 
 class RandomPolicy:
@@ -287,13 +304,33 @@ def _read_raw(path: Path) -> dict[str, Any]:
     return data
 
 
-def _load(path: Path) -> dict[int, dict[str, Any]]:
+def _check_kept(path: Path, data: dict[str, Any], setting: str, case: str,
+                extra: dict[str, Any] | None = None, *, beta: bool = False) -> None:
+    """A kept raw file is of ``setting`` as it is now: its setting, case and env (and with
+    ``beta`` the PPO wrapper's β of ``extra``); RawFileError naming the difference if not."""
+    want: dict[str, Any] = json.loads(json.dumps(
+        {"setting": setting, "case": case, "env": SETTINGS[setting]}))
+    have = {k: data.get(k, "<absent>") for k in want}
+    if beta and (data.get("wrapper_beta") is not None
+                 or (extra or {}).get("wrapper_beta") is not None):
+        want["wrapper_beta"] = (extra or {}).get("wrapper_beta")
+        have["wrapper_beta"] = data.get("wrapper_beta")
+    diffs = config_differences(have, want)
+    if diffs:
+        lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
+        raise RawFileError(f"{path} was run with other settings than {setting}/{case} has now "
+                           f"({lines}); move it away to run its episodes again")
+
+
+def _load(path: Path, repeats: int | None = None) -> dict[int, dict[str, Any]]:
+    """The stored episodes by seed (with ``repeats``: seeds below it only)."""
     if not path.is_file():
         return {}
     data = _read_raw(path)
     if data.get("refused"):
         return {}
-    return {int(r["seed"]): r for r in data["episodes"]}
+    return {int(r["seed"]): r for r in data["episodes"]
+            if repeats is None or int(r["seed"]) < repeats}
 
 
 def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
@@ -308,10 +345,20 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
     timings: dict[str, Any] = {}
     where, kept = "the start", 0  # what an interrupt outside the episodes names
     try:
-        for setting in settings:
-            where, kept = setting, 0
+        plans = []
+        for setting in settings:  # every kept raw file checked before any episode runs
+            where = setting
             study = runner(setting, models)
             extra = _setting_record(setting, cases, study)
+            for case in cases:
+                path = out / "raw" / setting / f"{case}.json"
+                if path.is_file():
+                    data = _read_raw(path)
+                    if not data.get("refused"):  # a refusal is decided anew below
+                        _check_kept(path, data, setting, case, extra.get(case), beta=True)
+            plans.append((setting, study, extra))
+        for setting, study, extra in plans:
+            where, kept = setting, 0
             for case in cases:
                 path = out / "raw" / setting / f"{case}.json"
                 done = _load(path)
@@ -428,8 +475,15 @@ def paired_difference(case: list[dict[str, Any]], base: list[dict[str, Any]],
             "at_least_base": float(np.mean(d >= 0.0)), "resamples": resamples}
 
 
-def summarize(out: Path) -> dict[str, Any]:
-    """Per setting and case: robots lost and fitness quartiles over the stored episodes."""
+def summarize(out: Path, repeats: dict[tuple[str, str], int] | None = None
+              ) -> dict[str, Any]:
+    """Per setting and case: robots lost and fitness quartiles over the stored episodes.
+
+    ``repeats`` maps (setting, case) to R: those rows use seeds 0 … R − 1 only (what a run
+    asked for; the seeds beyond are left out, said on stderr); the others every stored seed.
+    A raw file of another env than its setting's is a RawFileError.
+    """
+    limits = repeats or {}
     summary: dict[str, Any] = {}
     for setting in SETTINGS:
         for case in CASES:
@@ -437,10 +491,17 @@ def summarize(out: Path) -> dict[str, Any]:
             if not path.is_file():
                 continue
             data = _read_raw(path)
+            _check_kept(path, data, setting, case)
             if data.get("refused"):
                 summary.setdefault(setting, {})[case] = {"refused": data["refused"]}
                 continue
-            eps = list(_load(path).values())
+            limit = limits.get((setting, case))
+            eps = list(_load(path, limit).values())
+            stored = len(data["episodes"])
+            if limit is not None and stored > len(eps):
+                print(f"{setting}/{case}: reporting seeds 0…{limit - 1} (--repeats {limit}); "
+                      f"{stored - len(eps)} more episodes kept in {path} are left out",
+                      file=sys.stderr)
             if not eps:
                 continue
             beta = data.get("wrapper_beta")
@@ -462,7 +523,8 @@ def summarize(out: Path) -> dict[str, Any]:
             row = summary.get(setting, {}).get(case)
             if row is None or "refused" in row or not base.is_file():
                 continue
-            pair = paired_difference(list(_load(path).values()), list(_load(base).values()))
+            pair = paired_difference(list(_load(path, limits.get((setting, case))).values()),
+                                     list(_load(base, limits.get((setting, "dvc"))).values()))
             if pair is not None:
                 row["paired_vs_dvc"] = pair
     return summary
@@ -639,15 +701,26 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="run every failure setting (instead of --settings)")
     p.add_argument("--cases", nargs="+", default=None, choices=list(CASES),
                    help="default: every case (with --failures: " + " ".join(FAILURE_CASES) + ")")
-    p.add_argument("--repeats", type=int, default=1000)
+    p.add_argument("--repeats", type=int, default=None,
+                   help="seeds 0 … R − 1 per setting and case (default 1000; the report "
+                        "counts these, module docstring)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--backend", choices=list(BACKENDS), default="local",
                    help="where the episodes run (baselines.evaluate.BACKENDS)")
     p.add_argument("--report-only", action="store_true", help="only rewrite the report")
     args = p.parse_args(argv)
+    if args.report_only and args.repeats is not None:
+        print(f"error: --report-only reports every stored episode; --repeats {args.repeats} "
+              "applies to a run (leave out --report-only to report seeds 0 … R − 1)",
+              file=sys.stderr)
+        return 2
+    args.repeats = DEFAULT_REPEATS if args.repeats is None else args.repeats
     if args.repeats < 1 or args.workers < 1:
         print(f"error: --repeats and --workers must be >= 1, got {args.repeats} and "
               f"{args.workers}", file=sys.stderr)
+        return 2
+    if args.out.exists() and not args.out.is_dir():
+        print(f"error: --out {args.out} is a file, not a folder", file=sys.stderr)
         return 2
     settings = list(FAILURES) if args.failures else args.settings
     cases = args.cases or list(FAILURE_CASES if args.failures else CASES)
@@ -667,11 +740,13 @@ def _main(args: argparse.Namespace, settings: list[str], cases: list[str]) -> in
     timings: dict[str, Any] = {}
     try:
         with cli_signals():
+            limits = None
             if not args.report_only:
                 timings = run(args.out, settings, cases, args.repeats, args.workers,
                               BACKENDS[args.backend])
+                limits = {(s, c): args.repeats for s in settings for c in cases}
             try:
-                write_report(args.out, summarize(args.out), timings)
+                write_report(args.out, summarize(args.out, limits), timings)
             except KeyboardInterrupt as err:  # --report-only rewrites every file of it
                 print("interrupted while writing the report: every episode is kept in the raw "
                       "files; run again with --report-only to write it", file=sys.stderr)

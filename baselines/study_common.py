@@ -8,6 +8,18 @@ processes, and writes each cell to ``OUT/raw/KEY.csv`` when its last episode fin
 temporary file renamed into place, so a cell on disk is complete): an interrupted study
 re-runs only the unfinished cells, and the rows of a resumed study are the rows of a fresh one.
 
+A kept cell is reused only if it is the cell that would run now: beside each CSV,
+``OUT/raw/KEY.json`` records what decides its rows (:func:`cell_settings`: the repeats, the
+cases, the env keywords with the resolved ``max_steps``, the labels, the controller parameters,
+the curve interval), and a cell kept with other settings (another ``--repeats``, a ``--quick``
+cell of 40 steps under a full run's key) is refused before anything runs, a
+:class:`~baselines.evaluate.ResumeError` naming the cell and each differing setting. Cells
+written before that record existed (the committed ``results/suite``) are checked by their rows:
+the same cases and seeds 0 … repeats − 1, the same labels, every episode run to ``max_steps``
+or ended earlier with every robot disabled (an episode runs to ``max_steps`` otherwise), and
+curves of the length ``max_steps`` gives; env settings the rows do not show cannot be checked
+there.
+
 One row per (cell, case, seed), from :func:`episode_record`:
 
 =====================  =====================================================================
@@ -36,21 +48,25 @@ cpu_s                  the CPU time of the episode in its process (a load-indepe
 from __future__ import annotations
 
 import csv
+import json
 import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from baselines.cases import PolicyParams, make_policy
+from baselines.evaluate import ResumeError, config_differences
 from baselines.pool import results_of, worker_pool
+from swarm_env.config import SwarmConfig
 from swarm_env.policy import act
 
-__all__ = ["Cell", "episode_record", "median_iqr", "read_rows", "run_cells", "write_rows"]
+__all__ = ["Cell", "cell_settings", "check_kept_cells", "episode_record", "median_iqr",
+           "read_rows", "run_cells", "write_rows"]
 
 LINE_MARGIN = 0.5  # m: a robot disabled this close to the last layer line was lost at it
 
@@ -196,6 +212,13 @@ def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     tmp.replace(path)
 
 
+def _write_settings(path: Path, settings: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(settings, indent=1) + "\n")
+    tmp.replace(path)
+
+
 def _value(text: str) -> Any:
     for kind in (int, float):
         try:
@@ -212,14 +235,95 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
                 for row in csv.DictReader(fh)]
 
 
+def cell_settings(cell: Cell, repeats: int) -> dict[str, Any]:
+    """What decides a cell's rows, as JSON gives it back (``raw/KEY.json``): a kept cell must
+    match it. The env keywords carry the resolved ``max_steps`` (a quick cell's 40 steps and a
+    full cell's 750 differ even where the keywords leave it out)."""
+    max_steps = SwarmConfig().with_overrides(**cell.env).episode.max_steps
+    return json.loads(json.dumps({
+        "repeats": repeats, "cases": list(cell.cases),
+        "env": {"max_steps": max_steps, **cell.env}, "labels": cell.labels,
+        "policy": asdict(cell.policy), "curve_every_s": cell.curve_every_s}))
+
+
+def _as_written(value: Any) -> Any:
+    """A label as :func:`read_rows` gives it back after :func:`write_rows`."""
+    return _value(repr(value) if isinstance(value, float) else str(value))
+
+
+def _row_differences(rows: Sequence[dict[str, Any]], cell: Cell, repeats: int,
+                     max_steps: int) -> list[tuple[str, Any, Any]]:
+    """(setting, there, now) of a kept cell without its settings record, from its rows
+    (module docstring: cases and seeds, labels, step counts, curve lengths)."""
+    diffs: list[tuple[str, Any, Any]] = []
+    seeds: dict[str, list[int]] = {}
+    for row in rows:
+        seeds.setdefault(str(row.get("case")), []).append(row.get("seed"))
+    if list(seeds) != list(cell.cases):
+        diffs.append(("cases", list(seeds), list(cell.cases)))
+    counts = {len(s) for s in seeds.values()}
+    if any(s != list(range(len(s))) for s in seeds.values()) or len(counts) > 1:
+        diffs.append(("seeds", "not 0 … k − 1 alike for every case",
+                      f"0 … {repeats - 1} for every case"))
+    elif counts and counts != {repeats}:
+        diffs.append(("repeats", counts.pop(), repeats))
+    for name, value in cell.labels.items():
+        there = sorted({str(row.get(name, "<absent>")) for row in rows})
+        if there != [str(_as_written(value))]:
+            diffs.append((f"labels.{name}", ", ".join(there), value))
+    steps = [row.get("steps") for row in rows]
+    if any(not isinstance(k, int) for k in steps):
+        diffs.append(("steps", "missing or not integers", "every row's step count"))
+    elif any(k > max_steps for k in steps):
+        diffs.append(("env.max_steps", f"episodes of up to {max(steps)} steps", max_steps))
+    else:  # an episode ends before max_steps only when every robot is disabled
+        early = [row["steps"] for row in rows
+                 if row["steps"] < max_steps and row.get("collided_fraction") != 1.0]
+        if early:
+            diffs.append(("env.max_steps", f"episodes ending at {max(early)} steps with robots "
+                          "still operational", max_steps))
+    if cell.curve_every_s is not None:
+        dt = SwarmConfig().with_overrides(**cell.env).episode.dt
+        points = max_steps // max(1, round(cell.curve_every_s / dt)) + 1
+        lengths = sorted({len(str(row.get("curve", "")).split()) for row in rows})
+        if lengths != [points]:
+            diffs.append(("curve points", ", ".join(map(str, lengths)), points))
+    return diffs
+
+
+def check_kept_cells(out: Path, cells: Sequence[Cell], repeats: int) -> None:
+    """Every cell kept in ``out/raw`` is the one that would run now (its settings record, else
+    its rows: module docstring); ResumeError naming the cell and each differing setting."""
+    raw = Path(out) / "raw"
+    for cell in cells:
+        path = raw / f"{cell.key}.csv"
+        if not path.exists():
+            continue
+        want = cell_settings(cell, repeats)
+        record = path.with_suffix(".json")
+        if record.is_file():
+            diffs = config_differences(json.loads(record.read_text()), want)
+        else:
+            diffs = _row_differences(read_rows(path), cell, repeats, want["env"]["max_steps"])
+        if diffs:
+            lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
+            raise ResumeError(f"cannot resume: cell {cell.key} ({path}) was run with other "
+                              f"settings ({lines}); run with the same options, or delete it "
+                              "to run the cell again")
+
+
 def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, *,
               progress: bool = True, desc: str = "episodes") -> list[dict[str, Any]]:
     """Every row of ``cells`` over seeds 0 … repeats − 1: cells on disk are read, the others
-    run (module docstring). ``workers`` 0 means every core."""
+    run (module docstring). ``workers`` 0 means every core. A kept cell of other settings is a
+    ResumeError (:func:`check_kept_cells`), raised before any episode runs."""
     raw = Path(out) / "raw"
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):
         raise ValueError(f"cell keys must be unique, got {keys}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise ValueError(f"workers must be an integer >= 0 (0: every core), got {workers!r}")
+    check_kept_cells(out, cells, repeats)
     todo = [c for c in cells if not (raw / f"{c.key}.csv").exists()]
     tasks = [(c, case, seed) for c in todo for case in c.cases for seed in range(repeats)]
     by_key = {c.key: c for c in todo}
@@ -242,7 +346,8 @@ def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, 
         if len(pending[key]) == len(cell.cases) * repeats:
             rows = [{**cell.labels, "case": c, "seed": s, **pending[key][c, s]}
                     for c in cell.cases for s in range(repeats)]
-            write_rows(raw / f"{key}.csv", rows)
+            _write_settings(raw / f"{key}.json", cell_settings(cell, repeats))  # before the
+            write_rows(raw / f"{key}.csv", rows)  # CSV: a cell on disk has its record
 
     try:
         if workers == 1 or len(tasks) <= 1:

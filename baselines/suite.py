@@ -15,11 +15,16 @@ path                        contents
 
 **Resumable**: a finished study (its ``done.json`` of the same repeats and mode) is skipped;
 inside a study every finished cell (``STUDY/raw/KEY.csv``) is kept, so an interrupted suite
-re-runs only what had not finished, and its results are those of an uninterrupted run. A
+re-runs only what had not finished, and its results are those of an uninterrupted run. A kept
+cell of other settings (another ``--repeats``, or ``--quick`` against a full run) is refused
+before it is used, one line naming the cell and the setting, exit 2
+(:func:`baselines.study_common.check_kept_cells`): use another ``--out`` or delete it. A
 progress bar counts the studies, and each study its episodes. Options: ``--repeats``,
 ``--workers`` (0: every core), ``--only NAME …``, ``--quick`` (a smoke run: short episodes and
 fewer cells, for tests), ``--refresh`` (re-make finished studies' tables and figures from
-their kept cells, nothing reruns), ``--out``.
+their kept cells, nothing reruns), ``--out``. A bad option (``--repeats`` < 1, ``--workers`` <
+0, an ``--out`` that is a file) is one line ``error: …`` and exit 2, before anything runs.
+``summary.md`` states each study's own repeats (from its ``done.json``) when they differ.
 
 **The registry** (:data:`STUDIES`): name → a function ``run(out_dir, repeats, workers, *,
 progress=True, quick=False) -> {"headline": [markdown lines], "files": [names]}`` that writes
@@ -61,6 +66,7 @@ from baselines import (
     study_noise,
     study_scale,
 )
+from baselines.evaluate import ResumeError
 from baselines.study_common import interruptible
 
 DEFAULT_REPEATS = 20
@@ -180,12 +186,21 @@ def speed_markdown(rates: dict[str, float]) -> str:
 
 def write_summary(out: Path, records: Sequence[dict[str, Any]], rates: dict[str, float],
                   total_s: float) -> Path:
-    """``summary.md``: headlines, wall times, files, and the speed note."""
-    repeats = records[0]["repeats"] if records else DEFAULT_REPEATS
+    """``summary.md``: headlines, wall times, files, and the speed note. The repeats are each
+    study's own (its record's): one count when they agree, else per study."""
+    counts = {r["repeats"] for r in records}
+    mixed = len(counts) > 1
+    if mixed:
+        repeats_text = ("repeats per cell by study: " + ", ".join(
+            f"{r['study']} {r['repeats']}" for r in records) + " (seeds 0 … repeats − 1, env "
+            "and policy)")
+    else:
+        repeats = counts.pop() if counts else DEFAULT_REPEATS
+        repeats_text = (f"{repeats} repeats per cell (seeds 0 … {repeats - 1}, env and "
+                        "policy)")
     lines = ["# Scenario suite: the paper's open questions", "",
-             f"`python -m baselines.suite` — {repeats} repeats per cell (seeds 0 … "
-             f"{repeats - 1}, env and policy). Suite wall time (sum of the studies' own "
-             f"times, resumed sessions included): {total_s:.0f} s "
+             f"`python -m baselines.suite` — {repeats_text}. Suite wall time (sum of the "
+             f"studies' own times, resumed sessions included): {total_s:.0f} s "
              f"({total_s / 60:.1f} min).", ""]
     cpu = [r.get("episode_cpu_s") for r in records]
     if records and all(c is not None for c in cpu):
@@ -195,8 +210,9 @@ def write_summary(out: Path, records: Sequence[dict[str, Any]], rates: dict[str,
     for r in records:
         extra = (f", episodes' CPU {r['episode_cpu_s']:.0f} s"
                  if r.get("episode_cpu_s") is not None else "")
-        lines += [f"## {r['study']} ({r['wall_time_s']:.0f} s wall, workers {r['workers']}"
-                  f"{extra})", ""]
+        own = f"{r['repeats']} repeats, " if mixed else ""
+        lines += [f"## {r['study']} ({own}{r['wall_time_s']:.0f} s wall, workers "
+                  f"{r['workers']}{extra})", ""]
         lines += [f"- {h}" for h in r["headline"]]
         lines += ["", "Files: " + ", ".join(f"[{f}]({r['study']}/{f})" for f in r["files"]),
                   ""]
@@ -214,6 +230,8 @@ def run_suite(out: Path = DEFAULT_OUT, repeats: int = DEFAULT_REPEATS, workers: 
     unknown = [n for n in names if n not in STUDIES]
     if unknown:
         raise ValueError(f"unknown studies {unknown}; registered: {', '.join(STUDIES)}")
+    if workers < 0:
+        raise ValueError(f"workers must be >= 0 (0: every core), got {workers}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     bar = None
@@ -264,13 +282,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--refresh", action="store_true",
                    help="re-make finished studies' tables and figures from their kept cells")
     args = p.parse_args(argv)
-    if args.repeats < 1:
-        p.error("--repeats must be >= 1")
+    problem = (f"--repeats must be >= 1, got {args.repeats}" if args.repeats < 1 else
+               f"--workers must be >= 0 (0: every core), got {args.workers}"
+               if args.workers < 0 else
+               f"--out {args.out} is a file, not a folder"
+               if args.out.exists() and not args.out.is_dir() else None)
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     start = time.perf_counter()
 
     def suite() -> int:
-        records = run_suite(args.out, args.repeats, args.workers, args.only,
-                            progress=not args.quiet, quick=args.quick, refresh=args.refresh)
+        try:
+            records = run_suite(args.out, args.repeats, args.workers, args.only,
+                                progress=not args.quiet, quick=args.quick,
+                                refresh=args.refresh)
+        except ResumeError as err:  # a kept cell of other settings: nothing of it was used
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         for r in records:
             state = "kept" if r.get("skipped") else f"{r['wall_time_s']:.0f} s"
             print(f"{r['study']}: {state}")

@@ -1,8 +1,9 @@
 """Sweeps over controller and env parameters: ``python -m baselines.sweep``.
 
 A sweep is a list of *cells*, each one evaluation of one case at ``--repeats`` repeats (seeds
-``--base-seed`` + i, as :mod:`baselines.evaluate`), on the chosen backend (``--backend local``
-or ``ray``, ``--address`` a Ray cluster's; one Ray session serves every cell):
+``--base-seed`` + i, as :mod:`baselines.evaluate`), on the chosen backend (``--backend
+batched``, the default, ``local`` or ``ray``, ``--address`` a Ray cluster's; one Ray session
+serves every cell):
 
 =========================================  ================================================
 option                                     cells
@@ -20,7 +21,9 @@ field (``alpha`` eq. 40, ``beta`` eqs. 33–34, ``gamma`` eq. 11, ``desired_spee
 ``dynamics``, ``robot_model``, ``scenario``, the noise, memory, source and course options …;
 dashes or underscores). A tuple-valued keyword takes its numbers separated by ``/``, a keyword
 whose default is None takes ``none``. An unknown name, a value of the wrong type or out of its
-range is an error naming the parameter and the value (exit 2), before anything runs.
+range is an error naming the parameter and the value (exit 2), before anything runs; so is an
+option out of its range (``--repeats``, ``--base-seed``, ``--workers`` …, named) and an
+``--out`` that is a file.
 
 Outputs in ``--out``:
 
@@ -233,6 +236,9 @@ class Sweep:
             raise SweepError(f"--repeats must be >= 1, got {self.repeats}")
         if self.sample_seed < 0:
             raise SweepError(f"--seed (the sample's seed) must be >= 0, got {self.sample_seed}")
+        if self.base_seed < 0:
+            raise SweepError(f"--base-seed (the episodes' base seed) must be >= 0, got "
+                             f"{self.base_seed}")
         swept = self.swept
         if not swept:
             raise SweepError("the sweep varies no parameter")
@@ -661,6 +667,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 done, 2 a bad spec or an unfit cell folder, 130/143 interrupted."""
     args = build_parser().parse_args(argv)
     try:
+        if args.out.exists() and not args.out.is_dir():
+            raise SweepError(f"--out {args.out} is a file, not a folder")
         sweep = sweep_from_args(args)
         sweep.cells()  # every cell's config checked before anything runs
         pairs = _pairs(args.heatmap)

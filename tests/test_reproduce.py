@@ -46,6 +46,10 @@ def test_an_interrupted_reproduction_keeps_its_episodes_and_resumes(tmp_path):
         summary = json.loads((out / mode / "summary.json").read_text())
         assert summary["seeds"] == list(range(6)) and not (out / mode / "episodes.jsonl").exists()
     assert (out / "summary.md").exists() and (out / "dvc_episode.gif").exists()
+    head = (out / "summary.md").read_text().split("\n\n")[1]  # what was run, not make's run
+    assert head.startswith("Made by `python -m baselines.reproduce --modes ideal physics "
+                           "--repeats 6 --max-steps 150`: modes ideal, physics, 6 repeats "
+                           "(seeds 0 … 5), 150-step episodes. Cases are named by"), head
     # a second --resume keeps both complete modes as they are
     before = (out / "ideal" / "episodes.csv").read_bytes()
     again = _run(out, "--resume")
@@ -71,6 +75,27 @@ def test_a_paired_cell_does_not_depend_on_the_other_modes():
             mean, lo, hi = (float(x) for x in part.replace("[", "").replace("]", "")
                             .replace(",", "").split())
             assert lo <= mean <= hi
+
+
+def test_the_page_header_says_what_its_modes_ran():
+    """make reproduce's words for its own run (the committed page), the run itself otherwise:
+    a subset, other repeats or episode lengths, and modes that differ from each other."""
+    from baselines.reproduce import MODES, page_header
+
+    summaries = {m: json.loads((ROOT / "results" / m / "summary.json").read_text())
+                 for m in MODES}
+    make = page_header(summaries, 20)
+    assert make == ("Made by `make reproduce` (`python -m baselines.reproduce --bounds 20`: "
+                    "every mode, 100 repeats).")
+    assert (ROOT / "results" / "summary.md").read_text().split("\n\n")[1].startswith(make)
+    assert page_header(summaries, 0) == ("Made by `python -m baselines.reproduce`: every mode, "
+                                         "100 repeats (seeds 0 … 99).")
+    short = json.loads(json.dumps(summaries["ideal"]))
+    short["seeds"] = [0, 1, 2]
+    short["config"]["env"]["episode"]["max_steps"] = 40
+    assert page_header({"ideal": short, "physics": summaries["physics"]}, 0) == (
+        "Made by `python -m baselines.reproduce`: modes ideal, physics, repeats ideal 3 (seeds "
+        "0 … 2), physics 100 (seeds 0 … 99), episode lengths ideal 40, physics 750.")
 
 
 @pytest.mark.parametrize("args, message", [

@@ -13,6 +13,7 @@ import signal
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from baselines import evaluate, safety
@@ -189,3 +190,55 @@ def test_the_report_pairs_the_safe_cases_with_dvc(tmp_path: Path):
     assert pair["seeds"] == 2
     lines = "\n".join(safety.paired_lines(summary))
     assert "| ideal | DVC-safe | 2 |" in lines
+
+
+def test_the_report_counts_the_episodes_the_command_asked_for(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]):
+    """--repeats 3, then --repeats 2 on the same folder: the second report is of seeds 0, 1
+    (said on stderr), the kept third seed stays; --report-only reports every stored seed."""
+    def summary() -> dict:
+        return json.loads((tmp_path / "summary.json").read_text())["cases"]["ideal"]
+
+    args = ["--out", str(tmp_path), "--settings", "ideal", "--cases", "dvc", "dvc_shield"]
+    assert safety.main([*args, "--repeats", "3"]) == 0
+    assert {c: r["episodes"] for c, r in summary().items()} == {"dvc": 3, "dvc_shield": 3}
+    capsys.readouterr()
+    assert safety.main([*args, "--repeats", "2"]) == 0
+    assert {c: r["episodes"] for c, r in summary().items()} == {"dvc": 2, "dvc_shield": 2}
+    assert summary()["dvc_shield"]["paired_vs_dvc"]["seeds"] == 2
+    eps = _committed("ideal", "dvc", 2)
+    assert summary()["dvc"]["fitness_median"] == float(np.median([e["fitness"] for e in eps]))
+    err = capsys.readouterr().err
+    assert "ideal/dvc: reporting seeds 0…1 (--repeats 2); 1 more episodes kept in" in err
+    assert "| DVC | 2 |" in (tmp_path / "results.md").read_text()
+    assert len(_stored(tmp_path, "ideal", "dvc")) == 3  # kept, not dropped
+    assert safety.main(["--out", str(tmp_path), "--report-only"]) == 0
+    assert {c: r["episodes"] for c, r in summary().items()} == {"dvc": 3, "dvc_shield": 3}
+    assert safety.main(["--out", str(tmp_path), "--report-only", "--repeats", "2"]) == 2
+    assert capsys.readouterr().err.startswith("error: --report-only reports every stored "
+                                              "episode; --repeats 2 applies to a run")
+
+
+def test_a_raw_file_of_another_env_is_refused_by_a_run_and_the_report(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    """A raw file whose env is not its setting's (SETTINGS changed, or a file moved): neither
+    resumed nor reported under the setting, one line naming it and the difference."""
+    assert safety.main(["--out", str(tmp_path), "--settings", "ideal", "--cases", "dvc",
+                        "--repeats", "1"]) == 0
+    path = tmp_path / "raw" / "ideal" / "dvc.json"
+    data = json.loads(path.read_text())
+    data["env"] = {"dynamics": "physics"}
+    path.write_text(json.dumps(data))
+    text = path.read_text()
+    capsys.readouterr()
+    for args in (["--settings", "ideal", "--cases", "dvc", "--repeats", "2"], ["--report-only"]):
+        assert safety.main(["--out", str(tmp_path), *args]) == 2
+        err = capsys.readouterr().err
+        assert err == (f"error: {path} was run with other settings than ideal/dvc has now "
+                       "(env.dynamics: 'physics' there, 'ideal' now); move it away to run its "
+                       "episodes again\n")
+    assert path.read_text() == text  # nothing ran, nothing overwritten
+    with pytest.raises(safety.RawFileError, match="wrapper_beta: 0.4 there, None now"):
+        data["env"], data["wrapper_beta"] = {"dynamics": "ideal"}, 0.4
+        path.write_text(json.dumps(data))
+        safety.run(tmp_path, ["ideal"], ["dvc"], 2, 1, Serial())

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import time
 import warnings
@@ -12,7 +13,10 @@ from pathlib import Path
 import pytest
 
 from baselines import suite
-from baselines.study_common import read_rows
+from baselines.evaluate import ResumeError
+from baselines.study_common import Cell, check_kept_cells, read_rows, run_cells
+
+ROOT = Path(__file__).resolve().parents[1]
 
 FILES = {
     "scale": ("scale.png", "table.md", "episodes.csv", "done.json"),
@@ -118,3 +122,93 @@ def test_a_study_command_interrupted_prints_one_line_and_exits_128_plus_the_sign
     name = "" if signum == signal.SIGINT else " (SIGTERM)"
     assert capsys.readouterr().err == f"interrupted{name}: what was kept\n"
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handlers are restored
+
+
+def test_a_kept_cell_of_other_repeats_is_refused_naming_the_cell(quick_suite, capsys):
+    """The repro: a quick suite at 2 repeats, then 1: the kept cells are not reused as 1."""
+    before = (quick_suite / "scale" / "episodes.csv").read_bytes()
+    done = (quick_suite / "scale" / "done.json").read_text()
+    assert suite.main(["--out", str(quick_suite), "--only", "scale", "--quick", "--repeats", "1",
+                       "--workers", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot resume: cell n6 ") and err.count("\n") == 1, err
+    assert "repeats: 2 there, 1 now" in err and "Traceback" not in err
+    assert (quick_suite / "scale" / "episodes.csv").read_bytes() == before  # nothing mixed
+    assert (quick_suite / "scale" / "done.json").read_text() == done
+
+
+def _cell(max_steps: int, **labels: object) -> Cell:
+    return Cell("n6", {"n_robots": 6, "max_steps": max_steps}, ("adapted_rpso_dvc",),
+                {"n_robots": 6, **labels})
+
+
+def test_a_kept_cell_of_other_env_settings_is_refused_before_anything_runs(tmp_path):
+    """A 40-step (quick) cell under a key a 60-step run uses too: refused, with or without its
+    settings record (the rows show the episodes ended at 40 steps with robots running)."""
+    rows = run_cells(tmp_path, [_cell(40)], 2, progress=False)
+    record = tmp_path / "raw" / "n6.json"
+    assert json.loads(record.read_text())["env"] == {"max_steps": 40, "n_robots": 6}
+    assert [(r["seed"], r["steps"]) for r in rows] == [(0, 40), (1, 40)]
+    kept = (tmp_path / "raw" / "n6.csv").read_bytes()
+    with pytest.raises(ResumeError, match=r"cell n6 .*env\.max_steps: 40 there, 60 now"):
+        run_cells(tmp_path, [_cell(60)], 2, progress=False)
+    with pytest.raises(ResumeError, match=r"labels\.tag: '<absent>' there, 'x' now"):
+        run_cells(tmp_path, [_cell(40, tag="x")], 2, progress=False)
+    record.unlink()  # a cell written before the record existed: judged by its rows
+    with pytest.raises(ResumeError, match="env.max_steps: 'episodes ending at 40 steps with "
+                                          "robots still operational' there, 60 now"):
+        run_cells(tmp_path, [_cell(60)], 2, progress=False)
+    with pytest.raises(ResumeError, match="repeats: 2 there, 3 now"):
+        run_cells(tmp_path, [_cell(40)], 3, progress=False)
+    with pytest.raises(ResumeError, match=r"labels\.tag: '<absent>' there, 'x' now"):
+        run_cells(tmp_path, [_cell(40, tag="x")], 2, progress=False)
+    assert (tmp_path / "raw" / "n6.csv").read_bytes() == kept  # never overwritten
+    assert run_cells(tmp_path, [_cell(40)], 2, progress=False) == rows  # the same: reused
+
+
+@pytest.mark.parametrize("study", CELLS)
+def test_the_committed_cells_resume_and_other_settings_are_refused(study):
+    """results/suite's cells predate the settings record: their rows match the full run's
+    cells at their 20 repeats, and neither other repeats nor the quick cells pass."""
+    from baselines import study_courses, study_dt, study_noise, study_scale
+
+    module = {"scale": study_scale, "noise": study_noise, "courses": study_courses,
+              "dt": study_dt}[study]
+    folder = ROOT / "results" / "suite" / study
+    repeats = json.loads((folder / "done.json").read_text())["repeats"]
+    check_kept_cells(folder, module.cells(), repeats)
+    with pytest.raises(ResumeError, match=f"repeats: {repeats} there, {repeats - 1} now"):
+        check_kept_cells(folder, module.cells(), repeats - 1)
+    with pytest.raises(ResumeError, match="env.max_steps: 'episodes of up to"):
+        check_kept_cells(folder, module.cells(quick=True), repeats)
+
+
+def test_bad_workers_and_an_out_file_are_one_line_errors(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for args, message in ((["--workers", "-1"], "--workers must be >= 0 (0: every core), got -1"),
+                          (["--repeats", "0"], "--repeats must be >= 1, got 0"),
+                          (["--out", str(afile)], f"--out {afile} is a file, not a folder")):
+        out = ["--out", str(tmp_path / "out")] if args[0] != "--out" else []
+        assert suite.main([*out, *args, "--only", "scale", "--quick", "--quiet"]) == 2
+        assert capsys.readouterr().err == f"error: {message}\n"
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError, match="workers must be an integer >= 0"):
+        run_cells(tmp_path, [_cell(40)], 1, -1, progress=False)
+
+
+def test_the_summary_states_each_studys_own_repeats(quick_suite, tmp_path):
+    """Studies run at different repeats into one folder: the summary says which is which."""
+    out = tmp_path / "suite"
+    shutil.copytree(quick_suite, out)
+    shutil.rmtree(out / "noise")
+    suite.run_suite(out, 1, 1, only=["noise"], progress=False, quick=True)
+    assert json.loads((out / "noise" / "done.json").read_text())["repeats"] == 1
+    head = (out / "summary.md").read_text().split("\n\n")[1]
+    assert "repeats per cell by study: scale 2, noise 1, courses 2" in head, head
+    assert "2 repeats per cell" not in head
+    text = (out / "summary.md").read_text()
+    assert "## noise (1 repeats, " in text and "## scale (2 repeats, " in text
+    # one count when they agree: the committed page's words
+    assert (quick_suite / "summary.md").read_text().split("\n\n")[1].startswith(
+        "`python -m baselines.suite` — 2 repeats per cell (seeds 0 … 1, env and policy).")

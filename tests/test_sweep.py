@@ -118,6 +118,8 @@ def test_values_are_typed_like_their_defaults():
     (["--grid", "robot_ranges=0,maybe"], "robot_ranges: expected 1 or 0 (true/false), got "),
     (["--sample", "2", "--range", "alpha=0.5:0.9", "--seed", "-1"],
      "--seed (the sample's seed) must be >= 0, got -1"),
+    (["--grid", "alpha=0.5", "--base-seed", "-1"],
+     "--base-seed (the episodes' base seed) must be >= 0, got -1"),
 ], ids=lambda v: v if isinstance(v, str) else None)
 def test_bad_names_and_values_are_errors_naming_them(tmp_path, capsys, options, message):
     assert main(["--out", str(tmp_path / "x"), *options]) == 2
@@ -207,3 +209,12 @@ def test_a_switch_is_swept_as_on_the_command_line():
 
     assert [parse_value("robot_ranges", t) for t in ("1", "0", "true", "off")] == [
         True, False, True, False]
+
+
+def test_the_docstring_names_the_default_backend():
+    import baselines.sweep as sweep
+    from baselines.evaluate import DEFAULT_BACKEND
+
+    text = " ".join(sweep.__doc__.split())
+    assert f"(``--backend {DEFAULT_BACKEND}``, the default, ``local`` or ``ray``" in text
+    assert sweep.build_parser().get_default("backend") == DEFAULT_BACKEND
