@@ -539,6 +539,9 @@ class SwarmEnv(ParallelEnv):
     # --- observations -----------------------------------------------------------------------
     def observation_array(self) -> np.ndarray:
         """(N, obs_dim) float32 observations of every robot, live or not (a fresh array)."""
+        if not self._blocks:  # nothing measured yet
+            raise RuntimeError("observations (and state()) exist once the env is reset: call "
+                               "reset() first")
         obs = np.empty((self.n_robots, self.obs_dim), dtype=np.float32)
         return self.obs_layout.fill(obs, self._blocks)
 

@@ -135,6 +135,17 @@ def test_rewards_terminations_truncation_infos():
         env.step({})
 
 
+def test_observations_before_the_first_reset_say_so():
+    env = swarm_env.parallel_env()
+    for read in (env.state, env.observation_array):
+        with pytest.raises(RuntimeError, match=r"once the env is reset: call reset\(\) first"):
+            read()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+    env.reset(seed=0)
+    assert env.state().shape == (env.n_robots * env.obs_dim,)
+
+
 def test_swarm_metrics():
     env = swarm_env.parallel_env(n_robots=2, course=[], max_steps=5, dynamics="ideal",
                                  layer_x=(1.0, 3.0, 5.0), layer_counts=(0, 0, 0))
