@@ -205,6 +205,19 @@ def test_a_sensor_two_envs_are_given_is_copied_for_the_second():
     vec.close()
 
 
+@pytest.mark.parametrize("kwargs, message", [
+    ({"range": True}, "range must be a number > 0, got True"),
+    ({"range": "3"}, "range must be a number > 0, got '3'"),
+    ({"n_sectors": 6.0}, "n_sectors must be an integer >= 1, got 6.0"),
+])
+def test_a_sector_sensor_refuses_what_is_not_its_number(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SectorRangeSensor(**kwargs)
+    # NumPy numbers are numbers
+    sensor = SectorRangeSensor(np.float64(2.0), np.int64(4))
+    assert (sensor.range, sensor.n_sectors) == (2.0, 4) and type(sensor.n_sectors) is int
+
+
 def test_sensor_names_must_be_unique():
     with pytest.raises(swarm_env.ConfigError, match="beacon"):
         swarm_env.parallel_env(sensors=[Beacon(), Beacon()])

@@ -22,6 +22,7 @@ body        (N, S)        which body: robots 0..N−1, obstacles N.., walls afte
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -644,13 +645,15 @@ class SectorRangeSensor(Sensor):
     def __init__(self, range: float = 3.0, n_sectors: int = 6,  # noqa: A002
                  range_noise: float = 0.0, sector_dropout: float = 0.0,
                  robot_ranges: bool = False) -> None:
-        if not (isinstance(range, int | float) and math.isfinite(range) and range > 0):
+        if isinstance(range, bool) or not (isinstance(range, numbers.Real)
+                                           and math.isfinite(range) and range > 0):
             raise ValueError(f"SectorRangeSensor.range must be a number > 0, got {range!r}")
-        if isinstance(n_sectors, bool) or not isinstance(n_sectors, int) or n_sectors < 1:
+        if isinstance(n_sectors, bool) or not isinstance(n_sectors, numbers.Integral) \
+                or n_sectors < 1:
             raise ValueError(f"SectorRangeSensor.n_sectors must be an integer >= 1, "
                              f"got {n_sectors!r}")
         self.range = float(range)
-        self.n_sectors = n_sectors
+        self.n_sectors = int(n_sectors)
         self.range_noise = _noise_level("SectorRangeSensor.range_noise", range_noise)
         self.sector_dropout = _noise_level("SectorRangeSensor.sector_dropout", sector_dropout,
                                            probability=True)
