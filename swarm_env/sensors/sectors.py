@@ -661,7 +661,7 @@ class SectorRangeSensor(Sensor):
             raise ValueError(f"SectorRangeSensor.robot_ranges must be True or False, "
                              f"got {robot_ranges!r}")
         self.robot_ranges = robot_ranges
-        s = n_sectors
+        s = self.n_sectors
         self._fields = (
             Field("sector_distance", s, "free distance to the closest body per sector, m"),
             Field("sector_direction", 2 * s, "unit vector toward that body per sector"),
