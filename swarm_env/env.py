@@ -68,7 +68,9 @@ random streams     env, each policy, each noise source        :mod:`swarm_env.st
 Version history: v0 — the paper's course, six robots; the seams above (any ``n_robots``, a
 scenario and robot-model registry, sensors declaring their fields, independent random streams)
 came without changing a ``Swarm-v0`` episode except the policies' random draws, which no
-longer replay the env's stream.
+longer replay the env's stream. Stricter input checks since (actions of strings or complex
+numbers, a sensor keyword against a given sensor, a course file's fields, decay with cost
+noise) refuse what was accepted before; every episode of valid input is unchanged.
 """
 
 from __future__ import annotations
