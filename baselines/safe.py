@@ -79,10 +79,11 @@ from typing import Any
 
 import numpy as np
 
-from baselines.policies import AdaptedRPSODVC, _env_info
+from baselines.policies import AdaptedRPSODVC, _desired_speed, _env_info
 from swarm_env import _jit
 from swarm_env.wrappers import (
     DEFAULT_MARGIN,
+    MIN_ROOM,
     STATIC_FACTOR,
     SafetyModel,
     plan_scale,
@@ -94,6 +95,21 @@ from swarm_env.wrappers import (
 __all__ = ["ROBOT_FIELD", "AdaptedRPSODVCSafe", "safe_sector_scale"]
 
 ROBOT_FIELD = "sector_robot_distance"  # the sensor field that tells robots from static bodies
+# m: how far below its margin a gap the rule kept may read, the observations being float32
+# (a distance of up to the range rounds by ~1e-7 m, and the plan's float32 velocities move
+# it by as much): 1,000 times less than the default margin
+OBSERVATION_ROUNDING = 1e-6
+
+
+def _reading_bound(bound):  # noqa: ANN001, ANN202
+    """A constraint's bound from float32 readings. One within :data:`OBSERVATION_ROUNDING`
+    below 0, or above 0 by less than :data:`~swarm_env.wrappers.MIN_ROOM` (a gap the rule
+    kept at its margin, read rounded), is ``MIN_ROOM``: the robot may hold or move away (it
+    was refused every command, for good, in ``"ideal"`` mode, and braked to rest for as
+    long as the gap stayed in ``"physics"``), and approaches by at most 2e-12 m, which the
+    margin absorbs as it absorbs the rounding. A bound further below 0 stays: the rule
+    refuses it (flag 2)."""
+    return MIN_ROOM if -OBSERVATION_ROUNDING <= bound < MIN_ROOM else bound
 
 
 def safe_sector_scale(
@@ -125,6 +141,9 @@ def safe_sector_scale(
         cons[:, :n_sectors, 6] = STATIC_FACTOR
         cons[:, n_sectors:, 5] = 0.5 * (robot_distances - model.margin)
         cons[:, n_sectors:, 6] = model.brake_factor
+    bounds = cons[:, :, 5]
+    cons[:, :, 5] = np.where((bounds >= -OBSERVATION_ROUNDING) & (bounds < MIN_ROOM), MIN_ROOM,
+                             bounds)  # _reading_bound, elementwise
     return safe_scale(model, commands, velocities, cons)
 
 
@@ -160,12 +179,12 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
         for k in range(n_sectors):
             s = obs[i, i_s + k] if obs[i, i_p + k] > 0.5 else sensor_range
             if split:
-                cons[k, 5] = s - margin
-                cons[n_sectors + k, 5] = 0.5 * (obs[i, i_r + k] - margin)
+                cons[k, 5] = _reading_bound(s - margin)
+                cons[n_sectors + k, 5] = _reading_bound(0.5 * (obs[i, i_r + k] - margin))
             elif i_r >= 0:
-                cons[k, 5] = min(s - margin, 0.5 * (obs[i, i_r + k] - margin))
+                cons[k, 5] = _reading_bound(min(s - margin, 0.5 * (obs[i, i_r + k] - margin)))
             else:
-                cons[k, 5] = 0.5 * (s - margin)
+                cons[k, 5] = _reading_bound(0.5 * (s - margin))
         x = commands[i, 0]
         y = commands[i, 1]
         lam, f = plan_scale(x, y, obs[i, i_v], obs[i, i_v + 1], cons, n_cons, params, sb,
@@ -178,7 +197,8 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
 
 
 # compiled with the rule's compiled copy; the plain function above calls the plain rule
-_safe_dvc_kernel = _jit.compile_with(_safe_dvc, plan_scale=plan_scale_kernel)
+_safe_dvc_kernel = _jit.compile_with(_safe_dvc, plan_scale=plan_scale_kernel,
+                                     _reading_bound=_jit.jit(_reading_bound, inline=True))
 
 
 class AdaptedRPSODVCSafe(AdaptedRPSODVC):
@@ -227,13 +247,12 @@ class AdaptedRPSODVCSafe(AdaptedRPSODVC):
         """Build from the env (layout, Δt, range, max speed, the robot model's motion bound;
         a model without one gets the holonomic bound of its limits, assumed)."""
         info = _env_info(env)
-        base = AdaptedRPSODVC.from_env(env, desired_speed=desired_speed, **params)
-        kw: dict[str, Any] = {
-            "dt": base.dt, "alpha": base.alpha, "beta": base.beta,
-            "desired_speed": base.desired_speed, "gamma": base.gamma,
-            "epsilon": base.epsilon, "squash": base.squash, "tanh_scale": base.tanh_scale,
-            "sensor_range": info.sensor_range, "name": params.get("name"),
-        }
+        # DVC's own keywords as AdaptedRPSODVC.from_env resolves them (``seed``, an explicit
+        # ``sensor_range`` and ``name`` included): the safe rule's range is the model's, the
+        # env's sensor (SafetyModel), whatever DVC's empty-sector distance is told
+        kw: dict[str, Any] = {"dt": info.dt,
+                              "desired_speed": _desired_speed(desired_speed, info.max_speed),
+                              "sensor_range": info.sensor_range, **params}
         model = SafetyModel.from_env(env, margin, assume_holonomic=True)
         return cls(info.layout, model=model, **kw)
 

@@ -30,9 +30,9 @@ from swarm_env.robots.holonomic import (
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.tuning import Tuning, from_guideline
 
-__all__ = ["ACTION_WRAPPERS", "STATIC_FACTOR", "SafetyModel", "SafetyShield", "VelocityBounds",
-           "bounded_command", "brake_factor", "plan_scale", "plan_scale_kernel", "plan_scratch",
-           "reachable_box", "safe_scale", "sector_arcs"]
+__all__ = ["ACTION_WRAPPERS", "MIN_ROOM", "STATIC_FACTOR", "SafetyModel", "SafetyShield",
+           "VelocityBounds", "bounded_command", "brake_factor", "plan_scale", "plan_scale_kernel",
+           "plan_scratch", "reachable_box", "safe_scale", "sector_arcs"]
 
 # Relative slack when comparing a given tuning with the env (dt, physical limits).
 _RTOL = 1e-9
@@ -378,6 +378,9 @@ _ITP_K1 = 0.2
 _ROUNDS = 4  # terms the physics search follows before it searches the whole violation
 _ROOT_STEPS = 60  # steps of one term's root search at most (Newton, else bisection)
 _AIM = 1e-12  # m: how far inside a bound the λ search aims (_pair_root)
+# m: the least room a search can use: a bound below it leaves no λ > 0 the search accepts
+# once it aims _AIM inside (baselines.safe raises bounds read at the margin to it)
+MIN_ROOM = 2.0 * _AIM
 # c of a constraint against a static body (obstacle, wall, disabled robot; the shield's sector
 # constraints): the body's gap is not shared, so c ≥ 1 keeps braking feasible (the proof, step 3)
 STATIC_FACTOR = 1.0

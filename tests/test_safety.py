@@ -255,3 +255,61 @@ def test_dvc_safe_is_deterministic_and_only_shrinks_dvc() -> None:
     out = safe(batch)
     assert np.allclose(out, raw * safe.last_scale[:, None])
     assert ((safe.last_scale >= 0) & (safe.last_scale <= 1)).all()
+
+
+@pytest.mark.parametrize("mode", ["ideal", "physics"])
+@pytest.mark.parametrize("below", [2.3e-8, 7e-11, 0.0, -5e-13])
+def test_a_gap_read_at_the_margin_lets_the_robot_move_away(mode: str, below: float) -> None:
+    """Found by review: the float32 readings leave a gap the rule kept at its margin up to
+    ~1e-7 below it (2.3e-8 in an ideal episode), or within the search's aim above it; the
+    rule then refused every command for good (ideal: flag 2) or braked the robot to rest for as
+    long as the gap stayed (physics: λ = 0). Moving away is safe and now allowed; toward the
+    body the approach stays within MIN_ROOM, and a gap further below is still refused."""
+    from baselines.safe import OBSERVATION_ROUNDING
+    from swarm_env.wrappers import MIN_ROOM
+
+    model = SafetyModel.from_env(swarm_env.parallel_env(dynamics=mode))
+    dist = np.full((1, 6), model.sensor_range)
+    dist[0, 0] = model.margin - below  # a body in sector 0, straight along +x
+    rest = np.zeros((1, 2))
+    lam, flag = safe_sector_scale(model, np.array([[-3.0, 0.0]]), rest, dist)
+    assert lam[0] > 0.1 and flag[0] == 1
+    lam, flag = safe_sector_scale(model, np.array([[3.0, 0.0]]), rest, dist)
+    assert lam[0] * 3.0 * model.dt <= MIN_ROOM and flag[0] == 1
+    dist[0, 0] = model.margin - 2 * OBSERVATION_ROUNDING
+    lam, flag = safe_sector_scale(model, np.array([[-3.0, 0.0]]), rest, dist)
+    assert lam[0] == 0.0 and flag[0] == 2
+
+
+def test_the_compiled_safe_dvc_reads_a_margin_gap_as_the_plain_rule_does() -> None:
+    """The policy's compiled pass gives the plain pass's λ on rows read at the margin."""
+    from baselines.safe import _safe_dvc, _safe_dvc_kernel
+
+    if _safe_dvc_kernel is None:
+        pytest.skip("numba not installed")
+    env = swarm_env.parallel_env(dynamics="ideal")
+    policy = make_policy("adapted_rpso_dvc_safe", env)
+    obs, _ = env.reset(seed=0)
+    rows = np.stack([obs[a] for a in env.agents]).astype(np.float64)
+    lay = env.obs_layout
+    rows[:, lay["sector_distance"]] = policy.model.sensor_range
+    rows[:, lay["sector_present"]] = 1.0
+    rows[:, lay["sector_distance"].start] = policy.model.margin - 2.3e-8
+    commands = np.tile([[-3.0, 0.0], [3.0, 0.0]], (3, 1))
+    got = []
+    for fn in (_safe_dvc, _safe_dvc_kernel):
+        out, info = np.empty((6, 2)), np.empty((6, 2))
+        fn(rows, commands, policy._index, policy._consts, out, info)
+        got.append(info.copy())
+    np.testing.assert_array_equal(got[0], got[1])
+    assert (got[0][0::2, 0] > 0.1).all() and (got[0][:, 1] == 1).all()
+
+
+def test_dvc_safe_from_env_keeps_the_seed_and_dvcs_own_range() -> None:
+    """from_env passed DVC's keywords on rebuilt by hand and dropped ``seed`` (an unseeded
+    generator) and an explicit ``sensor_range``."""
+    env = swarm_env.parallel_env()
+    a, b = (AdaptedRPSODVCSafe.from_env(env, seed=7) for _ in range(2))
+    assert np.array_equal(a.rng.random(3), b.rng.random(3))
+    assert AdaptedRPSODVCSafe.from_env(env, sensor_range=1.0).sensor_range == 1.0
+    assert AdaptedRPSODVCSafe.from_env(env).model.sensor_range == env.config.sensor.range
