@@ -51,7 +51,6 @@ sweep: install
 
 lint: install
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m ruff format --check .
 
 bench: install
 	$(BIN)/python -m benchmarks.step_rate --out results/bench

@@ -10,7 +10,7 @@ file                     contents
 ``summary.json``         ``{"config": {every option}, "seeds": [...], "cases": {CASE: {...}}}``;
                          per case ``final_fitness``, ``collided``, ``collided_fraction``,
                          ``layers_passed`` as ``{median, q1, q3, mean, min, max}``, the median
-                         (and quartile) fitness curve, and the wall time
+                         (and quartile) fitness curve; ``wall_time_s`` of the whole run
 ``episodes.csv``         one row per (case, seed): the final metrics of the episode
 ``fitness_curves.csv.gz`` one row per (case, seed): the fitness after every step
 ``fitness.png``          Figure 5: median CoM fitness over time per case, layers dotted
@@ -817,7 +817,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="processes, or a local Ray's CPUs (0: every core)")
     add_backend_options(p)
     p.add_argument("--model", action="append", default=[], metavar="[CASE=]PATH",
-                   help="a trained SB3 model as one more case (default key: its algorithm)")
+                   help="a trained model (an agents.train SB3 zip or folder, or an RLlib run "
+                        "folder) as one more case (default key: its algorithm)")
     p.add_argument("--model-wrapper", choices=ACTION_WRAPPERS, default=None,
                    help="action wrapper of the model (default: as saved beside it, else pso)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")

@@ -8,7 +8,8 @@ path                        contents
 ==========================  ======================================================================
 ``summary.md``              every study's headline numbers, wall time and files; the speed note
 ``STUDY/``                  one folder per study: its figure(s), ``table.md``, ``episodes.csv``
-                            (the raw rows) and ``raw/`` (its cells)
+                            (the raw rows) and ``raw/`` (its cells); ``moving_source``,
+                            ``comms`` and ``goal`` write ``results.md`` and ``summary.csv``
 ``STUDY/done.json``         the study's record (repeats, wall time, headline): present = finished
 ``speed.json``, ``speed.md`` env step rates per scenario and option (:func:`measure_speed`)
 ==========================  ======================================================================

@@ -53,7 +53,8 @@ part               default                                    seam
 =================  =========================================  ==============================
 scenario           ``obstacle_course``: course, start, cost,  :mod:`swarm_env.scenario`,
                    reward, metrics, episode end (also         ``scenario=NAME``
-                   ``forest``, ``gap_course``)
+                   ``forest``, ``gap_course``,
+                   ``moving_source``, ``goal``)
 robot model        ``holonomic`` (``dynamics="physics"``) or  :mod:`swarm_env.robots`,
                    ``ideal``                                  ``robot_model=NAME``
 sensors            odometry, cost, six-sector range sensor;   :mod:`swarm_env.sensors`,

@@ -6,12 +6,14 @@ sensor                     fields                                           role
 :class:`Odometry`          ``position``, ``velocity``                       the robot's own state
 :class:`CostSensor`        ``cost``                                         the cost field here
 :class:`SectorRangeSensor` ``sector_distance``, ``sector_direction``,       obstacles, robots
-                           ``sector_present`` (group ``sectors``)           and walls in range
+                           ``sector_present`` (group ``sectors``), and      and walls in range
+                           ``sector_robot_distance`` with ``robot_ranges``
 =========================  ===============================================  ====================
 
 A robot's observation is, in order: its odometry, its robot model's state (``last_command``
 …), its cost reading, the swarm memory (personal and global bests), then its exteroceptive
-sensors (the sector range sensor, then any sensor passed as ``parallel_env(sensors=...)``).
+sensors: by default one sector range sensor; ``parallel_env(sensors=[...])`` replaces that list
+(``[SectorRangeSensor(), MySensor()]`` keeps the sector sensor and adds one, in that order).
 Odometry and the cost reading feed the memory (eqs. 4–5).
 
 Imperfect sensing (SPEC section 10.3), every option 0 (off) by default and a flat env keyword
