@@ -10,7 +10,8 @@ file                     contents
 ``summary.json``         ``{"config": {every option}, "seeds": [...], "cases": {CASE: {...}}}``;
                          per case ``final_fitness``, ``collided``, ``collided_fraction``,
                          ``layers_passed`` as ``{median, q1, q3, mean, min, max}``, the median
-                         (and quartile) fitness curve; ``wall_time_s`` of the whole run
+                         (and quartile) fitness curve; ``wall_time_s`` of the whole run;
+                         with model cases ``model_digests`` (:func:`model_digest` by case)
 ``episodes.csv``         one row per (case, seed): the final metrics of the episode
 ``fitness_curves.csv.gz`` one row per (case, seed): the fitness after every step
 ``fitness.png``          Figure 5: median CoM fitness over time per case, layers dotted
@@ -493,9 +494,10 @@ def model_digests(cfg: EvalConfig) -> dict[str, str]:
 
 
 def _check_same_models(stored: dict[str, str] | None, cfg: EvalConfig, where: Path) -> None:
-    """A resume must run the models the journal's episodes ran: a file changed since then
-    (same path, other contents) is a ResumeError naming the case (journals written before
-    the digests were kept pass unchecked)."""
+    """A resume must run the models the episodes of ``where`` (a journal, or a complete
+    ``summary.json`` a resume would return) ran: a file changed since then (same path, other
+    contents) is a ResumeError naming the case (files written before the digests were kept
+    pass unchecked)."""
     if stored is None:
         return
     now = model_digests(cfg)
@@ -503,8 +505,8 @@ def _check_same_models(stored: dict[str, str] | None, cfg: EvalConfig, where: Pa
     if changed:
         raise ResumeError(f"cannot resume: the model files of {changed} "
                           f"({', '.join(str(cfg.models[k]) for k in changed)}) changed since "
-                          f"{where} began; its episodes ran the old ones: delete it to start "
-                          "over")
+                          f"{where} was written; its episodes ran the old ones: delete it to "
+                          "start over")
 
 
 _EPISODE_FIELDS = tuple(f.name for f in fields(EpisodeResult))
@@ -671,7 +673,7 @@ def summarize(cfg: EvalConfig, results: dict[str, list[EpisodeResult]],
             "fitness_curve_q3": q3.round(6).tolist(),
             "all_survived_fraction": float(np.mean([c == 0 for c in collided])),
         }
-    return {
+    summary = {
         "config": cfg.to_dict(),
         "seeds": cfg.seeds,
         "n_robots": n,
@@ -679,6 +681,9 @@ def summarize(cfg: EvalConfig, results: dict[str, list[EpisodeResult]],
         "wall_time_s": round(wall_time, 3),
         "cases": cases,
     }
+    if cfg.models:  # what the model cases ran (a later --resume refuses other files)
+        summary["model_digests"] = model_digests(cfg)
+    return summary
 
 
 def write_outputs(out: Path, cfg: EvalConfig, results: dict[str, list[EpisodeResult]],
@@ -798,6 +803,7 @@ def _complete_summary(out: Path, cfg: EvalConfig,
         return None
     stored = json.loads(file.read_text())
     _check_same_config(stored.get("config", {}), cfg, file)
+    _check_same_models(stored.get("model_digests"), cfg, file)
     note(f"resume: {out} is already complete ({file} of this config, no journal); "
           "nothing to run")
     return stored

@@ -26,6 +26,7 @@ from baselines.evaluate import (
     config_from_args,
     evaluate,
     main,
+    model_digest,
     run_episodes,
 )
 from swarm_env.config import ConfigError
@@ -267,9 +268,17 @@ def test_a_resume_refuses_a_model_whose_files_changed(tmp_path):
         evaluate(cfg, out, progress=False, plots=False, resume=True)
     # the same files: the resume runs
     Journal.new(out / JOURNAL_NAME, cfg).close()
-    evaluate(cfg, out, progress=False, plots=False, resume=True)
+    summary = evaluate(cfg, out, progress=False, plots=False, resume=True)
     rows = (out / "episodes.csv").read_text().splitlines()[1:]
     assert sorted(r.split(",")[1] for r in rows) == ["0", "1"]
+    # a complete summary is returned by a resume only for the files it ran (agents.compare
+    # reuses evaluations this way)
+    assert summary["model_digests"] == {"ppo": model_digest(model)}
+    assert evaluate(cfg, out, progress=False, plots=False, resume=True)["cases"] == \
+        summary["cases"]
+    (model / "config.json").write_text((model / "config.json").read_text() + " ")
+    with pytest.raises(ResumeError, match=r"changed since .*summary.json was written"):
+        evaluate(cfg, out, progress=False, plots=False, resume=True)
 
 
 def test_model_keys_that_collide_are_refused(tmp_path, capsys):
