@@ -23,9 +23,14 @@ in ``--out``                           contents
 =====================================  ========================================================
 
 **Resumable.** A training run whose ``config.json`` says ``done`` with this comparison's
-algorithm, timesteps, seed and env is kept and skipped; an interrupted one is resumed
-(``--resume`` of :mod:`agents.train`); one recorded with other settings is an error naming the
-field (use another ``--out``). Evaluations resume through ``baselines.evaluate``'s journal and
+settings is kept and skipped; an interrupted one is resumed (``--resume`` of
+:mod:`agents.train`); one recorded with other settings is an error naming the field (use
+another ``--out``). The settings are every one the comparison passes to the trainer and the
+trainer's resume compares: backend, algorithm, timesteps, seed, the env, the wrapper, SB3's
+``n_envs``, the hyperparameters, the normalization and the shield (:func:`_expected_record`).
+Not SB3's ``vec_env``: the comparison passes none, so a resumed run keeps its own (runs
+recorded before the choice existed ran on SuperSuit, new ones run batched; the same env), nor
+the resources (RLlib's env runners). Evaluations resume through ``baselines.evaluate``'s journal and
 are skipped once their ``summary.json`` exists. Ctrl-C stops with what is saved so far; the same
 command finishes it.
 
@@ -71,8 +76,9 @@ ALGORITHM_LABELS: dict[str, str] = {
 }
 DEFAULT_CASES: tuple[str, ...] = ("adapted_rpso_dvc", "adapted_rpso_dvc_safe",
                                   "adapted_rpso_rho2", "original_rpso_rho2")
-# What must match between a kept training run's config.json and this comparison.
-_RUN_KEYS: tuple[str, ...] = ("backend", "algo", "timesteps", "seed", "env")
+# The SB3 runs' options that are not agents.train's defaults (the rest are its defaults).
+SB3_N_ENVS = 4
+SB3_WRAPPER = "pso"
 
 
 @dataclass(frozen=True)
@@ -145,25 +151,40 @@ def run_dir(out: Path, algo: str, seed: int) -> Path:
 
 
 def _expected_record(cfg: CompareConfig, algo: str, seed: int) -> dict[str, Any]:
+    """What a run of this comparison records in ``config.json``, in what a kept run must match:
+    ``backend``, ``algo``, ``timesteps``, ``seed`` and the backend's resume keys (the env, the
+    wrapper, ``n_envs``, the hyperparameters, the normalization, the shield; not SB3's
+    ``vec_env``, which the comparison leaves to the run: a resumed run keeps its own)."""
     backend, name = ALGORITHMS[algo]
-    return json.loads(json.dumps({"backend": backend, "algo": name, "timesteps": cfg.timesteps,
-                                  "seed": seed,
-                                  "env": SwarmConfig().with_overrides(**cfg.env).to_dict()}))
+    if backend == "rllib":
+        from agents.rllib import RESUME_KEYS, run_settings
+
+        settings, keys = run_settings(dict(cfg.env)), RESUME_KEYS
+    else:
+        from agents.train import RESUME_KEYS, run_settings
+
+        settings = run_settings(name, SB3_N_ENVS, SB3_WRAPPER, dict(cfg.env))
+        keys = tuple(k for k in RESUME_KEYS if k != "vec_env")
+    record = {"backend": backend, "algo": name, "timesteps": cfg.timesteps, "seed": seed,
+              **{k: settings[k] for k in keys}}
+    return json.loads(json.dumps(record))
 
 
 def _run_state(folder: Path, expected: dict[str, Any]) -> str:
-    """``"new"``, ``"done"`` or ``"resume"``; ConfigError if the run there is another one."""
+    """``"new"``, ``"done"`` or ``"resume"``; ConfigError naming the first field where the run
+    there differs from ``expected`` (every key of it)."""
+    from agents.train import config_differences
+
     file = folder / "config.json"
     if not file.is_file():
         return "new"
     record = json.loads(file.read_text())
-    if isinstance(record.get("env"), dict):  # a config saved before a field was added: defaults
-        record["env"] = json.loads(json.dumps(SwarmConfig.current_dict(record["env"])))
-    for key in _RUN_KEYS:
-        if record.get(key) != expected[key]:
-            raise ConfigError(
-                f"{folder} holds a run with {key}={record.get(key)!r}, this comparison asks "
-                f"{expected[key]!r}: use another --out or delete that folder")
+    differing = config_differences(record, expected, list(expected))
+    if differing:
+        key, old, new = differing[0]
+        raise ConfigError(
+            f"{folder} holds a run with {key}={old!r}, this comparison asks {new!r}: use "
+            "another --out or delete that folder")
     return "done" if record.get("status") == "done" else "resume"
 
 
@@ -189,8 +210,8 @@ def train_one(cfg: CompareConfig, out: Path, algo: str, seed: int) -> dict[str, 
     else:
         from agents.train import train
 
-        result = train(name, cfg.timesteps, seed, 4, "pso", folder, dict(cfg.env),
-                       progress_bar=False, verbose=0, resume=resume)
+        result = train(name, cfg.timesteps, seed, SB3_N_ENVS, SB3_WRAPPER, folder,
+                       dict(cfg.env), progress_bar=False, verbose=0, resume=resume)
     return result.config
 
 
@@ -233,7 +254,9 @@ def _matrix(rows: list[dict[int, tuple[float, int]]], seeds: list[int],
 
 def compare(cfg: CompareConfig, out: str | Path) -> dict[str, Any]:
     """Train, evaluate and summarize (module docstring); returns what ``compare.json`` holds."""
-    out = Path(out)
+    from agents.train import check_out
+
+    out = check_out(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     records: dict[str, list[dict[str, Any]]] = {a: [] for a in cfg.algos}

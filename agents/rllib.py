@@ -16,8 +16,9 @@ in ``--out``                     contents
                                  ``--checkpoint-every`` timesteps (0: none), named by the
                                  timesteps it holds
 ``config.json``                  ``backend: "rllib"``, timesteps, seed, env runners, wrapper,
-                                 env config, hyperparameters, the observation scale, versions;
-                                 ``status`` running → done / interrupted / failed
+                                 env config, hyperparameters, the observation scale, versions,
+                                 the ``run_id``; ``status`` running → done / interrupted /
+                                 failed
 ``tb/rllib_ppo_<k>/``            TensorBoard: per-episode statistics and the learner's losses
 ``ray/``                         the local Ray's session files and logs (its ``_temp_dir``)
 ``rllib/``                       RLlib's (empty) trainable log folder, instead of ~/ray_results
@@ -41,9 +42,20 @@ recorded in ``config.json`` and applied again by the evaluation (``--no-normaliz
 **Interrupts and resume** work as for SB3 (:mod:`agents.train`): SIGINT/SIGTERM cuts the
 iteration in progress (its samples are lost), saves ``checkpoint/`` with ``status``
 ``"interrupted"`` and exits 130/143; ``--resume [PATH]`` restores the newest of
-``checkpoint/`` and ``checkpoints/*``
+``checkpoint/`` and ``checkpoints/*`` of the run ``config.json`` records (its ``run_id``,
+which every ``swarm_checkpoint.json`` carries)
 (or PATH) — weights, optimizer, connector and metrics state — and continues to ``--timesteps``,
-after checking that the run is the recorded one (:data:`RESUME_KEYS`).
+after checking that the run is the recorded one (:data:`RESUME_KEYS`). The resumed session is
+seeded with ``agents.train.resume_seed(seed, n)`` (``SeedSequence([seed, n])`` at n timesteps,
+recorded as ``resumed_from["seed"]``), as SB3's is: with ``seed`` itself it would replay the
+first session's env resets and random stream (earlier versions did).
+
+**Starting and failing.** Every option is checked before anything is written (``--seed`` ≥ 0,
+``--num-cpus`` ≥ 1 and at least ``--env-runners``, ``--out`` a folder), and Ray, the algorithm
+and a resumed checkpoint's state come before ``config.json``: a run that does not start leaves
+``--out``'s run as it was (Ray's logs aside). Once ``config.json`` says ``"running"``, an error
+marks it ``"failed"``. A fresh run replaces the run in ``--out`` as SB3's does (its model
+files and checkpoints removed, recorded in ``previous_run``; :mod:`agents.train`).
 """
 
 from __future__ import annotations
@@ -61,20 +73,27 @@ from pathlib import Path
 from typing import Any
 
 from agents.train import (
+    RUN_ID,
     ResumeError,
     TrainingInterrupted,
     TrainResult,
     _signals_deferred,
+    _signals_postponed,
     _versions,
     _write_json,
     check_hyperparameter,
+    check_out,
     check_resume_config,
+    new_run_id,
+    remove_previous_run,
+    resume_seed,
     tensorboard_run,
 )
 from swarm_env.config import SwarmConfig
 from swarm_env.wrappers import DEFAULT_MARGIN
 
-__all__ = ["HYPERPARAMETERS", "RESUME_KEYS", "find_checkpoint", "ray_session", "train_rllib"]
+__all__ = ["HYPERPARAMETERS", "RESUME_KEYS", "find_checkpoint", "ray_session", "run_settings",
+           "train_rllib"]
 
 POLICY_ID = "shared"
 # RLlib PPO's hyperparameters exposed as options, under SB3's names where they mean the same:
@@ -117,6 +136,54 @@ def resolve_hyperparameters(overrides: dict[str, Any] | None = None) -> dict[str
         raise ValueError(f"batch_size {params['batch_size']} exceeds train_batch_size "
                          f"{params['train_batch_size']}")
     return params
+
+
+def _env_setup(env: dict[str, Any], wrapper: str, wrapper_max_speed: float | None, beta: float,
+               normalize: bool, shield_margin: float | None) -> tuple[SwarmConfig, Any, dict]:
+    """The env config, a probe env (which validates the options) and RLlib's ``env_config``."""
+    from agents.envs import make_env
+    from agents.rllib_env import env_spec, observation_scale
+
+    config = SwarmConfig().with_overrides(**env)
+    probe = make_env(config, wrapper, wrapper_max_speed, beta, shield=shield_margin is not None,
+                     shield_margin=shield_margin or DEFAULT_MARGIN)
+    scale = observation_scale(probe) if normalize else None
+    spec = env_spec(config, wrapper, wrapper_max_speed, beta, shield_margin,
+                    obs_scale=None if scale is None else scale.tolist())
+    return config, probe, spec
+
+
+def _settings_record(probe: Any, config: SwarmConfig, spec: dict[str, Any],
+                     params: dict[str, Any], wrapper: str, wrapper_max_speed: float | None,
+                     beta: float, normalize: bool, shield_margin: float | None) -> dict[str, Any]:
+    """The :data:`RESUME_KEYS` entries of a run's ``config.json``."""
+    from agents.envs import wrapper_record
+
+    return {"backend": "rllib", "algo": "ppo",
+            "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
+            "shield": {"margin": shield_margin} if shield_margin is not None else None,
+            "env": config.to_dict(), "hyperparameters": params,
+            "normalize": "scale" if normalize else None, "obs_scale": spec["obs_scale"]}
+
+
+def run_settings(env: dict[str, Any] | None = None, *, wrapper: str = "pso",
+                 wrapper_max_speed: float | None = None, beta: float = 0.9,
+                 hyperparameters: dict[str, Any] | None = None, normalize: bool = True,
+                 shield_margin: float | None = None) -> dict[str, Any]:
+    """What :func:`train_rllib` with these arguments records under :data:`RESUME_KEYS`: the
+    settings a resumed run must match, and what :mod:`agents.compare` checks a kept run
+    against. Nothing is built but a probe env (no Ray)."""
+    params = resolve_hyperparameters(hyperparameters)
+    config, probe, spec = _env_setup(dict(env or {}), wrapper, wrapper_max_speed, beta,
+                                     normalize, shield_margin)
+    return _settings_record(probe, config, spec, params, wrapper, wrapper_max_speed, beta,
+                            normalize, shield_margin)
+
+
+def _read_config(folder: Path) -> dict[str, Any]:
+    """``folder/config.json`` ({} if there is none)."""
+    file = folder / "config.json"
+    return json.loads(file.read_text()) if file.is_file() else {}
 
 
 def _project_root() -> str:
@@ -221,7 +288,8 @@ def _checkpoint_steps(folder: Path) -> int:
 
 def find_checkpoint(path: str | Path) -> Path:
     """The RLlib checkpoint at ``path``: itself, or the newest of ``checkpoint/`` and
-    ``checkpoints/ppo_<n>_steps/`` in a run folder (last written, then most timesteps)."""
+    ``checkpoints/ppo_<n>_steps/`` in a run folder (last written, then most timesteps) saved by
+    the run its ``config.json`` records (the same ``run_id``, unless that predates the id)."""
     p = Path(path)
     if (p / CHECKPOINT_META).is_file():
         return p
@@ -230,6 +298,17 @@ def find_checkpoint(path: str | Path) -> Path:
     if not candidates:
         raise ResumeError(f"no RLlib checkpoint in {p} (no {CHECKPOINT}/ or "
                           "checkpoints/ppo_<n>_steps/ with a swarm_checkpoint.json)")
+    run_id = _read_config(p).get(RUN_ID)
+    if run_id is not None:  # only the run config.json records (None: recorded before the id)
+        ours = [c for c in candidates
+                if json.loads((c / CHECKPOINT_META).read_text()).get(RUN_ID) == run_id]
+        if not ours:
+            names = ", ".join(str(c.relative_to(p)) for c in candidates)
+            raise ResumeError(f"no RLlib checkpoint of the run {p / 'config.json'} records in "
+                              f"{p}: {names} {'was' if len(candidates) == 1 else 'were'} "
+                              "saved by another run (that run saved no checkpoint yet); run "
+                              "again without --resume")
+        candidates = ours
     return max(candidates, key=lambda c: ((c / CHECKPOINT_META).stat().st_mtime_ns,
                                           _checkpoint_steps(c)))
 
@@ -243,7 +322,8 @@ def _save_checkpoint(algo: Any, folder: Path, timesteps: int, iteration: int,
         shutil.rmtree(stale, ignore_errors=True)
     algo.save_to_path(str(tmp.resolve()))
     _write_json(tmp / "config.json", record)
-    _write_json(tmp / CHECKPOINT_META, {"timesteps": timesteps, "iteration": iteration})
+    _write_json(tmp / CHECKPOINT_META, {"timesteps": timesteps, "iteration": iteration,
+                                        RUN_ID: record.get(RUN_ID)})
     if folder.exists():
         os.replace(folder, old)
     os.replace(tmp, folder)
@@ -310,7 +390,8 @@ def train_rllib(
     Args:
         timesteps: robot transitions in total (counting those before a resume point); the
             last iteration may go past it (whole ``train_batch_size`` rollouts).
-        seed: RLlib's ``debugging(seed=...)`` (torch, numpy, the env runners' envs).
+        seed: RLlib's ``debugging(seed=...)`` (torch, numpy, the env runners' envs); a
+            resumed session's is :func:`agents.train.resume_seed` of it and the timesteps.
         env_runners: remote env runners (0: sample in the driver).
         out: output folder (module docstring).
         env: flat env keywords; wrapper, wrapper_max_speed, beta, shield_margin: as in
@@ -320,31 +401,47 @@ def train_rllib(
         resume: continue from a checkpoint folder or a run folder (True: ``out``).
         normalize: divide observations by :func:`~agents.rllib_env.observation_scale`.
         tensorboard: write ``out/tb/rllib_ppo_<k>``.
-        address: a Ray cluster to join (None: a local Ray); num_cpus: the local Ray's CPUs.
+        address: a Ray cluster to join (None: a local Ray); num_cpus: the local Ray's CPUs
+            (>= 1 and >= ``env_runners``; None: every core).
         verbose: 1 prints one line per iteration.
 
     Raises:
         TrainingInterrupted: after saving an interrupted run (``status`` ``"interrupted"``).
         ResumeError: nothing to resume, or a run that differs from these arguments.
     """
-    from agents.envs import make_env, wrapper_record
-    from agents.rllib_env import env_spec, observation_scale
-
     params = resolve_hyperparameters(hyperparameters)
     if not isinstance(timesteps, int) or timesteps < 1:
         raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     if not isinstance(env_runners, int) or env_runners < 0:
         raise ValueError(f"env_runners must be an integer >= 0, got {env_runners!r}")
+    if num_cpus is not None and (isinstance(num_cpus, bool) or not isinstance(num_cpus, int)
+                                 or num_cpus < 1):  # 0 would wait forever for a CPU
+        raise ValueError(f"num_cpus must be an integer >= 1 (or None: every core), got "
+                         f"{num_cpus!r}")
+    if num_cpus is not None and address is None and env_runners > num_cpus:
+        raise ValueError(f"env_runners {env_runners} need {env_runners} CPUs of the local Ray "
+                         f"(one each), num_cpus is {num_cpus}: RLlib would wait for them forever")
     if checkpoint_every < 0:
         raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every!r}")
     env_overrides = dict(env or {})
-    config = SwarmConfig().with_overrides(**env_overrides)
-    probe = make_env(config, wrapper, wrapper_max_speed, beta, shield=shield_margin is not None,
-                     shield_margin=shield_margin or DEFAULT_MARGIN)
-    scale = observation_scale(probe) if normalize else None
-    spec = env_spec(config, wrapper, wrapper_max_speed, beta, shield_margin,
-                    obs_scale=None if scale is None else scale.tolist())
-    out = Path(out)
+    config, probe, spec = _env_setup(env_overrides, wrapper, wrapper_max_speed, beta, normalize,
+                                     shield_margin)
+    settings = _settings_record(probe, config, spec, params, wrapper, wrapper_max_speed, beta,
+                                normalize, shield_margin)
+    out = check_out(out)
+    point, recorded, start_steps, run_seed, run_id = None, {}, 0, seed, new_run_id()
+    if resume is not None and resume is not False:
+        point = find_checkpoint(out if resume is True else resume)
+        recorded = json.loads((point / "config.json").read_text())
+        check_resume_config(recorded, settings, point, keys=RESUME_KEYS)
+        start_steps = _checkpoint_steps(point)
+        if start_steps >= timesteps:
+            raise ResumeError(f"--resume: {point} is already at {start_steps} timesteps >= "
+                              f"--timesteps {timesteps}; ask for a larger total")
+        run_seed = resume_seed(seed, start_steps)  # not the first session's episodes again
+        run_id = recorded.get(RUN_ID)  # None: a run recorded before the id existed
     record: dict[str, Any] = {
         "backend": "rllib",
         "algo": "ppo",
@@ -352,48 +449,49 @@ def train_rllib(
         "seed": seed,
         "env_runners": env_runners,
         "address": address,
-        "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
-        "shield": {"margin": shield_margin} if shield_margin is not None else None,
-        "env": config.to_dict(),
+        "wrapper": settings["wrapper"],
+        "shield": settings["shield"],
+        "env": settings["env"],
         "env_overrides": {k: list(v) if isinstance(v, tuple) else v
                           for k, v in env_overrides.items()},
         "hyperparameters": params,
-        "normalize": "scale" if normalize else None,
-        "obs_scale": spec["obs_scale"],
+        "normalize": settings["normalize"],
+        "obs_scale": settings["obs_scale"],
         "checkpoint_every": checkpoint_every,
         "checkpoint": CHECKPOINT,
+        RUN_ID: run_id,
         "status": "running",
         "versions": {**_versions(), "ray": _ray_version()},
         "command": list(sys.argv),
     }
-    point, start_steps = None, 0
-    if resume is not None and resume is not False:
-        point = find_checkpoint(out if resume is True else resume)
-        recorded = json.loads((point / "config.json").read_text())
-        check_resume_config({k: recorded.get(k) for k in RESUME_KEYS},
-                            {k: record.get(k) for k in RESUME_KEYS}, point)
-        start_steps = _checkpoint_steps(point)
-        if start_steps >= timesteps:
-            raise ResumeError(f"--resume: {point} is already at {start_steps} timesteps >= "
-                              f"--timesteps {timesteps}; ask for a larger total")
+    if point is not None:
         record["resumed_from"] = {"path": str(point), "timesteps": start_steps,
-                                  "status": recorded.get("status"),
+                                  "status": recorded.get("status"), "seed": run_seed,
                                   "previous": recorded.get("resumed_from")}
-    out.mkdir(parents=True, exist_ok=True)
-    tb_run = tensorboard_run(out / "tb", "rllib_ppo", resume=point is not None) if tensorboard \
-        else None
-    record["tensorboard"] = str(tb_run.relative_to(out)) if tb_run is not None else None
-    _write_json(out / "config.json", record)
 
     done, iteration, saved = start_steps, 0, []
-    interrupted, wall = False, 0.0
+    interrupted, wall, written = False, 0.0, False
     writer = None
     with ray_session(out, address, num_cpus, verbose):
-        algo = build_config(spec, params, seed, env_runners).build_algo()
+        # Ray, the algorithm and its restored state come first: a run that fails to start
+        # leaves ``out``'s run and config.json as they were (it adds only Ray's logs).
+        algo = build_config(spec, params, run_seed, env_runners).build_algo()
         try:
             if point is not None:
                 algo.restore_from_path(str(point.resolve()))
                 iteration = int(json.loads((point / CHECKPOINT_META).read_text())["iteration"])
+            out.mkdir(parents=True, exist_ok=True)
+            if point is None:  # a fresh run replaces the run recorded in out (agents.train)
+                before = _read_config(out)
+                removed = remove_previous_run(out)
+                if removed:
+                    record["previous_run"] = {"status": before.get("status"),
+                                              RUN_ID: before.get(RUN_ID), "removed": removed}
+            tb_run = tensorboard_run(out / "tb", "rllib_ppo", resume=point is not None) \
+                if tensorboard else None
+            record["tensorboard"] = str(tb_run.relative_to(out)) if tb_run is not None else None
+            _write_json(out / "config.json", record)
+            written = True
             if tb_run is not None:
                 from torch.utils.tensorboard import SummaryWriter
 
@@ -415,8 +513,9 @@ def train_rllib(
                               f"{result.get('time_this_iter_s', 0):.1f} s", flush=True)
                     if next_checkpoint is not None and done >= next_checkpoint:
                         record["timesteps_done"] = done
-                        _save_checkpoint(algo, out / "checkpoints" / f"ppo_{done}_steps", done,
-                                         iteration, record)
+                        with _signals_postponed():
+                            _save_checkpoint(algo, out / "checkpoints" / f"ppo_{done}_steps",
+                                             done, iteration, record)
                         next_checkpoint = (done // checkpoint_every + 1) * checkpoint_every
             except KeyboardInterrupt:
                 interrupted = True
@@ -438,8 +537,9 @@ def train_rllib(
                 saved.append(_save_checkpoint(algo, out / CHECKPOINT, done, iteration, record))
                 _write_json(out / "config.json", record)
         except Exception as err:
-            record.update(status="failed", error=f"{type(err).__name__}: {err}")
-            _write_json(out / "config.json", record)
+            if written:
+                record.update(status="failed", error=f"{type(err).__name__}: {err}")
+                _write_json(out / "config.json", record)
             raise
         finally:
             if writer is not None:

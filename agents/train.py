@@ -11,9 +11,9 @@ file                        contents
                             ``--normalize`` (the default); the evaluation applies them
 ``config.json``             algo, timesteps, seed, n_envs, wrapper (mode, U, β, derived tuning),
                             the full env config (``SwarmConfig.to_dict()``), hyperparameters,
-                            wall time, steps/s, versions; written at the start (``status``
-                            ``"running"``) and completed at the end (``"done"``, or
-                            ``"interrupted"``, or ``"failed"`` with the error)
+                            wall time, steps/s, versions, the ``run_id``; written when the
+                            run starts (``status`` ``"running"``) and completed at the end
+                            (``"done"``, or ``"interrupted"``, or ``"failed"`` with the error)
 ``checkpoints/``            ``ALGO_<timesteps>_steps.zip`` every ``--checkpoint-every`` steps
                             (and ``ALGO_vecnormalize_<timesteps>_steps.pkl`` when normalizing,
                             with a copy of ``config.json`` so a checkpoint evaluates as is)
@@ -26,6 +26,18 @@ file                        contents
 Every file is written to a temporary name and renamed, so an interrupt never leaves a truncated
 model, statistics file or checkpoint; a checkpoint's statistics are written before its model,
 so a checkpoint zip always has its ``.pkl``.
+
+**One run per folder.** Every option is checked, and the vector env and the model are built,
+before ``--out`` is touched: a rejected command (exit 2) leaves the folder as it was. A fresh
+run (no ``--resume``) then *replaces* the run recorded in ``--out``: it removes that run's
+``model.zip``, statistics, replay buffer and checkpoints (either backend's;
+:func:`previous_run_files`; TensorBoard's ``tb/`` stays) before writing its ``config.json``,
+which lists them in ``previous_run``, so no file of another run is ever paired with this
+run's ``config.json`` — neither by ``--resume`` nor by an evaluation, even if the run is killed
+before it saves. Each fresh run draws a ``run_id``, kept by its resumes and saved in its models
+(and RLlib checkpoints); ``--resume`` takes only a model of the run its ``config.json`` records
+(a folder's others are skipped, an explicit PATH of another run is an error). Move a run you
+want to keep elsewhere before starting another one in its folder.
 
 **Interrupts.** Ctrl-C (SIGINT) or SIGTERM during training stops ``learn`` and saves the run as
 it is, then ``python -m agents.train`` exits with 130 (SIGINT) or 143 (SIGTERM), no traceback:
@@ -68,7 +80,8 @@ collecting it.
 ``PATH``                    resumes from
 ==========================  ==================================================================
 (none)                      the newest (last written) of ``--out``'s ``model.zip`` and
-                            ``checkpoints/ALGO_<n>_steps.zip``
+                            ``checkpoints/ALGO_<n>_steps.zip`` of the run its ``config.json``
+                            records (``run_id``)
 a folder                    the newest of those in that folder (or in it, if it is
                             a ``checkpoints/`` folder)
 ``ALGO_<n>_steps.zip``      that checkpoint, with its ``ALGO_vecnormalize_<n>_steps.pkl``
@@ -188,11 +201,13 @@ import os
 import platform
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
+import uuid
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
@@ -278,6 +293,11 @@ RESUME_KEYS: tuple[str, ...] = ("algo", "n_envs", "wrapper", "env", "hyperparame
                                 "normalize", "normalize_reward", "clip_obs", "shield",
                                 "vec_env")
 _CHECKPOINT_ZIP = re.compile(r"^(?P<algo>ppo|sac|td3)_(?P<steps>\d+)_steps\.zip$")
+# A run's identity: config.json's ``run_id``, drawn by a fresh run and kept by its resumes; the
+# SB3 model carries it as an attribute (saved in every zip's ``data``), an RLlib checkpoint in
+# its swarm_checkpoint.json. A resume takes only a model of the run its config.json records.
+RUN_ID = "run_id"
+RUN_ID_ATTRIBUTE = "swarm_run_id"
 
 
 @dataclass(frozen=True)
@@ -292,16 +312,34 @@ class ResumePoint:
     replay_buffer: Path | None = None
 
 
+def _model_data(path: Path) -> dict[str, Any]:
+    """The ``data`` entry of an SB3 zip (its JSON attributes; no torch needed)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+        int(data["num_timesteps"])
+    except (zipfile.BadZipFile, KeyError, ValueError, TypeError) as err:
+        raise ResumeError(f"--resume: {path} is not an SB3 model zip ({err})") from None
+    return data
+
+
 def _model_timesteps(path: Path) -> int:
-    """``num_timesteps`` of an SB3 zip, read from its ``data`` entry (no torch needed)."""
+    """``num_timesteps`` of an SB3 zip: its checkpoint name's, else its ``data`` entry's."""
     match = _CHECKPOINT_ZIP.match(path.name)
     if match:
         return int(match["steps"])
-    try:
-        with zipfile.ZipFile(path) as z:
-            return int(json.loads(z.read("data"))["num_timesteps"])
-    except (zipfile.BadZipFile, KeyError, ValueError) as err:
-        raise ResumeError(f"--resume: {path} is not an SB3 model zip ({err})") from None
+    return int(_model_data(path)["num_timesteps"])
+
+
+def _model_run_id(path: Path) -> str | None:
+    """The :data:`RUN_ID` of the run that saved an SB3 zip (None: saved before the id existed)."""
+    value = _model_data(path).get(RUN_ID_ATTRIBUTE)
+    return value if isinstance(value, str) else None
+
+
+def new_run_id() -> str:
+    """A fresh run's id (``config.json``'s ``run_id``), kept by every resume of it."""
+    return uuid.uuid4().hex  # os.urandom: no generator of the run is drawn from
 
 
 def _resume_candidates(folder: Path) -> list[Path]:
@@ -312,13 +350,33 @@ def _resume_candidates(folder: Path) -> list[Path]:
     return found
 
 
+def _config_beside(model: Path) -> Path | None:
+    """The ``config.json`` of the run that saved ``model``: beside it, or beside a checkpoint's
+    ``checkpoints/`` folder."""
+    dirs = [model.parent] + ([model.parent.parent] if _CHECKPOINT_ZIP.match(model.name) else [])
+    return next((d / "config.json" for d in dirs if (d / "config.json").is_file()), None)
+
+
+def _of_its_run(model: Path) -> bool:
+    """Whether ``model`` was saved by the run its ``config.json`` records (the same
+    ``run_id``; a ``config.json`` recorded before the id existed takes any model: there is
+    nothing to tell them apart by)."""
+    from agents.policy import load_config
+
+    config_path = _config_beside(model)
+    recorded = (load_config(config_path.parent) or {}).get(RUN_ID) if config_path else None
+    return recorded is None or _model_run_id(model) == recorded
+
+
 def find_resume_point(path: str | Path) -> ResumePoint:
     """The point ``--resume`` continues from: ``path`` itself, or the newest model in a folder.
 
     In a folder, the candidates are its ``model.zip`` and ``ALGO_<n>_steps.zip`` checkpoints (in
-    it or in its ``checkpoints/``); the newest is the last written (then the most timesteps).
-    The statistics and, for a ``model.zip``, the replay buffer are the files saved with it.
-    Raises :class:`ResumeError` when there is nothing to resume or a required file is missing.
+    it or in its ``checkpoints/``) saved by the run its ``config.json`` records (the same
+    ``run_id``); the newest is the last written (then the most timesteps). The statistics and,
+    for a ``model.zip``, the replay buffer are the files saved with it. Raises
+    :class:`ResumeError` when there is nothing to resume, a required file is missing, or the
+    model is another run's (a ``run_id`` other than its ``config.json``'s).
     """
     from agents.policy import load_config, vecnormalize_file
 
@@ -328,18 +386,28 @@ def find_resume_point(path: str | Path) -> ResumePoint:
         if not candidates:
             raise ResumeError(f"--resume: nothing to resume in {target} (no model.zip and no "
                               "checkpoints/ALGO_<n>_steps.zip)")
-        target = max(candidates, key=lambda p: (p.stat().st_mtime_ns, _model_timesteps(p)))
+        ours = [p for p in candidates if _of_its_run(p)]
+        if not ours:
+            names = ", ".join(sorted(str(p.relative_to(target)) for p in candidates))
+            were = "was" if len(candidates) == 1 else "were"
+            raise ResumeError(f"--resume: nothing to resume in {target}: {names} {were} saved "
+                              "by another run than the one its config.json records (which "
+                              "saved no model yet); run again without --resume")
+        target = max(ours, key=lambda p: (p.stat().st_mtime_ns, _model_timesteps(p)))
     elif not target.is_file():
         raise ResumeError(f"--resume: {target} is neither a model zip nor a run folder")
     timesteps = _model_timesteps(target)
     is_checkpoint = _CHECKPOINT_ZIP.match(target.name) is not None
-    config_dirs = [target.parent] + ([target.parent.parent] if is_checkpoint else [])
-    config_path = next((d / "config.json" for d in config_dirs if (d / "config.json").is_file()),
-                       None)
+    config_path = _config_beside(target)
     if config_path is None:
         raise ResumeError(f"--resume: no config.json beside {target}: cannot check that the "
                           "run is the same")
     config = load_config(config_path.parent) or {}
+    if not _of_its_run(target):
+        raise ResumeError(f"--resume: {target} was saved by another run than the one "
+                          f"{config_path} records (run_id {config[RUN_ID]}), so that config "
+                          "does not describe it; resume a model of that run, or run again "
+                          "without --resume")
     normalized = bool(config.get("normalize") or config.get("normalize_reward"))
     stats = vecnormalize_file(target) if normalized else None
     if normalized and stats is None:
@@ -355,41 +423,60 @@ def find_resume_point(path: str | Path) -> ResumePoint:
                        vecnormalize=stats, replay_buffer=buffer)
 
 
-def _flatten(value: Any, prefix: str) -> dict[str, Any]:
-    if isinstance(value, dict):
-        out: dict[str, Any] = {}
-        for key, item in value.items():
-            out.update(_flatten(item, f"{prefix}.{key}" if prefix else str(key)))
-        return out or {prefix: {}}
-    return {prefix: value}
+class _Unset:
+    """A ``config.json`` entry one record has and the other lacks."""
+
+    def __repr__(self) -> str:
+        return "unset"
 
 
-def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],
-                        where: str | Path) -> None:
-    """ValueError naming the first :data:`RESUME_KEYS` entry where ``current`` differs.
+UNSET = _Unset()
 
-    Both are ``config.json`` records; nested entries are named by their dotted path
-    (``env.episode.max_steps``).
+
+def _differences(old: Any, new: Any, key: str) -> list[tuple[str, Any, Any]]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        found: list[tuple[str, Any, Any]] = []
+        for k in dict.fromkeys([*old, *new]):
+            found += _differences(old.get(k, UNSET), new.get(k, UNSET),
+                                  f"{key}.{k}" if key else str(k))
+        return found
+    return [] if old == new else [(key, old, new)]
+
+
+def config_differences(recorded: dict[str, Any], current: dict[str, Any],
+                       keys: Sequence[str] = RESUME_KEYS) -> list[tuple[str, Any, Any]]:
+    """``(key, recorded value, current value)`` wherever two ``config.json`` records differ in
+    ``keys``, in order; nested entries are named by their dotted path
+    (``env.episode.max_steps``) down to where the values stop being two dicts, so a value set
+    on one side only is named with both values (``shield``: ``{'margin': 0.05}`` vs ``None``),
+    and an entry only one side has is :data:`UNSET` on the other. A record saved before an env
+    field or ``vec_env`` existed reads with their defaults.
     """
-    def flat(record: dict[str, Any]) -> dict[str, Any]:
+    def normal(record: dict[str, Any]) -> dict[str, Any]:
         record = dict(record)
         if isinstance(record.get("env"), dict):  # saved before a field was added: its default
             record["env"] = SwarmConfig.current_dict(record["env"])
         record.setdefault("vec_env", VEC_ENV_BEFORE_THE_KEY)  # saved before the choice existed
-        plain = json.loads(json.dumps({k: record.get(k) for k in RESUME_KEYS}))
-        return _flatten(plain, "")
+        return json.loads(json.dumps({k: record.get(k) for k in keys}))
 
-    old, new = flat(recorded), flat(current)
-    missing = object()
-    differing = [k for k in dict.fromkeys([*old, *new])
-                 if old.get(k, missing) != new.get(k, missing)]
+    return _differences(normal(recorded), normal(current), "")
+
+
+def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],
+                        where: str | Path, keys: Sequence[str] = RESUME_KEYS) -> None:
+    """ResumeError naming the first ``keys`` entry (default :data:`RESUME_KEYS`) where
+    ``current`` differs from ``recorded`` (:func:`config_differences`).
+
+    Both are ``config.json`` records.
+    """
+    differing = config_differences(recorded, current, keys)
     if differing:
-        key = differing[0]
-        more = f" (and {len(differing) - 1} more: {differing[1:]})" if len(differing) > 1 else ""
+        key, old, new = differing[0]
+        rest = [k for k, _, _ in differing[1:]]
+        more = f" (and {len(rest)} more: {rest})" if rest else ""
         raise ResumeError(
-            f"--resume: {key} is {new.get(key, 'unset')!r} here but "
-            f"{old.get(key, 'unset')!r} in the run being resumed ({where}){more}; "
-            "give the same options as that run"
+            f"--resume: {key} is {new!r} here but {old!r} in the run being resumed "
+            f"({where}){more}; give the same options as that run"
         )
 
 
@@ -454,6 +541,30 @@ def _signals_deferred() -> Iterator[None]:
             signal.signal(s, old)
 
 
+@contextlib.contextmanager
+def _signals_postponed() -> Iterator[None]:
+    """SIGINT/SIGTERM during the block take effect once it ends, so a checkpoint written during
+    training is written whole (a signal inside torch's zip writer raised a ``RuntimeError``
+    instead of the interrupt, and the run was recorded as failed)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
+    if caught:  # what the signal would have done during the block
+        handler = previous[caught[0]]
+        if callable(handler):
+            handler(caught[0], None)
+        elif handler == signal.SIG_DFL:
+            signal.raise_signal(caught[0])
+
+
 def _atomic(path: Path, write: Callable[[Any], None]) -> Path:
     """Write ``path`` through ``write(binary file handle)`` to a temporary name, then rename it."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -487,10 +598,11 @@ def _checkpoint_callback(save_freq: int, folder: Path, prefix: str, offset_calls
             if (offset_calls + self.n_calls) % self.save_freq:
                 return True
             vec_normalize = self.model.get_vec_normalize_env()
-            if self.save_vecnormalize and vec_normalize is not None:
-                _save_vecnormalize(vec_normalize, Path(self._checkpoint_path("vecnormalize_",
-                                                                             extension="pkl")))
-            _atomic(Path(self._checkpoint_path(extension="zip")), self.model.save)
+            with _signals_postponed():
+                if self.save_vecnormalize and vec_normalize is not None:
+                    _save_vecnormalize(vec_normalize, Path(self._checkpoint_path(
+                        "vecnormalize_", extension="pkl")))
+                _atomic(Path(self._checkpoint_path(extension="zip")), self.model.save)
             return True
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -683,6 +795,109 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+def check_out(out: str | Path) -> Path:
+    """``out`` as a Path; ValueError naming ``--out`` if it, or a folder it would be made in,
+    is a file (checked before anything is built or written)."""
+    out = Path(out)
+    for where in (out, *out.parents):
+        if where.exists():
+            if where.is_dir():
+                break
+            raise ValueError(f"--out {out} is a file, not a folder" if where == out else
+                             f"--out {out}: {where} is a file, not a folder")
+    return out
+
+
+def check_ppo_rollout(params: dict[str, Any], n_envs: int, n_robots: int) -> None:
+    """ValueError naming the option unless SB3's PPO takes this rollout: it normalizes the
+    advantages over the rollout and each mini-batch, so both need 2 transitions or more (SB3
+    asserts it, with a traceback)."""
+    rollout = params["n_steps"] * n_envs * n_robots
+    if rollout < 2:
+        raise ValueError(
+            f"hyperparameter n_steps (--n-steps) {params['n_steps']} gives a PPO rollout of "
+            f"{rollout} transition (n_steps × --n-envs {n_envs} × --n-robots {n_robots}); PPO "
+            "normalizes the advantages over the rollout and needs at least 2")
+    if params["batch_size"] < 2:
+        raise ValueError(f"hyperparameter batch_size (--batch-size) must be >= 2 for ppo (it "
+                         f"normalizes the advantages per mini-batch), got "
+                         f"{params['batch_size']}")
+
+
+def _settings_record(algo: str, n_envs: int, wrapper: dict[str, Any], config: SwarmConfig,
+                     params: dict[str, Any], normalize: bool, normalize_reward: bool,
+                     clip_obs: float, shield_margin: float | None,
+                     vec_env: str | None) -> dict[str, Any]:
+    """The :data:`RESUME_KEYS` entries (and ``backend``) of a run's ``config.json``."""
+    return {"backend": "sb3", "algo": algo, "n_envs": n_envs, "wrapper": wrapper,
+            "env": config.to_dict(), "hyperparameters": params, "normalize": normalize,
+            "normalize_reward": normalize_reward,
+            "clip_obs": clip_obs if normalize else None,
+            "shield": {"margin": shield_margin} if shield_margin is not None else None,
+            "vec_env": vec_env}
+
+
+def run_settings(algo: str = "ppo", n_envs: int = 4, wrapper: str = "pso",
+                 env: dict[str, Any] | None = None, *, wrapper_max_speed: float | None = None,
+                 beta: float = 0.9, hyperparameters: dict[str, Any] | None = None,
+                 normalize: bool = True, normalize_reward: bool | None = None,
+                 clip_obs: float = 10.0, shield_margin: float | None = None,
+                 vec_env: str | None = "batched") -> dict[str, Any]:
+    """What :func:`train` with these arguments records under :data:`RESUME_KEYS` (and
+    ``backend``): the settings a resumed run must match, and what :mod:`agents.compare`
+    checks a kept run against. Nothing is built but a probe env."""
+    from agents.envs import make_env, wrapper_record
+
+    algo = algo.lower()
+    params = resolve_hyperparameters(algo, hyperparameters)
+    if normalize_reward is None:
+        normalize_reward = bool(normalize) and algo == "ppo"
+    config = SwarmConfig().with_overrides(**dict(env or {}))
+    probe = make_env(config, wrapper, wrapper_max_speed, beta, shield=shield_margin is not None,
+                     shield_margin=shield_margin or DEFAULT_MARGIN)
+    return _settings_record(algo, n_envs, wrapper_record(probe, wrapper, wrapper_max_speed, beta),
+                            config, params, bool(normalize), bool(normalize_reward), clip_obs,
+                            shield_margin, vec_env)
+
+
+_SAVED_CHECKPOINT_FILE = re.compile(r"^(ppo|sac|td3)_(vecnormalize_)?\d+_steps\.(zip|pkl)$")
+_SAVED_CHECKPOINT_DIR = re.compile(r"^ppo_\d+_steps$")  # agents.rllib's
+
+
+def previous_run_files(out: Path) -> list[Path]:
+    """The files a run of either backend saved in ``out`` that pair with its ``config.json``:
+    ``model.zip``, its statistics and replay buffer, SB3's ``checkpoints/ALGO_<n>_steps.zip``
+    (and ``.pkl``), RLlib's ``checkpoint/`` and ``checkpoints/ppo_<n>_steps/``, and the copy
+    ``checkpoints/config.json``. TensorBoard's ``tb/`` and Ray's ``ray/``, ``rllib/`` are logs,
+    not among them."""
+    from agents.policy import VECNORMALIZE_FILE
+    from agents.rllib import CHECKPOINT, CHECKPOINT_META
+
+    found = [out / name for name in ("model.zip", VECNORMALIZE_FILE, REPLAY_BUFFER_FILE)
+             if (out / name).is_file()]
+    if (out / CHECKPOINT / CHECKPOINT_META).is_file():
+        found.append(out / CHECKPOINT)
+    folder = out / "checkpoints"
+    for p in sorted(folder.iterdir()) if folder.is_dir() else []:
+        if (p.is_file() and (_SAVED_CHECKPOINT_FILE.match(p.name) or p.name == "config.json")
+                or _SAVED_CHECKPOINT_DIR.match(p.name) and (p / CHECKPOINT_META).is_file()):
+            found.append(p)
+    return found
+
+
+def remove_previous_run(out: Path) -> list[str]:
+    """Delete :func:`previous_run_files` (a fresh run in ``out`` does, once it is built); the
+    paths removed, relative to ``out``."""
+    removed = []
+    for p in previous_run_files(out):
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+        removed.append(str(p.relative_to(out)))
+    return removed
+
+
 def train(
     algo: str = "ppo",
     timesteps: int = 100_000,
@@ -716,7 +931,8 @@ def train(
         seed: seeds python/numpy/torch, the model's action space and the envs (copy i: seed + i).
         n_envs: env copies stepped in this process (each gives ``n_robots`` slots).
         wrapper: ``"pso"`` (default), ``"clip"`` or ``"none"`` (see :func:`agents.envs.make_env`).
-        out: output folder.
+        out: output folder; a fresh run replaces the run recorded there (module docstring,
+            *One run per folder*).
         env: flat env keywords (``n_robots``, ``dt``, ``max_steps``, ...); default the env's own.
         wrapper_max_speed, beta: VelocityBounds' desired max speed U (default 0.9 × the robot's
             max speed) and β.
@@ -753,7 +969,7 @@ def train(
     params = resolve_hyperparameters(algo, hyperparameters)
     if not isinstance(timesteps, int) or timesteps < 1:
         raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
-    for name, value, least in (("seed", seed, 0), ("threads", threads, 1)):
+    for name, value, least in (("seed", seed, 0), ("n_envs", n_envs, 1), ("threads", threads, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
             raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     if checkpoint_every < 0:
@@ -768,11 +984,13 @@ def train(
                          "(install the rl extra, or pass --no-tensorboard)")
     env_overrides = dict(env or {})
     config = SwarmConfig().with_overrides(**env_overrides)
+    if algo == "ppo":
+        check_ppo_rollout(params, n_envs, config.n_robots)
     shield = {"shield": shield_margin is not None, "shield_margin": shield_margin or DEFAULT_MARGIN}
     if vec_env is not None and vec_env not in VEC_ENVS:
         raise ValueError(f"vec_env must be one of {list(VEC_ENVS)}, got {vec_env!r}")
     probe = make_env(config, wrapper, wrapper_max_speed, beta, **shield)  # validates it now
-    out = Path(out)
+    out = check_out(out)
     point = None
     if resume is not None and resume is not False:
         point = find_resume_point(out if resume is True else resume)
@@ -780,16 +998,12 @@ def train(
             vec_env = point.config.get("vec_env", VEC_ENV_BEFORE_THE_KEY)
     if vec_env is None:
         vec_env = "batched"
+    settings = _settings_record(
+        algo, n_envs, wrapper_record(probe, wrapper, wrapper_max_speed, beta), config, params,
+        normalize, normalize_reward, clip_obs, shield_margin, vec_env)
     if point is not None:
         n_slots = n_envs * config.n_robots
-        check_resume_config(point.config, {
-            "algo": algo, "n_envs": n_envs,
-            "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
-            "env": config.to_dict(), "hyperparameters": params, "normalize": normalize,
-            "normalize_reward": normalize_reward, "clip_obs": clip_obs if normalize else None,
-            "shield": {"margin": shield_margin} if shield_margin is not None else None,
-            "vec_env": vec_env,
-        }, point.config_path)
+        check_resume_config(point.config, settings, point.config_path)
         if point.timesteps >= timesteps:
             cut = " (a run interrupted after collecting them: its last update may be cut " \
                 "short; run again without --resume to train it whole)" if point.config.get(
@@ -801,17 +1015,15 @@ def train(
             raise ResumeError(f"--resume: {point.model} has {point.timesteps} timesteps, not a "
                               f"multiple of the {n_slots} slots")
 
+    # Build the vector env and the model before anything in ``out`` is touched: a command
+    # rejected here (by SB3, the env or the statistics file) leaves the folder as it was.
     import torch
     from stable_baselines3.common.callbacks import ProgressBarCallback
     from stable_baselines3.common.utils import set_random_seed
 
-    torch.set_num_threads(threads)
-    out.mkdir(parents=True, exist_ok=True)
-    from agents.policy import VECNORMALIZE_FILE
+    from agents.policy import VECNORMALIZE_FILE, load_config
 
-    if point is None:  # never pair another run's files with model.zip; a resumed run's model.zip
-        for stale in (VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):  # and files are its own earlier state
-            (out / stale).unlink(missing_ok=True)
+    torch.set_num_threads(threads)
     vec_name = vec_env
     if vec_name == "batched":
         from agents.vec_env import BatchedVecEnv
@@ -822,42 +1034,64 @@ def train(
     else:
         vec_env = make_vec_env(
             lambda: make_env(config, wrapper, wrapper_max_speed, beta, **shield), n_envs)
-    stats_file = None
-    if normalize or normalize_reward:
-        from stable_baselines3.common.vec_env import VecNormalize
+    try:
+        stats_file = None
+        if normalize or normalize_reward:
+            from stable_baselines3.common.vec_env import VecNormalize
 
-        stats_file = VECNORMALIZE_FILE
-        with warnings.catch_warnings():  # SB3 probes render_mode again, SuperSuit lacks it
-            warnings.filterwarnings("ignore", message="The `render_mode` attribute is not defined")
-            if point is not None:
-                vec_env = VecNormalize.load(str(point.vecnormalize), vec_env)
-                vec_env.training = True
-            else:
-                vec_env = VecNormalize(vec_env, norm_obs=normalize, norm_reward=normalize_reward,
-                                       clip_obs=clip_obs, gamma=params["gamma"])
+            stats_file = VECNORMALIZE_FILE
+            with warnings.catch_warnings():  # SB3 probes render_mode again, SuperSuit lacks it
+                warnings.filterwarnings("ignore",
+                                        message="The `render_mode` attribute is not defined")
+                if point is not None:
+                    vec_env = VecNormalize.load(str(point.vecnormalize), vec_env)
+                    vec_env.training = True
+                else:
+                    vec_env = VecNormalize(vec_env, norm_obs=normalize,
+                                           norm_reward=normalize_reward, clip_obs=clip_obs,
+                                           gamma=params["gamma"])
 
-    start_steps = point.timesteps if point else 0
-    run_seed = resume_seed(seed, start_steps) if point else seed
-    set_random_seed(run_seed)
-    if point is None:
-        kwargs = {k: v for k, v in params.items() if k != "net_arch"}
-        kwargs["policy_kwargs"] = {"net_arch": list(params["net_arch"])}
-        model = _algo_class(algo)(
-            "MlpPolicy",
-            vec_env,
-            seed=None,  # SuperSuit's vec env cannot take SB3's seed; seeded below
-            device="cpu",
-            verbose=verbose,
-            **kwargs,
-        )
-    else:  # weights, optimizer state and num_timesteps; load() forces an env reset
-        model = _algo_class(algo).load(point.model, env=vec_env, device="cpu", verbose=verbose)
-        if point.replay_buffer is not None:
-            model.load_replay_buffer(point.replay_buffer)
-    model.action_space.seed(run_seed)
-    vec_env.seed(run_seed)  # applied at learn()'s first reset
-    tb_run = tensorboard_run(out / "tb", algo, resume=point is not None) if tensorboard else None
-    model.set_logger(sb3_logger(out, tb_run, verbose))
+        start_steps = point.timesteps if point else 0
+        run_seed = resume_seed(seed, start_steps) if point else seed
+        set_random_seed(run_seed)
+        if point is None:
+            kwargs = {k: v for k, v in params.items() if k != "net_arch"}
+            kwargs["policy_kwargs"] = {"net_arch": list(params["net_arch"])}
+            model = _algo_class(algo)(
+                "MlpPolicy",
+                vec_env,
+                seed=None,  # SuperSuit's vec env cannot take SB3's seed; seeded below
+                device="cpu",
+                verbose=verbose,
+                **kwargs,
+            )
+        else:  # weights, optimizer state and num_timesteps; load() forces an env reset
+            model = _algo_class(algo).load(point.model, env=vec_env, device="cpu",
+                                           verbose=verbose)
+            if point.replay_buffer is not None:
+                model.load_replay_buffer(point.replay_buffer)
+        model.action_space.seed(run_seed)
+        vec_env.seed(run_seed)  # applied at learn()'s first reset
+        run_id = point.config.get(RUN_ID) if point is not None else new_run_id()
+        if run_id is not None:  # None: a run recorded before the id existed, resumed
+            setattr(model, RUN_ID_ATTRIBUTE, run_id)  # saved in every zip of the run
+
+        # A fresh run replaces the run recorded in ``out``: its models, statistics and
+        # checkpoints go, so none of them can be taken for this run's (module docstring).
+        out.mkdir(parents=True, exist_ok=True)
+        previous = None
+        if point is None:
+            before = load_config(out) or {}
+            removed = remove_previous_run(out)
+            if removed:
+                previous = {"status": before.get("status"), RUN_ID: before.get(RUN_ID),
+                            "removed": removed}
+        tb_run = tensorboard_run(out / "tb", algo, resume=point is not None) if tensorboard \
+            else None
+        model.set_logger(sb3_logger(out, tb_run, verbose))
+    except BaseException:
+        vec_env.close()
+        raise
 
     record: dict[str, Any] = {
         "algo": algo,
@@ -865,8 +1099,8 @@ def train(
         "seed": seed,
         "n_envs": n_envs,
         "n_slots": vec_env.num_envs,
-        "wrapper": wrapper_record(probe, wrapper, wrapper_max_speed, beta),
-        "shield": {"margin": shield_margin} if shield_margin is not None else None,
+        "wrapper": settings["wrapper"],
+        "shield": settings["shield"],
         "vec_env": vec_name,
         "env": config.to_dict(),
         "env_overrides": {k: list(v) if isinstance(v, tuple) else v
@@ -874,16 +1108,19 @@ def train(
         "hyperparameters": params,
         "normalize": normalize,
         "normalize_reward": normalize_reward,
-        "clip_obs": clip_obs if normalize else None,
+        "clip_obs": settings["clip_obs"],
         "vecnormalize": stats_file,
         "checkpoint_every": checkpoint_every,
         "backend": "sb3",
         "tensorboard": str(tb_run.relative_to(out)) if tb_run is not None else None,
         "model": "model.zip",
+        RUN_ID: run_id,
         "status": "running",
         "versions": _versions(),
         "command": list(sys.argv),
     }
+    if previous is not None:
+        record["previous_run"] = previous
     if point is not None:
         record["resumed_from"] = {
             "path": str(point.model),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -105,5 +106,69 @@ def test_a_run_saved_before_a_config_field_existed_is_the_same_run(tmp_path: Pat
     assert _run_state(tmp_path, expected) == "done"
     old["env"]["sensor"]["range"] = 2.0
     (tmp_path / "config.json").write_text(json.dumps({**old, "status": "done"}))
-    with pytest.raises(ConfigError, match="env="):
+    with pytest.raises(ConfigError, match=r"env\.sensor\.range=2\.0, this comparison asks 3\.0"):
         _run_state(tmp_path, expected)
+
+
+def test_a_kept_run_trained_with_other_settings_is_refused(tmp_path: Path) -> None:
+    """A finished run in the comparison's folder trained with other settings than the
+    comparison passes (here: the clip wrapper, 1 env copy, γ 0.5, no normalization) is refused,
+    naming the first field, not kept; so is any one setting the trainer's resume compares."""
+    from agents.compare import _expected_record, _run_state
+    from agents.train import train
+
+    out = tmp_path / "cmp"
+    folder = out / "runs" / "sb3_ppo" / "seed_0"
+    train("ppo", 10, 0, 1, "clip", folder, {"n_robots": 2, "max_steps": 5},
+          hyperparameters={"gamma": 0.5, "n_steps": 8, "batch_size": 16}, normalize=False,
+          progress_bar=False, verbose=0)
+    cfg = _cfg(seeds=1, timesteps=10, repeats=1, env={"n_robots": 2, "max_steps": 5})
+    with pytest.raises(ConfigError, match=r"seed_0 holds a run with n_envs=1, this comparison "
+                                          r"asks 4"):
+        compare(cfg, out)
+    assert not (out / "eval").exists()
+    # each setting alone, on the record the comparison expects
+    expected = _expected_record(cfg, "sb3_ppo", 0)
+    assert set(expected) == {"backend", "algo", "timesteps", "seed", "n_envs", "wrapper", "env",
+                             "hyperparameters", "normalize", "normalize_reward", "clip_obs",
+                             "shield"}
+    for key, value, named in (("wrapper", {**expected["wrapper"], "mode": "clip"}, "wrapper.mode"),
+                              ("hyperparameters", {**expected["hyperparameters"], "gamma": 0.5},
+                               "hyperparameters.gamma"),
+                              ("normalize", False, "normalize"),
+                              ("normalize_reward", False, "normalize_reward"),
+                              ("clip_obs", 5.0, "clip_obs"),
+                              ("shield", {"margin": 0.01}, "shield")):
+        (tmp_path / "config.json").write_text(json.dumps({**expected, key: value,
+                                                          "status": "done"}))
+        with pytest.raises(ConfigError, match=rf"holds a run with {re.escape(named)}="):
+            _run_state(tmp_path, expected)
+    # the vector env is the run's own (a resumed run keeps it): either is the comparison's run
+    for vec_env in ("batched", "supersuit"):
+        (tmp_path / "config.json").write_text(json.dumps({**expected, "vec_env": vec_env,
+                                                          "status": "done"}))
+        assert _run_state(tmp_path, expected) == "done"
+
+
+def test_the_committed_comparison_keeps_its_runs() -> None:
+    """``results/compare``'s training runs are the runs its command asks for (README: the same
+    command skips everything already trained), under the full settings check."""
+    from agents.compare import _expected_record, _run_state, run_dir
+
+    root = Path(__file__).resolve().parents[1] / "results" / "compare"
+    if not (root / "compare.json").is_file():
+        pytest.skip("no committed comparison")
+    c = json.loads((root / "compare.json").read_text())["config"]
+    algos = tuple(a for a in c["algos"] if a != "rllib_ppo" or _has_rllib())
+    cfg = CompareConfig(algos=algos, seeds=c["seeds"], timesteps=c["timesteps"],
+                        env=c["env_overrides"], env_runners=c["env_runners"])
+    for algo in cfg.algos:
+        for seed in range(c["algo_seeds"][algo]):
+            assert _run_state(run_dir(root, algo, seed), _expected_record(cfg, algo, seed)) \
+                == "done", (algo, seed)
+
+
+def _has_rllib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("ray") is not None

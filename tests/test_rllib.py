@@ -4,6 +4,7 @@ resume → ``baselines.evaluate --model`` on a local Ray with 2 CPUs (files in t
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -156,6 +157,7 @@ def test_tiny_rllib_train_checkpoint_resume_evaluate(tmp_path: Path):
     import ray
 
     from agents.rllib import find_checkpoint, ray_session, train_rllib
+    from agents.train import resume_seed
     from baselines.evaluate import main as evaluate_main
 
     out = tmp_path / "run"
@@ -176,12 +178,32 @@ def test_tiny_rllib_train_checkpoint_resume_evaluate(tmp_path: Path):
         assert len(steps) >= 2 and all(s >= 256 for s in steps)
         resumed = train_rllib(900, 0, 1, out, dict(SMALL_ENV), hyperparameters=TINY,
                               resume=True, verbose=0)
+        # a fresh run in a used folder replaces the run there (a copy of it here): the old
+        # run's checkpoints are removed once the new run is built, before its config.json
+        again = tmp_path / "again"
+        shutil.copytree(out, again, ignore=shutil.ignore_patterns("ray"))  # Ray's live files
+        fresh = train_rllib(256, 1, 0, again, dict(SMALL_ENV), hyperparameters=TINY,
+                            verbose=0)
     assert not ray.is_initialized()
     c = resumed.config
     assert c["resumed_from"]["timesteps"] == first.config["timesteps_done"]
     assert c["timesteps_done"] >= 900 and c["iterations"] > first.config["iterations"]
     meta = json.loads((out / "checkpoint" / "swarm_checkpoint.json").read_text())
     assert meta["timesteps"] == c["timesteps_done"]
+    # the resumed session was built with the resume seed of (seed, timesteps), as SB3's is, not
+    # the first session's seed (which replayed that session's env resets and random stream)
+    seed = resume_seed(0, first.config["timesteps_done"])
+    assert c["resumed_from"]["seed"] == seed != 0
+    assert _algorithm_seed(out / "checkpoint") == seed
+    assert _algorithm_seed(out / "checkpoints" / f"ppo_{min(steps)}_steps") == 0
+    # one run: the resume keeps the run's id, in config.json and every checkpoint
+    assert meta["run_id"] == c["run_id"] == first.config["run_id"]
+    removed = fresh.config["previous_run"]["removed"]
+    assert removed == ["checkpoint", *sorted(f"checkpoints/ppo_{n}_steps" for n in steps)]
+    assert [p.name for p in (again / "checkpoints").iterdir()] == []
+    assert fresh.config["run_id"] != c["run_id"] and "resumed_from" not in fresh.config
+    assert json.loads((again / "checkpoint" / "swarm_checkpoint.json").read_text())[
+        "run_id"] == fresh.config["run_id"]
     # Ray's and RLlib's files are in the run folder
     assert any((out / "ray").glob("session_*")) and any((out / "rllib").iterdir())
     # TensorBoard: one folder, continued by the resume, episode counts per episode
@@ -206,6 +228,15 @@ def test_tiny_rllib_train_checkpoint_resume_evaluate(tmp_path: Path):
     rows = (ev / "episodes.csv").read_text().splitlines()[1:]
     assert sorted(r.split(",")[1] for r in rows if r.startswith("rllib_ppo,")) == ["0", "1"]
     _check_policy_is_rllib_inference(out, tmp_path)
+
+
+def _algorithm_seed(checkpoint: Path) -> int:
+    """The seed of the ``AlgorithmConfig`` an RLlib checkpoint was saved from."""
+    import pickle
+
+    with open(checkpoint / "class_and_ctor_args.pkl", "rb") as fh:
+        config = pickle.load(fh)["ctor_args_and_kwargs"][0][0]
+    return config["seed"]
 
 
 def _check_policy_is_rllib_inference(out: Path, elsewhere: Path) -> None:

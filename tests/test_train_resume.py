@@ -406,3 +406,100 @@ def test_an_interrupt_after_a_ppo_update_ran_to_the_end_keeps_its_rollout(
     cfg = caught.value.result.config
     assert cfg["timesteps_done"] == 2 * TINY_ROLLOUT
     assert caught.value.result.model._n_updates == 2
+
+
+def test_a_fresh_run_replaces_the_run_in_its_folder(tmp_path: Path):
+    """A fresh run in a used folder removes the run recorded there (its model, statistics and
+    checkpoints), so none of them is later resumed or evaluated under the new config.json."""
+    out = tmp_path / "ck"
+    kwargs = {"hyperparameters": TINY_PPO, "progress_bar": False, "verbose": 0}
+    first = train("ppo", 256, 0, 1, "pso", out, {"n_robots": 2, "max_steps": 30},
+                  checkpoint_every=64, **kwargs)
+    old = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert "ppo_256_steps.zip" in old
+    second = train("ppo", 128, 0, 1, "pso", out, {"n_robots": 2, "max_steps": 20}, **kwargs)
+    assert _config(out)["env"]["episode"]["max_steps"] == 20
+    # the first run's checkpoint is gone: it cannot be resumed as the second run any more
+    with pytest.raises(ResumeError, match="neither a model zip nor a run folder"):
+        train("ppo", 512, 0, 1, "pso", out, {"n_robots": 2, "max_steps": 20},
+              resume=out / "checkpoints" / "ppo_256_steps.zip", **kwargs)
+    assert list((out / "checkpoints").iterdir()) == []
+    assert second.config["previous_run"] == {
+        "status": "done", "run_id": first.config["run_id"],
+        "removed": ["model.zip", "vecnormalize.pkl",
+                    *(f"checkpoints/{name}" for name in old)]}
+    assert second.config["run_id"] != first.config["run_id"]
+
+
+def test_a_fresh_run_killed_before_it_saved_leaves_nothing_to_resume(tmp_path: Path):
+    """kill -9 of a fresh run in a used folder once its config.json says running: the previous
+    run's model.zip is already gone, so --resume finds nothing instead of that model."""
+    out = tmp_path / "run"
+    args = ["--n-robots", "2", "--n-envs", "1", "--n-steps", "16", "--batch-size", "32",
+            "--no-normalize", "--no-progress-bar", "--verbose", "0", "--out", str(out)]
+    assert _cli([*args, "--timesteps", "64", "--max-steps", "30"]).returncode == 0
+    proc = subprocess.Popen([sys.executable, "-m", "agents.train", *args, "--timesteps",
+                             "10000000", "--max-steps", "20"], cwd=ROOT, env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while _config(out)["status"] != "running" and time.monotonic() < deadline:
+            assert proc.poll() is None
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait()
+    cfg = _config(out)
+    assert cfg["status"] == "running" and cfg["env"]["episode"]["max_steps"] == 20
+    assert not (out / "model.zip").exists()
+    with pytest.raises(ResumeError, match="nothing to resume"):
+        train("ppo", 10_000, 0, 1, "pso", out, {"n_robots": 2, "max_steps": 20},
+              hyperparameters={"n_steps": 16, "batch_size": 32}, normalize=False, resume=True)
+
+
+def test_resume_takes_only_a_model_of_the_run_its_config_records(tmp_path: Path):
+    """A model another run saved, put in a run's folder (as a fresh run used to leave one), is
+    not resumed under that folder's config.json, though the settings would match."""
+    kwargs = {"hyperparameters": TINY_PPO, "progress_bar": False, "verbose": 0,
+              "normalize": False}
+    train("ppo", 64, 0, 1, "pso", tmp_path / "a", dict(SMALL_ENV), **kwargs)
+    b = train("ppo", 64, 1, 1, "pso", tmp_path / "b", dict(SMALL_ENV), **kwargs)
+    shutil.copy(tmp_path / "a" / "model.zip", tmp_path / "b" / "model.zip")
+    with pytest.raises(ResumeError, match=r"nothing to resume in .*b: model.zip was saved by "
+                                          "another run than the one its config.json records"):
+        train("ppo", 128, 1, 1, "pso", tmp_path / "b", dict(SMALL_ENV), resume=True, **kwargs)
+    with pytest.raises(ResumeError, match=f"saved by another run than the one .*b/config.json "
+                                          f"records \\(run_id {b.config['run_id']}\\)"):
+        train("ppo", 128, 1, 1, "pso", tmp_path / "b", dict(SMALL_ENV),
+              resume=tmp_path / "b" / "model.zip", **kwargs)
+    # its own model resumes, and the resumed run keeps the id
+    resumed = train("ppo", 128, 0, 1, "pso", tmp_path / "a", dict(SMALL_ENV), resume=True,
+                    **kwargs)
+    assert resumed.config["run_id"] == _config(tmp_path / "a")["run_id"] != b.config["run_id"]
+
+
+def test_a_signal_during_a_checkpoint_save_stops_the_run_after_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """A real SIGINT while a checkpoint is being written takes effect once it is written: the
+    checkpoint is whole and the run interrupted (a signal inside torch's zip writer made a
+    RuntimeError of it, a failed run)."""
+    import agents.train as train_module
+
+    save = train_module._save_vecnormalize
+    sent = []
+
+    def signalled_save(vec_normalize, path):  # noqa: ANN001, ANN202
+        if not sent and "checkpoints" in str(path):
+            sent.append(path)
+            os.kill(os.getpid(), signal.SIGINT)
+        return save(vec_normalize, path)
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(train_module, "_save_vecnormalize", signalled_save)
+    with pytest.raises(TrainingInterrupted) as caught:
+        train("ppo", 1_000_000, 0, 1, "pso", out, dict(SMALL_ENV), hyperparameters=TINY_PPO,
+              checkpoint_every=64, progress_bar=False, verbose=0)
+    assert sent == [out / "checkpoints" / "ppo_vecnormalize_64_steps.pkl"]
+    assert (out / "checkpoints" / "ppo_64_steps.zip").is_file() and sent[0].is_file()
+    assert caught.value.result.config["status"] == "interrupted"
+    assert not list(out.rglob(".*.tmp"))
