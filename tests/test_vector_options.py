@@ -23,6 +23,8 @@ from tests.test_vector import _check_identity, _fingerprint, _plain_fingerprints
 ROOT = Path(__file__).resolve().parents[1]
 NOISE = {"position_noise": 0.05, "cost_noise": 0.2, "range_noise": 0.1,
          "sector_dropout": 0.2}
+# the decaying memory refuses cost noise (it would age readings below 0 the wrong way)
+NOISE_BUT_COST = {k: v for k, v in NOISE.items() if k != "cost_noise"}
 
 OPTIONS = [
     {"position_noise": 0.05},
@@ -45,7 +47,7 @@ OPTIONS = [
     {"scenario": "moving_source", "source_motion": "waypoints", "source_speed": 0.1,
      "source_radius": 8.0},
     {"scenario": "moving_source", "source_motion": "waypoints", "source_speed": 0.05,
-     "memory": "decay", "memory_decay": 0.01, "comm_delay": 1, **NOISE,
+     "memory": "decay", "memory_decay": 0.01, "comm_delay": 1, **NOISE_BUT_COST,
      "dynamics": "physics"},
     {"scenario": "forest", **NOISE, "comm_range": 6.0},
     {"n_robots": 11, **NOISE, "comm_range": 5.0, "comm_delay": 1, "robot_ranges": True},
