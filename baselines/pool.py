@@ -41,7 +41,7 @@ from contextlib import contextmanager
 from multiprocessing.pool import IMapIterator, Pool
 from typing import Any
 
-__all__ = ["INTERRUPTS", "results_of", "worker_pool"]
+__all__ = ["INTERRUPTS", "results_of", "start_method", "worker_pool"]
 
 INTERRUPTS = frozenset({signal.SIGINT, signal.SIGTERM})
 _MASKABLE = hasattr(signal, "pthread_sigmask")
@@ -58,19 +58,33 @@ def _start_worker(initializer: Callable[[], None] | None) -> None:
         initializer()
 
 
+def start_method() -> str:
+    """How :func:`worker_pool` starts its workers: ``fork`` on Linux, ``spawn`` elsewhere, and
+    ``forkserver`` on Linux while a Ray session runs in this process. Ray's gRPC threads make a
+    fork unsafe: a forked worker can block for good in gRPC's at-fork handler, on a mutex a gRPC
+    thread held at the fork (seen: a local sweep after a Ray sweep in one test process, both
+    workers waiting in ``PosixEventEngine::Cancel``). The fork server is a fresh interpreter, so
+    its workers inherit no gRPC state; what the tasks need reaches them pickled, as Ray's do."""
+    if not sys.platform.startswith("linux"):
+        return "spawn"
+    ray = sys.modules.get("ray")
+    if ray is not None and getattr(ray, "is_initialized", lambda: False)():
+        return "forkserver"
+    return "fork"
+
+
 @contextmanager
 def worker_pool(processes: int, initializer: Callable[[], None] | None = None
                 ) -> Iterator[Pool]:
-    """A pool of ``processes`` workers (fork on Linux, spawn elsewhere), started with SIGINT
-    and SIGTERM blocked (module docstring); ``initializer`` runs in each worker after its
-    signals are set.
+    """A pool of ``processes`` workers (:func:`start_method`), started with SIGINT and SIGTERM
+    blocked (module docstring); ``initializer`` runs in each worker after its signals are set.
 
     On leaving the block normally the pool is closed and joined; on any exception (the
     interrupt included, and a generator closed mid-way) it is terminated and joined first.
     """
     if processes < 1:
         raise ValueError(f"processes must be >= 1, got {processes!r}")
-    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    ctx = mp.get_context(start_method())
     old = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS) if _MASKABLE else None
     try:
         pool = ctx.Pool(processes, initializer=_start_worker, initargs=(initializer,))

@@ -97,6 +97,19 @@ def test_a_sweep_on_ray_equals_one_on_the_local_backend(tmp_path, local_ray):
     assert len({r["median_fitness"] for r in a}) == 4  # the cells differ: no stale worker cache
 
 
+def test_a_local_pool_beside_a_ray_session_does_not_fork(local_ray):
+    """A forked worker of a process running Ray can block for good in gRPC's at-fork handler
+    (a local sweep hung so beside the Ray one above): while a session runs, the local pool's
+    workers come from a fork server, and they still run the tasks."""
+    from baselines.pool import results_of, start_method, worker_pool
+
+    assert ray.is_initialized() and start_method() == "forkserver"
+    with worker_pool(2) as pool:
+        assert pool._ctx.get_start_method() == "forkserver"
+        assert sorted(results_of(pool.imap_unordered(abs, [-1, -2, -3], chunksize=1))) == [
+            1, 2, 3]
+
+
 def test_backend_names_and_addresses():
     assert set(BACKENDS) == {"local", "ray", "batched"}
     assert get_backend("local") is local_backend
