@@ -215,6 +215,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarm_env.cli import check_out
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.wrappers import ACTION_WRAPPERS, DEFAULT_MARGIN
 
@@ -793,19 +794,6 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(data, indent=1))
     tmp.replace(path)
-
-
-def check_out(out: str | Path) -> Path:
-    """``out`` as a Path; ValueError naming ``--out`` if it, or a folder it would be made in,
-    is a file (checked before anything is built or written)."""
-    out = Path(out)
-    for where in (out, *out.parents):
-        if where.exists():
-            if where.is_dir():
-                break
-            raise ValueError(f"--out {out} is a file, not a folder" if where == out else
-                             f"--out {out}: {where} is a file, not a folder")
-    return out
 
 
 def check_ppo_rollout(params: dict[str, Any], n_envs: int, n_robots: int) -> None:

@@ -110,7 +110,7 @@ import numpy as np
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
 from baselines.policies import _desired_speed
 from baselines.pool import results_of, worker_pool
-from swarm_env.cli import add_env_options, env_overrides
+from swarm_env.cli import add_env_options, check_out, env_overrides
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.policy import EpisodeResult, rollout
@@ -455,6 +455,11 @@ def config_differences(old: dict[str, Any], new: dict[str, Any],
     return diffs
 
 
+def differences_text(diffs: Sequence[tuple[str, Any, Any]]) -> str:
+    """:func:`config_differences` as a refusal names them: ``key: old there, new now; …``."""
+    return "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
+
+
 def _check_same_config(stored: dict[str, Any], cfg: EvalConfig, where: Path) -> None:
     stored = {k: v for k, v in stored.items() if k not in _NOT_RESULTS}
     if isinstance(stored.get("env"), dict):  # saved before a config field existed: its default
@@ -464,8 +469,8 @@ def _check_same_config(stored: dict[str, Any], cfg: EvalConfig, where: Path) -> 
             pass  # not a whole config: compared as stored
     diffs = config_differences(stored, result_config(cfg))
     if diffs:
-        lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
-        raise ResumeError(f"cannot resume: {where} is of a different evaluation ({lines}); "
+        raise ResumeError(f"cannot resume: {where} is of a different evaluation "
+                          f"({differences_text(diffs)}); "
                           "run with the same options, or delete it to start over")
 
 
@@ -948,8 +953,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg = config_from_args(args)
         backend = get_backend(args.backend, args.address)
-        if args.out.exists() and not args.out.is_dir():
-            raise ConfigError(f"--out {args.out} is a file, not a folder")
+        check_out(args.out)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

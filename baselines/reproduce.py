@@ -64,6 +64,7 @@ from baselines.evaluate import (
     interrupt_signals,
     signum_of,
 )
+from swarm_env.cli import check_out
 from swarm_env.config import ConfigError, RobotConfig, SwarmConfig
 from swarm_env.tuning import from_guideline, mecanum_desired_speed
 
@@ -368,8 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         backend = get_backend(args.backend, args.address)
         if args.bounds < 0:
             raise ConfigError(f"--bounds must be >= 0 episodes, got {args.bounds}")
-        if args.out.exists() and not args.out.is_dir():
-            raise ConfigError(f"--out {args.out} is a file, not a folder")
+        check_out(args.out)
         configs = {mode: _mode_config(args, mode) for mode in args.modes}  # checked up front
         missing = [str(args.out / mode / "summary.json") for mode in args.modes
                    if args.report_only and not (args.out / mode / "summary.json").exists()]

@@ -76,9 +76,12 @@ from baselines.evaluate import (
     Backend,
     cli_signals,
     config_differences,
+    differences_text,
     local_backend,
     signum_of,
 )
+from swarm_env.cli import check_out
+from swarm_env.config import ConfigError
 from swarm_env.policy import EpisodeResult
 
 CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield", "dvc_shield_5cm",
@@ -317,9 +320,9 @@ def _check_kept(path: Path, data: dict[str, Any], setting: str, case: str,
         have["wrapper_beta"] = data.get("wrapper_beta")
     diffs = config_differences(have, want)
     if diffs:
-        lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
         raise RawFileError(f"{path} was run with other settings than {setting}/{case} has now "
-                           f"({lines}); move it away to run its episodes again")
+                           f"({differences_text(diffs)}); move it away to run its episodes "
+                           "again")
 
 
 def _load(path: Path, repeats: int | None = None) -> dict[int, dict[str, Any]]:
@@ -719,8 +722,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: --repeats and --workers must be >= 1, got {args.repeats} and "
               f"{args.workers}", file=sys.stderr)
         return 2
-    if args.out.exists() and not args.out.is_dir():
-        print(f"error: --out {args.out} is a file, not a folder", file=sys.stderr)
+    try:
+        check_out(args.out)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
         return 2
     settings = list(FAILURES) if args.failures else args.settings
     cases = args.cases or list(FAILURE_CASES if args.failures else CASES)

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 
 from baselines.cases import PolicyParams, make_policy
-from baselines.evaluate import ResumeError, config_differences
+from baselines.evaluate import ResumeError, config_differences, differences_text
 from baselines.pool import results_of, worker_pool
 from swarm_env.config import SwarmConfig
 from swarm_env.policy import act
@@ -306,10 +306,9 @@ def check_kept_cells(out: Path, cells: Sequence[Cell], repeats: int) -> None:
         else:
             diffs = _row_differences(read_rows(path), cell, repeats, want["env"]["max_steps"])
         if diffs:
-            lines = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, a, b in diffs)
             raise ResumeError(f"cannot resume: cell {cell.key} ({path}) was run with other "
-                              f"settings ({lines}); run with the same options, or delete it "
-                              "to run the cell again")
+                              f"settings ({differences_text(diffs)}); run with the same "
+                              "options, or delete it to run the cell again")
 
 
 def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, *,

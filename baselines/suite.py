@@ -69,6 +69,8 @@ from baselines import (
 )
 from baselines.evaluate import ResumeError
 from baselines.study_common import interruptible
+from swarm_env.cli import check_out
+from swarm_env.config import ConfigError
 
 DEFAULT_REPEATS = 20
 DEFAULT_OUT = Path("results/suite")
@@ -283,13 +285,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--refresh", action="store_true",
                    help="re-make finished studies' tables and figures from their kept cells")
     args = p.parse_args(argv)
-    problem = (f"--repeats must be >= 1, got {args.repeats}" if args.repeats < 1 else
-               f"--workers must be >= 0 (0: every core), got {args.workers}"
-               if args.workers < 0 else
-               f"--out {args.out} is a file, not a folder"
-               if args.out.exists() and not args.out.is_dir() else None)
-    if problem is not None:
-        print(f"error: {problem}", file=sys.stderr)
+    try:
+        if args.repeats < 1:
+            raise ConfigError(f"--repeats must be >= 1, got {args.repeats}")
+        if args.workers < 0:
+            raise ConfigError(f"--workers must be >= 0 (0: every core), got {args.workers}")
+        check_out(args.out)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
         return 2
     start = time.perf_counter()
 

@@ -85,7 +85,7 @@ from baselines.evaluate import (
     interrupt_signals,
     signum_of,
 )
-from swarm_env.cli import ENV_OPTIONS, parse_flag
+from swarm_env.cli import ENV_OPTIONS, check_out, parse_flag
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
 
 __all__ = ["DEFAULT_CASE", "PARAMETERS", "Sweep", "SweepCell", "SweepError", "main",
@@ -667,8 +667,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 done, 2 a bad spec or an unfit cell folder, 130/143 interrupted."""
     args = build_parser().parse_args(argv)
     try:
-        if args.out.exists() and not args.out.is_dir():
-            raise SweepError(f"--out {args.out} is a file, not a folder")
+        check_out(args.out)
         sweep = sweep_from_args(args)
         sweep.cells()  # every cell's config checked before anything runs
         pairs = _pairs(args.heatmap)

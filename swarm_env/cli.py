@@ -19,14 +19,29 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import fields
+from pathlib import Path
 from typing import Any
 
-from swarm_env.config import CourseConfig, SwarmConfig
+from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
 
-__all__ = ["ENV_OPTIONS", "add_env_options", "env_overrides", "option_name", "parse_flag"]
+__all__ = ["ENV_OPTIONS", "add_env_options", "check_out", "env_overrides", "option_name",
+           "parse_flag"]
 
 _COURSE = [f.name for f in fields(CourseConfig) if f.name != "seed"]  # seed is --course-seed
 ENV_OPTIONS: tuple[str, ...] = tuple(SwarmConfig.FLAT_FIELDS) + tuple(_COURSE)
+
+
+def check_out(out: str | Path) -> Path:
+    """A command's ``--out`` as a Path; ConfigError naming ``--out`` if it, or a folder it would
+    be made in, is a file (every command checks it before anything is built or written)."""
+    out = Path(out)
+    for where in (out, *out.parents):
+        if where.exists():
+            if where.is_dir():
+                break
+            raise ConfigError(f"--out {out} is a file, not a folder" if where == out else
+                              f"--out {out}: {where} is a file, not a folder")
+    return out
 
 
 def option_name(keyword: str) -> str:

@@ -170,7 +170,7 @@ def _own_sensor(sensor: Sensor, env: SwarmEnv) -> Sensor:
 
 # NumPy dtype kinds an action may have: float, signed and unsigned integer, bool (an integer
 # in NumPy and Python alike, and what a stack with float rows makes of it anyway)
-_REAL_KINDS = "fiub"
+REAL_KINDS = "fiub"
 
 
 class SwarmEnv(ParallelEnv):
@@ -467,7 +467,7 @@ class SwarmEnv(ParallelEnv):
             try:  # real numbers only: no strings float() would parse, no complex
                 values = np.array(list(actions.values()))
                 values = values.astype(np.float64, copy=False) \
-                    if values.dtype.kind in _REAL_KINDS else None
+                    if values.dtype.kind in REAL_KINDS else None
             except (TypeError, ValueError):
                 values = None
             if values is not None and values.shape == (len(agents), 2) and np.isfinite(
@@ -500,7 +500,7 @@ class SwarmEnv(ParallelEnv):
                 )
             try:
                 given = np.asarray(action)
-                value = given.astype(np.float64) if given.dtype.kind in _REAL_KINDS else None
+                value = given.astype(np.float64) if given.dtype.kind in REAL_KINDS else None
             except (TypeError, ValueError):
                 value = None
             if value is None:

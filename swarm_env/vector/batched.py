@@ -90,7 +90,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_env import _jit, contacts, streams
-from swarm_env.env import SwarmEnv
+from swarm_env.env import REAL_KINDS, SwarmEnv
 from swarm_env.memory import SwarmMemory, heard_best
 from swarm_env.metrics import source_distance_stats
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
@@ -172,7 +172,7 @@ def acting_actions(actions: Any, acting: np.ndarray) -> np.ndarray:
         given = np.asarray(actions)
     except (TypeError, ValueError):
         given = None
-    if given is None or given.dtype.kind not in "fiub":  # not strings, not complex
+    if given is None or given.dtype.kind not in REAL_KINDS:  # the env's: not str, complex
         raise ValueError(f"actions must be a numeric ({b}, {n}, 2) array, got "
                          f"{type(actions).__name__}"
                          + (f" of {given.dtype}" if given is not None else ""))
