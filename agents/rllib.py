@@ -245,6 +245,18 @@ def ray_session(out: Path, address: str | None = None, num_cpus: int | None = No
                 link_dir.rmdir()
 
 
+def check_runner_cpus(env_runners: int) -> None:
+    """ValueError unless the Ray session holds a CPU for each of ``env_runners`` (RLlib asks
+    one per runner and would wait for the missing ones forever, printing nothing)."""
+    import ray
+
+    cpus = ray.cluster_resources().get("CPU", 0.0)
+    if env_runners > cpus:
+        raise ValueError(f"env_runners {env_runners} need {env_runners} CPUs (one each), the "
+                         f"Ray session has {cpus:g}: RLlib would wait for them forever (give "
+                         "fewer env runners, or a Ray with more CPUs)")
+
+
 def build_config(spec: dict[str, Any], params: dict[str, Any], seed: int,
                  env_runners: int) -> Any:
     """The ``PPOConfig`` of a run: one shared module, agent-step counting, our env adapter."""
@@ -402,7 +414,8 @@ def train_rllib(
         normalize: divide observations by :func:`~agents.rllib_env.observation_scale`.
         tensorboard: write ``out/tb/rllib_ppo_<k>``.
         address: a Ray cluster to join (None: a local Ray); num_cpus: the local Ray's CPUs
-            (>= 1 and >= ``env_runners``; None: every core).
+            (>= 1 and >= ``env_runners``; None: every core; refused with ``address``). The
+            Ray session must hold a CPU per env runner (checked once it runs).
         verbose: 1 prints one line per iteration.
 
     Raises:
@@ -420,6 +433,9 @@ def train_rllib(
                                  or num_cpus < 1):  # 0 would wait forever for a CPU
         raise ValueError(f"num_cpus must be an integer >= 1 (or None: every core), got "
                          f"{num_cpus!r}")
+    if num_cpus is not None and address is not None:
+        raise ValueError(f"num_cpus {num_cpus} sets the CPUs of a local Ray, but address "
+                         f"{address!r} joins a cluster, which has its own: give one or the other")
     if num_cpus is not None and address is None and env_runners > num_cpus:
         raise ValueError(f"env_runners {env_runners} need {env_runners} CPUs of the local Ray "
                          f"(one each), num_cpus is {num_cpus}: RLlib would wait for them forever")
@@ -475,6 +491,7 @@ def train_rllib(
     with ray_session(out, address, num_cpus, verbose):
         # Ray, the algorithm and its restored state come first: a run that fails to start
         # leaves ``out``'s run and config.json as they were (it adds only Ray's logs).
+        check_runner_cpus(env_runners)
         algo = build_config(spec, params, run_seed, env_runners).build_algo()
         try:
             if point is not None:

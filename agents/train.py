@@ -1315,7 +1315,7 @@ def build_parser() -> argparse.ArgumentParser:
     ray.add_argument("--address", default=None,
                      help="Ray cluster to join (default: a local Ray with its files in OUT/ray)")
     ray.add_argument("--num-cpus", type=int, default=None,
-                     help="CPUs of the local Ray (default: every core)")
+                     help="CPUs of the local Ray (default: every core; not with --address)")
     add_env_options(p)
     return p
 

@@ -98,6 +98,10 @@ def test_an_out_that_is_a_file_is_refused_before_anything_runs(
      "env_runners 2 need 2 CPUs of the local Ray (one each), num_cpus is 1: RLlib would wait "
      "for them forever"),
     (["--seed", "-1"], "seed must be an integer >= 0, got -1"),  # as agents.train's SB3 backend
+    # the cluster's own CPUs count there: the local Ray's option was ignored
+    (["--num-cpus", "2", "--address", "127.0.0.1:1"],
+     "num_cpus 2 sets the CPUs of a local Ray, but address '127.0.0.1:1' joins a cluster, "
+     "which has its own: give one or the other"),
 ])
 def test_rllib_options_are_refused_before_ray_starts(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], options: list[str], message: str):
@@ -111,6 +115,26 @@ def test_rllib_options_are_refused_before_ray_starts(
                            "--n-robots", "2", "--max-steps", "5", *options]) == 2
     assert _one_error_line(capsys.readouterr()) == message
     assert not out.exists() and not ray.is_initialized()
+
+
+def test_more_env_runners_than_the_ray_session_has_cpus_are_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    """Without ``--num-cpus`` the local Ray has every core, and RLlib waited forever (printing
+    nothing) for the CPUs of env runners beyond them: now the run is refused once Ray is up,
+    before anything is built or written, and Ray is shut down."""
+    pytest.importorskip("ray.rllib")
+    import ray
+
+    out = tmp_path / "run"
+    assert train_cli.main(["--backend", "rllib", "--out", str(out), "--timesteps", "10",
+                           "--n-robots", "2", "--max-steps", "5", "--env-runners", "256"]) == 2
+    # the last line (Ray logs its start-up before it; a traceback would end in its exception)
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert re.fullmatch(r"error: env_runners 256 need 256 CPUs \(one each\), the Ray session "
+                        r"has \d+: RLlib would wait for them forever \(give fewer env runners, "
+                        r"or a Ray with more CPUs\)", line), line
+    assert not ray.is_initialized()
+    assert not (out / "config.json").exists() and not (out / "checkpoint").exists()
 
 
 def test_the_shield_resume_error_names_both_values():
