@@ -88,6 +88,36 @@ def test_a_registered_scenario_is_selected_by_name():
         _REGISTRY.pop("test_downhill")
 
 
+def test_a_taken_scenario_name_is_refused_unless_replaced():
+    """A second class under a taken name replaced the first without a word; now it is a
+    ValueError naming both (``replace=True`` replaces; the same class again is a no-op)."""
+    from swarm_env.scenario import _REGISTRY
+
+    class First(ObstacleCourse):
+        name = "test_taken"
+
+    class Second(ObstacleCourse):
+        name = "test_taken"
+
+    register_scenario(First)
+    try:
+        assert register_scenario(First) is First  # the same class again: nothing changes
+        with pytest.raises(ValueError, match=r"scenario name 'test_taken' is taken by "
+                           r"tests\.test_scenario\..*First; give .*Second another name, or "
+                           r"register_scenario\(cls, replace=True\)"):
+            register_scenario(Second)
+        assert _REGISTRY["test_taken"] is First
+        with pytest.raises(ValueError, match="'obstacle_course' is taken"):
+            register_scenario(type("Mine", (ObstacleCourse,), {}))  # inherits the name
+        register_scenario(Second, replace=True)
+        assert _REGISTRY["test_taken"] is Second
+        with pytest.raises(ValueError, match=r"Blank\.name must be a non-empty string, got ''"):
+            register_scenario(type("Blank", (ObstacleCourse,), {"name": ""}))
+    finally:
+        _REGISTRY.pop("test_taken")
+    assert _REGISTRY["obstacle_course"] is ObstacleCourse
+
+
 def test_scenario_is_abstract():
     with pytest.raises(TypeError):
         Scenario(swarm_env.SwarmConfig())  # type: ignore[abstract]
