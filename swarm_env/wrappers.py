@@ -1225,7 +1225,11 @@ class SafetyShield(BaseParallelWrapper):
     **With VelocityBounds** the order is ``VelocityBounds(SafetyShield(env))``: the shield must
     see the final velocity command (VelocityBounds turns a policy's normalized action into it),
     and it can only shrink it, so VelocityBounds' speed bound still holds; VelocityBounds'
-    own u[k] stays the command it asked for (before the shield's scaling).
+    own u[k] stays the command it asked for (before the shield's scaling). So Theorem 2's
+    bound on the change per step holds for the asked commands, not for the applied ones λ·u:
+    a shield that brakes a robot at full speed changes its command by up to U_j in one step
+    (in ``"physics"`` the robot model still bounds the motion's acceleration, and the shield's
+    proof rests on that bound, not on Theorem 2).
 
     Args:
         env: a :class:`~swarm_env.env.SwarmEnv` or a wrapper of one that passes velocity
