@@ -215,7 +215,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm_env.cli import check_out
+from swarm_env.cli import check_out, leaf_differences
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.wrappers import ACTION_WRAPPERS, DEFAULT_MARGIN
 
@@ -434,16 +434,6 @@ class _Unset:
 UNSET = _Unset()
 
 
-def _differences(old: Any, new: Any, key: str) -> list[tuple[str, Any, Any]]:
-    if isinstance(old, dict) and isinstance(new, dict):
-        found: list[tuple[str, Any, Any]] = []
-        for k in dict.fromkeys([*old, *new]):
-            found += _differences(old.get(k, UNSET), new.get(k, UNSET),
-                                  f"{key}.{k}" if key else str(k))
-        return found
-    return [] if old == new else [(key, old, new)]
-
-
 def config_differences(recorded: dict[str, Any], current: dict[str, Any],
                        keys: Sequence[str] = RESUME_KEYS) -> list[tuple[str, Any, Any]]:
     """``(key, recorded value, current value)`` wherever two ``config.json`` records differ in
@@ -460,7 +450,7 @@ def config_differences(recorded: dict[str, Any], current: dict[str, Any],
         record.setdefault("vec_env", VEC_ENV_BEFORE_THE_KEY)  # saved before the choice existed
         return json.loads(json.dumps({k: record.get(k) for k in keys}))
 
-    return _differences(normal(recorded), normal(current), "")
+    return leaf_differences(normal(recorded), normal(current), absent=UNSET)
 
 
 def check_resume_config(recorded: dict[str, Any], current: dict[str, Any],

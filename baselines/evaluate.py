@@ -110,7 +110,7 @@ import numpy as np
 from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
 from baselines.policies import _desired_speed
 from baselines.pool import results_of, worker_pool
-from swarm_env.cli import add_env_options, check_out, env_overrides
+from swarm_env.cli import add_env_options, check_out, env_overrides, leaf_differences
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.policy import EpisodeResult, rollout
@@ -442,17 +442,11 @@ def result_config(cfg: EvalConfig) -> dict[str, Any]:
     return config
 
 
-def config_differences(old: dict[str, Any], new: dict[str, Any],
-                       prefix: str = "") -> list[tuple[str, Any, Any]]:
-    """The (dotted key, old value, new value) of every leaf that differs."""
-    diffs: list[tuple[str, Any, Any]] = []
-    for key in sorted(set(old) | set(new), key=str):
-        a, b = old.get(key, "<absent>"), new.get(key, "<absent>")
-        if isinstance(a, dict) and isinstance(b, dict):
-            diffs += config_differences(a, b, f"{prefix}{key}.")
-        elif a != b:
-            diffs.append((f"{prefix}{key}", a, b))
-    return diffs
+def config_differences(old: dict[str, Any], new: dict[str, Any]
+                       ) -> list[tuple[str, Any, Any]]:
+    """The (dotted key, old value, new value) of every leaf that differs, keys sorted, a key
+    one side lacks ``"<absent>"`` there (:func:`swarm_env.cli.leaf_differences`)."""
+    return leaf_differences(old, new, absent="<absent>", sort_keys=True)
 
 
 def differences_text(diffs: Sequence[tuple[str, Any, Any]]) -> str:

@@ -24,8 +24,8 @@ from typing import Any
 
 from swarm_env.config import ConfigError, CourseConfig, SwarmConfig
 
-__all__ = ["ENV_OPTIONS", "add_env_options", "check_out", "env_overrides", "option_name",
-           "parse_flag"]
+__all__ = ["ENV_OPTIONS", "add_env_options", "check_out", "env_overrides", "leaf_differences",
+           "option_name", "parse_flag"]
 
 _COURSE = [f.name for f in fields(CourseConfig) if f.name != "seed"]  # seed is --course-seed
 ENV_OPTIONS: tuple[str, ...] = tuple(SwarmConfig.FLAT_FIELDS) + tuple(_COURSE)
@@ -42,6 +42,25 @@ def check_out(out: str | Path) -> Path:
             raise ConfigError(f"--out {out} is a file, not a folder" if where == out else
                               f"--out {out}: {where} is a file, not a folder")
     return out
+
+
+def leaf_differences(old: Any, new: Any, *, absent: Any, sort_keys: bool = False,
+                     prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """``(dotted key, old value, new value)`` wherever two records differ, descending while
+    both sides are dicts (so a value set on one side only is named with both values); a key
+    one side lacks reads as ``absent`` there. Keys in first-seen order, or sorted (as
+    strings) with ``sort_keys``. The one walker behind every resume and reuse check of a
+    recorded config (``agents.train``, ``baselines.evaluate``), whose messages name these."""
+    if not (isinstance(old, dict) and isinstance(new, dict)):
+        return [] if old == new else [(prefix, old, new)]
+    keys = list(dict.fromkeys([*old, *new]))
+    if sort_keys:
+        keys.sort(key=str)
+    found: list[tuple[str, Any, Any]] = []
+    for k in keys:
+        found += leaf_differences(old.get(k, absent), new.get(k, absent), absent=absent,
+                                  sort_keys=sort_keys, prefix=f"{prefix}.{k}" if prefix else str(k))
+    return found
 
 
 def option_name(keyword: str) -> str:
