@@ -141,9 +141,7 @@ def safe_sector_scale(
         cons[:, :n_sectors, 6] = STATIC_FACTOR
         cons[:, n_sectors:, 5] = 0.5 * (robot_distances - model.margin)
         cons[:, n_sectors:, 6] = model.brake_factor
-    bounds = cons[:, :, 5]
-    cons[:, :, 5] = np.where((bounds >= -OBSERVATION_ROUNDING) & (bounds < MIN_ROOM), MIN_ROOM,
-                             bounds)  # _reading_bound, elementwise
+    cons[:, :, 5] = np.vectorize(_reading_bound, otypes=[float])(cons[:, :, 5])
     return safe_scale(model, commands, velocities, cons)
 
 
