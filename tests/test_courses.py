@@ -56,6 +56,23 @@ def test_forest_is_seeded_and_keeps_its_gap():
     assert not np.array_equal(o, swarm_env.parallel_env().course.obstacles)
 
 
+def test_the_forest_band_ignores_the_layer_order_and_keeps_its_gap_from_every_wall():
+    """A descending ``layer_x`` gave an empty forest (the band was first to last), and a band
+    reaching the right wall put obstacles 0.1 m from it (only the y walls were kept clear)."""
+    up = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 51.0), layer_counts=(5, 5))
+    down = swarm_env.parallel_env(scenario="forest", layer_x=(51.0, 7.0), layer_counts=(5, 5))
+    assert len(up.course.obstacles) > 50
+    np.testing.assert_array_equal(down.course.obstacles, up.course.obstacles)
+    assert down.scenario.describe()["density_reached"] == up.scenario.describe()[
+        "density_reached"] > 0
+    c = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 65.5), layer_counts=(5, 5),
+                               forest_density=0.15).course
+    o = c.obstacles
+    clear = np.minimum.reduce([o[:, 0] - c.x_min, c.x_max - o[:, 0],
+                               c.half_height - np.abs(o[:, 1])]) - o[:, 2]
+    assert len(o) > 100 and clear.min() >= 1.2 - 1e-9, clear.min()
+
+
 def test_an_impossible_forest_density_saturates():
     course = swarm_env.parallel_env(scenario="forest", forest_density=5.0).course
     assert course.min_gap() >= 1.2 - 1e-9

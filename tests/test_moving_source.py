@@ -175,6 +175,25 @@ def test_options_are_validated():
                                source_speed=-1.0)
 
 
+@pytest.mark.parametrize("motion", ["linear", "circle", "waypoints"])
+def test_a_moving_source_must_start_inside_its_box(motion):
+    """The motions keep the source 1 m inside the walls: a start outside that box jumped into
+    it on the first step (1.05 m at 0.05 m/s), and waypoints clipped to one corner never moved
+    the source, so the first step never returned."""
+    kw = dict(scenario="moving_source", source_motion=motion, source_speed=0.1,
+              source_radius=0.2)
+    with pytest.raises(ConfigError, match=r"CourseConfig\.source=\(65\.5, 11\.0\) must lie "
+                       r"1\.0 m inside the walls \(x in \[-5\.0, 65\.0\], y in "
+                       rf"\[-10\.6, 10\.6\]\) for source_motion='{motion}'"):
+        swarm_env.parallel_env(source=(65.5, 11.0), **kw)
+    swarm_env.parallel_env(source=(65.5, 11.0), scenario="moving_source")  # static: any start
+    env = swarm_env.parallel_env(source=(65.0, 10.6), max_steps=3, **kw)  # the box's corner
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: np.zeros(2) for a in env.agents})
+    assert math.hypot(*(np.subtract(env.scenario.source(3.0), (65.0, 10.6)))) <= 0.3 + 1e-12
+
+
 def test_parallel_api_and_seed_tests():
     kw = dict(scenario="moving_source", source_motion="waypoints", source_speed=0.1,
               memory="decay", memory_decay=0.01, max_steps=40)

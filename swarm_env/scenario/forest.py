@@ -14,8 +14,8 @@ density                obstacles per m² of the forest band (``forest_density``;
 min_gap                the smallest free gap between two obstacles, or an obstacle and a wall, m
                        (``forest_min_gap``; 1.2, the paper's safe opening)
 obstacle radius        ``obstacle_radius`` of the course (0.5 m)
-band                   obstacle centres in x ∈ [first layer x, last layer x] (7 … 51 m on the
-                       default course), wall to wall in y
+band                   obstacle centres in x ∈ [smallest layer x, largest layer x] (7 … 51 m on
+                       the default course), wall to wall in y
 seed                   ``course_seed``: one seed, one forest
 =====================  ===========================================================================
 
@@ -43,11 +43,16 @@ FOREST_STREAM = 0x0F0E57  # mixed with the course seed: a forest's draws are its
 
 
 def forest_obstacles(x_range: tuple[float, float], half_height: float, radius: float,
-                     density: float, min_gap: float, seed: int) -> np.ndarray:
-    """(M, 3) circles of a random forest (the module docstring), reproducible from ``seed``."""
+                     density: float, min_gap: float, seed: int,
+                     x_walls: tuple[float, float] = (-math.inf, math.inf)) -> np.ndarray:
+    """(M, 3) circles of a random forest (the module docstring), reproducible from ``seed``:
+    ``density`` per m² of the band ``x_range`` × the walls' height, centres ``min_gap`` clear
+    of every wall (the y walls at ±``half_height``, the x walls ``x_walls``)."""
     x0, x1 = x_range
-    y_lim = half_height - radius - min_gap  # centre limit: min_gap clear of the walls
     wanted = int(round(density * (x1 - x0) * 2.0 * half_height))
+    y_lim = half_height - radius - min_gap  # centre limit: min_gap clear of the walls
+    x0 = max(x0, x_walls[0] + radius + min_gap)
+    x1 = min(x1, x_walls[1] - radius - min_gap)
     if wanted <= 0 or y_lim <= 0 or x1 <= x0:
         return np.zeros((0, 3))
     rng = np.random.default_rng([FOREST_STREAM, int(seed)])
@@ -92,13 +97,14 @@ class Forest(ObstacleCourse):
             raise ConfigError("the forest fills the band from the first to the last layer_x: "
                               "CourseConfig.layer_x must name at least one layer, got ()")
         f = self.config.forest
-        circles = forest_obstacles((c.layer_x[0], c.layer_x[-1]), c.half_height,
-                                   c.obstacle_radius, f.density, f.min_gap, c.seed)
+        circles = forest_obstacles((min(c.layer_x), max(c.layer_x)), c.half_height,
+                                   c.obstacle_radius, f.density, f.min_gap, c.seed,
+                                   x_walls=(c.x_min, c.x_max))
         return Course.from_circles(circles, base=c)
 
     def describe(self) -> dict[str, Any]:
         c = self.course  # a course given explicitly may have no layers
-        area = (c.layer_x[-1] - c.layer_x[0]) * 2.0 * c.half_height if c.layer_x else 0.0
+        area = (max(c.layer_x) - min(c.layer_x)) * 2.0 * c.half_height if c.layer_x else 0.0
         return {"name": self.name, "density": self.config.forest.density,
                 "min_gap": self.config.forest.min_gap, "n_obstacles": len(c.obstacles),
                 "density_reached": len(c.obstacles) / area if area > 0 else 0.0}

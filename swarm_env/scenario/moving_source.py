@@ -14,12 +14,14 @@ Agents, action, observation   as ``obstacle_course`` (:mod:`swarm_env.env`); ``c
 Reward (per robot)            ``progress_weight`` · (cost[k] − cost[k+1]) − ``collision_penalty``
                               on the collision step; cost[k] is the distance to s(kΔt), so a
                               source that moves away costs reward
-Starting state                as ``obstacle_course``; the source at ``CourseConfig.source``
+Starting state                as ``obstacle_course``; the source at ``CourseConfig.source``,
+                              which a moving source needs 1 m inside the walls (ConfigError)
 Source motion                 ``source_motion`` at ``source_speed`` m/s (SourceConfig):
                               ``"static"``; ``"linear"``: drift along ``source_heading`` degrees,
                               reflected 1 m inside the walls; ``"circle"``: counter-clockwise on
                               a circle of ``source_radius`` through the start point, its centre
-                              ``source_radius`` to the left; ``"waypoints"``: straight legs
+                              ``source_radius`` to the left (clipped 1 m inside the walls where
+                              it reaches them); ``"waypoints"``: straight legs
                               between random waypoints, uniform in the square of half-side
                               ``source_radius`` around the start point (clipped 1 m inside the
                               walls), drawn from the stream ``"source_waypoints"``
@@ -46,7 +48,7 @@ import math
 import numpy as np
 
 from swarm_env import streams
-from swarm_env.config import SwarmConfig
+from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.metrics import SourceMetrics, source_metrics
 from swarm_env.scenario.obstacle_course import ObstacleCourse
@@ -79,6 +81,15 @@ class MovingSource(ObstacleCourse):
         self._start = (float(c.source[0]), float(c.source[1]))
         self._box = (c.x_min + WALL_MARGIN, c.x_max - WALL_MARGIN,
                      -c.half_height + WALL_MARGIN, c.half_height - WALL_MARGIN)
+        x_lo, x_hi, y_lo, y_hi = self._box
+        if self.motion != "static" and self.speed > 0.0 and not (
+                x_lo <= self._start[0] <= x_hi and y_lo <= self._start[1] <= y_hi):
+            # the motions keep the source in this box: a start outside it jumps into it on
+            # the first step, and waypoints all clipped to one corner never move it (a hang)
+            raise ConfigError(
+                f"CourseConfig.source={self._start} must lie {WALL_MARGIN} m inside the walls "
+                f"(x in [{x_lo}, {x_hi}], y in [{y_lo}, {y_hi}]) for source_motion="
+                f"{self.motion!r}: the moving source keeps that far from them")
         heading = math.radians(float(src.heading))
         self._direction = (math.cos(heading), math.sin(heading))
         self._radius = float(src.radius)
