@@ -102,8 +102,8 @@ def test_a_taken_scenario_name_is_refused_unless_replaced():
     register_scenario(First)
     try:
         assert register_scenario(First) is First  # the same class again: nothing changes
-        with pytest.raises(ValueError, match=r"scenario name 'test_taken' is taken by "
-                           r"tests\.test_scenario\..*First; give .*Second another name, or "
+        with pytest.raises(ValueError, match=r"the name 'test_taken' is taken by "
+                           r"tests\.test_scenario\..*First; give .*Second a name of its own, or "
                            r"register_scenario\(cls, replace=True\)"):
             register_scenario(Second)
         assert _REGISTRY["test_taken"] is First

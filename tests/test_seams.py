@@ -73,6 +73,30 @@ def test_a_registered_robot_model_is_selected_by_name():
         _REGISTRY.pop("test_half_speed")
 
 
+def test_a_robot_model_under_a_taken_name_is_refused_unless_replaced():
+    """A subclass that forgot its own ``name`` inherited ``"mecanum"`` and replaced the
+    built-in model without a word; an empty name registered too."""
+    from swarm_env.robots import _REGISTRY, MecanumModel
+
+    class SoftMecanum(MecanumModel):
+        pass
+
+    with pytest.raises(ValueError, match=r"the name 'mecanum' is taken by swarm_env\.robots\."
+                       r"mecanum\.MecanumModel; give .*SoftMecanum a name of its own, or "
+                       r"register_robot_model\(cls, replace=True\) to replace it"):
+        register_robot_model(SoftMecanum)
+    assert _REGISTRY["mecanum"] is MecanumModel
+    assert register_robot_model(MecanumModel) is MecanumModel  # the same class: no change
+    with pytest.raises(ValueError, match=r"Blank\.name must be a non-empty string, got ''"):
+        register_robot_model(type("Blank", (IdealModel,), {"name": ""}))
+    try:
+        register_robot_model(SoftMecanum, replace=True)
+        assert _REGISTRY["mecanum"] is SoftMecanum
+    finally:
+        register_robot_model(MecanumModel, replace=True)
+    assert _REGISTRY["mecanum"] is MecanumModel and "" not in _REGISTRY
+
+
 def test_robot_model_is_abstract():
     with pytest.raises(TypeError):
         RobotModel(swarm_env.SwarmConfig())  # type: ignore[abstract]

@@ -20,6 +20,7 @@ so :class:`~swarm_env.wrappers.SafetyShield` refuses them by name.
 
 from __future__ import annotations
 
+from swarm_env import _registry
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.robots.base import ForceModel, Motion, MotionBound, RobotModel, saturate
 from swarm_env.robots.diff_drive import DiffDriveModel
@@ -34,12 +35,15 @@ __all__ = ["DiffDriveModel", "ForceModel", "HolonomicModel", "IdealModel", "Meca
 _REGISTRY: dict[str, type[RobotModel]] = {}
 
 
-def register_robot_model(cls: type[RobotModel]) -> type[RobotModel]:
-    """Register a :class:`RobotModel` subclass under its ``name`` (usable as a decorator)."""
+def register_robot_model(cls: type[RobotModel], *, replace: bool = False) -> type[RobotModel]:
+    """Register a :class:`RobotModel` subclass under its ``name`` (usable as a decorator).
+
+    A name already taken by another class is a ValueError naming both, unless ``replace``
+    (then the new class takes the name; registering the same class again changes nothing).
+    """
     if not (isinstance(cls, type) and issubclass(cls, RobotModel)):
         raise TypeError(f"a robot model must be a RobotModel subclass, got {cls!r}")
-    _REGISTRY[cls.name] = cls
-    return cls
+    return _registry.add(_REGISTRY, cls, register="register_robot_model", replace=replace)
 
 
 def robot_models() -> tuple[str, ...]:

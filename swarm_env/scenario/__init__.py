@@ -21,6 +21,7 @@ name                 scenario                                                   
 
 from __future__ import annotations
 
+from swarm_env import _registry
 from swarm_env.config import ConfigError, SwarmConfig
 from swarm_env.course import Course
 from swarm_env.scenario.base import Scenario
@@ -40,21 +41,11 @@ def register_scenario(cls: type[Scenario], *, replace: bool = False) -> type[Sce
     """Register a :class:`Scenario` subclass under its ``name`` (usable as a decorator).
 
     A name already taken by another class is a ValueError naming both, unless ``replace``
-    (then the new class takes the name; registering the same class again changes nothing):
-    a second scenario of the same name would otherwise replace the first without a word.
+    (then the new class takes the name; registering the same class again changes nothing).
     """
     if not (isinstance(cls, type) and issubclass(cls, Scenario)):
         raise TypeError(f"a scenario must be a Scenario subclass, got {cls!r}")
-    name = cls.name
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"{cls.__qualname__}.name must be a non-empty string, got {name!r}")
-    taken = _REGISTRY.get(name)
-    if taken is not None and taken is not cls and not replace:
-        raise ValueError(f"scenario name {name!r} is taken by {taken.__module__}."
-                         f"{taken.__qualname__}; give {cls.__qualname__} another name, or "
-                         "register_scenario(cls, replace=True) to replace it")
-    _REGISTRY[name] = cls
-    return cls
+    return _registry.add(_REGISTRY, cls, register="register_scenario", replace=replace)
 
 
 def registered() -> tuple[str, ...]:
