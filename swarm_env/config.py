@@ -424,6 +424,10 @@ class SourceConfig:
                               f"(one of {SOURCE_MOTIONS[1:]})")
 
 
+# the SwarmConfig parts only some scenarios read (Scenario.config_fields names which)
+SCENARIO_PARTS: tuple[str, ...] = ("source", "forest", "gap")
+
+
 # --- the configs of the forest and gap_course scenarios (SPEC section 10.5) ----------------
 @dataclass(frozen=True)
 class ForestConfig:
@@ -517,7 +521,8 @@ class SwarmConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     memory: MemoryConfig = field(default_factory=MemoryConfig)
     source: SourceConfig = field(default_factory=SourceConfig)
-    # the forest and gap_course scenarios' parameters (unused by the other scenarios)
+    # the forest and gap_course scenarios' parameters (a value away from the default is
+    # refused for a scenario that does not read it: Scenario.config_fields)
     forest: ForestConfig = field(default_factory=ForestConfig)
     gap: GapConfig = field(default_factory=GapConfig)
 
@@ -583,9 +588,7 @@ class SwarmConfig:
         if self.scenario not in _scenario_names():
             raise ConfigError(f"SwarmConfig.scenario must be one of {_scenario_names()}, "
                               f"got {self.scenario!r}")
-        if self.source.motion != "static" and self.scenario != "moving_source":
-            raise ConfigError(f"SourceConfig.motion={self.source.motion!r} (source_motion) "
-                              "needs scenario='moving_source'")
+        self._check_scenario_fields()
         if self.robot.model not in _physical_models():
             raise ConfigError(f"RobotConfig.model must be one of {_physical_models()}, "
                               f"got {self.robot.model!r}")
@@ -594,6 +597,30 @@ class SwarmConfig:
                 f"RobotConfig.model={self.robot.model!r} needs dynamics='physics': "
                 "dynamics='ideal' is the kinematic model"
             )
+
+    def _check_scenario_fields(self) -> None:
+        """ConfigError for a field of :data:`SCENARIO_PARTS` set away from its default that
+        the scenario does not read (``Scenario.config_fields``): it would be ignored."""
+        from swarm_env.scenario import _REGISTRY  # the registry imports this module
+
+        flat = {v: k for k, v in self.FLAT_FIELDS.items() if isinstance(v, tuple)}
+
+        def reads(cls: Any, part: str, name: str) -> bool:
+            return bool({f"{part}.*", f"{part}.{name}"} & cls.config_fields)
+
+        for part in SCENARIO_PARTS:
+            given = getattr(self, part)
+            default = type(given)()
+            for f in fields(given):
+                value = getattr(given, f.name)
+                if value == getattr(default, f.name) or reads(
+                        _REGISTRY[self.scenario], part, f.name):
+                    continue
+                readers = [n for n, cls in _REGISTRY.items() if reads(cls, part, f.name)]
+                raise ConfigError(
+                    f"{type(given).__name__}.{f.name}={value!r} ({flat[(part, f.name)]}) is not "
+                    f"read by scenario {self.scenario!r}, which would ignore it; scenarios that "
+                    f"read it: {readers}")
 
     @property
     def robot_model(self) -> str:

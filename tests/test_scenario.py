@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
@@ -116,6 +118,50 @@ def test_a_taken_scenario_name_is_refused_unless_replaced():
     finally:
         _REGISTRY.pop("test_taken")
     assert _REGISTRY["obstacle_course"] is ObstacleCourse
+
+
+@pytest.mark.parametrize("scenario, keywords, field, readers", [
+    ("obstacle_course", {"source_heading": 45.0}, r"SourceConfig\.heading=45\.0 \(source_heading\)",
+     "['moving_source']"),
+    ("obstacle_course", {"arrival_radius": 1.0}, r"SourceConfig\.arrival_radius=1\.0 "
+     r"\(arrival_radius\)", "['moving_source', 'goal']"),
+    ("obstacle_course", {"gap_widths": (3.0,)}, r"GapConfig\.widths=\(3\.0,\) \(gap_widths\)",
+     "['gap_course']"),
+    ("obstacle_course", {"forest_density": 0.5}, r"ForestConfig\.density=0\.5 \(forest_density\)",
+     "['forest']"),
+    ("goal", {"source_radius": 2.0}, r"SourceConfig\.radius=2\.0 \(source_radius\)",
+     "['moving_source']"),
+    ("forest", {"gap_wall_x": 5.0}, r"GapConfig\.wall_x=5\.0 \(gap_wall_x\)", "['gap_course']"),
+])
+def test_a_scenario_field_the_scenario_does_not_read_is_refused(scenario, keywords, field,
+                                                                 readers):
+    """A source, forest or gap field set for a scenario that never reads it was accepted and
+    ignored (``source_heading=45`` on the paper's course ran the paper's course)."""
+    with pytest.raises(ConfigError, match=rf"{field} is not read by scenario '{scenario}', "
+                       rf"which would ignore it; scenarios that read it: {re.escape(readers)}"):
+        swarm_env.parallel_env(scenario=scenario, **keywords)
+
+
+def test_each_scenario_takes_the_fields_it_reads():
+    swarm_env.parallel_env(scenario="goal", arrival_radius=2.0)
+    swarm_env.parallel_env(scenario="moving_source", source_motion="linear", source_speed=0.1,
+                           source_heading=10.0, source_radius=3.0, arrival_radius=2.0)
+    swarm_env.parallel_env(scenario="forest", forest_density=0.03, forest_min_gap=1.5)
+    swarm_env.parallel_env(scenario="gap_course", gap_widths=(1.5,), gap_wall_x=15.0)
+
+    class Mine(ObstacleCourse):  # a scenario of one's own reads what it declares
+        name = "test_reads_forest"
+        config_fields = frozenset({"forest.density"})
+
+    register_scenario(Mine)
+    try:
+        swarm_env.parallel_env(scenario="test_reads_forest", forest_density=0.03)
+        with pytest.raises(ConfigError, match=r"ForestConfig\.min_gap=1\.5 .*'forest'\]"):
+            swarm_env.parallel_env(scenario="test_reads_forest", forest_min_gap=1.5)
+    finally:
+        from swarm_env.scenario import _REGISTRY
+
+        _REGISTRY.pop("test_reads_forest")
 
 
 def test_scenario_is_abstract():

@@ -41,6 +41,10 @@ class Scenario(ABC):
     """
 
     name: ClassVar[str] = "scenario"
+    # the scenario-specific config fields it reads, "part.field" or "part.*" of the parts in
+    # swarm_env.config.SCENARIO_PARTS (source, forest, gap): a config that sets any other of
+    # them away from its default is refused for this scenario (it would be ignored)
+    config_fields: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(self, config: SwarmConfig, course: Course | None = None) -> None:
         self.config = config

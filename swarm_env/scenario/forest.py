@@ -90,6 +90,7 @@ class Forest(ObstacleCourse):
     """A random obstacle forest (see the module docstring)."""
 
     name = "forest"
+    config_fields = frozenset({"forest.*"})
 
     def make_course(self) -> Course:
         c = course_for(self.config.course, self.config.n_robots)

@@ -73,6 +73,7 @@ class GapCourse(ObstacleCourse):
     """One wall with openings (see the module docstring)."""
 
     name = "gap_course"
+    config_fields = frozenset({"gap.*"})
 
     def make_course(self) -> Course:
         base = self.config.course

@@ -47,6 +47,7 @@ class GoalReaching(MovingSource):
     """
 
     name = "goal"
+    config_fields = frozenset({"source.arrival_radius"})
 
     def __init__(self, config: SwarmConfig, course: Course | None = None) -> None:
         super().__init__(config, course)

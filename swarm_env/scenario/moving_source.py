@@ -70,6 +70,7 @@ class MovingSource(ObstacleCourse):
     """The obstacle course with a moving source (see the module docstring)."""
 
     name = "moving_source"
+    config_fields = frozenset({"source.*"})
 
     def __init__(self, config: SwarmConfig, course: Course | None = None) -> None:
         super().__init__(config, course)
