@@ -132,10 +132,15 @@ def check_claims(summary: dict[str, Any]) -> list[Claim]:
 
 def claims_markdown(summary: dict[str, Any], title: str | None = None) -> str:
     """A Markdown page: the results table and the claims marked reproduced or not."""
-    dyn = summary["config"]["env"]["episode"]["dynamics"]
+    env = summary["config"]["env"]
+    dyn = env["episode"]["dynamics"]
+    model = env.get("robot", {}).get("model", "holonomic")
+    if title is None:  # the robot model named unless it is the default one
+        title = f"Results — {dyn} dynamics" + (
+            f", {model} robots" if dyn == "physics" and model != "holonomic" else "")
     n = summary["n_robots"]
     reps = summary["config"]["repeats"]
-    lines = [f"## {title or f'Results — {dyn} dynamics'}", "",
+    lines = [f"## {title}", "",
              f"{reps} repeats per case, seeds {summary['seeds'][0]}…{summary['seeds'][-1]}, "
              f"{n} robots, {summary['config']['env']['episode']['max_steps']} steps; "
              f"wall time {summary['wall_time_s']:.1f} s.", "",

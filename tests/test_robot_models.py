@@ -319,6 +319,41 @@ def test_diff_drive_respects_its_bounds(seed):
     assert peaks[2] > 0.9 * model.max_accel
 
 
+@pytest.mark.parametrize("target", [(0.0, 2.0), (1.0, 1.0), (-1.0, 2.0), (0.3, -2.0),
+                                    (2.0, 0.05)])
+def test_diff_drive_turns_onto_the_command_without_passing_it(target):
+    """The turn law stops on the commanded direction: the continuous √(2·α_max·|e|) set-point
+    overshot a 90° turn from rest by 5.2° in sub-steps and swung back (settled at sub-step 18;
+    now 12)."""
+    env = env_at("diff_drive", [[30.0, 0.0]])
+    goal = math.atan2(target[1], target[0])
+    if abs(goal) > math.pi / 2:  # the robot aims its back at a command behind it
+        goal -= math.copysign(math.pi, goal)
+    angles = []
+    for _ in range(4):
+        env.step({"robot_0": np.array(target)})
+        angles += env.world._angles[1:, 0].tolist()
+    error = goal - np.array(angles)
+    assert np.all(np.sign(error[0]) * error >= -1e-12), np.degrees(error).min()  # never past
+    assert error[-1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_stopping_turn_rate_stops_exactly_on_the_angle():
+    from swarm_env.robots import diff_drive
+
+    alpha, h = 4.0, 0.1
+    for e in [0.0, 1e-6, 0.04, 0.0399999, 0.04000001, 0.12, 0.5, math.pi / 2, math.pi, 40.0]:
+        w = diff_drive._stopping_turn_rate(e, alpha, h)
+        # braked by α·h per sub-step from w, the body turns exactly e more
+        turned, rate = 0.0, w
+        while rate > 0.0:
+            turned += h * rate
+            rate -= alpha * h
+        assert turned == pytest.approx(e, rel=1e-9, abs=1e-15), e
+        if e > 1.0:
+            assert w == pytest.approx(math.sqrt(2 * alpha * e), rel=0.15)  # the continuous law
+
+
 def test_diff_drive_drives_backward_to_a_command_behind_it():
     env = env_at("diff_drive", [[30.0, 0.0]])
     for _ in range(3):

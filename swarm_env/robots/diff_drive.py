@@ -15,9 +15,12 @@ to ``max_speed`` by magnitude) and the body state pymunk holds (θ, ω, v):
    the drive sign σ = −1, else σ = +1.
 2. Speed set-point v* = σ·|u|·cos e: the part of the command along the heading (0 for a
    command across the heading: the robot turns first).
-3. Turn-rate set-point ω* = sgn(e)·min(ω_max, √(2·α_max·|e|), |e|/h): the fastest turn that
-   can still stop on the commanded direction under the angular acceleration bound (a
-   time-optimal bang-bang law) and never passes it within a sub-step.
+3. Turn-rate set-point ω* = sgn(e)·min(ω_max, ω_stop(|e|)): the fastest turn that can
+   still stop on the commanded direction under the angular acceleration bound (a
+   time-optimal bang-bang law in sub-steps): braked by α_max·h per sub-step, the body turns
+   h·Σ_j max(ω − j·α_max·h, 0) more, and ω_stop(|e|) is the ω at which that equals |e|
+   (|e|/h within one sub-step; → √(2·α_max·|e|), the continuous law, for large turns, which
+   in sub-steps overshot a 90° turn by ~5°).
 4. Acceleration bounds: v' = v + clip(v* − v, ±a_max·h), ω' = ω + clip(ω* − ω, ±α_max·h).
 5. pymunk integrates under the force F = m·(v'·(cos θ', sin θ') − v_body)/h (its component
    along the heading is the wheels' traction, bounded by m·a_max; across it, the wheels'
@@ -87,6 +90,22 @@ class DiffDriveModel(ForceModel):
         (_forces_kernel or _forces)(u, state, active, self.params, out)
 
 
+def _stopping_turn_rate(e, alpha_max, h):  # noqa: ANN001, ANN202
+    """The largest turn rate ω that still stops within the angle ``e`` ≥ 0 (step 3): set now
+    and braked by α_max·h per sub-step, the body turns h·Σ_j max(ω − j·α_max·h, 0) from the
+    coming sub-step's heading on (pymunk moves the body before it applies the torque); with
+    n whole braking decrements, n = the largest integer with α_max·h²·n(n + 1)/2 ≤ e, that is
+    h·(n + 1)·(ω − n·α_max·h/2) = e. n = 0 gives e/h (the sub-step's own turn); for large n
+    it tends to the continuous √(2·α_max·e), which overshot by ~5° a 90° turn."""
+    step = alpha_max * h * h
+    n = int((math.sqrt(1.0 + 8.0 * e / step) - 1.0) * 0.5)
+    while step * (n + 1) * (n + 2) * 0.5 <= e:  # the float root, made exact
+        n += 1
+    while n > 0 and step * n * (n + 1) * 0.5 > e:
+        n -= 1
+    return e / (h * (n + 1)) + 0.5 * n * alpha_max * h
+
+
 def _forces(u, state, active, params, out):  # noqa: ANN001
     """The tracking law of :class:`DiffDriveModel` (module docstring, steps 1–5) for every
     robot; ``params`` = (v_max, a_max, ω_max, α_max, m, I, h). Plain Python, compiled by numba
@@ -122,7 +141,7 @@ def _forces(u, state, active, params, out):  # noqa: ANN001
                 sign = -1.0
             v_set = min(sign * speed * math.cos(e), v_max)
             v_set = max(v_set, -v_max)
-            turn = min(w_max, math.sqrt(2.0 * alpha_max * abs(e)), abs(e) / h)
+            turn = min(w_max, _stopping_turn_rate(abs(e), alpha_max, h))
             w_set = turn if e >= 0.0 else -turn
         dv = min(max(v_set - v, -a_max * h), a_max * h)
         dw = min(max(w_set - w, -alpha_max * h), alpha_max * h)
@@ -133,4 +152,5 @@ def _forces(u, state, active, params, out):  # noqa: ANN001
         out[i, 2] = moment * (w_next - w) / h
 
 
-_forces_kernel = _jit.jit(_forces)
+_forces_kernel = _jit.compile_with(
+    _forces, _stopping_turn_rate=_jit.jit(_stopping_turn_rate, inline=True))

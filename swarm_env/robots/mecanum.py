@@ -42,6 +42,14 @@ parameter           default      meaning (``RobotConfig`` field; source)
 ``damping``         0.2 /s       c: resistance force −m·c·v (our assumption)
 ``physics_dt``      0.1 s        h: the controller and pymunk sub-step (the paper's 0.1 s)
 ==================  ===========  ============================================================
+
+What the motion depends on: ``max_speed``, ``max_accel``, ``damping`` and ``physics_dt``.
+The other four are the robot's geometry, kept for the kinematics they name, but inert here
+(measured: positions equal to 1e-15 m over 40 random-action steps): ``wheel_radius`` cancels
+(ω_max = max_speed/r), ``half_wheelbase`` and ``half_track`` enter only the heading hold,
+which never acts (no torque reaches the body, so θ stays 0), and ``mass`` cancels in F/m. A
+``damping`` above max_accel/max_speed (1.67 /s by default) caps the top speed below
+``max_speed``, at max_accel/damping along an axis, where the force limit meets the resistance.
 """
 
 from __future__ import annotations
