@@ -532,28 +532,14 @@ def _signals_deferred() -> Iterator[None]:
             signal.signal(s, old)
 
 
-@contextlib.contextmanager
-def _signals_postponed() -> Iterator[None]:
+def _signals_postponed() -> contextlib.AbstractContextManager[None]:
     """SIGINT/SIGTERM during the block take effect once it ends, so a checkpoint written during
     training is written whole (a signal inside torch's zip writer raised a ``RuntimeError``
-    instead of the interrupt, and the run was recorded as failed)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, old in previous.items():
-            signal.signal(s, old)
-    if caught:  # what the signal would have done during the block
-        handler = previous[caught[0]]
-        if callable(handler):
-            handler(caught[0], None)
-        elif handler == signal.SIG_DFL:
-            signal.raise_signal(caught[0])
+    instead of the interrupt, and the run was recorded as failed):
+    :func:`baselines.pool.signals_postponed`."""
+    from baselines.pool import signals_postponed
+
+    return signals_postponed()
 
 
 def _atomic(path: Path, write: Callable[[Any], None]) -> Path:

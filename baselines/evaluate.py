@@ -962,7 +962,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as err:  # a signal outside evaluate (nothing of it was lost)
         print(interrupt_head(signum_of(err)), file=sys.stderr)
         return 128 + signum_of(err)
-    except ResumeError as err:
+    except ConfigError as err:  # an unfit journal (ResumeError), a cluster Ray could not join
         print(f"error: {err}", file=sys.stderr)
         return 2
     results = Path(args.out) / "results.md"

@@ -41,7 +41,7 @@ from contextlib import contextmanager
 from multiprocessing.pool import IMapIterator, Pool
 from typing import Any
 
-__all__ = ["INTERRUPTS", "results_of", "start_method", "worker_pool"]
+__all__ = ["INTERRUPTS", "results_of", "signals_postponed", "start_method", "worker_pool"]
 
 INTERRUPTS = frozenset({signal.SIGINT, signal.SIGTERM})
 _MASKABLE = hasattr(signal, "pthread_sigmask")
@@ -139,6 +139,31 @@ def results_of(results: IMapIterator, poll: float = 0.05) -> Iterator[Any]:
             if noted:
                 _deliver(noted.pop(0), held)
         yield item
+
+
+@contextmanager
+def signals_postponed() -> Iterator[None]:
+    """SIGINT and SIGTERM during the block are only noted, and go to their own handlers once
+    it ends (the first one noted), so the block runs whole: a checkpoint written, a Ray wait
+    that Ray would otherwise turn into a bare KeyboardInterrupt (reporting a SIGTERM as
+    SIGINT), a session's teardown. Handlers are swapped rather than signals blocked for the
+    reason :func:`results_of` gives. Outside the main thread the block as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    noted: list[int] = []
+
+    def note(signum: int, frame: Any) -> None:
+        noted.append(signum)
+
+    held = {s: signal.signal(s, note) for s in INTERRUPTS if signal.getsignal(s) is not None}
+    try:
+        yield
+    finally:
+        for signum, handler in held.items():
+            signal.signal(signum, handler)
+    if noted:
+        _deliver(noted[0], held)
 
 
 def _deliver(signum: int, handlers: dict[int, Any]) -> None:

@@ -14,10 +14,13 @@ no address (default)   starts a local Ray with ``num_cpus = workers``, no dashbo
                        dir (never ``/tmp/ray``; Unix socket paths are limited to 107 bytes, so
                        not inside a deep run folder), and removes that folder after
                        ``ray.shutdown()``
-``address=ADDR``       ``ray.init(address=ADDR)`` (a cluster, or ``"auto"``): the cluster's own
-                       CPUs run the tasks, ``workers`` is not used; this project's packages are
-                       shipped to it (``runtime_env`` ``py_modules``) so its workers run the
-                       driver's code; disconnects afterwards
+``address=ADDR``       ``ray.init(address=ADDR)``, ADDR ``"auto"``, ``HOST:PORT`` or
+                       ``ray://HOST:PORT`` (Ray Client), checked to answer first
+                       (:func:`check_address`; ``"local"`` is refused: leave the address out):
+                       the cluster's own CPUs run the tasks, ``workers`` is not used; this
+                       project's packages are shipped to it as folders (``runtime_env``
+                       ``py_modules``) so its workers run the driver's code; disconnects
+                       afterwards
 Ray already running    (``ray.is_initialized()``, e.g. inside :func:`ray_session`, as a sweep
                        holds one session over all its cells) used as it is, left running
 =====================  ======================================================================
@@ -26,8 +29,13 @@ Before the first episode the backend checks that Ray's workers import the driver
 hash of every source file of ``swarm_env``, ``baselines`` and ``agents``): a worker that would
 import another checkout (the editable install's, say) is an error, not silently other results.
 At most ``2 × CPUs`` tasks are in flight, so results stream back to the journal as they finish
-and an interrupt cancels little. This module imports ``ray``; :mod:`baselines.evaluate` imports
-it only when the Ray backend is asked for.
+and an interrupt leaves little running: a session the backend started stops those tasks as it
+shuts down; in one it was given they finish and are dropped (cancelling them raced Ray's
+replies and aborted the driver). The driver waits for results in short slices with SIGINT and
+SIGTERM only noted, and shuts a session down with them noted too, so a signal takes effect as
+itself (Ray turns one inside its wait into a bare KeyboardInterrupt) and after the teardown.
+This module imports ``ray``; :mod:`baselines.evaluate` imports it only when the Ray backend is
+asked for.
 """
 
 from __future__ import annotations
@@ -46,9 +54,11 @@ from typing import Any
 import ray
 
 from baselines.evaluate import Finished, Task, _run_one
-from baselines.pool import INTERRUPTS
+from baselines.pool import INTERRUPTS, signals_postponed
+from swarm_env.config import ConfigError
 
-__all__ = ["PACKAGES", "RayBackend", "code_fingerprint", "ray_session"]
+__all__ = ["PACKAGES", "RayBackend", "check_address", "cluster_runtime_env", "code_fingerprint",
+           "ray_session"]
 
 PACKAGES: tuple[str, ...] = ("swarm_env", "baselines", "agents")
 """The project's packages: what a Ray worker must import from the driver's checkout."""
@@ -136,14 +146,50 @@ def _processes_using(folder: str) -> list[int]:
     return pids
 
 
-def _remove_session_folder(folder: str, timeout: float = 10.0) -> None:
+def _ray_descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` whose command line is Ray's (``raylet``, ``gcs_server``,
+    ``ray::…``: Ray renames its agents and workers, so their command lines no longer name the
+    session folder): a local session's own, found while their parents live."""
+    children: dict[int, list[int]] = {}
+    names: dict[int, bytes] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            child = int(stat.parent.name)
+            children.setdefault(int(fields[1]), []).append(child)
+            names[child] = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), ()):
+            todo.append(child)
+            if any(mark in names.get(child, b"") for mark in (b"ray::", b"raylet", b"gcs_server",
+                                                              b"/ray/")):
+                found.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+def _remove_session_folder(folder: str, timeout: float = 10.0,
+                           others: Sequence[int] = ()) -> None:
     """Remove a local Ray's temp folder once its processes are gone (Ray's workers outlive
     ``ray.shutdown()`` by a moment and would write their logs into a removed folder); those
-    still running after ``timeout`` are killed, by pid (they are this session's own)."""
+    still running after ``timeout`` are killed, by pid (they are this session's own), and so
+    are ``others`` (the session's processes found before the shutdown,
+    :func:`_ray_descendants`), which an interrupted start can leave orphaned."""
     import time
 
     deadline = time.monotonic() + timeout
-    while Path("/proc").is_dir() and (pids := _processes_using(folder)):
+    while Path("/proc").is_dir() and (pids := _processes_using(folder)
+                                      + [p for p in others if _alive(p)]):
         if time.monotonic() > deadline:
             for pid in pids:
                 try:
@@ -154,6 +200,45 @@ def _remove_session_folder(folder: str, timeout: float = 10.0) -> None:
             break
         time.sleep(0.05)
     shutil.rmtree(folder, ignore_errors=True)
+
+
+def check_address(address: str) -> str:
+    """``address`` if it names a Ray cluster to join: ``"auto"``, ``host:port`` or
+    ``ray://host:port`` (Ray Client) whose port answers (a TCP connection within 5 s); else
+    ConfigError naming ``--address`` and the value. ``"local"`` and ``""`` are refused: Ray
+    reads them as "start a local Ray", which would not be this module's (its temp folder,
+    CPUs and token; leave the address out for that)."""
+    import socket
+
+    if not isinstance(address, str) or address in ("", "local"):
+        raise ConfigError(f"--address {address!r}: leave --address out for a local Ray (Ray "
+                          "would start one of its own, outside this command's temp folder)")
+    if address == "auto":
+        return address
+    where = address.removeprefix("ray://")
+    host, _, port = where.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536 or "/" in where:
+        raise ConfigError(f"--address {address!r} must be 'auto', HOST:PORT or "
+                          "ray://HOST:PORT (Ray Client)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=5.0):
+            pass
+    except OSError as err:
+        raise ConfigError(f"--address {address!r}: nothing answers there ({err}); is the "
+                          "cluster's head running?") from None
+    return address
+
+
+def cluster_runtime_env() -> dict[str, Any]:
+    """The ``runtime_env`` a joined cluster gets: this checkout's packages as folders (Ray
+    uploads them; module objects cannot go through Ray Client, which pickles the options)
+    and one thread per worker."""
+    import importlib
+
+    folders = [str(Path(importlib.import_module(name).__file__ or "").parent)
+               for name in PACKAGES]
+    return {"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
+            "py_modules": folders}
 
 
 @contextmanager
@@ -191,22 +276,28 @@ def ray_session(workers: int, address: str | None = None, *,
                        _temp_dir=temp, _system_config={"worker_niceness": 0},
                        runtime_env={"env_vars": {**env_vars, "PYTHONPATH": path}})
     else:
-        import importlib
-
-        modules = [importlib.import_module(name) for name in PACKAGES]
-        options.update(address=address,
-                       runtime_env={"env_vars": env_vars, "py_modules": modules})
+        options.update(address=check_address(address), runtime_env=cluster_runtime_env())
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
-        with signal_handlers_kept():
-            ray.init(**options)
+        try:
+            with signal_handlers_kept():
+                ray.init(**options)
+        except (ConnectionError, ValueError) as err:
+            if address is None:
+                raise
+            raise ConfigError(f"--address {address!r}: Ray could not join it ({err})") from None
         yield _cpus()
     finally:
-        if ray.is_initialized():
-            with signal_handlers_kept():
-                ray.shutdown()
-        if temp is not None:
-            _remove_session_folder(temp)
+        # the teardown runs whole: a signal during it waits until it is done (else Ray's
+        # processes and the folder were left behind), then takes effect
+        with signals_postponed():
+            ours = _ray_descendants(os.getpid()) if temp is not None else []
+            if ray.is_initialized():
+                with signal_handlers_kept():
+                    ray.shutdown()
+            _CHECKED.clear()  # a later session may reuse the job ids
+            if temp is not None:
+                _remove_session_folder(temp, others=ours)
 
 
 @contextmanager
@@ -246,13 +337,14 @@ def _cpus() -> int:
 
 _worker_code_remote = ray.remote(num_cpus=1, max_retries=0)(_worker_code)
 _episode_remote = ray.remote(num_cpus=1, max_retries=0)(_episode)
-_CHECKED: set[str] = set()  # the Ray jobs (driver sessions) whose workers were checked
+_CHECKED: set[tuple[str, str]] = set()  # (cluster, job) whose workers were checked
 
 
 def check_worker_code() -> None:
     """Raise RuntimeError unless Ray's workers import the driver's code (module docstring);
     once per Ray session."""
-    job = ray.get_runtime_context().get_job_id()
+    context = ray.get_runtime_context()
+    job = (str(context.gcs_address), context.get_job_id())  # job ids repeat across sessions
     if job in _CHECKED:
         return
     theirs, where = ray.get(_worker_code_remote.remote())
@@ -270,7 +362,7 @@ class RayBackend:
     """A :data:`baselines.evaluate.Backend` on Ray (module docstring); ``address`` None: local."""
 
     def __init__(self, address: str | None = None) -> None:
-        self.address = address
+        self.address = None if address is None else check_address(address)
 
     def __repr__(self) -> str:
         return f"RayBackend(address={self.address!r})"
@@ -278,24 +370,24 @@ class RayBackend:
     def __call__(self, tasks: Sequence[Task], workers: int) -> Iterator[Finished]:
         if not tasks:
             return
-        owned = not ray.is_initialized()  # this call starts (and will shut down) the session
         with ray_session(workers, self.address) as cpus:
             check_worker_code()
             todo = list(tasks)
             todo.reverse()  # pop() from the end takes them in the given order
             window = 2 * cpus
             pending: list[Any] = []
-            try:
-                while todo or pending:
-                    while todo and len(pending) < window:
-                        pending.append(_episode_remote.remote(todo.pop()))
-                    ready, pending = ray.wait(pending, num_returns=1)
+            while todo or pending:
+                while todo and len(pending) < window:
+                    pending.append(_episode_remote.remote(todo.pop()))
+                # waited for in slices with the signals only noted: inside ray.wait Ray turns
+                # a SIGTERM into a bare KeyboardInterrupt (reported as SIGINT); a noted one
+                # takes effect between two slices
+                with signals_postponed():
+                    ready, pending = ray.wait(pending, num_returns=1, timeout=0.05)
+                if ready:
                     yield ray.get(ready[0])
-            finally:
-                # An interrupt or a failed episode: stop the rest now. In a session this call
-                # started, the shutdown that follows stops the workers; cancelling there too
-                # races the replies still in flight, and Ray 2.60 then aborts the driver
-                # ("Tried to complete task that was not pending", seen on Ctrl-C).
-                if not owned:
-                    for ref in pending:
-                        ray.cancel(ref, force=True)
+            # An interrupt or a failed episode leaves the tasks in flight (at most 2 × CPUs):
+            # in a session this call started, the shutdown stops them; in one it was given,
+            # they finish and their results are dropped. Cancelling them raced the replies in
+            # flight, and Ray 2.60 then aborted the driver ("Tried to complete task that was
+            # not pending"), on Ctrl-C in a sweep as in a session of one's own.

@@ -55,7 +55,6 @@ from baselines.evaluate import (
     Backend,
     EvalConfig,
     Interrupted,
-    ResumeError,
     add_backend_options,
     backend_session,
     evaluate,
@@ -391,7 +390,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as err:  # between evaluations: nothing of a mode was lost
         print(f"{interrupt_head(signum_of(err))}; finish with --resume", file=sys.stderr)
         return 128 + signum_of(err)
-    except ResumeError as err:
+    except ConfigError as err:  # an unfit journal (ResumeError), a cluster Ray could not join
         print(f"error: {err}", file=sys.stderr)
         return 2
 

@@ -75,7 +75,6 @@ from baselines.evaluate import (
     Backend,
     EvalConfig,
     Interrupted,
-    ResumeError,
     add_backend_options,
     backend_session,
     batched_backend,
@@ -699,7 +698,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("interrupted: the finished cells are kept; run the same command again to "
               "finish", file=sys.stderr)
         return 128 + signum_of(err)
-    except ResumeError as err:
+    except ConfigError as err:  # an unfit journal (ResumeError), a cluster Ray could not join
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"{len(rows)} cells in {args.out / 'sweep.csv'}; wall time "

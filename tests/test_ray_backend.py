@@ -10,10 +10,12 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -32,6 +34,7 @@ from baselines.ray_backend import (  # noqa: E402
     RayBackend,
     _worker_code_remote,
     check_worker_code,
+    cluster_runtime_env,
     code_fingerprint,
     project_root,
     ray_session,
@@ -79,6 +82,83 @@ def test_ray_backend_equals_the_local_backend(tmp_path, local_ray):
     assert ray.is_initialized()  # a running session is used, not shut down
 
 
+WAITING = """
+import os, signal, threading, time
+import ray
+import baselines.ray_backend as rb
+from baselines.evaluate import interrupt_signals, signum_of
+
+def nap(task):
+    time.sleep(task[1])
+    return task
+
+rb._episode_remote = ray.remote(num_cpus=1, max_retries=0)(nap)  # tasks the driver waits on
+try:
+    with interrupt_signals():
+        results = rb.RayBackend()([("nap", 0, None), ("nap", 30, None), ("nap", 30, None)], 2)
+        next(results)
+        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGTERM)).start()
+        for _ in results:
+            pass
+    print("not interrupted")
+except KeyboardInterrupt as err:
+    print(type(err).__name__, signum_of(err))
+"""
+
+
+def test_a_sigterm_while_the_driver_waits_on_ray_stays_a_sigterm(tmp_path):
+    """Inside ``ray.wait`` Ray turned the driver's SIGTERM into a bare KeyboardInterrupt, so a
+    SIGTERM'd Ray run could exit 130 as if Ctrl-C had been pressed; the backend now waits in
+    slices with the signal only noted, and it takes effect as itself. The local Ray's folder
+    is gone afterwards."""
+    temp = Path(_short_temp())
+    done = subprocess.run([sys.executable, "-c", WAITING], cwd=ROOT,
+                          env={**os.environ, "TMPDIR": str(temp)},
+                          capture_output=True, text=True, timeout=120)
+    assert done.stdout.strip().splitlines()[-1:] == ["_Signal 15"], (done.stdout, done.stderr)
+    assert list(temp.iterdir()) == []
+    temp.rmdir()
+
+
+def test_the_teardown_finds_the_processes_ray_renamed(local_ray):
+    """Ray renames its agents and workers (``ray::DashboardAgent``, ``ray::IDLE``), so their
+    command lines no longer name the session folder and the teardown's search missed them (an
+    interrupted start left two agents running under PID 1); the session's processes are now
+    also found by descent from the driver, before the shutdown."""
+    from baselines.ray_backend import _processes_using, _ray_descendants
+
+    ray.get(_worker_code_remote.remote())  # a worker is up
+    found = _ray_descendants(os.getpid())
+    names = {p: (Path("/proc") / str(p) / "cmdline").read_bytes() for p in found}
+    renamed = [p for p, name in names.items() if name.startswith(b"ray::")]
+    assert renamed and any(b"raylet" in name for name in names.values()), names
+    folder = str(Path(ray._private.worker._global_node.get_session_dir_path()).parent)
+    assert set(renamed) - set(_processes_using(folder)), (renamed, folder)
+
+
+TWO_SESSIONS = """
+import os, tempfile
+from baselines import ray_backend as rb
+root = tempfile.mkdtemp(prefix="rays-", dir="/tmp")
+for _ in range(2):
+    with rb.ray_session(1, temp_root=root):
+        before = set(rb._CHECKED)
+        rb.check_worker_code()
+        print(len(before), len(rb._CHECKED))
+os.rmdir(root)
+"""
+
+
+def test_each_session_checks_its_workers_code():
+    """Job ids restart in every session (the first is 01000000), so a second session in the
+    same process skipped the worker-code check; the check is now per cluster and job, and a
+    session this module started forgets its checks when it ends."""
+    done = subprocess.run([sys.executable, "-c", TWO_SESSIONS], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.splitlines() == ["0 1", "0 1"], done.stdout
+
+
 def test_ray_workers_import_the_drivers_checkout(local_ray):
     fingerprint, where = ray.get(_worker_code_remote.remote())
     assert Path(where) == project_root() / "baselines" == ROOT / "baselines"
@@ -113,7 +193,35 @@ def test_a_local_pool_beside_a_ray_session_does_not_fork(local_ray):
 def test_backend_names_and_addresses():
     assert set(BACKENDS) == {"local", "ray", "batched"}
     assert get_backend("local") is local_backend
-    assert isinstance(get_backend("ray", "127.0.0.1:6379"), RayBackend)
+    with socket.create_server(("127.0.0.1", 0)) as server:  # a port that answers
+        port = server.getsockname()[1]
+        for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}", "auto"):
+            assert get_backend("ray", address).address == address
+    # Ray reads "local" and "" as "start a local Ray", outside this module's temp folder
+    for address in ("local", ""):
+        with pytest.raises(ConfigError, match=rf"--address '{address}': leave --address out "
+                           "for a local Ray"):
+            get_backend("ray", address)
+    for address in ("bogus::x", "host", "ray://host", "h:0", "h:70000", "h:1/x"):
+        with pytest.raises(ConfigError, match=re.escape(
+                f"--address {address!r} must be 'auto', HOST:PORT or ray://HOST:PORT")):
+            get_backend("ray", address)
+    # a port nothing listens on: refused at once (Ray waited there for good, printing nothing)
+    with pytest.raises(ConfigError, match=rf"--address '127.0.0.1:{port}': nothing answers "
+                       r"there \(.*\); is the cluster's head running\?"):
+        get_backend("ray", f"127.0.0.1:{port}")
+
+
+def test_a_joined_cluster_gets_the_packages_as_folders():
+    """Ray Client pickles ray.init's options, and module objects do not pickle: the documented
+    ``--address ray://HEAD:10001`` failed ("cannot pickle 'module' object")."""
+    import pickle
+
+    env = cluster_runtime_env()
+    pickle.dumps(env)
+    assert env["py_modules"] == [str(ROOT / name) for name in ("swarm_env", "baselines",
+                                                              "agents")]
+    assert env["env_vars"] == {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     with pytest.raises(ConfigError, match="unknown backend 'dask'"):
         get_backend("dask")
     with pytest.raises(ConfigError, match="--address 'x:1' needs --backend ray"):
@@ -281,11 +389,72 @@ os.rmdir(root)
 """
 
 
+def _marked() -> tuple[dict[str, str], Callable[[], list[str]]]:
+    """``(env, survivors)``: an environment with a fresh marker, and the command lines of the
+    processes still carrying it (Ray's processes inherit the driver's environment, also the
+    agents and workers Ray renames, whose command lines no longer name the session)."""
+    import uuid
+
+    mark = f"SWARM_RAY_TEST_MARK={uuid.uuid4().hex}".encode()
+
+    def survivors() -> list[str]:
+        time.sleep(1.0)  # what the session left has had time to exit
+        found = []
+        for environ in Path("/proc").glob("[0-9]*/environ"):
+            try:
+                if mark in environ.read_bytes():
+                    found.append((environ.parent / "cmdline").read_bytes().decode(
+                        errors="replace").replace("\0", " ")[:60])
+            except OSError:
+                continue
+        return found
+
+    name, value = mark.decode().split("=")
+    return {**os.environ, name: value}, survivors
+
+
+SIGNAL_IN_TEARDOWN = """
+import os, signal, sys, tempfile, threading, time
+import ray
+from baselines import ray_backend as rb
+from baselines.evaluate import interrupt_signals
+shutdown = ray.shutdown
+def slow_shutdown(*args, **kwargs):  # the signal lands inside the teardown
+    threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+    time.sleep(0.2)
+    shutdown(*args, **kwargs)
+ray.shutdown = slow_shutdown
+root = tempfile.mkdtemp(prefix="rays-", dir="/tmp")
+try:
+    with interrupt_signals():
+        with rb.ray_session(2, temp_root=root):
+            ray.get(ray.remote(lambda: 1).remote())
+    print("not interrupted")
+except KeyboardInterrupt as err:
+    print("interrupted", type(err).__name__)
+print(sorted(os.listdir(root)), rb._processes_using(root))
+os.rmdir(root)
+"""
+
+
+def test_a_signal_during_the_teardown_waits_for_it():
+    """A Ctrl-C while the session shut down left Ray's processes running and its folder
+    behind; now the teardown runs whole and the interrupt takes effect after it."""
+    env, survivors = _marked()
+    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_TEARDOWN], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert done.stdout.splitlines() == ["interrupted _Signal", "[] []"], done.stdout
+    assert survivors() == []
+
+
 def test_a_sigterm_inside_ray_init_reaches_the_drivers_handler():
     """ray.init's own SIGTERM handler turns a SIGTERM during the init into SystemExit(15): the
     session hands it to the driver's handler instead (the commands' interrupt line and exit
     143), and leaves no Ray process or session folder behind."""
-    done = subprocess.run([sys.executable, "-c", SIGTERM_IN_INIT], cwd=ROOT,
+    env, survivors = _marked()
+    done = subprocess.run([sys.executable, "-c", SIGTERM_IN_INIT], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert survivors() == []
     assert done.stdout.splitlines() == ["stopped 15 True", "[] []"], done.stdout
