@@ -30,7 +30,10 @@ name                  size   meaning
 ====================  =====  ==================================================================
 position              2      robot centre x[k], m (origin at the start square's centre)
 velocity              2      measured velocity, m/s
-last_command          2      u[k]: the previous command as saturated (the PSO inertia term)
+last_command          2      u[k]: the previous command as saturated by magnitude (the PSO
+                             inertia term; a force model may execute less of it)
+heading               1      θ, rad in [−π, π) (``robot_model="diff_drive"`` only, after
+                             last_command: the robot model's state fields)
 cost                  1      distance from the robot to the source, m
 personal_best         2      y: the robot's best position so far (eq. 4)
 personal_best_cost    1      its cost
