@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -226,6 +227,57 @@ def test_a_joined_cluster_gets_the_packages_as_folders():
         get_backend("dask")
     with pytest.raises(ConfigError, match="--address 'x:1' needs --backend ray"):
         get_backend("local", "x:1")
+
+
+def _free_port() -> int:
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        return server.getsockname()[1]
+
+
+def test_ray_client_joins_a_cluster_and_equals_the_local_backend(tmp_path):
+    """``--address ray://HEAD:PORT`` through Ray Client (a head started by ``ray start`` with
+    a client server): it failed at ray.init ("cannot pickle 'module' object") while the
+    packages went as module objects; the results are the local backend's."""
+    reference = tmp_path / "local"
+    options = ["--cases", "adapted_rpso_dvc", "--repeats", "3", "--max-steps", "60",
+               "--dynamics", "ideal", "--no-plots", "--quiet", "--workers", "1"]
+    done = subprocess.run([sys.executable, "-m", "baselines.evaluate", "--out", str(reference),
+                           *options], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    temp, home = Path(_short_temp()), tmp_path / "home"
+    home.mkdir()
+    # the head's own token is not the point here: authentication off on both sides
+    env = {**os.environ, "HOME": str(home), "TMPDIR": str(temp), "RAY_AUTH_MODE": "disabled",
+           "RAY_USAGE_STATS_ENABLED": "0"}
+    port, client = _free_port(), _free_port()
+    ray_cli = str(Path(sys.executable).with_name("ray"))
+    head = subprocess.Popen([ray_cli, "start", "--head", "--num-cpus", "2", "--port", str(port),
+                             "--ray-client-server-port", str(client), "--temp-dir",
+                             str(temp / "head"), "--include-dashboard", "false", "--block"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:  # until the client server listens
+            try:
+                socket.create_connection(("127.0.0.1", client), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.5)
+        out = tmp_path / "client"
+        done = subprocess.run([sys.executable, "-m", "baselines.evaluate", "--out", str(out),
+                               *options, "--backend", "ray", "--address",
+                               f"ray://127.0.0.1:{client}"], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=180)
+        assert done.returncode == 0, done.stderr[-3000:]
+        _same(out, reference)
+    finally:
+        head.send_signal(signal.SIGTERM)  # ray start --block stops the head's processes
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            head.kill()
+            head.wait()
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def test_the_local_path_never_imports_ray():
