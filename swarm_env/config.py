@@ -592,11 +592,22 @@ class SwarmConfig:
         if self.robot.model not in _physical_models():
             raise ConfigError(f"RobotConfig.model must be one of {_physical_models()}, "
                               f"got {self.robot.model!r}")
+        self._check_robot_model()
         if self.episode.dynamics == "ideal" and self.robot.model != RobotConfig.model:
             raise ConfigError(
                 f"RobotConfig.model={self.robot.model!r} needs dynamics='physics': "
                 "dynamics='ideal' is the kinematic model"
             )
+
+    def _check_robot_model(self) -> None:
+        """The limits a robot model puts on its fields: the mecanum's resistance may not
+        reverse a velocity within one sub-step (damping·physics_dt < 1)."""
+        from swarm_env.robots import _REGISTRY, MecanumModel  # the registry imports this module
+
+        robot, h = self.robot, self.episode.physics_dt
+        if issubclass(_REGISTRY[robot.model], MecanumModel) and robot.damping * h >= 1.0:
+            raise ConfigError(f"RobotConfig.damping={robot.damping} times physics_dt={h} must "
+                              "be < 1 (the resistance may not reverse v)")
 
     def _check_scenario_fields(self) -> None:
         """ConfigError for a field of :data:`SCENARIO_PARTS` set away from its default that

@@ -111,9 +111,12 @@ def test_config_rejects_bad_model_parameters(field, value):
 
 
 def test_mecanum_rejects_a_damping_that_reverses_velocity():
-    cfg = SwarmConfig(robot=RobotConfig(model="mecanum", damping=10.0))
-    with pytest.raises(ConfigError, match="RobotConfig.damping"):
-        MecanumModel(cfg)
+    # refused by the config itself (it was accepted there and refused only by the env, so a
+    # stored config with it loaded without a word)
+    with pytest.raises(ConfigError, match=r"RobotConfig\.damping=10\.0 times physics_dt=0\.1 "
+                       r"must be < 1"):
+        SwarmConfig(robot=RobotConfig(model="mecanum", damping=10.0))
+    SwarmConfig(robot=RobotConfig(model="holonomic", damping=10.0))  # read by mecanum only
 
 
 # --- positions come from pymunk; determinism -------------------------------------------------

@@ -59,7 +59,7 @@ import math
 import numpy as np
 
 from swarm_env import _jit
-from swarm_env.config import ConfigError, SwarmConfig
+from swarm_env.config import SwarmConfig
 from swarm_env.robots.base import ForceModel
 
 __all__ = ["MecanumModel"]
@@ -77,10 +77,7 @@ class MecanumModel(ForceModel):
         self.lever = float(robot.half_wheelbase + robot.half_track)  # l_x + l_y
         self.wheel_speed_max = self.max_speed / self.wheel_radius  # ω_max, rad/s
         self.wheel_force_max = self.mass * robot.max_accel / 4.0  # f_max, N
-        self.damping = float(robot.damping)
-        if self.damping * self.h >= 1.0:
-            raise ConfigError(f"RobotConfig.damping={robot.damping} times physics_dt="
-                              f"{self.h} must be < 1 (the resistance may not reverse v)")
+        self.damping = float(robot.damping)  # damping·physics_dt < 1: SwarmConfig checks it
         # the kernel's scalars in one array (a compiled call checks each argument's type)
         self.params = np.array([self.wheel_radius, self.lever, self.wheel_speed_max,
                                 self.wheel_force_max, self.mass, self.moment, self.damping,
