@@ -78,6 +78,10 @@ def test_an_impossible_forest_density_saturates():
     assert course.min_gap() >= 1.2 - 1e-9
     area = (course.layer_x[-1] - course.layer_x[0]) * 2 * course.half_height
     assert len(course.obstacles) < 5.0 * area
+    # the draws stop at what the gap can hold: 50 candidates per wanted obstacle asked for
+    # 5·10⁹ of them here (80 GB), where ~130 obstacles fit
+    huge = swarm_env.parallel_env(scenario="forest", forest_density=1e5).course
+    assert huge.min_gap() >= 1.2 - 1e-9 and 100 < len(huge.obstacles) < 200
 
 
 def _wall_gaps(course) -> np.ndarray:

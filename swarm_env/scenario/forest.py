@@ -21,8 +21,9 @@ seed                   ``course_seed``: one seed, one forest
 
 Generation: random sequential adsorption — candidate centres uniform in the band, each kept if
 it is ``min_gap`` clear of every kept obstacle and of the walls, until ``density × area``
-obstacles stand or 50 candidates per wanted obstacle have been tried (a density beyond what the
-gap allows saturates; :meth:`Forest.describe` reports the count reached). Start, cost, reward,
+obstacles stand or 50 candidates per wanted obstacle have been tried, wanted up to what a
+hexagonal packing of the gap could hold (a density beyond what the gap allows saturates;
+:meth:`Forest.describe` reports the count reached). Start, cost, reward,
 metrics and episode end are the obstacle course's.
 """
 
@@ -60,7 +61,11 @@ def forest_obstacles(x_range: tuple[float, float], half_height: float, radius: f
     cell = clear  # a grid of this side: a conflict can only be in the 3 × 3 neighbourhood
     grid: dict[tuple[int, int], list[int]] = {}
     kept: list[tuple[float, float]] = []
-    tries = 50 * wanted
+    # no more obstacles fit than a hexagonal packing of centres ``clear`` apart holds: past
+    # that the draws only saturate (a density of 1000 drew 5·10⁸ candidates, ~160 s, 8 GB)
+    fit = math.ceil((x1 - x0 + clear) * (2.0 * y_lim + clear) / (0.5 * math.sqrt(3.0) * clear
+                                                                 * clear))
+    tries = 50 * min(wanted, fit)
     candidates = np.column_stack([rng.uniform(x0, x1, tries), rng.uniform(-y_lim, y_lim, tries)])
     clear2 = clear * clear
     for x, y in candidates.tolist():
