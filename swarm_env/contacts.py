@@ -146,6 +146,25 @@ def _position_at(path, j, tau):  # noqa: ANN001, ANN202
     return x0 + t * (path[s + 1][j][0] - x0), y0 + t * (path[s + 1][j][1] - y0)
 
 
+def _contact_after(path, i, qx, qy, reach, tau):  # noqa: ANN001, ANN202
+    """The first path time ≥ ``tau`` at which robot i comes within ``reach`` of the fixed
+    point q (inf if never): the rest of segment ⌊τ⌋ from i's position at τ, then the
+    segments after it. A curved path can leave q's disc and come back to it."""
+    segments = len(path) - 1
+    s0 = min(int(tau), segments - 1)
+    for s in range(s0, segments):
+        if s == s0:
+            x0, y0 = _position_at(path, i, tau)
+        else:
+            x0 = path[s][i][0]
+            y0 = path[s][i][1]
+        t = first_contact_circle(x0 - qx, y0 - qy, path[s + 1][i][0] - x0,
+                                 path[s + 1][i][1] - y0, reach)
+        if t <= 1.0:
+            return tau + t * (s0 + 1 - tau) if s == s0 else s + t
+    return math.inf
+
+
 def resolve_contacts(path, pairs, active, frozen, end, obstacles, walls, n, radius,
                      order):  # noqa: ANN001, ANN201
     """Freeze every robot that touches a body along ``path``, in time order.
@@ -159,7 +178,8 @@ def resolve_contacts(path, pairs, active, frozen, end, obstacles, walls, n, radi
     tuples of their values: the first contact freezes its robot, and the body too if it is a
     moving robot. Events of a robot computed while it still moved go stale once it freezes;
     every robot still moving is then tested against where the frozen one stopped (a path that
-    crossed that place before it got there touches it at the freezing time, if close).
+    crossed that place before it got there touches it at the freezing time, if close, else
+    at its first return to it after that time, :func:`_contact_after`).
     """
     taus = [math.inf] * len(pairs)
     contact_times(path, pairs, math.nan, math.nan, obstacles, walls, n, radius, taus)
@@ -203,7 +223,8 @@ def resolve_contacts(path, pairs, active, frozen, end, obstacles, walls, n, radi
                 if tm < tau:  # the path crossed j's final place before j got there
                     mx, my = _position_at(path, m, tau)
                     close = (mx - jx) * (mx - jx) + (my - jy) * (my - jy) <= reach2
-                    tm = tau if close else math.inf
+                    # not there at τ: a curved path may come back to it later in the step
+                    tm = tau if close else _contact_after(path, m, jx, jy, 2.0 * radius, tau)
                 if tm < math.inf:
                     heapq.heappush(events, (tm, float(m), float(j), 1.0))
     return count
@@ -216,7 +237,10 @@ if _jit.AVAILABLE:
     contact_times_kernel = _jit.compile_with(contact_times,
                                              first_contact_circle=_circle_compiled,
                                              first_contact_segment=_segment_compiled)
-    resolve_kernel = _jit.compile_with(resolve_contacts, contact_times=contact_times_kernel,
-                                       _position_at=_jit.compile_with(_position_at))
+    _position_at_kernel = _jit.compile_with(_position_at)
+    resolve_kernel = _jit.compile_with(
+        resolve_contacts, contact_times=contact_times_kernel, _position_at=_position_at_kernel,
+        _contact_after=_jit.compile_with(_contact_after, first_contact_circle=_circle_compiled,
+                                         _position_at=_position_at_kernel))
 else:  # pragma: no cover
     contact_times_kernel = resolve_kernel = None

@@ -116,6 +116,26 @@ def test_mover_hitting_a_disabled_robot_disables_only_itself(dynamics):
     assert np.hypot(*(env.world.positions[1] - frozen)) == pytest.approx(1.0, abs=1e-9)
 
 
+def test_a_path_that_curves_back_onto_a_robot_frozen_after_it_passed_touches_it():
+    """Robot 0 drives right, brakes and comes back (bounded acceleration: its path curves
+    back over itself); robot 1 freezes on an obstacle at a place robot 0 swept earlier in the
+    step. The re-test against robot 1's frozen place looked only at robot 0's first contact
+    with it (before robot 1 got there) and missed the return: robot 0 passed through it and
+    ended the step 0.96 m from its centre, overlapping. It now stops on touching it."""
+    env = swarm_env.parallel_env(n_robots=2, course=[[6.1, -0.96, 0.3]], dynamics="physics",
+                                 max_steps=5)
+    env.reset(seed=0, options={"positions": [[5.0, 0.0], [3.8, -0.96]]})
+    env.world.velocities[:] = [[3.0, 0.0], [3.0, 0.0]]
+    _, _, terminations, _, infos = env.step({"robot_0": np.array([-3.0, 0.0]),
+                                             "robot_1": np.array([3.0, 0.0])})
+    assert terminations == {"robot_0": True, "robot_1": True}
+    p = env.world.positions
+    np.testing.assert_allclose(p[1], [5.3, -0.96], atol=1e-9)  # on the obstacle
+    # robot 0 on its way back, at contact with robot 1 (the exact event-driven answer)
+    np.testing.assert_allclose(p[0], [5.58, 0.0], atol=1e-9)
+    assert np.hypot(*(p[0] - p[1])) == pytest.approx(1.0, abs=1e-9)
+
+
 def test_ideal_mode_follows_eq_12_exactly():
     env = one_robot_env("ideal", [], [[0.0, 0.0], [0.0, 4.0]], max_steps=50)
     rng = np.random.default_rng(1)
