@@ -92,6 +92,7 @@ from pettingzoo import ParallelEnv
 
 from swarm_env import streams
 from swarm_env.config import ConfigError, SwarmConfig
+from swarm_env.contacts import CONTACT_EPS
 from swarm_env.course import Course
 from swarm_env.layout import ObservationLayout
 from swarm_env.memory import SwarmMemory
@@ -537,9 +538,14 @@ class SwarmEnv(ParallelEnv):
         if self._geometry is None:
             self._geometry = SectorScanner(c.obstacles, c.walls, r, 1.0, 1)
         free = self._geometry.free_distances(p)
-        if (free < 0).any():
-            i = int(np.argwhere(free < 0)[0, 0])
-            raise ValueError(f"options['positions']: robot {i} at {p[i].tolist()} overlaps a body")
+        touching = free <= CONTACT_EPS  # a contact: the robot would count as collided at once
+        if touching.any():
+            i, k = (int(v) for v in np.argwhere(touching)[0])
+            raise ValueError(f"options['positions']: robot {i} at {p[i].tolist()} "
+                             f"{'overlaps' if free[i, k] < 0 else 'touches'} a body (free "
+                             f"distance {free[i, k]:.3g} m; a contact is a free distance of at "
+                             f"most {CONTACT_EPS:g} m, and a robot starting in one is collided "
+                             "on its first step)")
         return p
 
     # --- observations -----------------------------------------------------------------------

@@ -311,7 +311,15 @@ def test_bad_reset_positions():
                     [10.0, -c.half_height - 0.2], [c.x_min + 0.2, 0.0]):
         with pytest.raises(ValueError, match=r"robot 1 at .* not inside the walls"):
             e.reset(options={"positions": [[0.0, 0.0], outside]})
-    e.reset(options={"positions": [[0.0, 0.0], [c.x_min + 0.5, 0.0]]})  # touching is allowed
+    # touching is a contact (a free distance of at most 1e-9 m): the robot counted as collided
+    # on its first step even when it drove away, so it is refused; a hair off is a start
+    for touching in ([c.x_min + 0.5, 0.0], [1.0, 0.0], [2.0, 0.0]):
+        with pytest.raises(ValueError, match=r"robot \d at .* touches a body \(free distance "
+                           r"0 m; a contact is a free distance of at most 1e-09 m"):
+            e.reset(options={"positions": [[0.0, 0.0], touching]})
+    e.reset(options={"positions": [[0.0, 0.0], [c.x_min + 0.5 + 1e-6, 0.0]]})
+    _, _, terminations, _, _ = e.step({"robot_0": np.zeros(2), "robot_1": np.array([3.0, 0.0])})
+    assert not any(terminations.values())  # it drives away from the wall
     with pytest.raises(ValueError, match=r"options\['positions'\] must be .* got 'abc'"):
         e.reset(options={"positions": "abc"})
     with pytest.raises(ValueError, match="reset options must be a dict .* got 'positions'"):
