@@ -129,8 +129,9 @@ SETTINGS.update({name: env for name, (env, _) in FAILURES.items()})
 FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "dvc_shield_5cm",
                                   "random_shield")
 WIDE_MARGIN = 0.05  # m: the margin of ``dvc_shield_5cm`` (5 σ of the 1 cm range noise)
-PPO_MODEL = Path("results/ppo")
-PPO_SHIELD_MODEL = Path("results/ppo_shield")
+# the committed models, found from this checkout (not the working directory)
+PPO_MODEL = Path(__file__).resolve().parents[1] / "results" / "ppo"
+PPO_SHIELD_MODEL = Path(__file__).resolve().parents[1] / "results" / "ppo_shield"
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
 DEFAULT_REPEATS = 1000
 
@@ -352,6 +353,12 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
         for setting in settings:  # every kept raw file checked before any episode runs
             where = setting
             study = runner(setting, models)
+            for case in cases:  # a PPO case needs its trained model before anything runs
+                model = study.models["ppo_shield" if case == "ppo_shield" else "ppo"]
+                if case.startswith("ppo") and not (Path(model) / "model.zip").is_file():
+                    raise ConfigError(f"case {case!r} needs the trained model at {model} (no "
+                                      "model.zip there): train it (README, PPO behind the "
+                                      "shield) or leave the case out with --cases")
             extra = _setting_record(setting, cases, study)
             for case in cases:
                 path = out / "raw" / setting / f"{case}.json"
@@ -570,7 +577,9 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
     failures = failure_table(summary)
     if failures:
         (out / "failure_modes.md").write_text(failures)
-    _figure(out, {k: v for k, v in summary.items() if k in MAIN_SETTINGS})
+    main = {k: v for k, v in summary.items() if k in MAIN_SETTINGS}
+    if main:  # a run of failure settings only has no main panel to draw
+        _figure(out, main)
 
 
 def paired_lines(summary: dict[str, Any]) -> list[str]:
@@ -696,8 +705,11 @@ def _figure(out: Path, summary: dict[str, Any]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 done, 2 bad options, 130/143 interrupted (the raw files kept)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=Path("results/safety"))
+    p = argparse.ArgumentParser(prog="python -m baselines.safety",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("results/safety"),
+                   help="the study's folder: raw/ (the journal), results.md, summary.json, "
+                        "failure_modes.md, fitness_vs_lost.png (default results/safety)")
     p.add_argument("--settings", nargs="+", default=["ideal", "physics"], choices=list(SETTINGS),
                    help="settings to run (the failure settings: " + " ".join(FAILURES) + ")")
     p.add_argument("--failures", action="store_true",
@@ -735,7 +747,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return _main(args, settings, cases)
-    except RawFileError as err:
+    except (RawFileError, ConfigError) as err:  # a kept file that does not fit, a model missing
         print(f"error: {err}", file=sys.stderr)
         return 2
 

@@ -138,6 +138,28 @@ def test_failure_table_names_the_broken_assumption(tmp_path: Path):
                                                       "sector_dropout": 0.1}
 
 
+def test_failure_settings_alone_write_their_report_in_a_fresh_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]):
+    """``--failures`` into a fresh folder crashed drawing a figure of no main setting (after
+    writing the tables); the committed PPO models are found from the checkout, not the
+    working directory (the study failed from elsewhere: "no SB3 model at .../results/ppo")."""
+    monkeypatch.chdir(tmp_path)
+    assert safety.PPO_MODEL.is_absolute() and (safety.PPO_MODEL / "model.zip").is_file()
+    assert (safety.PPO_SHIELD_MODEL / "model.zip").is_file()
+    out = tmp_path / "fresh"
+    assert safety.main(["--out", str(out), "--settings", "mecanum", "--cases", "dvc",
+                        "--repeats", "1"]) == 0
+    assert (out / "failure_modes.md").is_file() and (out / "results.md").is_file()
+    assert not (out / "fitness_vs_lost.png").exists()
+    # a PPO case whose model is missing is refused before any episode runs, naming it
+    with pytest.raises(safety.ConfigError, match=r"case 'ppo' needs the trained model at "
+                       r".*nowhere \(no model\.zip there\)"):
+        safety.run(tmp_path / "other", ["ideal"], ["dvc", "ppo"], 1, 1, Serial(),
+                   models={"ppo": str(tmp_path / "nowhere")})
+    assert not (tmp_path / "other" / "raw").exists()
+    capsys.readouterr()
+
+
 def test_bad_options_are_refused(capsys: pytest.CaptureFixture[str]):
     assert safety.main(["--repeats", "0", "--report-only"]) == 2
     assert "--repeats" in capsys.readouterr().err
