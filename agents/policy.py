@@ -464,6 +464,18 @@ class ModelPolicy:
         return obs if self.normalizer is None else self.normalizer(obs)
 
 
+def _layout_hint(env: ParallelEnv) -> str:
+    """The env's observation fields and sizes, for a shape mismatch's message (a robot model,
+    a sensor field or n_sectors changes them)."""
+    layout = getattr(env.unwrapped, "obs_layout", None)
+    if layout is None:
+        return ""
+    fields = ", ".join(f"{name} {s.stop - s.start}" for name, s in layout.items()
+                       if name != "sectors")
+    return (f" (the env's fields: {fields}; a robot model, a sensor field or n_sectors "
+            "changes them: evaluate it on the env it was trained on)")
+
+
 def _check_spaces(model: Any, env: ParallelEnv, path: Path, wrapper: str,
                   trained: str | None) -> None:
     agent = env.possible_agents[0]
@@ -471,7 +483,7 @@ def _check_spaces(model: Any, env: ParallelEnv, path: Path, wrapper: str,
     if model.observation_space.shape != obs_space.shape:
         raise ValueError(
             f"model {path} takes observations of shape {model.observation_space.shape}, the env "
-            f"gives {obs_space.shape} (was n_sectors changed?)"
+            f"gives {obs_space.shape}{_layout_hint(env)}"
         )
     if model.action_space.shape != act_space.shape:
         raise ValueError(f"model {path} outputs actions of shape {model.action_space.shape}, "
@@ -714,7 +726,7 @@ def load_rllib_case(
     if module.observation_space.shape != env.observation_space(agent).shape:
         raise ValueError(f"RLlib run {path} takes observations of shape "
                          f"{module.observation_space.shape}, the env gives "
-                         f"{env.observation_space(agent).shape} (was n_sectors changed?)")
+                         f"{env.observation_space(agent).shape}{_layout_hint(env)}")
     scale = config.get("obs_scale")
     obs_scale = None if scale is None else np.asarray(scale, dtype=np.float64)
     if obs_scale is not None and obs_scale.shape != module.observation_space.shape:

@@ -98,6 +98,7 @@ import signal
 import sys
 import threading
 import time
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field, fields
@@ -894,6 +895,18 @@ def _parse_models(specs: Sequence[str]) -> dict[str, str]:
     return models
 
 
+def check_models(cfg: EvalConfig) -> None:
+    """ConfigError naming the ``--model`` whose case cannot be built on ``cfg``'s env (not a
+    model, an unreadable file, observations of another shape): each is loaded once here,
+    before any episode runs or the journal is made, instead of failing in a worker after the
+    scripted cases were journaled."""
+    for key, path in cfg.models.items():
+        try:
+            make_case(key, cfg)
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as err:
+            raise ConfigError(f"--model {key}={path}: {type(err).__name__}: {err}") from None
+
+
 def _model_key(path: str) -> str:
     """A model's case key: its algorithm from the ``config.json`` beside the zip (or in the
     run folder), lowercased; else the file's stem."""
@@ -948,6 +961,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = config_from_args(args)
         backend = get_backend(args.backend, args.address)
         check_out(args.out)
+        check_models(cfg)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -107,6 +107,32 @@ def test_the_command_line_names_a_bad_seed_or_speed(tmp_path, capsys):
     assert "is a file, not a folder" in capsys.readouterr().err
 
 
+def test_a_model_that_cannot_run_here_is_refused_before_any_episode(tmp_path, capsys):
+    """A folder without model.zip, a file that is not a model, or a model of other
+    observations failed in a worker with a traceback after the scripted cases were journaled
+    (and the corrected command was then refused for that journal); each is refused up front,
+    naming the model, and nothing is written. A shape mismatch names the env's fields."""
+    from pathlib import Path
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "junk.zip").write_text("not a zip")
+    ppo = Path(__file__).parents[1] / "results" / "ppo"
+    for spec, extra, message in (
+            (str(tmp_path / "empty"), [], r"--model empty=.*empty: FileNotFoundError: no SB3 "
+                                          r"model at"),
+            (str(tmp_path / "junk.zip"), [], r"--model junk=.*junk\.zip: BadZipFile: "),
+            (str(ppo), ["--robot-model", "diff_drive"],
+             r"--model ppo=.*ppo: ValueError: model .* takes observations of shape \(37,\), "
+             r"the env gives \(38,\) \(the env's fields: position 2, velocity 2, last_command "
+             r"2, heading 1, cost 1,")):
+        out = tmp_path / "out"
+        assert main(["--out", str(out), "--cases", "adapted_rpso_dvc", "--repeats", "1",
+                     "--max-steps", "5", "--workers", "1", "--model", spec, *extra]) == 2
+        err = capsys.readouterr().err
+        assert re.search(message, err) and "Traceback" not in err, err
+        assert not out.exists()
+
+
 def _fake(cases):
     """A summary with given (median collided, mean collided, median fitness, early fitness)."""
     out = {}
