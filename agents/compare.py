@@ -322,6 +322,19 @@ def compare(cfg: CompareConfig, out: str | Path) -> dict[str, Any]:
     return result
 
 
+def _done(result: dict[str, Any]) -> str:
+    """`` (trained: PPO (SB3) 104,448, …)``: what each algorithm's runs trained, which the last
+    whole rollout takes past the budget; empty when no run recorded it."""
+    parts = []
+    for case in result["cases"].values():
+        done = sorted({r["timesteps_done"] for r in case.get("per_seed", ())
+                       if r.get("timesteps_done") is not None})
+        if done:
+            span = f"{done[0]:,}" if len(done) == 1 else f"{done[0]:,}–{done[-1]:,}"
+            parts.append(f"{case['label']} {span}")
+    return f" (trained, in whole rollouts: {', '.join(parts)})" if parts else ""
+
+
 def markdown(result: dict[str, Any]) -> str:
     """The comparison as a Markdown table (best IQM fitness first), with its budget."""
     cfg = result["config"]
@@ -329,8 +342,8 @@ def markdown(result: dict[str, Any]) -> str:
     rows = sorted(result["cases"].items(), key=lambda kv: -kv[1]["final_fitness"]["iqm"])
     seeds = ", ".join(f"{ALGORITHM_LABELS[a]} 0–{n - 1}" for a, n in cfg["algo_seeds"].items())
     lines = [
-        f"Training budget: {cfg['timesteps']:,} robot transitions per seed; training seeds "
-        f"{seeds}; evaluation seeds {cfg['eval_seeds'][0]}–"
+        f"Training budget: {cfg['timesteps']:,} robot transitions per seed asked{_done(result)}; "
+        f"training seeds {seeds}; evaluation seeds {cfg['eval_seeds'][0]}–"
         f"{cfg['eval_seeds'][-1]} for every case. IQM and 95 % stratified-bootstrap interval "
         f"({cfg['bootstrap']['reps']:,} replicates, bootstrap seed {cfg['bootstrap']['seed']}); "
         "With several training seeds the interval resamples the seeds (each with its "

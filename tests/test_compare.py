@@ -48,7 +48,10 @@ def test_compare_trains_evaluates_and_resumes(tmp_path: Path):
         _final_fitness(out / "eval" / "baselines", "adapted_rpso_dvc"))))
     assert [s["seed"] for s in case["per_seed"]] == [0, 1]
     md = (out / "compare.md").read_text()
-    assert "128 robot transitions per seed" in md
+    # what was asked, and what the whole rollouts trained (it read as the asked budget only)
+    done = case["per_seed"][0]["timesteps_done"]
+    assert done >= 128 and f"128 robot transitions per seed asked (trained, in whole " \
+        f"rollouts: PPO (SB3) {done:,})" in md, md.splitlines()[0]
     assert "`sb3_ppo`" in md and "`adapted_rpso_dvc`" in md
     assert json.loads((out / "compare.json").read_text())["cases"] == first["cases"]
     # the same command again: training and evaluations are kept, the numbers identical
