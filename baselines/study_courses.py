@@ -114,3 +114,11 @@ def figure(gap: dict[tuple[Any, ...], list[dict]], widths: list[float], path: Pa
     fig.savefig(path, dpi=110)
     pyplot.close(fig)
     return path
+
+
+if __name__ == "__main__":  # the study runs through the suite: its folder, repeats and resume
+    import sys
+
+    from baselines.suite import main
+
+    raise SystemExit(main(["--only", "courses", *sys.argv[1:]]))

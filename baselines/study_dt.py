@@ -171,3 +171,11 @@ def figure(stats: dict[tuple[Any, ...], list[dict]], dts: list[float], path: Pat
     fig.savefig(path, dpi=100)
     pyplot.close(fig)
     return path
+
+
+if __name__ == "__main__":  # the study runs through the suite: its folder, repeats and resume
+    import sys
+
+    from baselines.suite import main
+
+    raise SystemExit(main(["--only", "dt", *sys.argv[1:]]))

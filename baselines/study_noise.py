@@ -116,3 +116,11 @@ def figure(stats: dict[tuple[Any, ...], list[dict]], path: Path) -> Path:
     fig.savefig(path, dpi=110)
     pyplot.close(fig)
     return path
+
+
+if __name__ == "__main__":  # the study runs through the suite: its folder, repeats and resume
+    import sys
+
+    from baselines.suite import main
+
+    raise SystemExit(main(["--only", "noise", *sys.argv[1:]]))

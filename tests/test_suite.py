@@ -212,3 +212,17 @@ def test_the_summary_states_each_studys_own_repeats(quick_suite, tmp_path):
     # one count when they agree: the committed page's words
     assert (quick_suite / "summary.md").read_text().split("\n\n")[1].startswith(
         "`python -m baselines.suite` — 2 repeats per cell (seeds 0 … 1, env and policy).")
+
+
+@pytest.mark.parametrize("name", ["scale", "courses", "dt", "noise"])
+def test_a_study_module_run_directly_is_its_suite_study(name: str):
+    """``python -m baselines.study_scale`` (and courses, dt, noise) printed nothing and exited
+    0: those studies have no command of their own; run directly, each is the suite's study."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", f"baselines.study_{name}", "--help"],
+                          cwd=Path(__file__).parents[1], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage: python -m baselines.suite") and "--only" in done.stdout

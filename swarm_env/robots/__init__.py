@@ -47,7 +47,9 @@ def register_robot_model(cls: type[RobotModel], *, replace: bool = False) -> typ
 
 
 def robot_models() -> tuple[str, ...]:
-    """The registered robot model names."""
+    """The registered robot model names. ``"ideal"`` is the kinematic model of
+    ``dynamics="ideal"`` (selected by it, not by ``robot_model``); ``robot_model`` takes the
+    others, under ``dynamics="physics"``."""
     return tuple(_REGISTRY)
 
 
