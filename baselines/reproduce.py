@@ -349,7 +349,11 @@ def record_dvc_episode(out: Path, seed: int = 0, every: int = 5) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m baselines.reproduce", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m baselines.reproduce",
+                                # the prose before the modes' table (argparse would run
+                                # the table together)
+                                description=" ".join(__doc__.split("=====")[0].split()),
+                                epilog="modes: " + ", ".join(MODES))
     p.add_argument("--out", type=Path, default=Path("results"))
     p.add_argument("--repeats", type=int, default=100)
     p.add_argument("--workers", type=int, default=0)

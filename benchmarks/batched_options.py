@@ -86,7 +86,8 @@ def measure(name: str, kw: dict[str, Any], num_envs: int, rounds: int,
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.batched_options",
+                                     description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=20)

@@ -375,7 +375,9 @@ class SwarmEnv(ParallelEnv):
     ]:
         """Advance one controller step of Δt; every live robot must have an action."""
         if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
+            raise RuntimeError("step() called before reset(); call reset() first"
+                               if not self._blocks else
+                               "step() called on a finished episode; call reset() first")
         commands = self._parse_actions(actions)
         if self._command_filter is not None:  # (N, 2) float64, zeros for robots not live
             commands = self._command_filter(commands)

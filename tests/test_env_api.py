@@ -300,6 +300,17 @@ def test_out_of_box_finite_actions_are_saturated_not_rejected(env):
     assert np.hypot(*env.last_command[0]) == pytest.approx(3.0)
 
 
+def test_step_before_reset_says_so():
+    env = swarm_env.parallel_env(n_robots=2, max_steps=2)
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\)"):
+        env.step({})
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: np.zeros(2) for a in env.agents})
+    with pytest.raises(RuntimeError, match="step\\(\\) called on a finished episode"):
+        env.step({})
+
+
 def test_bad_reset_positions():
     e = swarm_env.parallel_env(n_robots=2, course=[[3.0, 0.0, 0.5]])
     with pytest.raises(ValueError, match="shape|array"):
