@@ -273,10 +273,15 @@ class SwarmEnv(ParallelEnv):
         self.sensors: tuple[Sensor, ...] = tuple(sensors)
         self._all_sensors = (self.odometry, self.cost_sensor, *self.sensors)
         names = [s.name for s in self._all_sensors]
+        taken = set(self.scenario.stream_names)  # the scenario's own named streams
         for sensor in self._all_sensors:
             if names.count(sensor.name) > 1:
                 raise ConfigError(f"two sensors are named {sensor.name!r}: a sensor's name is "
                                   "its random stream and must be unique")
+            if sensor.name in taken:
+                raise ConfigError(f"a sensor is named {sensor.name!r}, the name of a random "
+                                  f"stream of scenario {self.scenario.name!r}: the two would "
+                                  "draw the same numbers; give the sensor another name")
             sensor.attach(self)
         self.obs_layout = compose_layout(self.odometry, self.model.fields, self.cost_sensor,
                                          self.memory.fields, self.sensors)

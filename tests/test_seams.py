@@ -247,6 +247,21 @@ def test_sensor_names_must_be_unique():
         swarm_env.parallel_env(sensors=[Beacon(), Beacon()])
 
 
+def test_a_sensor_may_not_take_the_name_of_a_scenario_stream():
+    """A sensor named ``source_waypoints`` drew the moving source's waypoint stream: its noise
+    and the waypoints were the same numbers."""
+
+    class Waypoints(Beacon):
+        name = "source_waypoints"
+
+    kw = dict(scenario="moving_source", source_motion="waypoints", source_speed=0.1)
+    with pytest.raises(swarm_env.ConfigError, match="a sensor is named 'source_waypoints', the "
+                       "name of a random stream of scenario 'moving_source'"):
+        swarm_env.parallel_env(sensors=[SectorRangeSensor(), Waypoints()], **kw)
+    swarm_env.parallel_env(sensors=[SectorRangeSensor(), Waypoints()])  # no such stream here
+    swarm_env.parallel_env(sensors=[SectorRangeSensor(), Beacon()], **kw)
+
+
 # --- the layout -----------------------------------------------------------------------------
 def test_the_layout_is_built_once_from_the_parts():
     env = swarm_env.parallel_env()

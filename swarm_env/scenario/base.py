@@ -45,6 +45,9 @@ class Scenario(ABC):
     # swarm_env.config.SCENARIO_PARTS (source, forest, gap): a config that sets any other of
     # them away from its default is refused for this scenario (it would be ignored)
     config_fields: ClassVar[frozenset[str]] = frozenset()
+    # the named random streams it draws (swarm_env.streams.source_generator): a sensor may not
+    # take one of these names, or both would draw the same numbers
+    stream_names: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config: SwarmConfig, course: Course | None = None) -> None:
         self.config = config

@@ -71,6 +71,7 @@ class MovingSource(ObstacleCourse):
 
     name = "moving_source"
     config_fields = frozenset({"source.*"})
+    stream_names = (WAYPOINT_STREAM,)
 
     def __init__(self, config: SwarmConfig, course: Course | None = None) -> None:
         super().__init__(config, course)
