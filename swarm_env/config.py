@@ -424,6 +424,9 @@ class SourceConfig:
                               f"(one of {SOURCE_MOTIONS[1:]})")
 
 
+# the RobotConfig fields only some robot models read (RobotModel.config_fields names which)
+MODEL_FIELDS: tuple[str, ...] = ("mass", "damping", "wheel_radius", "half_wheelbase",
+                                 "half_track", "max_turn_rate", "max_turn_accel")
 # the SwarmConfig parts only some scenarios read (Scenario.config_fields names which)
 SCENARIO_PARTS: tuple[str, ...] = ("source", "forest", "gap")
 
@@ -592,19 +595,31 @@ class SwarmConfig:
         if self.robot.model not in _physical_models():
             raise ConfigError(f"RobotConfig.model must be one of {_physical_models()}, "
                               f"got {self.robot.model!r}")
-        self._check_robot_model()
         if self.episode.dynamics == "ideal" and self.robot.model != RobotConfig.model:
             raise ConfigError(
                 f"RobotConfig.model={self.robot.model!r} needs dynamics='physics': "
                 "dynamics='ideal' is the kinematic model"
             )
+        self._check_robot_model()
 
     def _check_robot_model(self) -> None:
-        """The limits a robot model puts on its fields: the mecanum's resistance may not
-        reverse a velocity within one sub-step (damping·physics_dt < 1)."""
+        """The robot model's fields: one of :data:`MODEL_FIELDS` set away from its default for
+        a model that does not read it (``RobotModel.config_fields``) is refused, and the
+        mecanum's resistance may not reverse a velocity within one sub-step
+        (damping·physics_dt < 1)."""
         from swarm_env.robots import _REGISTRY, MecanumModel  # the registry imports this module
 
         robot, h = self.robot, self.episode.physics_dt
+        model = _REGISTRY[self.robot_model]
+        default = RobotConfig()
+        for name in MODEL_FIELDS:
+            value = getattr(robot, name)
+            if value != getattr(default, name) and name not in model.config_fields:
+                readers = [n for n, cls in _REGISTRY.items() if name in cls.config_fields]
+                raise ConfigError(
+                    f"RobotConfig.{name}={value!r} is not read by robot model "
+                    f"{self.robot_model!r}, which would ignore it; models that read it: "
+                    f"{readers}")
         if issubclass(_REGISTRY[robot.model], MecanumModel) and robot.damping * h >= 1.0:
             raise ConfigError(f"RobotConfig.damping={robot.damping} times physics_dt={h} must "
                               "be < 1 (the resistance may not reverse v)")

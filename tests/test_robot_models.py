@@ -8,6 +8,7 @@ the world's record of the bodies' positions and angles at the sub-step boundarie
 from __future__ import annotations
 
 import math
+import re
 import warnings
 
 import numpy as np
@@ -17,7 +18,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 import swarm_env
 from baselines.cases import ALL_CASES, make_policy
 from swarm_env import ConfigError, SwarmConfig
-from swarm_env.config import RobotConfig
+from swarm_env.config import EpisodeConfig, RobotConfig
 from swarm_env.policy import act, rollout
 from swarm_env.robots import DiffDriveModel, ForceModel, MecanumModel, diff_drive, mecanum
 from swarm_env.tuning import mecanum_speed_bound
@@ -116,7 +117,26 @@ def test_mecanum_rejects_a_damping_that_reverses_velocity():
     with pytest.raises(ConfigError, match=r"RobotConfig\.damping=10\.0 times physics_dt=0\.1 "
                        r"must be < 1"):
         SwarmConfig(robot=RobotConfig(model="mecanum", damping=10.0))
-    SwarmConfig(robot=RobotConfig(model="holonomic", damping=10.0))  # read by mecanum only
+
+
+
+@pytest.mark.parametrize(("model", "field", "value", "readers"), [
+    ("holonomic", "damping", 10.0, "['mecanum']"),
+    ("holonomic", "mass", 50.0, "['mecanum', 'diff_drive']"),
+    ("mecanum", "max_turn_rate", 1.0, "['diff_drive']"),
+    ("diff_drive", "wheel_radius", 0.2, "['mecanum']"),
+])
+def test_a_robot_field_the_model_does_not_read_is_refused(model, field, value, readers):
+    """A model-specific field set for a model that never reads it was accepted and ignored
+    (a holonomic robot with damping=10 ran as the default one)."""
+    with pytest.raises(ConfigError, match=re.escape(
+            f"RobotConfig.{field}={value!r} is not read by robot model {model!r}, which would "
+            f"ignore it; models that read it: {readers}")):
+        SwarmConfig(robot=RobotConfig(model=model, **{field: value}))
+    with pytest.raises(ConfigError, match="robot model 'ideal'"):  # the kinematic model
+        SwarmConfig(robot=RobotConfig(**{field: value}), episode=EpisodeConfig(dynamics="ideal"))
+    SwarmConfig(robot=RobotConfig(model="mecanum", damping=0.5, mass=50.0, wheel_radius=0.2))
+    SwarmConfig(robot=RobotConfig(model="diff_drive", mass=50.0, max_turn_rate=1.0))
 
 
 # --- positions come from pymunk; determinism -------------------------------------------------

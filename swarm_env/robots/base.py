@@ -101,6 +101,10 @@ class RobotModel(ABC):
 
     name: ClassVar[str] = "robot"
     integrates: ClassVar[bool] = False  # True: pymunk integrates the bodies (ForceModel)
+    # the model-specific RobotConfig fields it reads (of swarm_env.config.MODEL_FIELDS; every
+    # model reads radius, max_speed and max_accel): one set away from its default for a model
+    # that does not read it is refused (it would be ignored)
+    config_fields: ClassVar[frozenset[str]] = frozenset()
     fields: ClassVar[tuple[Field, ...]] = (
         Field("last_command", 2, "u[k]: the previous command as executed (the PSO inertia term)"),
     )
@@ -185,6 +189,7 @@ class ForceModel(RobotModel):
     """
 
     integrates = True
+    config_fields = frozenset({"mass"})
 
     def __init__(self, config: SwarmConfig) -> None:
         super().__init__(config)

@@ -66,6 +66,7 @@ class DiffDriveModel(ForceModel):
     docstring)."""
 
     name = "diff_drive"
+    config_fields = frozenset({"mass", "max_turn_rate", "max_turn_accel"})
     fields: ClassVar[tuple[Field, ...]] = (
         *RobotModel.fields,
         Field("heading", 1, "θ: the robot's heading, rad in [−π, π), counter-clockwise from +x"),

@@ -69,6 +69,8 @@ class MecanumModel(ForceModel):
     """``robot_model="mecanum"``: four mecanum wheels, pymunk integrates (module docstring)."""
 
     name = "mecanum"
+    config_fields = frozenset({"mass", "damping", "wheel_radius", "half_wheelbase",
+                               "half_track"})
 
     def __init__(self, config: SwarmConfig) -> None:
         super().__init__(config)
