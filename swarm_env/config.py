@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
@@ -609,18 +610,10 @@ class SwarmConfig:
         (damping·physics_dt < 1)."""
         from swarm_env.robots import _REGISTRY, MecanumModel  # the registry imports this module
 
+        self._refuse_unread("robot", MODEL_FIELDS, _REGISTRY, self.robot_model, "robot model",
+                            "models", lambda cls, name: name in cls.config_fields)
         robot, h = self.robot, self.episode.physics_dt
-        model = _REGISTRY[self.robot_model]
-        default = RobotConfig()
-        for name in MODEL_FIELDS:
-            value = getattr(robot, name)
-            if value != getattr(default, name) and name not in model.config_fields:
-                readers = [n for n, cls in _REGISTRY.items() if name in cls.config_fields]
-                raise ConfigError(
-                    f"RobotConfig.{name}={value!r} is not read by robot model "
-                    f"{self.robot_model!r}, which would ignore it; models that read it: "
-                    f"{readers}")
-        if issubclass(_REGISTRY[robot.model], MecanumModel) and robot.damping * h >= 1.0:
+        if issubclass(_REGISTRY[self.robot_model], MecanumModel) and robot.damping * h >= 1.0:
             raise ConfigError(f"RobotConfig.damping={robot.damping} times physics_dt={h} must "
                               "be < 1 (the resistance may not reverse v)")
 
@@ -629,24 +622,33 @@ class SwarmConfig:
         the scenario does not read (``Scenario.config_fields``): it would be ignored."""
         from swarm_env.scenario import _REGISTRY  # the registry imports this module
 
-        flat = {v: k for k, v in self.FLAT_FIELDS.items() if isinstance(v, tuple)}
-
-        def reads(cls: Any, part: str, name: str) -> bool:
-            return bool({f"{part}.*", f"{part}.{name}"} & cls.config_fields)
-
         for part in SCENARIO_PARTS:
-            given = getattr(self, part)
-            default = type(given)()
-            for f in fields(given):
-                value = getattr(given, f.name)
-                if value == getattr(default, f.name) or reads(
-                        _REGISTRY[self.scenario], part, f.name):
-                    continue
-                readers = [n for n, cls in _REGISTRY.items() if reads(cls, part, f.name)]
-                raise ConfigError(
-                    f"{type(given).__name__}.{f.name}={value!r} ({flat[(part, f.name)]}) is not "
-                    f"read by scenario {self.scenario!r}, which would ignore it; scenarios that "
-                    f"read it: {readers}")
+            self._refuse_unread(
+                part, [f.name for f in fields(getattr(self, part))], _REGISTRY, self.scenario,
+                "scenario", "scenarios",
+                lambda cls, name, part=part: bool({f"{part}.*", f"{part}.{name}"}
+                                                  & cls.config_fields))
+
+    def _refuse_unread(self, part: str, names: Sequence[str], registry: dict[str, Any],
+                       selected: str, kind: str, kinds: str,
+                       reads: Callable[[Any, str], bool]) -> None:
+        """ConfigError for the first field ``names`` of the part ``part`` set away from its
+        default that the ``selected`` class of ``registry`` does not read (``reads``): it would
+        be ignored. The message names the field, its flat keyword if it has one, and the
+        registered ``kinds`` that read it."""
+        given = getattr(self, part)
+        default = type(given)()
+        for name in names:
+            value = getattr(given, name)
+            if value == getattr(default, name) or reads(registry[selected], name):
+                continue
+            keyword = next((k for k, v in self.FLAT_FIELDS.items()
+                            if (v if isinstance(v, tuple) else (v, k)) == (part, name)), None)
+            readers = [n for n, cls in registry.items() if reads(cls, name)]
+            raise ConfigError(
+                f"{type(given).__name__}.{name}={value!r}"
+                f"{f' ({keyword})' if keyword else ''} is not read by {kind} {selected!r}, "
+                f"which would ignore it; {kinds} that read it: {readers}")
 
     @property
     def robot_model(self) -> str:
