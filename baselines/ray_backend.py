@@ -63,6 +63,8 @@ __all__ = ["PACKAGES", "RayBackend", "check_address", "cluster_runtime_env", "co
 PACKAGES: tuple[str, ...] = ("swarm_env", "baselines", "agents")
 """The project's packages: what a Ray worker must import from the driver's checkout."""
 
+# one thread per worker, locally and on a cluster (a worker runs one episode at a time)
+_WORKER_THREADS = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 OBJECT_STORE_BYTES = 100 * 2**20  # episode results are small (inlined); leave the RAM to others
 _TEMP_PREFIX = "rayev-"  # with the session folder Ray adds, well under the socket path limit
 # Ray puts its sockets at TEMP/rayev-XXXXXXXX/session_<date>_<time>_<µs>_<pid>/sockets/
@@ -76,13 +78,18 @@ def project_root() -> Path:
     return Path(__file__).resolve().parents[1]
 
 
-def code_fingerprint() -> str:
-    """A hash of every ``.py`` file of :data:`PACKAGES` in the importing process's checkout."""
+def _package_folders() -> dict[str, Path]:
+    """Each of :data:`PACKAGES` by name: the folder this process imports it from."""
     import importlib
 
+    return {name: Path(importlib.import_module(name).__file__ or "").parent
+            for name in PACKAGES}
+
+
+def code_fingerprint() -> str:
+    """A hash of every ``.py`` file of :data:`PACKAGES` in the importing process's checkout."""
     digest = hashlib.sha256()
-    for name in PACKAGES:
-        package = Path(importlib.import_module(name).__file__ or "").parent
+    for name, package in _package_folders().items():
         for file in sorted(package.rglob("*.py")):
             digest.update(f"{name}/{file.relative_to(package).as_posix()}\0".encode())
             digest.update(file.read_bytes())
@@ -146,6 +153,12 @@ def _processes_using(folder: str) -> list[int]:
     return pids
 
 
+def _stat_fields(stat: Path) -> list[str]:
+    """The fields of a ``/proc/PID/stat`` after the command name (state, ppid, …): the name
+    is in parentheses and may hold spaces, so the split starts after its last ")"."""
+    return stat.read_text().rsplit(")", 1)[1].split()
+
+
 def _ray_descendants(pid: int) -> list[int]:
     """The processes below ``pid`` whose command line is Ray's (``raylet``, ``gcs_server``,
     ``ray::…``: Ray renames its agents and workers, so their command lines no longer name the
@@ -154,9 +167,8 @@ def _ray_descendants(pid: int) -> list[int]:
     names: dict[int, bytes] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
             child = int(stat.parent.name)
-            children.setdefault(int(fields[1]), []).append(child)
+            children.setdefault(int(_stat_fields(stat)[1]), []).append(child)
             names[child] = (stat.parent / "cmdline").read_bytes()
         except (OSError, IndexError, ValueError):
             continue
@@ -172,7 +184,7 @@ def _ray_descendants(pid: int) -> list[int]:
 
 def _alive(pid: int) -> bool:
     try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        state = _stat_fields(Path(f"/proc/{pid}/stat"))[0]
     except (OSError, IndexError):
         return False
     return state != "Z"
@@ -233,12 +245,8 @@ def cluster_runtime_env() -> dict[str, Any]:
     """The ``runtime_env`` a joined cluster gets: this checkout's packages as folders (Ray
     uploads them; module objects cannot go through Ray Client, which pickles the options)
     and one thread per worker."""
-    import importlib
-
-    folders = [str(Path(importlib.import_module(name).__file__ or "").parent)
-               for name in PACKAGES]
-    return {"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
-            "py_modules": folders}
+    return {"env_vars": dict(_WORKER_THREADS),
+            "py_modules": [str(folder) for folder in _package_folders().values()]}
 
 
 @contextmanager
@@ -256,7 +264,6 @@ def ray_session(workers: int, address: str | None = None, *,
     temp: str | None = None
     options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.ERROR,
                                "log_to_driver": False}
-    env_vars = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     if address is None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1 for a local Ray, got {workers}")
@@ -274,7 +281,7 @@ def ray_session(workers: int, address: str | None = None, *,
         # episodes on a shared machine (the local pool's workers keep the driver's niceness)
         options.update(num_cpus=workers, object_store_memory=OBJECT_STORE_BYTES,
                        _temp_dir=temp, _system_config={"worker_niceness": 0},
-                       runtime_env={"env_vars": {**env_vars, "PYTHONPATH": path}})
+                       runtime_env={"env_vars": {**_WORKER_THREADS, "PYTHONPATH": path}})
     else:
         options.update(address=check_address(address), runtime_env=cluster_runtime_env())
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
