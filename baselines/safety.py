@@ -130,8 +130,9 @@ FAILURE_CASES: tuple[str, ...] = ("dvc", "dvc_safe", "dvc_shield", "dvc_shield_5
                                   "random_shield")
 WIDE_MARGIN = 0.05  # m: the margin of ``dvc_shield_5cm`` (5 σ of the 1 cm range noise)
 # the committed models, found from this checkout (not the working directory)
-PPO_MODEL = Path(__file__).resolve().parents[1] / "results" / "ppo"
-PPO_SHIELD_MODEL = Path(__file__).resolve().parents[1] / "results" / "ppo_shield"
+_RESULTS = Path(__file__).resolve().parents[1] / "results"
+PPO_MODEL = _RESULTS / "ppo"
+PPO_SHIELD_MODEL = _RESULTS / "ppo_shield"
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
 DEFAULT_REPEATS = 1000
 
@@ -175,6 +176,12 @@ def ppo_wrapper_beta(path: str | Path, env_kw: dict[str, Any]) -> float | None:
     return None if beta <= largest else largest
 
 
+def model_key(case: str) -> str:
+    """The model a PPO case runs: ``"ppo_shield"`` (trained behind the shield) for case
+    ``ppo_shield``, ``"ppo"`` for the others (``ppo``, ``ppo_shield_eval``)."""
+    return "ppo_shield" if case == "ppo_shield" else "ppo"
+
+
 def make_case(case: str, env_kw: dict[str, Any], models: dict[str, str] | None = None
               ) -> tuple[Any, Any]:
     """The env (wrapped or not) and the policy of ``case`` in a setting's env keywords.
@@ -190,7 +197,7 @@ def make_case(case: str, env_kw: dict[str, Any], models: dict[str, str] | None =
         from agents.policy import load_model_case
 
         paths = {"ppo": str(PPO_MODEL), "ppo_shield": str(PPO_SHIELD_MODEL), **(models or {})}
-        path = paths["ppo_shield" if case == "ppo_shield" else "ppo"]
+        path = paths[model_key(case)]
         shield = {"ppo": False, "ppo_shield_eval": True, "ppo_shield": True}[case]
         return load_model_case(path, env_kw, shield=shield, name=case,
                                beta=ppo_wrapper_beta(path, env_kw))
@@ -354,7 +361,7 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
             where = setting
             study = runner(setting, models)
             for case in cases:  # a PPO case needs its trained model before anything runs
-                model = study.models["ppo_shield" if case == "ppo_shield" else "ppo"]
+                model = study.models[model_key(case)]
                 if case.startswith("ppo") and not (Path(model) / "model.zip").is_file():
                     raise ConfigError(f"case {case!r} needs the trained model at {model} (no "
                                       "model.zip there): train it (README, PPO behind the "
@@ -437,7 +444,7 @@ def _setting_record(setting: str, cases: Sequence[str], study: StudyRunner
     out: dict[str, dict[str, Any]] = {}
     for case in cases:
         if case.startswith("ppo"):
-            path = study.models["ppo_shield" if case == "ppo_shield" else "ppo"]
+            path = study.models[model_key(case)]
             beta = ppo_wrapper_beta(path, study.env)
             if beta is not None:
                 out[case] = {"wrapper_beta": beta}
