@@ -117,8 +117,6 @@ def figure(gap: dict[tuple[Any, ...], list[dict]], widths: list[float], path: Pa
 
 
 if __name__ == "__main__":  # the study runs through the suite: its folder, repeats and resume
-    import sys
+    from baselines.suite import study_main
 
-    from baselines.suite import main
-
-    raise SystemExit(main(["--only", "courses", *sys.argv[1:]]))
+    raise SystemExit(study_main("courses"))

@@ -130,8 +130,6 @@ def figure(stats: dict[tuple[Any, ...], list[dict]], sizes: list[int], path: Pat
 
 
 if __name__ == "__main__":  # the study runs through the suite: its folder, repeats and resume
-    import sys
+    from baselines.suite import study_main
 
-    from baselines.suite import main
-
-    raise SystemExit(main(["--only", "scale", *sys.argv[1:]]))
+    raise SystemExit(study_main("scale"))

@@ -269,6 +269,12 @@ def run_suite(out: Path = DEFAULT_OUT, repeats: int = DEFAULT_REPEATS, workers: 
     return records
 
 
+def study_main(name: str) -> int:
+    """``python -m baselines.study_NAME [OPTIONS]`` for a study with no command of its own:
+    the suite's command with ``--only NAME`` (its folder, repeats and resume)."""
+    return main(["--only", name, *sys.argv[1:]])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (module docstring)."""
     p = argparse.ArgumentParser(prog="python -m baselines.suite",
