@@ -249,6 +249,14 @@ def cluster_runtime_env() -> dict[str, Any]:
             "py_modules": [str(folder) for folder in _package_folders().values()]}
 
 
+CLIENT_JOIN_ATTEMPTS = 3
+"""How often a ``ray://`` join is tried when the head's server for it died as it started."""
+
+_CLIENT_SERVER_DIED = "Starting Ray client server failed"
+"""What Ray Client's init says when the head's proxy saw the server it had just forked for this
+connection exit at once (an empty log; seen on fresh machines, see ``ray_session``)."""
+
+
 @contextmanager
 def ray_session(workers: int, address: str | None = None, *,
                 temp_root: str | Path | None = None) -> Iterator[int]:
@@ -257,6 +265,12 @@ def ray_session(workers: int, address: str | None = None, *,
     Started here (a local Ray of ``workers`` CPUs, or a connection to ``address``), it is shut
     down on leaving, and a local Ray's temp folder (made in ``temp_root``, default the system
     temp dir) removed; an already running session is only used.
+
+    A ``ray://`` join is tried up to :data:`CLIENT_JOIN_ATTEMPTS` times while the head reports
+    that the server its proxy forked for the connection died at start: on fresh machines that
+    happened to the first connection to a new head, with nothing in the server's log, and the
+    next connection (a new server) joined. Ray reports such a failure after ~40 s (its own
+    waits for the dead server). Any other refusal is a ConfigError at once.
     """
     if ray.is_initialized():
         yield _cpus()
@@ -286,13 +300,18 @@ def ray_session(workers: int, address: str | None = None, *,
         options.update(address=check_address(address), runtime_env=cluster_runtime_env())
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
-        try:
-            with signal_handlers_kept():
-                ray.init(**options)
-        except (ConnectionError, ValueError) as err:
-            if address is None:
-                raise
-            raise ConfigError(f"--address {address!r}: Ray could not join it ({err})") from None
+        for attempt in range(1, CLIENT_JOIN_ATTEMPTS + 1):
+            try:
+                with signal_handlers_kept():
+                    ray.init(**options)
+                break
+            except (ConnectionError, ValueError) as err:
+                if address is None:
+                    raise
+                if attempt < CLIENT_JOIN_ATTEMPTS and _CLIENT_SERVER_DIED in str(err):
+                    continue  # the head's proxy starts a new server for the next connection
+                raise ConfigError(f"--address {address!r}: Ray could not join it ({err})"
+                                  ) from None
         yield _cpus()
     finally:
         # the teardown runs whole: a signal during it waits until it is done (else Ray's

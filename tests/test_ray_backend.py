@@ -234,6 +234,43 @@ def _free_port() -> int:
         return server.getsockname()[1]
 
 
+def _client_server_logs(head: Path) -> str:
+    """The ends of the head's Ray Client logs (its proxy's and each server's), for a failure."""
+    return "\n".join(f"== {log.name}\n{log.read_text(errors='replace')[-1500:]}"
+                     for log in sorted(head.glob("session_*/logs/ray_client_server*.err")))
+
+
+def test_a_client_join_is_tried_again_while_the_heads_server_dies_at_start(monkeypatch):
+    """The first ``ray://`` join to a fresh head failed on fresh machines (CI, and 2 of 3
+    fresh venvs here): Ray's proxy saw the server it forked for the connection exit at once.
+    That refusal is tried CLIENT_JOIN_ATTEMPTS times in all; any other refusal only once."""
+    import baselines.ray_backend as backend
+
+    died = ("Initialization failure from server:\nRuntimeError: Starting Ray client server "
+            "failed. See ray_client_server_23000.err for detailed logs.")
+    calls: list[dict] = []
+
+    def refuse(message: str) -> Callable[..., None]:
+        def init(**options: object) -> None:
+            calls.append(options)
+            raise ConnectionError(message)
+        return init
+
+    with socket.create_server(("127.0.0.1", 0)) as head:  # check_address needs an answer
+        address = f"ray://127.0.0.1:{head.getsockname()[1]}"
+        monkeypatch.setattr(backend.ray, "is_initialized", lambda: False)
+        for message, tries in ((died, backend.CLIENT_JOIN_ATTEMPTS), ("auth refused", 1)):
+            calls.clear()
+            monkeypatch.setattr(backend.ray, "init", refuse(message))
+            with pytest.raises(ConfigError, match=re.escape(
+                    f"--address {address!r}: Ray could not join it ({message})")):
+                with ray_session(2, address):
+                    pass
+            assert len(calls) == tries
+            assert all(c["address"] == address for c in calls)
+    assert backend.CLIENT_JOIN_ATTEMPTS == 3
+
+
 def test_ray_client_joins_a_cluster_and_equals_the_local_backend(tmp_path):
     """``--address ray://HEAD:PORT`` through Ray Client (a head started by ``ray start`` with
     a client server): it failed at ray.init ("cannot pickle 'module' object") while the
@@ -268,7 +305,7 @@ def test_ray_client_joins_a_cluster_and_equals_the_local_backend(tmp_path):
                                *options, "--backend", "ray", "--address",
                                f"ray://127.0.0.1:{client}"], cwd=ROOT, env=env,
                               capture_output=True, text=True, timeout=180)
-        assert done.returncode == 0, done.stderr[-3000:]
+        assert done.returncode == 0, (done.stderr[-3000:], _client_server_logs(temp / "head"))
         _same(out, reference)
     finally:
         head.send_signal(signal.SIGTERM)  # ray start --block stops the head's processes
