@@ -45,6 +45,7 @@ import logging
 import os
 import shutil
 import signal
+import sys
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -309,7 +310,11 @@ def ray_session(workers: int, address: str | None = None, *,
                 if address is None:
                     raise
                 if attempt < CLIENT_JOIN_ATTEMPTS and _CLIENT_SERVER_DIED in str(err):
-                    continue  # the head's proxy starts a new server for the next connection
+                    # the head's proxy starts a new server for the next connection
+                    print(f"ray_backend: --address {address!r}: the head's server for this "
+                          f"connection died as it started; joining again ({attempt + 1} of "
+                          f"{CLIENT_JOIN_ATTEMPTS})", file=sys.stderr)
+                    continue
                 raise ConfigError(f"--address {address!r}: Ray could not join it ({err})"
                                   ) from None
         yield _cpus()

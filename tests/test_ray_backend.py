@@ -240,7 +240,7 @@ def _client_server_logs(head: Path) -> str:
                      for log in sorted(head.glob("session_*/logs/ray_client_server*.err")))
 
 
-def test_a_client_join_is_tried_again_while_the_heads_server_dies_at_start(monkeypatch):
+def test_a_client_join_is_tried_again_while_the_heads_server_dies_at_start(monkeypatch, capsys):
     """The first ``ray://`` join to a fresh head failed on fresh machines (CI, and 2 of 3
     fresh venvs here): Ray's proxy saw the server it forked for the connection exit at once.
     That refusal is tried CLIENT_JOIN_ATTEMPTS times in all; any other refusal only once."""
@@ -268,6 +268,10 @@ def test_a_client_join_is_tried_again_while_the_heads_server_dies_at_start(monke
                     pass
             assert len(calls) == tries
             assert all(c["address"] == address for c in calls)
+            said = capsys.readouterr().err.splitlines()
+            assert said == [f"ray_backend: --address {address!r}: the head's server for this "
+                            f"connection died as it started; joining again ({k} of 3)"
+                            for k in range(2, tries + 1)]
     assert backend.CLIENT_JOIN_ATTEMPTS == 3
 
 
