@@ -297,9 +297,9 @@ class ShieldReplayLoop(Variant):
 
         shielded, bare = self.make_env(), self.make_env().unwrapped
         unreported = self.make_env()
-        unreported._report = lambda infos, agents: None  # the same commands, no reports
+        unreported.reports = False  # the same commands, no reports
         hooked = self.make_env()  # the wrapper and the env's hook, no rule and no reports
-        hooked._report = lambda infos, agents: None
+        hooked.reports = False
         hooked._filter = lambda commands: commands
         record, reset, step, given_log = self._recorder()
         sent_log: list[dict[str, Any]] = []

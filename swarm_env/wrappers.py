@@ -1235,6 +1235,11 @@ class SafetyShield(BaseParallelWrapper):
         env: a :class:`~swarm_env.env.SwarmEnv` or a wrapper of one that passes velocity
             commands through.
         margin: m, the free distance always kept, m (default 1e-3).
+        reports: add the per-robot reports below to ``infos`` (default True). False leaves
+            ``infos`` as the env made them, the same commands, bit for bit: for loops that
+            never read the reports (they cost ~3.5 µs a step for 6 robots, the rest of the
+            shield ~9 µs; see below); :attr:`last_scale` and :attr:`last_flag` still hold the
+            last step's λ and flags.
 
     Each step adds ``infos[agent]["safety_shield"] = {"intervened": bool, "scale": λ,
     "change": |w − λ·w| (m/s), "infeasible": bool}`` for every robot that acted (``reset``
@@ -1257,12 +1262,15 @@ class SafetyShield(BaseParallelWrapper):
             braking reserve, or a robot model that exposes no MotionBound (named).
     """
 
-    def __init__(self, env: ParallelEnv, margin: float = DEFAULT_MARGIN) -> None:
+    def __init__(self, env: ParallelEnv, margin: float = DEFAULT_MARGIN,
+                 reports: bool = True) -> None:
         if not isinstance(env, ParallelEnv):
             raise ValueError(f"env must be a PettingZoo ParallelEnv, got {type(env).__name__}")
         base = env.unwrapped
         if not hasattr(base, "readings") or not hasattr(base, "config"):
             raise ValueError(f"env must wrap a swarm_env SwarmEnv, got {type(base).__name__}")
+        if not isinstance(reports, bool | np.bool_):
+            raise ValueError(f"reports must be True or False, got {reports!r}")
         layer = env
         while layer is not base:  # the shield must see velocity commands, not normalized ones
             if isinstance(layer, VelocityBounds):
@@ -1279,6 +1287,7 @@ class SafetyShield(BaseParallelWrapper):
         super().__init__(env)
         self.model = SafetyModel.from_env(base, margin)
         self.margin = self.model.margin
+        self.reports = bool(reports)
         self.radius = float(base.config.robot.radius)
         self._base = base
         self._sensor = sensor  # base.readings: the readings the robots saw this step
@@ -1389,7 +1398,8 @@ class SafetyShield(BaseParallelWrapper):
                 result = env.step(actions)
             finally:
                 env._command_filter = None
-            self._report(result[4], agents)
+            if self.reports:
+                self._report(result[4], agents)
             return result
         if (type(actions) is not dict and not isinstance(actions, Mapping)) or not agents \
                 or len(actions) != len(agents):
@@ -1422,6 +1432,7 @@ class SafetyShield(BaseParallelWrapper):
         sent = actions if not flagged else dict(zip(keys, out[:, SAFE_X:SAFE_Y + 1],
                                                     strict=True))
         observations, rewards, terminations, truncations, infos = env.step(sent)
-        infos = {**infos, **{a: dict(infos.get(a, {})) for a in keys}}  # the wrapper's own
-        self._report(infos, keys)
+        if self.reports:
+            infos = {**infos, **{a: dict(infos.get(a, {})) for a in keys}}  # the wrapper's own
+            self._report(infos, keys)
         return observations, rewards, terminations, truncations, infos

@@ -185,6 +185,43 @@ def test_interventions_are_reported() -> None:
     assert env.last_command[0, 0] == pytest.approx((1.0 - shield.margin) / 2)
 
 
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("bounded", [False, True], ids=["direct", "in_velocity_bounds"])
+def test_reports_off_leave_infos_alone_and_the_episode_bit_for_bit(mode: str,
+                                                                   bounded: bool) -> None:
+    """``reports=False``: the same episode (observations, rewards, the commands sent, λ and
+    flags) without the per-robot reports, directly on the env and behind VelocityBounds."""
+    def run(reports: bool) -> tuple[list[Any], list[dict[str, Any]]]:
+        shield = SafetyShield(swarm_env.parallel_env(dynamics=mode, max_steps=40),
+                              reports=reports)
+        env = VelocityBounds(shield) if bounded else shield
+        rng = np.random.default_rng(3)
+        obs, _ = env.reset(seed=2)
+        trace, infos_seen = [], []
+        while env.agents:
+            actions = {a: rng.uniform(-1.0 if bounded else -3.0, 1.0 if bounded else 3.0, 2)
+                       for a in env.agents}
+            obs, rewards, _, _, infos = env.step(actions)
+            trace.append((obs, rewards, shield.last_scale, shield.last_flag,
+                          shield.unwrapped.last_command.copy()))
+            infos_seen.append(infos)
+        return trace, infos_seen
+
+    (on, infos_on), (off, infos_off) = run(True), run(False)
+    assert len(on) == len(off) == 40
+    for a, b in zip(on, off, strict=True):
+        assert a[0].keys() == b[0].keys() and a[1] == b[1]
+        assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0])
+        assert all(np.array_equal(x, y) for x, y in zip(a[2:], b[2:], strict=True))
+    assert any(step[3].any() for step in off)  # the shield acted
+    assert all("safety_shield" in i for step in infos_on for i in step.values())
+    assert not any("safety_shield" in i for step in infos_off for i in step.values())
+    for bad in (0, 1, "yes", None):
+        with pytest.raises(ValueError, match=re.escape(f"reports must be True or False, got "
+                                                       f"{bad!r}")):
+            SafetyShield(swarm_env.parallel_env(), reports=bad)
+
+
 def test_shield_composes_with_velocity_bounds() -> None:
     env = VelocityBounds(SafetyShield(swarm_env.parallel_env(dynamics="physics",
                                                              max_steps=60)))
