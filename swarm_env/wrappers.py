@@ -1269,7 +1269,7 @@ class SafetyShield(BaseParallelWrapper):
         base = env.unwrapped
         if not hasattr(base, "readings") or not hasattr(base, "config"):
             raise ValueError(f"env must wrap a swarm_env SwarmEnv, got {type(base).__name__}")
-        if not isinstance(reports, bool | np.bool_):
+        if not isinstance(reports, bool):
             raise ValueError(f"reports must be True or False, got {reports!r}")
         layer = env
         while layer is not base:  # the shield must see velocity commands, not normalized ones
@@ -1287,7 +1287,7 @@ class SafetyShield(BaseParallelWrapper):
         super().__init__(env)
         self.model = SafetyModel.from_env(base, margin)
         self.margin = self.model.margin
-        self.reports = bool(reports)
+        self.reports = reports
         self.radius = float(base.config.robot.radius)
         self._base = base
         self._sensor = sensor  # base.readings: the readings the robots saw this step
