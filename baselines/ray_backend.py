@@ -301,22 +301,7 @@ def ray_session(workers: int, address: str | None = None, *,
         options.update(address=check_address(address), runtime_env=cluster_runtime_env())
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
-        for attempt in range(1, CLIENT_JOIN_ATTEMPTS + 1):
-            try:
-                with signal_handlers_kept():
-                    ray.init(**options)
-                break
-            except (ConnectionError, ValueError) as err:
-                if address is None:
-                    raise
-                if attempt < CLIENT_JOIN_ATTEMPTS and _CLIENT_SERVER_DIED in str(err):
-                    # the head's proxy starts a new server for the next connection
-                    print(f"ray_backend: --address {address!r}: the head's server for this "
-                          f"connection died as it started; joining again ({attempt + 1} of "
-                          f"{CLIENT_JOIN_ATTEMPTS})", file=sys.stderr)
-                    continue
-                raise ConfigError(f"--address {address!r}: Ray could not join it ({err})"
-                                  ) from None
+        _init(options, address)
         yield _cpus()
     finally:
         # the teardown runs whole: a signal during it waits until it is done (else Ray's
@@ -329,6 +314,27 @@ def ray_session(workers: int, address: str | None = None, *,
             _CHECKED.clear()  # a later session may reuse the job ids
             if temp is not None:
                 _remove_session_folder(temp, others=ours)
+
+
+def _init(options: dict[str, Any], address: str | None) -> None:
+    """``ray.init(**options)`` for :func:`ray_session`: joining ``address``, a refusal is a
+    ConfigError naming it, after up to :data:`CLIENT_JOIN_ATTEMPTS` tries while the head's
+    new server died as it started (one stderr line per new try)."""
+    for attempt in range(1, CLIENT_JOIN_ATTEMPTS + 1):
+        try:
+            with signal_handlers_kept():
+                ray.init(**options)
+            return
+        except (ConnectionError, ValueError) as err:
+            if address is None:
+                raise
+            if attempt == CLIENT_JOIN_ATTEMPTS or _CLIENT_SERVER_DIED not in str(err):
+                raise ConfigError(f"--address {address!r}: Ray could not join it ({err})"
+                                  ) from None
+        # the head's proxy starts a new server for the next connection
+        print(f"ray_backend: --address {address!r}: the head's server for this connection "
+              f"died as it started; joining again ({attempt + 1} of {CLIENT_JOIN_ATTEMPTS})",
+              file=sys.stderr)
 
 
 @contextmanager
