@@ -472,23 +472,31 @@ def paired_difference(case: list[dict[str, Any]], base: list[dict[str, Any]],
                       resamples: int = BOOTSTRAP, seed: int = 0) -> dict[str, Any] | None:
     """Per-seed fitness difference case − base over the seeds both hold: the mean and the
     median with 95 % percentile-bootstrap intervals (``resamples`` resamples of the seeds,
-    a seeded generator), and the share of seeds where the case is at least as fit. Evidence
-    beside the medians (the same seeds start both cases from the same placement), not a
-    substitute for them. None when no seed is shared."""
+    a seeded generator), the share of seeds where the case is at least as fit, and
+    ``median_gap``: the case's median fitness less the base's over those seeds (what "a
+    median of at least DVC's" compares) with its interval, the seeds resampled in pairs.
+    Evidence beside the medians (the same seeds start both cases from the same placement),
+    not a substitute for them. None when no seed is shared."""
     from agents.stats import stratified_bootstrap_ci
 
     b = {e["seed"]: e["fitness"] for e in base}
-    d = np.array([e["fitness"] - b[e["seed"]] for e in case if e["seed"] in b])
-    if d.size == 0:
+    pairs = np.array([(e["fitness"], b[e["seed"]]) for e in case if e["seed"] in b])
+    if pairs.size == 0:
         return None
-    runs = d[:, None]  # one task, a run per seed: the bootstrap resamples the seeds
+    d = pairs[:, 0] - pairs[:, 1]
 
-    def interval(statistic: Callable[[np.ndarray], Any]) -> list[float]:
+    def interval(runs: np.ndarray, statistic: Callable[[np.ndarray], Any]) -> list[float]:
         return list(stratified_bootstrap_ci(runs, lambda x: float(statistic(x)),
                                             reps=resamples, seed=seed))
 
-    return {"seeds": int(d.size), "mean": float(d.mean()), "mean_ci": interval(np.mean),
-            "median": float(np.median(d)), "median_ci": interval(np.median),
+    # one task, a run per seed (the bootstrap resamples the seeds); for the gap each run
+    # holds the seed's two episodes, so a resampled seed keeps its pair
+    return {"seeds": int(d.size), "mean": float(d.mean()),
+            "mean_ci": interval(d[:, None], np.mean),
+            "median": float(np.median(d)), "median_ci": interval(d[:, None], np.median),
+            "median_gap": float(np.median(pairs[:, 0]) - np.median(pairs[:, 1])),
+            "median_gap_ci": interval(pairs[:, None, :], lambda x: np.median(x[:, 0, 0])
+                                      - np.median(x[:, 0, 1])),
             "at_least_base": float(np.mean(d >= 0.0)), "resamples": resamples}
 
 
@@ -599,12 +607,14 @@ def paired_lines(summary: dict[str, Any]) -> list[str]:
              "Fitness of the case minus DVC's on the same seed (same start), over the seeds "
              f"both hold; 95 % percentile-bootstrap intervals ({BOOTSTRAP} resamples).", "",
              "| setting | case | seeds | mean difference (m) [95 % CI] | median difference (m) "
-             "[95 % CI] | seeds at least as fit as DVC |", "|---|---|---|---|---|---|"]
+             "[95 % CI] | median less DVC's median (m) [95 % CI] | seeds at least as fit as "
+             "DVC |", "|---|---|---|---|---|---|---|"]
     for setting, case, p in rows:
         lines.append(f"| {setting} | {LABELS[case]} | {p['seeds']} | {p['mean']:+.2f} "
                      f"[{p['mean_ci'][0]:+.2f}, {p['mean_ci'][1]:+.2f}] | {p['median']:+.2f} "
                      f"[{p['median_ci'][0]:+.2f}, {p['median_ci'][1]:+.2f}] | "
-                     f"{100 * p['at_least_base']:.0f} % |")
+                     f"{p['median_gap']:+.2f} [{p['median_gap_ci'][0]:+.2f}, "
+                     f"{p['median_gap_ci'][1]:+.2f}] | {100 * p['at_least_base']:.0f} % |")
     return lines + [""]
 
 

@@ -202,6 +202,11 @@ def test_paired_difference_uses_only_shared_seeds_and_brackets_the_truth():
     assert p["mean_ci"][0] <= 0.5 <= p["mean_ci"][1] and p["mean_ci"][1] - p["mean_ci"][0] < 0.1
     assert p["median_ci"][0] <= p["median"] <= p["median_ci"][1]
     assert p["at_least_base"] == 1.0
+    # the medians' gap over the shared seeds (50…199): 125.0 − 124.5; resampled in pairs, its
+    # interval is as narrow as the per-seed differences' (apart, the medians would wander ±15)
+    assert p["median_gap"] == pytest.approx(0.5)
+    low, high = p["median_gap_ci"]
+    assert low <= 0.5 <= high and high - low < 0.5
     assert safety.paired_difference(case[-10:], base) is None  # no shared seed
 
 
