@@ -21,6 +21,7 @@ from swarm_env.policy import EpisodeResult
 
 ROOT = Path(__file__).resolve().parents[1]
 RAW = ROOT / "results" / "safety" / "raw"
+RAW_10K = ROOT / "results" / "safety_10k" / "raw"  # the median goal's 10,000-seed run
 
 
 def _committed(setting: str, case: str, n: int) -> list[dict]:
@@ -269,3 +270,20 @@ def test_a_raw_file_of_another_env_is_refused_by_a_run_and_the_report(
         data["env"], data["wrapper_beta"] = {"dynamics": "ideal"}, 0.4
         path.write_text(json.dumps(data))
         safety.run(tmp_path, ["ideal"], ["dvc"], 2, 1, Serial())
+
+
+def test_the_10k_run_extends_the_main_study_and_is_this_codes():
+    """``results/safety_10k`` (the median goal's verdict) holds seeds 0…9999 of DVC, both
+    DVC-safe rules and DVC + shield in both modes: its first 1,000 seeds are the main study's
+    committed episodes, and a late seed is this code's episode, bit for bit."""
+    files = sorted(RAW_10K.glob("*/*.json"))
+    assert {(f.parent.name, f.stem) for f in files} == {
+        (s, c) for s in ("ideal", "physics")
+        for c in ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield")}
+    for path in files:
+        episodes = json.loads(path.read_text())["episodes"]
+        assert [e["seed"] for e in episodes] == list(range(10_000)), path
+        assert episodes[:1000] == _committed(path.parent.name, path.stem, 1000), path
+    for setting, case in (("physics", "dvc_safe"), ("ideal", "dvc_safe_half")):
+        late = json.loads((RAW_10K / setting / f"{case}.json").read_text())["episodes"][9_999]
+        assert safety.runner(setting).run_episode(case, 9_999).record() == late
