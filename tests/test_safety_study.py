@@ -276,14 +276,13 @@ def test_the_10k_run_extends_the_main_study_and_is_this_codes():
     """``results/safety_10k`` (the median goal's verdict) holds seeds 0…9999 of DVC, both
     DVC-safe rules and DVC + shield in both modes: its first 1,000 seeds are the main study's
     committed episodes, and a late seed is this code's episode, bit for bit."""
-    files = sorted(RAW_10K.glob("*/*.json"))
-    assert {(f.parent.name, f.stem) for f in files} == {
-        (s, c) for s in ("ideal", "physics")
-        for c in ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield")}
-    for path in files:
-        episodes = json.loads(path.read_text())["episodes"]
-        assert [e["seed"] for e in episodes] == list(range(10_000)), path
-        assert episodes[:1000] == _committed(path.parent.name, path.stem, 1000), path
+    cells = {(f.parent.name, f.stem) for f in RAW_10K.glob("*/*.json")}
+    assert cells == {(s, c) for s in ("ideal", "physics")
+                     for c in ("dvc", "dvc_safe", "dvc_safe_half", "dvc_shield")}
+    stored = {cell: _stored(RAW_10K.parent, *cell) for cell in cells}
+    for cell, episodes in stored.items():
+        assert [e["seed"] for e in episodes] == list(range(10_000)), cell
+        assert episodes[:1000] == _committed(*cell, 1000), cell
     for setting, case in (("physics", "dvc_safe"), ("ideal", "dvc_safe_half")):
-        late = json.loads((RAW_10K / setting / f"{case}.json").read_text())["episodes"][9_999]
+        late = stored[setting, case][9_999]
         assert safety.runner(setting).run_episode(case, 9_999).record() == late
