@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 test: install
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m pytest -q
+	SWARM_ENV_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest -q
 
 test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow"

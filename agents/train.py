@@ -1,4 +1,4 @@
-"""Train an RL comparator with stable-baselines3: one policy shared by every robot.
+"""Train an RL comparator with stable-baselines3 or RLlib: one policy shared by every robot.
 
 ``python -m agents.train --algo ppo --timesteps 1000000 --seed 0 --n-envs 4 --out runs/ppo``
 trains PPO (or SAC, TD3) on the swarm course and writes to ``--out``:

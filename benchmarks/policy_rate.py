@@ -129,7 +129,8 @@ def markdown(result: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks.policy_rate",
+                                description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=Path("results/ppo_shield"))
     p.add_argument("--rounds", type=int, default=15)
     p.add_argument("--calls", type=int, default=300)

@@ -114,7 +114,8 @@ env.close()""")
 
 md("""## 5. A small evaluation (Figures 5 and 6)
 The seven cases of Table 1 on the same seeds. `make reproduce` runs the full 100 repeats in
-both dynamics modes; here `REPEATS` episodes of `STEPS` steps in the ideal mode.""")
+both dynamics modes and on the tuned and force-driven robot models (six modes); here `REPEATS`
+episodes of `STEPS` steps in the ideal mode.""")
 
 code("""from IPython.display import Image, Markdown, display
 
@@ -132,6 +133,8 @@ out.mkdir(exist_ok=True)
 display(Image(str(plot_fitness(summary, out / "fitness.png"))))
 display(Image(str(plot_collisions(summary, out / "collisions.png"))))""")
 
+for k, cell in enumerate(cells):  # fixed ids: regenerating changes only the edited cells
+    cell.id = f"cell-{k:02d}"
 nb = nbf.v4.new_notebook(cells=cells, metadata={
     "kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}})
 Path(__file__).with_name("paper_reproduction.ipynb").write_text(nbf.writes(nb))

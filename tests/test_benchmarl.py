@@ -115,8 +115,19 @@ def test_readme_benchmarl_example_names_resolve() -> None:
 
 
 def test_package_function_survives_the_submodule_import() -> None:
-    import agents.integrations as integrations
-    import agents.integrations.swarm_task  # noqa: F401 - the submodule, imported explicitly
+    """No submodule of ``agents.integrations`` is named after one of its public functions (a
+    submodule ``benchmarl_task`` once replaced the function of that name when imported), and
+    importing every submodule leaves the functions in place."""
+    import importlib
+    import pkgutil
 
-    assert isinstance(integrations.benchmarl_task(**SMALL), SwarmTaskClass)
+    import agents.integrations as integrations
+
+    before = {name: getattr(integrations, name) for name in integrations.__all__}
+    submodules = {m.name for m in pkgutil.iter_modules(integrations.__path__)}
+    assert submodules and not submodules & set(integrations.__all__)
+    for name in sorted(submodules):
+        importlib.import_module(f"agents.integrations.{name}")
+    assert {name: getattr(integrations, name) for name in integrations.__all__} == before
+    assert all(callable(f) for f in before.values())
     assert isinstance(integrations.benchmarl_task(**SMALL), SwarmTaskClass)

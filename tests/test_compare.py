@@ -159,19 +159,11 @@ def test_the_committed_comparison_keeps_its_runs() -> None:
     from agents.compare import _expected_record, _run_state, run_dir
 
     root = Path(__file__).resolve().parents[1] / "results" / "compare"
-    if not (root / "compare.json").is_file():
-        pytest.skip("no committed comparison")
-    c = json.loads((root / "compare.json").read_text())["config"]
-    algos = tuple(a for a in c["algos"] if a != "rllib_ppo" or _has_rllib())
-    cfg = CompareConfig(algos=algos, seeds=c["seeds"], timesteps=c["timesteps"],
+    c = json.loads((root / "compare.json").read_text())["config"]  # committed: must exist
+    assert "rllib_ppo" in c["algos"] and "sb3_ppo" in c["algos"]
+    cfg = CompareConfig(algos=tuple(c["algos"]), seeds=c["seeds"], timesteps=c["timesteps"],
                         env=c["env_overrides"], env_runners=c["env_runners"])
     for algo in cfg.algos:
         for seed in range(c["algo_seeds"][algo]):
             assert _run_state(run_dir(root, algo, seed), _expected_record(cfg, algo, seed)) \
                 == "done", (algo, seed)
-
-
-def _has_rllib() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("ray") is not None

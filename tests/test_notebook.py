@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import nbformat
@@ -26,4 +25,7 @@ def test_notebook_runs_top_to_bottom(tmp_path, monkeypatch):
     assert "U_j = 10 m/s, A+_j = 4 m/s², A-_j = -8 m/s²" in text
     assert "rho=2.0  omega=0.1 c_hat=1.7183 c1=c2=0.2864 c3=1.1455" in text
     assert (tmp_path / "notebook_figures" / "fitness.png").exists()
-    assert os.environ["SWARM_NB_REPEATS"] == "2"
+    # the evaluation ran with the repeats and steps set above (its own Markdown table says so)
+    shown = "".join(o.get("data", {}).get("text/markdown", "") for o in outputs
+                    if o.output_type == "display_data")
+    assert "2 repeats per case, seeds 0…1, 6 robots, 40 steps;" in shown

@@ -14,5 +14,5 @@ def test_readme_step_loop_and_baseline_examples_run():
     namespace: dict = {}
     for block in blocks[:2]:
         exec(compile(block, str(README), "exec"), namespace)  # noqa: S102 - our own README
-    assert namespace["env"].agents == [] or namespace["result"].steps > 0
+    assert namespace["env"].agents == [] and namespace["result"].steps == 750
     assert len(namespace["result"].fitness) == 751

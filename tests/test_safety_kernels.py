@@ -4,6 +4,7 @@ MotionBound) and the safe DVC's per-sector rule with the robot field."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -28,7 +29,6 @@ from swarm_env.wrappers import (
     sector_arcs,
     shield_kernel,
 )
-from tests.golden import fingerprint
 
 MODES = ("ideal", "physics")
 needs_numba = pytest.mark.skipif(not swarm_env._jit.AVAILABLE, reason="numba not installed")
@@ -327,15 +327,27 @@ def test_robot_field_is_off_by_default_and_leaves_episodes_unchanged() -> None:
     assert lay["sector_robot_distance"] == slice(37, 43)
     for name, part in default.unwrapped.obs_layout.items():
         assert lay[name] == part  # the new field only appends
-    # DVC reads by name: its episodes are the same with the field requested or not
-    assert fingerprint("physics", "dvc", 1, steps=120) == fingerprint(
-        "physics", "dvc", 1, steps=120, robot_ranges=False)
+    # DVC reads by name: with the field requested its episode is the same, step by step (the
+    # default observation is the first 37 values, rewards and flags identical)
     env_a = swarm_env.parallel_env(max_steps=120)
     env_b = swarm_env.parallel_env(max_steps=120, robot_ranges=True)
-    ra = rollout(env_a, make_policy("adapted_rpso_dvc", env_a), 1)
-    rb = rollout(env_b, make_policy("adapted_rpso_dvc", env_b), 1)
-    assert ra.fitness == rb.fitness and np.array_equal(env_a.unwrapped.world.positions,
-                                                      env_b.unwrapped.world.positions)
+    dvc_a = make_policy("adapted_rpso_dvc", env_a)
+    dvc_b = make_policy("adapted_rpso_dvc", env_b)
+    obs_a, _ = env_a.reset(seed=1)
+    obs_b, _ = env_b.reset(seed=1)
+    dvc_a.reset(seed=1)
+    dvc_b.reset(seed=1)
+    steps = 0
+    while env_a.agents:
+        assert env_b.agents == env_a.agents
+        for a in env_a.agents:
+            assert np.array_equal(obs_b[a][:37], obs_a[a])
+        obs_a, rew_a, term_a, trunc_a, _ = env_a.step(act(dvc_a, obs_a, list(env_a.agents)))
+        obs_b, rew_b, term_b, trunc_b, _ = env_b.step(act(dvc_b, obs_b, list(env_b.agents)))
+        assert (rew_a, term_a, trunc_a) == (rew_b, term_b, trunc_b)
+        steps += 1
+    assert steps == 120 and not env_b.agents
+    assert np.array_equal(env_a.unwrapped.world.positions, env_b.unwrapped.world.positions)
 
 
 @pytest.mark.parametrize("noise", [{}, {"range_noise": 0.05, "sector_dropout": 0.2}])
@@ -478,10 +490,11 @@ def test_dvc_safe_with_the_robot_field_loses_no_robot_where_dvc_does(mode: str) 
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("gap", [2.0, 0.5, 0.05, 0.002])
 def test_robot_field_rule_head_on_and_at_a_wall(mode: str, gap: float) -> None:
-    """Two robots driven at each other, and one at a wall, under the robot-field rule."""
-    for n, positions, commands in (
+    """Two robots driven at each other, and one at a wall, under the robot-field rule: the
+    same commands unscaled collide (the placements test something), scaled they never do."""
+    for (n, positions, commands), ruled in itertools.product((
             (2, [[-(gap + 1.0) / 2, 0.0], [(gap + 1.0) / 2, 0.0]], [[3.0, 0.0], [-3.0, 0.0]]),
-            (1, [[None, 0.3]], [[3.0, 0.4]])):
+            (1, [[None, 0.3]], [[3.0, 0.4]])), (False, True)):
         env = swarm_env.parallel_env(n_robots=n, course=[], dynamics=mode, max_steps=40,
                                      robot_ranges=True)
         base = env.unwrapped
@@ -500,9 +513,12 @@ def test_robot_field_rule_head_on_and_at_a_wall(mode: str, gap: float) -> None:
             scale, _ = safe.safe_sector_scale(model, cmd, batch[:, lay["velocity"]], dist,
                                               robot_distances=batch[:, lay[
                                                   "sector_robot_distance"]])
+            if not ruled:
+                scale = np.ones(len(batch))
             sat = swarm_env.robots.saturate(cmd, model.max_speed)
             obs, *_ = env.step({a: sat[i] * scale[i] for i, a in enumerate(env.agents)})
-        assert base.swarm_metrics().n_collided == 0, (n, gap)
+        lost = base.swarm_metrics().n_collided
+        assert (lost == 0) if ruled else (lost > 0), (n, gap, ruled, lost)
 
 
 def test_static_bodies_get_the_whole_gap() -> None:

@@ -181,6 +181,15 @@ def test_order2_region_inside_order1(omega: float, c_hat: float) -> None:
         assert order1_stable(omega, c_hat)
 
 
+def test_order2_region_inside_order1_on_a_grid() -> None:
+    """The same on a fixed grid, where the order-2 region is known to be non-empty (so the
+    implication above is not only ever tested vacuously)."""
+    omega, c_hat = np.meshgrid(np.linspace(-1.5, 1.5, 301), np.linspace(-1.0, 10.0, 221))
+    o2 = order2_stable(omega, c_hat)
+    assert o2.sum() > 1000 and (~o2).sum() > 1000
+    assert order1_stable(omega, c_hat)[o2].all()
+
+
 @pytest.mark.parametrize("fn", [order1_stable, order2_stable, adapted_stable])
 def test_stability_rejects_non_numbers(fn) -> None:
     with pytest.raises(ValueError, match="omega"):

@@ -17,8 +17,8 @@ def test_batched_block_reports_ours_vmas_and_the_ratios() -> None:
     for row in section["rows"]:
         assert row["error"] is None
         assert row["robot_steps_per_s"]["median"] > 0
-        if row["vmas_error"] is None:
-            assert row["ratio_to_vmas"]["median"] > 0
+        assert row["vmas_error"] is None  # vmas is in the lock: its loop must run
+        assert row["ratio_to_vmas"]["median"] > 0
         assert row["ratio_to_single"]["median"] > 0
     text = batched_markdown(section)
     assert "| 32 |" in text and "VMAS" in text
