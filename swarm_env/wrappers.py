@@ -20,6 +20,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_env import _jit
+from swarm_env.env import REAL_KINDS
 from swarm_env.robots import HolonomicModel, RobotModel
 from swarm_env.robots.holonomic import (
     brake_distance,
@@ -276,10 +277,13 @@ class VelocityBounds(BaseParallelWrapper):
         return reachable_box(u, self._omega, self._c_hat, self._u_j)
 
     def _parse(self, agent: str, action: Any) -> NDArray[np.float64]:
-        try:
-            value = np.asarray(action, dtype=np.float64)
+        try:  # real numbers only, as the env takes them (not str, not complex)
+            given = np.asarray(action)
+            value = given.astype(np.float64) if given.dtype.kind in REAL_KINDS else None
         except (TypeError, ValueError):
-            raise ValueError(f"action for {agent!r} is not numeric: {action!r}") from None
+            value = None
+        if value is None:
+            raise ValueError(f"action for {agent!r} is not real numbers: {action!r}")
         if value.shape != (_DIMS,):
             raise ValueError(
                 f"action for {agent!r} must have shape ({_DIMS},), got shape {value.shape}: "
@@ -470,11 +474,15 @@ class SafetyModel:
         # the brake's rule value from max speed at the next step (proof, step 3)
         rho = 0.0 if ideal else (factor - 2.0) / (2.0 * factor - 2.0)
         worst = model.brake_distance(model.max_speed) * (1.0 + (factor - 1.0) * rho)
-        if margin >= sensor_range or worst > (sensor_range - margin) / 2.0:
+        if margin >= sensor_range:
+            raise ValueError(f"margin={margin!r} must be below the sensor range "
+                             f"({sensor_range!r} m): the safe bound keeps the margin free")
+        if worst > (sensor_range - margin) / 2.0:
             raise ValueError(
-                f"the safe bound needs margin < range and the braking reserve from max speed "
-                f"({worst:.3g} m) within half the range less the margin "
-                f"({(sensor_range - margin) / 2:.3g} m): range too short for this speed/accel"
+                f"the safe bound needs the braking reserve from max speed {model.max_speed!r} "
+                f"m/s ({worst:.3g} m) within half the sensor range {sensor_range!r} m less the "
+                f"margin {margin!r} m ({(sensor_range - margin) / 2:.3g} m): range too short "
+                f"for this speed and acceleration"
             )
         return model
 
@@ -1252,14 +1260,18 @@ class SafetyShield(BaseParallelWrapper):
     the loop (``python -m benchmarks.step_rate --safety-only``, replay without timers, 6
     robots, ``"physics"`` with random actions, which scale ~4–5 of 6 robots a step; an AMD
     EPYC, ``results/bench/safety.md``): ~1 µs for the wrapper and the filter hook, ~8 µs for
-    the rule (the filter's Python and :func:`plan_scale`: the whole rule ~1.8 times and its
-    term search ~4.5 times per robot; ~5 µs in a tight loop, since a step's ~80 µs of env
-    work has cycled the caches), ~3.5 µs for the reports (2.4 µs with DVC's commands, most
-    robots sharing one dict: the per-robot loop itself).
+    the rule (the filter's Python and :func:`plan_scale`: per robot a sort of its ~11
+    constraints, the whole rule ~1.8 times and its term search ~4.5 times), ~3.5–5 µs for the
+    reports. A step that scales no robot (97 % of DVC's steps) sets the one shared dict without
+    reading the kernel's rows: ~1 µs. ``python -m benchmarks.shield_profile`` times the kernel
+    and the reports inside the steps and replayed alone on the same inputs: the two agree
+    within the rounds' spread, so these costs are the work itself, not caches the env's work
+    has cycled (``results/bench/shield_profile.md``).
 
     Raises:
-        ValueError: at construction, a margin that is not > 0, a range too short for the
-            braking reserve, or a robot model that exposes no MotionBound (named).
+        ValueError: at construction, a margin that is not > 0 or not below the sensor range,
+            a range too short for the braking reserve (both name the values), or a robot
+            model that exposes no MotionBound (named).
     """
 
     def __init__(self, env: ParallelEnv, margin: float = DEFAULT_MARGIN,
@@ -1303,6 +1315,7 @@ class SafetyShield(BaseParallelWrapper):
         self._agents_seen: list[str] | None = None  # env.agents of the cached index
         self._index = np.zeros(0, dtype=np.int64)
         self._out = np.zeros((0, 5))  # the last step's kernel rows (last_scale, last_flag)
+        self._flagged = 0  # how many robots the last step scaled (the kernel's count)
         self._live_seen: list[int] | None = None  # the env's live index of _live_array
         self._live_array = np.zeros(0, dtype=np.int64)
         self._filter = self._scale_parsed  # the bound method, made once
@@ -1333,12 +1346,21 @@ class SafetyShield(BaseParallelWrapper):
                ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """``(scale, flag)`` (see :func:`safe_scale`) for ``commands`` (n, 2) of the live
         ``agents`` in the env's current state."""
+        live = self._base.agents
+        unknown = [a for a in agents if a not in live]
+        if unknown:
+            raise KeyError(f"agents {unknown} are not live agents of the env ({live})")
         mapping = self._base.agent_name_mapping
         index = np.array([mapping[a] for a in agents], dtype=np.int64)
-        commands = np.ascontiguousarray(commands, dtype=np.float64)
-        if commands.shape != (len(index), 2) or not np.isfinite(commands).all():
-            raise ValueError(f"commands must be finite, of shape ({len(index)}, 2), got "
-                             f"{commands.shape}")
+        given = np.asarray(commands)
+        if given.dtype.kind not in REAL_KINDS or given.shape != (len(index), 2):
+            raise ValueError(f"commands must be real numbers of shape ({len(index)}, 2), got "
+                             f"{given.dtype} of shape {given.shape}")
+        commands = np.ascontiguousarray(given, dtype=np.float64)
+        bad = np.flatnonzero(~np.isfinite(commands).all(axis=1))
+        if len(bad):
+            raise ValueError(f"commands must be finite: the command of {agents[bad[0]]!r} is "
+                             f"{commands[bad[0]].tolist()}")
         _, out = self._run(index, commands)
         return out[:, SCALE].copy(), out[:, FLAG].astype(np.int64)
 
@@ -1356,19 +1378,24 @@ class SafetyShield(BaseParallelWrapper):
         # λ times the command as the env saturates it, written into the scaled robots' rows;
         # the rest stay as parsed
         try:
-            self._kernel(commands, self._live_array, world.positions, world.velocities,
-                         self._sensor.readings.distance, self._consts, self._out)
+            self._flagged = self._kernel(commands, self._live_array, world.positions,
+                                         world.velocities, self._sensor.readings.distance,
+                                         self._consts, self._out)
         except TypeError:  # the first call, or arguments of other types than the entry's
             args = (commands, self._live_array, world.positions, world.velocities,
                     self._sensor.readings.distance, self._consts, self._out)
             self._kernel = _jit.entry(shield_parsed_kernel, *args)
-            self._kernel(*args)
+            self._flagged = self._kernel(*args)
         return commands
 
     def _report(self, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:
         """``infos[a]["safety_shield"]`` for the robots ``agents`` (the rows of ``_out``, in
         order): one dict per scaled robot, one shared by this step's untouched robots."""
         untouched = {"intervened": False, "scale": 1.0, "change": 0.0, "infeasible": False}
+        if not self._flagged:  # no robot scaled (most steps of a careful policy): no rows read
+            for a in agents:
+                infos[a]["safety_shield"] = untouched
+            return
         # one row per agent by construction (zip's strict check costs ~0.3 µs a step here)
         for a, (scale, flag, _, _, change) in zip(agents, self._out.tolist()):  # noqa: B905
             infos[a]["safety_shield"] = untouched if flag == 0.0 else {
@@ -1426,6 +1453,7 @@ class SafetyShield(BaseParallelWrapper):
         if flagged < 0:  # a non-finite command
             return env.step(actions)
         self._out = out
+        self._flagged = flagged
         # behind another wrapper (directly on the env, the branch above runs instead): λ scales
         # the command as the env saturates it, the rest pass as the float64 values the kernel
         # read (what the env reads), each a row array

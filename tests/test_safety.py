@@ -170,6 +170,24 @@ def test_safe_commands_pass_unchanged(mode: str) -> None:
     assert np.array_equal(env.last_command[0], command)
 
 
+def test_each_step_reports_its_own_interventions() -> None:
+    """A step that scales no robot reports every robot untouched (one shared dict), also
+    right after a step that scaled both, and the next scaled step reports both again."""
+    env = swarm_env.parallel_env(n_robots=2, course=[], dynamics="ideal")
+    shield = SafetyShield(env)
+    shield.reset(seed=0, options={"positions": np.array([[-1.0, 0.0], [1.0, 0.0]])})
+    slow = {"robot_0": np.array([0.0, 0.01]), "robot_1": np.array([0.0, -0.01])}
+    fast = {"robot_0": np.array([3.0, 0.0]), "robot_1": np.array([-3.0, 0.0])}
+    untouched = {"intervened": False, "scale": 1.0, "change": 0.0, "infeasible": False}
+    for actions, scaled in ((slow, False), (fast, True), (slow, False), (fast, True)):
+        reports = [i["safety_shield"] for i in shield.step(actions)[4].values()]
+        assert len(reports) == 2
+        if scaled:
+            assert all(r["intervened"] and 0.0 < r["scale"] < 1.0 for r in reports)
+        else:
+            assert reports == [untouched, untouched] and reports[0] is reports[1]
+
+
 def test_interventions_are_reported() -> None:
     env = swarm_env.parallel_env(n_robots=2, course=[], dynamics="ideal")
     shield = SafetyShield(env)
@@ -215,6 +233,11 @@ def test_reports_off_leave_infos_alone_and_the_episode_bit_for_bit(mode: str,
         assert all(np.array_equal(x, y) for x, y in zip(a[2:], b[2:], strict=True))
     assert any(step[3].any() for step in off)  # the shield acted
     assert all("safety_shield" in i for step in infos_on for i in step.values())
+    for (_, _, scale, flag, _), infos in zip(on, infos_on, strict=True):  # each robot's own row
+        reports = [i["safety_shield"] for i in infos.values()]
+        assert [r["intervened"] for r in reports] == (flag != 0).tolist()
+        assert [r["infeasible"] for r in reports] == (flag == 2).tolist()
+        assert [r["scale"] for r in reports] == scale.tolist()
     assert not any("safety_shield" in i for step in infos_off for i in step.values())
     for bad in (0, 1, "yes", None):
         with pytest.raises(ValueError, match=re.escape(f"reports must be True or False, got "
@@ -261,8 +284,45 @@ def test_bad_margin_and_short_range_are_errors() -> None:
         with pytest.raises(ValueError, match=f"margin must be a finite distance > 0 .m., "
                                              f"got {re.escape(repr(margin))}"):
             SafetyShield(swarm_env.parallel_env(), margin=margin)
-    with pytest.raises(ValueError):  # braking from 3 m/s needs more than half a 1 m range
+    with pytest.raises(ValueError, match=re.escape(  # braking from 3 m/s: more than 1 m / 2
+            "braking reserve from max speed 3.0 m/s (0.75 m) within half the sensor range "
+            "1.0 m less the margin 0.001 m (0.499 m)")):
         SafetyShield(swarm_env.parallel_env(dynamics="physics", sensor_range=1.0))
+    with pytest.raises(ValueError, match=re.escape("margin=10.0 must be below the sensor range "
+                                                   "(3.0 m)")):
+        SafetyShield(swarm_env.parallel_env(), margin=10.0)
+
+
+def test_the_shield_names_bad_agents_and_commands() -> None:
+    shield = SafetyShield(swarm_env.parallel_env(n_robots=3))
+    shield.reset(seed=0)
+    agents = list(shield.agents)
+    with pytest.raises(KeyError, match=re.escape("agents ['robot_9'] are not live agents")):
+        shield.shield(["robot_9"], np.zeros((1, 2)))
+    bad = np.zeros((3, 2))
+    bad[2] = [np.nan, 3.0]
+    with pytest.raises(ValueError, match=re.escape("the command of 'robot_2' is [nan, 3.0]")):
+        shield.shield(agents, bad)
+    with pytest.raises(ValueError, match=re.escape("real numbers of shape (3, 2), got <U1 of "
+                                                   "shape (3, 2)")):
+        shield.shield(agents, [["0", "0"]] * 3)
+    with pytest.raises(ValueError, match=re.escape("got complex128 of shape (3, 2)")):
+        shield.shield(agents, np.zeros((3, 2)) + 1j)
+    scale, flag = shield.shield(agents, np.zeros((3, 2)))
+    assert scale.tolist() == [1.0] * 3 and flag.tolist() == [0] * 3
+
+
+@pytest.mark.parametrize("action", [["0.5", "0"], np.array([0.5 + 1j, 0.0])],
+                         ids=["strings", "complex"])
+def test_velocity_bounds_refuses_what_the_env_refuses(action: Any) -> None:
+    """Strings and complex numbers are not velocity commands (the env refuses them too;
+    NumPy would silently parse the strings and drop the imaginary part)."""
+    env = VelocityBounds(swarm_env.parallel_env(n_robots=1))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape("action for 'robot_0' is not real numbers")):
+        env.step({"robot_0": action})
+    with pytest.raises(ValueError, match=re.escape("action for 'robot_0' must be real numbers")):
+        env.unwrapped.step({"robot_0": action})
 
 
 # --- safe DVC -------------------------------------------------------------------------------

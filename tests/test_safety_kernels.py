@@ -5,6 +5,7 @@ MotionBound) and the safe DVC's per-sector rule with the robot field."""
 from __future__ import annotations
 
 import itertools
+import json
 import math
 
 import numpy as np
@@ -536,6 +537,28 @@ def test_static_bodies_get_the_whole_gap() -> None:
 
 
 # --- the benchmark block -------------------------------------------------------------------
+def test_the_shield_profile_times_the_kernel_and_reports_in_steps_and_alone(tmp_path) -> None:
+    from benchmarks import shield_profile
+
+    rows = shield_profile.profile(rounds=2, modes=("physics",), actions=("random", "dvc"),
+                                  start_pool=1)
+    assert [(r["mode"], r["actions"]) for r in rows] == [("physics", "random"),
+                                                         ("physics", "dvc")]
+    columns = ("kernel_in_steps", "kernel_alone", "reports_in_steps", "reports_alone")
+    for r in rows:
+        assert r["rounds"] == 2 and r["steps_per_round"] > 0
+        assert all(r[c]["q1"] <= r[c]["median"] <= r[c]["q3"] for c in columns)
+        assert all(r[c]["median"] > 0 for c in ("kernel_alone", "reports_alone"))
+    assert rows[0]["robots_scaled_per_step"] > 2 > rows[1]["robots_scaled_per_step"]
+    text = shield_profile.profile_markdown(rows)
+    assert text.count("| physics |") == 2 and "kernel alone µs" in text
+    with pytest.raises(ValueError, match="rounds must be a positive int, got 0"):
+        shield_profile.profile(rounds=0)
+    assert shield_profile.main(["--rounds", "1", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "shield_profile.md").read_text().count("| ideal |") == 2
+    assert len(json.loads((tmp_path / "shield_profile.json").read_text())["rows"]) == 4
+
+
 def test_safety_block_reports_the_shield_overhead_and_the_dvc_safe_ratio() -> None:
     from dataclasses import replace
 
