@@ -629,13 +629,38 @@ class SwarmConfig:
                 lambda cls, name, part=part: bool({f"{part}.*", f"{part}.{name}"}
                                                   & cls.config_fields))
 
+    def check_given_course(self, geometry: bool) -> None:
+        """ConfigError for a field set away from its default that only shapes the course the
+        scenario would build (``Scenario.course_fields``), when a course is given instead
+        (``parallel_env(course=...)``): it would be ignored. ``geometry``: the given course
+        brings its own walls, squares, source and layers (a Course or a course file), so
+        every CourseConfig field but ``start_min_separation`` (the start sampling's) is unread
+        too; a list of circles takes those from CourseConfig. A ``layer_counts`` of zeros is
+        no generated obstacle, what a given course means (CourseConfig needs one count per
+        ``layer_x``)."""
+        from swarm_env.scenario import _REGISTRY  # the registry imports this module
+
+        def reads(cls: Any, part: str, name: str) -> bool:
+            if part == "course" and name == "layer_counts" and not any(self.course.layer_counts):
+                return True
+            if geometry and part == "course" and name != "start_min_separation":
+                return False
+            return not {f"{part}.*", f"{part}.{name}"} & cls.course_fields
+
+        for part in ("course", *SCENARIO_PARTS):
+            self._refuse_unread(
+                part, [f.name for f in fields(getattr(self, part))], _REGISTRY, self.scenario,
+                "scenario", "scenarios", lambda cls, name, part=part: reads(cls, part, name),
+                when=f"when course= is given: the given course replaces the one scenario "
+                     f"{self.scenario!r} would build from it; drop it, or drop course=")
+
     def _refuse_unread(self, part: str, names: Sequence[str], registry: dict[str, Any],
                        selected: str, kind: str, kinds: str,
-                       reads: Callable[[Any, str], bool]) -> None:
+                       reads: Callable[[Any, str], bool], when: str | None = None) -> None:
         """ConfigError for the first field ``names`` of the part ``part`` set away from its
         default that the ``selected`` class of ``registry`` does not read (``reads``): it would
         be ignored. The message names the field, its flat keyword if it has one, and the
-        registered ``kinds`` that read it."""
+        registered ``kinds`` that read it, or says ``when`` it is unread if given."""
         given = getattr(self, part)
         default = type(given)()
         for name in names:
@@ -644,10 +669,13 @@ class SwarmConfig:
                 continue
             keyword = next((k for k, v in self.FLAT_FIELDS.items()
                             if (v if isinstance(v, tuple) else (v, k)) == (part, name)), None)
+            field_text = f"{type(given).__name__}.{name}={value!r}" + (
+                f" ({keyword})" if keyword else "")
+            if when is not None:
+                raise ConfigError(f"{field_text} is not read {when}")
             readers = [n for n, cls in registry.items() if reads(cls, name)]
             raise ConfigError(
-                f"{type(given).__name__}.{name}={value!r}"
-                f"{f' ({keyword})' if keyword else ''} is not read by {kind} {selected!r}, "
+                f"{field_text} is not read by {kind} {selected!r}, "
                 f"which would ignore it; {kinds} that read it: {readers}")
 
     @property

@@ -203,9 +203,27 @@ class Course:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1))
 
     @classmethod
-    def load(cls, path: str | Path) -> Course:
-        """Read a course written by :meth:`save` (JSON)."""
-        return cls.from_dict(json.loads(Path(path).read_text()))
+    def load(cls, path: str | Path, *, label: str | None = None) -> Course:
+        """Read a course written by :meth:`save` (JSON).
+
+        A file that cannot be read, is not JSON or does not hold a course is a ConfigError
+        that names it (``label``, default ``course file '<path>'``; the env passes
+        ``course='<path>'``) and gives the reader's or parser's message.
+        """
+        label = f"course file {str(path)!r}" if label is None else label
+        try:
+            data = json.loads(Path(path).read_text())
+        except OSError as err:
+            raise ConfigError(f"{label} cannot be read: {err.strerror or err}") from err
+        except ValueError as err:  # json.JSONDecodeError, UnicodeDecodeError
+            raise ConfigError(f"{label} is not valid JSON: {err}") from err
+        if not isinstance(data, dict):
+            raise ConfigError(f"{label} must hold a JSON object of course fields (what "
+                              f"Course.save writes), got a JSON {type(data).__name__}")
+        try:
+            return cls.from_dict(data)
+        except ConfigError as err:
+            raise ConfigError(f"{label}: {err}") from err
 
     # --- derived geometry ------------------------------------------------------------------
     @property

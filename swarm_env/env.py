@@ -73,15 +73,17 @@ Version history: v0 — the paper's course, six robots; the seams above (any ``n
 scenario and robot-model registry, sensors declaring their fields, independent random streams)
 came without changing a ``Swarm-v0`` episode except the policies' random draws, which no
 longer replay the env's stream. Stricter input checks since (actions of strings or complex
-numbers, a sensor keyword against a given sensor, a course file's fields, decay with cost
-noise) refuse what was accepted before; every episode of valid input is unchanged.
+numbers, a sensor keyword against a given sensor or without a sector sensor, a course file's
+fields, decay with cost noise, a course-building option beside ``course=``, reset positions
+of strings or complex numbers, a forest without an obstacle) refuse what was accepted before;
+every episode of valid input is unchanged.
 """
 
 from __future__ import annotations
 
 import copy
 import weakref
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -125,10 +127,15 @@ def observation_layout(n_sectors: int = 6) -> ObservationLayout:
 
 def _as_course(course: Course | str | Path | Sequence[Sequence[float]] | None,
                config: SwarmConfig) -> Course | None:
-    if course is None or isinstance(course, Course):
+    """The course ``course=`` gives, or None; ``config`` may set no field that only shapes the
+    scenario's own course (:meth:`SwarmConfig.check_given_course`): it would be ignored."""
+    if course is None:
+        return None
+    config.check_given_course(geometry=isinstance(course, Course | str | Path))
+    if isinstance(course, Course):
         return course
     if isinstance(course, str | Path):
-        return Course.load(course)
+        return Course.load(course, label=f"course={str(course)!r}")
     return Course.from_circles(course, base=config.course)
 
 
@@ -140,11 +147,17 @@ def _config_of_sensors(config: SwarmConfig, sensors: Sequence[Sensor],
     sensor keyword among ``overrides`` that says otherwise than that sensor is a ConfigError
     naming both (one of the two would be dropped)."""
     sector = next((s for s in sensors if isinstance(s, SectorRangeSensor)), None)
-    if sector is None:
+    if sector is None:  # nothing reads the sector options: one given would be dropped
+        default = SwarmConfig().sensor
+        for key in _SECTOR_KEYWORDS:
+            field = _SENSOR_FIELD.get(key, key)
+            if key in overrides and getattr(config.sensor, field) != getattr(default, field):
+                raise ConfigError(
+                    f"{key}={overrides[key]!r} is not read when sensors= holds no "
+                    f"SectorRangeSensor (it holds {[type(s).__name__ for s in sensors]}): set "
+                    "it on a SectorRangeSensor in sensors, or drop it")
         return config
-    carried = {"sensor_range": sector.range, "n_sectors": sector.n_sectors,
-               "range_noise": sector.range_noise, "sector_dropout": sector.sector_dropout,
-               "robot_ranges": sector.robot_ranges}
+    carried = {key: getattr(sector, _SENSOR_FIELD.get(key, key)) for key in _SECTOR_KEYWORDS}
     for key, value in carried.items():
         if key in overrides and getattr(config.with_overrides(**{key: overrides[key]}).sensor,
                                         _SENSOR_FIELD.get(key, key)) != value:
@@ -157,6 +170,9 @@ def _config_of_sensors(config: SwarmConfig, sensors: Sequence[Sensor],
 
 # the SensorConfig field behind a flat keyword whose name differs from it
 _SENSOR_FIELD = {"sensor_range": "range"}
+# the flat sensor keywords only a SectorRangeSensor reads (its attributes of those names)
+_SECTOR_KEYWORDS = ("sensor_range", "n_sectors", "range_noise", "sector_dropout",
+                    "robot_ranges")
 
 
 def _own_sensor(sensor: Sensor, env: SwarmEnv) -> Sensor:
@@ -177,6 +193,17 @@ def _own_sensor(sensor: Sensor, env: SwarmEnv) -> Sensor:
 REAL_KINDS = "fiub"
 
 
+def real_array(value: Any) -> np.ndarray | None:
+    """``value`` as a float64 array if it is real numbers (:data:`REAL_KINDS`), else None: no
+    strings ``float()`` would parse, no complex numbers (whose imaginary part a cast drops),
+    no objects. The check of an action, and of the positions ``reset`` is given."""
+    try:
+        given = np.asarray(value)
+        return given.astype(np.float64) if given.dtype.kind in REAL_KINDS else None
+    except (TypeError, ValueError):  # a ragged list, or an object NumPy cannot take
+        return None
+
+
 class SwarmEnv(ParallelEnv):
     """The swarm obstacle course (see the module docstring for spaces, rewards and episodes).
 
@@ -184,14 +211,19 @@ class SwarmEnv(ParallelEnv):
         config: the full :class:`~swarm_env.config.SwarmConfig` (defaults: the paper's 6
             robots on our default course).
         course: override the scenario's course: a :class:`~swarm_env.course.Course`, a JSON
-            file written by ``Course.save``, or a list of ``(x, y, radius)`` circles.
+            file written by ``Course.save``, or a list of ``(x, y, radius)`` circles (which take
+            the walls, squares, source and layers from the config). A field that only builds
+            the scenario's own course (``course_seed``, ``layer_counts`` other than zeros, the
+            forest's and gap's fields, ...; with a Course or file also the walls and squares)
+            set away from its default beside it is a ConfigError: it would be ignored.
         sensors: the exteroceptive sensors, in layout order (default: one
             :class:`~swarm_env.sensors.SectorRangeSensor` with the config's range and sectors).
             A SectorRangeSensor given here sets the config's sensor section (``env.config``
             describes the sensor the robots carry; a sensor keyword that disagrees with it
-            is a ConfigError). A sensor another env carries already is deep-copied (a sensor
-            holds its env's course, readings and noise streams): ``env.sensors`` are the
-            ones this env measures with.
+            is a ConfigError, and so is a sector keyword set away from its default when no
+            SectorRangeSensor is given). A sensor another env carries already is deep-copied
+            (a sensor holds its env's course, readings and noise streams): ``env.sensors``
+            are the ones this env measures with.
         render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
         show_sectors: draw each robot's sector readings when rendering.
         **overrides: flat config keywords applied on top of ``config``: ``n_robots``,
@@ -229,6 +261,10 @@ class SwarmEnv(ParallelEnv):
             raise ConfigError(f"config must be a SwarmConfig, got {config!r}")
         self.config = config.with_overrides(**overrides) if overrides else config
         if sensors is not None:
+            if isinstance(sensors, str | bytes | Mapping | Sensor) or not isinstance(
+                    sensors, Iterable):
+                raise ConfigError(f"sensors must be a list of Sensor objects (e.g. "
+                                  f"[SectorRangeSensor()]), got {sensors!r}")
             sensors = tuple(sensors)
             for sensor in sensors:
                 if not isinstance(sensor, Sensor):
@@ -509,11 +545,7 @@ class SwarmEnv(ParallelEnv):
                     f"action for {agent!r}, which is no longer live (collided or truncated); "
                     "send actions only for env.agents"
                 )
-            try:
-                given = np.asarray(action)
-                value = given.astype(np.float64) if given.dtype.kind in REAL_KINDS else None
-            except (TypeError, ValueError):
-                value = None
+            value = real_array(action)
             if value is None:
                 raise ValueError(f"action for {agent!r} must be real numbers, got {action!r}")
             if value.shape != (2,):
@@ -524,15 +556,21 @@ class SwarmEnv(ParallelEnv):
         raise KeyError(f"missing actions for live agents {missing}")
 
     def _check_positions(self, positions: Any) -> np.ndarray:
-        try:
-            p = np.asarray(positions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"options['positions'] must be a finite ({self.n_robots}, 2) array "
-                             f"of numbers, got {positions!r}") from None
-        if p.shape != (self.n_robots, 2) or not np.isfinite(p).all():
-            raise ValueError(
-                f"options['positions'] must be a finite ({self.n_robots}, 2) array, got {p.shape}"
-            )
+        """``reset``'s ``options['positions']`` as an (N, 2) float64 array, or a ValueError
+        naming the robot and its value: real numbers (the actions' check), finite, inside the
+        walls and clear of every body (a robot starting in contact is collided at once)."""
+        p = real_array(positions)
+        if p is None:
+            raise ValueError(f"options['positions'] must be a ({self.n_robots}, 2) array of real "
+                             f"numbers, got {positions!r}")
+        if p.shape != (self.n_robots, 2):
+            raise ValueError(f"options['positions'] must be a ({self.n_robots}, 2) array (one "
+                             f"(x, y) per robot), got shape {p.shape}")
+        finite = np.isfinite(p).all(axis=1)
+        if not finite.all():
+            i = int(np.flatnonzero(~finite)[0])
+            raise ValueError(f"options['positions'][{i}] = {p[i].tolist()} is not finite (robot "
+                             f"{i}'s start)")
         c, r = self.course, self.config.robot.radius
         outside = ((p[:, 0] - r < c.x_min) | (p[:, 0] + r > c.x_max)
                    | (np.abs(p[:, 1]) + r > c.half_height))
@@ -552,8 +590,19 @@ class SwarmEnv(ParallelEnv):
                              f"{'overlaps' if free[i, k] < 0 else 'touches'} a body (free "
                              f"distance {free[i, k]:.3g} m; a contact is a free distance of at "
                              f"most {CONTACT_EPS:g} m, and a robot starting in one is collided "
-                             "on its first step)")
+                             f"on its first step); the body is {self._body_name(k, p)}")
         return p
+
+    def _body_name(self, k: int, positions: np.ndarray) -> str:
+        """The body of column ``k`` of :meth:`SectorScanner.free_distances`: the robots, then
+        the obstacles, then the walls (bottom, right, top, left), named for a message."""
+        n, obstacles = len(positions), self.course.obstacles
+        if k < n:
+            return f"robot {k} at {positions[k].tolist()}"
+        if k < n + len(obstacles):
+            x, y, radius = obstacles[k - n].tolist()
+            return f"obstacle {k - n} at {[x, y]} (radius {radius:g})"
+        return f"the {('bottom', 'right', 'top', 'left')[k - n - len(obstacles)]} wall"
 
     # --- observations -----------------------------------------------------------------------
     def observation_array(self) -> np.ndarray:

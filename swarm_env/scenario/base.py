@@ -45,6 +45,11 @@ class Scenario(ABC):
     # swarm_env.config.SCENARIO_PARTS (source, forest, gap): a config that sets any other of
     # them away from its default is refused for this scenario (it would be ignored)
     config_fields: ClassVar[frozenset[str]] = frozenset()
+    # the config fields only make_course reads ("part.field" or "part.*", of "course" and the
+    # SCENARIO_PARTS): a course given instead (parallel_env(course=...)) leaves them unread,
+    # so one set away from its default beside a course is refused (SwarmConfig.
+    # check_given_course); a make_course of one's own that reads others names them here
+    course_fields: ClassVar[frozenset[str]] = frozenset()
     # the named random streams it draws (swarm_env.streams.source_generator): a sensor may not
     # take one of these names, or both would draw the same numbers
     stream_names: ClassVar[tuple[str, ...]] = ()

@@ -23,8 +23,10 @@ Generation: random sequential adsorption — candidate centres uniform in the ba
 it is ``min_gap`` clear of every kept obstacle and of the walls, until ``density × area``
 obstacles stand or 50 candidates per wanted obstacle have been tried, wanted up to what a
 hexagonal packing of the gap could hold (a density beyond what the gap allows saturates;
-:meth:`Forest.describe` reports the count reached). Start, cost, reward,
-metrics and episode end are the obstacle course's.
+:meth:`Forest.describe` reports the count reached). A forest that would place no obstacle at
+all (a density that wants none over the band, a ``min_gap`` that leaves no room between the
+walls) is a ConfigError naming the fields. Start, cost, reward, metrics and episode end are
+the obstacle course's.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.config import ConfigError
+from swarm_env.config import ConfigError, CourseConfig
 from swarm_env.course import Course
 from swarm_env.scenario.obstacle_course import ObstacleCourse, course_for
 
@@ -43,17 +45,26 @@ __all__ = ["Forest", "forest_obstacles"]
 FOREST_STREAM = 0x0F0E57  # mixed with the course seed: a forest's draws are its own
 
 
+def _forest_room(x_range: tuple[float, float], half_height: float, radius: float,
+                 density: float, min_gap: float, x_walls: tuple[float, float]
+                 ) -> tuple[int, tuple[float, float], float]:
+    """The obstacles a forest wants (``density`` × the band's area) and where their centres
+    may lie: the x interval ``min_gap`` clear of the x walls, and the limit of |y|."""
+    x0, x1 = x_range
+    wanted = int(round(density * (x1 - x0) * 2.0 * half_height))
+    y_lim = half_height - radius - min_gap  # centre limit: min_gap clear of the walls
+    return wanted, (max(x0, x_walls[0] + radius + min_gap),
+                    min(x1, x_walls[1] - radius - min_gap)), y_lim
+
+
 def forest_obstacles(x_range: tuple[float, float], half_height: float, radius: float,
                      density: float, min_gap: float, seed: int,
                      x_walls: tuple[float, float] = (-math.inf, math.inf)) -> np.ndarray:
     """(M, 3) circles of a random forest (the module docstring), reproducible from ``seed``:
     ``density`` per m² of the band ``x_range`` × the walls' height, centres ``min_gap`` clear
     of every wall (the y walls at ±``half_height``, the x walls ``x_walls``)."""
-    x0, x1 = x_range
-    wanted = int(round(density * (x1 - x0) * 2.0 * half_height))
-    y_lim = half_height - radius - min_gap  # centre limit: min_gap clear of the walls
-    x0 = max(x0, x_walls[0] + radius + min_gap)
-    x1 = min(x1, x_walls[1] - radius - min_gap)
+    wanted, (x0, x1), y_lim = _forest_room(x_range, half_height, radius, density, min_gap,
+                                           x_walls)
     if wanted <= 0 or y_lim <= 0 or x1 <= x0:
         return np.zeros((0, 3))
     rng = np.random.default_rng([FOREST_STREAM, int(seed)])
@@ -96,6 +107,7 @@ class Forest(ObstacleCourse):
 
     name = "forest"
     config_fields = frozenset({"forest.*"})
+    course_fields = ObstacleCourse.course_fields | {"forest.*"}
 
     def make_course(self) -> Course:
         c = course_for(self.config.course, self.config.n_robots)
@@ -103,10 +115,43 @@ class Forest(ObstacleCourse):
             raise ConfigError("the forest fills the band from the first to the last layer_x: "
                               "CourseConfig.layer_x must name at least one layer, got ()")
         f = self.config.forest
-        circles = forest_obstacles((min(c.layer_x), max(c.layer_x)), c.half_height,
-                                   c.obstacle_radius, f.density, f.min_gap, c.seed,
-                                   x_walls=(c.x_min, c.x_max))
+        band = (min(c.layer_x), max(c.layer_x))
+        circles = forest_obstacles(band, c.half_height, c.obstacle_radius, f.density,
+                                   f.min_gap, c.seed, x_walls=(c.x_min, c.x_max))
+        if not len(circles):
+            self._refuse_empty(band, c)
         return Course.from_circles(circles, base=c)
+
+    def _refuse_empty(self, band: tuple[float, float], c: CourseConfig) -> None:
+        """ConfigError naming the fields that leave the forest without a single obstacle (it
+        would run as an empty course, silently): the density over the band, or a min_gap
+        that leaves no room between the walls."""
+        f = self.config.forest
+        wanted, (x0, x1), y_lim = _forest_room(band, c.half_height, c.obstacle_radius,
+                                               f.density, f.min_gap, (c.x_min, c.x_max))
+        head = "the forest would place no obstacle: "
+        if wanted <= 0:
+            raise ConfigError(
+                f"{head}ForestConfig.density={f.density!r} (forest_density) over the band x in "
+                f"[{band[0]}, {band[1]}] (CourseConfig.layer_x) times {2 * c.half_height} m "
+                f"(the walls) wants {wanted} obstacles; raise forest_density or widen the band")
+        if y_lim <= 0:
+            raise ConfigError(
+                f"{head}ForestConfig.min_gap={f.min_gap!r} (forest_min_gap) leaves no room "
+                f"for an obstacle of radius {c.obstacle_radius} (CourseConfig.obstacle_radius) "
+                f"between the walls at y = ±{c.half_height}: a centre keeps min_gap + radius "
+                "from each wall")
+        if x1 <= x0:
+            raise ConfigError(
+                f"{head}ForestConfig.min_gap={f.min_gap!r} (forest_min_gap) leaves no room for "
+                f"an obstacle of radius {c.obstacle_radius} in the band x in [{band[0]}, "
+                f"{band[1]}] (CourseConfig.layer_x): a centre keeps min_gap + radius from the "
+                f"walls at x = {c.x_min} and {c.x_max} (what is left, x in [{x0:.3g}, "
+                f"{x1:.3g}], is empty)")
+        raise ConfigError(  # room, but every candidate centre was refused
+            f"{head}no candidate centre in x in [{x0:.3g}, {x1:.3g}], |y| <= {y_lim:.3g} was "
+            f"ForestConfig.min_gap={f.min_gap!r} (forest_min_gap) clear of the walls and of "
+            f"each other; lower forest_min_gap")
 
     def describe(self) -> dict[str, Any]:
         c = self.course  # a course given explicitly may have no layers

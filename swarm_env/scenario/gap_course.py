@@ -74,6 +74,7 @@ class GapCourse(ObstacleCourse):
 
     name = "gap_course"
     config_fields = frozenset({"gap.*"})
+    course_fields = ObstacleCourse.course_fields | {"gap.*"}
 
     def make_course(self) -> Course:
         base = self.config.course

@@ -61,6 +61,10 @@ class ObstacleCourse(Scenario):
     """The paper's obstacle course (see the module docstring and :mod:`swarm_env.env`)."""
 
     name = "obstacle_course"
+    # what only Course.generate and course_for read (the walls, squares, source and layer_x
+    # a list of circles takes too; start_min_separation the start sampling reads)
+    course_fields = frozenset({"course.seed", "course.layer_counts", "course.obstacle_radius",
+                               "course.jitter_x", "course.jitter_y_fraction", "course.min_gap"})
 
     def __init__(self, config: SwarmConfig, course: Course | None = None) -> None:
         super().__init__(config, course)

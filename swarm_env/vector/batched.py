@@ -90,7 +90,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_env import _jit, contacts, streams
-from swarm_env.env import REAL_KINDS, SwarmEnv
+from swarm_env.env import REAL_KINDS, SwarmEnv, real_array
 from swarm_env.memory import SwarmMemory, heard_best
 from swarm_env.metrics import source_distance_stats
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
@@ -303,7 +303,10 @@ class BatchedSwarmEnv:
             self._episodes[mask] = 0
         positions = None
         if "positions" in options:
-            positions = np.asarray(options["positions"], dtype=np.float64)
+            positions = real_array(options["positions"])  # the single env's check
+            if positions is None:
+                raise ValueError(f"options['positions'] must be a ({b}, {self.n_robots}, 2) "
+                                 f"array of real numbers, got {options['positions']!r}")
             if positions.shape != (b, self.n_robots, 2):
                 raise ValueError(f"options['positions'] must have shape "
                                  f"({b}, {self.n_robots}, 2), got {positions.shape}")
