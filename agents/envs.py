@@ -47,6 +47,8 @@ collision (the value of the zero observation learns to be 0).
 
 from __future__ import annotations
 
+import math
+import numbers
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -82,7 +84,10 @@ def make_env(
         wrapper: ``"pso"``, ``"clip"`` (a :class:`~swarm_env.wrappers.VelocityBounds` mode) or
             ``"none"`` (the bare env: actions are velocities in ±``config.robot.max_speed``).
         max_speed, beta: VelocityBounds' desired max speed U (default 0.9 × the robot's max
-            speed) and β of the Section 3.5 guideline; ignored for ``"none"``.
+            speed) and β of the Section 3.5 guideline. Unused by ``"none"``, but checked all the
+            same (None or a finite U > 0, β in (0, 1]): :func:`agents.policy.load_model_case`
+            passes a model's recorded values whatever wrapper it runs under, and
+            ``agents.train`` refuses non-default values with ``--wrapper none``.
         shield, shield_margin: put a :class:`~swarm_env.wrappers.SafetyShield` with that
             margin (m) between the env and the action wrapper, i.e.
             ``VelocityBounds(SafetyShield(env))``: the shield scales the final velocity
@@ -90,6 +95,8 @@ def make_env(
     """
     if wrapper not in WRAPPERS:
         raise ValueError(f"wrapper must be one of {list(WRAPPERS)}, got {wrapper!r}")
+    if wrapper == "none":  # VelocityBounds checks them (against the guideline) otherwise
+        _check_wrapper_values(max_speed, beta)
     env = swarm_env.parallel_env(config=config)
     if shield:
         from swarm_env.wrappers import SafetyShield
@@ -100,6 +107,20 @@ def make_env(
     from swarm_env.wrappers import VelocityBounds
 
     return VelocityBounds(env, max_speed=max_speed, beta=beta, mode=wrapper)
+
+
+def _check_wrapper_values(max_speed: Any, beta: Any) -> None:
+    """ValueError naming ``max_speed`` (None or a finite number > 0) or ``beta`` (a number in
+    (0, 1]) when out of the range VelocityBounds would accept."""
+    def real(value: Any) -> bool:
+        return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+    if max_speed is not None and not (real(max_speed) and math.isfinite(max_speed)
+                                      and max_speed > 0):
+        raise ValueError(f"max_speed must be None or a finite number > 0 (VelocityBounds' U, "
+                         f"m/s), got {max_speed!r}")
+    if not (real(beta) and 0 < beta <= 1):
+        raise ValueError(f"beta must be a number in (0, 1] (VelocityBounds' β), got {beta!r}")
 
 
 def wrapper_record(env: ParallelEnv, wrapper: str, max_speed: float | None,

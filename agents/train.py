@@ -226,6 +226,8 @@ BACKENDS: tuple[str, ...] = ("sb3", "rllib")
 # config.json without ``vec_env`` reads as "supersuit"). Both take --shield.
 VEC_ENVS: tuple[str, ...] = ("batched", "supersuit")
 VEC_ENV_BEFORE_THE_KEY = "supersuit"
+DEFAULT_BETA = 0.9  # VelocityBounds' β (--beta)
+DEFAULT_CLIP_OBS = 10.0  # VecNormalize's clip of normalized observations (--clip-obs)
 
 # Hyperparameters exposed as options, per algorithm: name -> default. SB3's defaults except
 # PPO's rollout (n_steps is per slot: 256 × 24 slots = 6144 transitions per update with the
@@ -788,6 +790,37 @@ def check_ppo_rollout(params: dict[str, Any], n_envs: int, n_robots: int) -> Non
                          f"{params['batch_size']}")
 
 
+def check_unread_options(wrapper: str, wrapper_max_speed: float | None, beta: float, *,
+                         normalize: bool | None = None, clip_obs: float = DEFAULT_CLIP_OBS,
+                         cli: bool = False) -> None:
+    """ValueError naming each option given away from its default that the run would drop:
+    ``wrapper_max_speed`` or ``beta`` with ``wrapper="none"`` (the bare env has no
+    VelocityBounds), ``clip_obs`` without ``normalize`` (only observation normalization clips;
+    ``normalize=None`` skips that check). ``cli`` spells them as ``agents.train``'s options."""
+    bounded = [w for w in ACTION_WRAPPERS if w != "none"]
+    unread = []
+    if wrapper == "none":
+        for option, name, value, default in (
+                ("--wrapper-max-speed", "wrapper_max_speed", wrapper_max_speed, None),
+                ("--beta", "beta", beta, DEFAULT_BETA)):
+            if value == default:
+                continue
+            if cli:
+                unread.append(f"{option} {value} applies to --wrapper {'|'.join(bounded)}, "
+                              "not none")
+            else:
+                unread.append(f"{name}={value!r} applies to wrapper "
+                              f"{' or '.join(map(repr, bounded))}, not 'none'")
+    if normalize is not None and not normalize and clip_obs != DEFAULT_CLIP_OBS:
+        if cli:
+            unread.append(f"--clip-obs {clip_obs} applies to --normalize, not --no-normalize")
+        else:
+            unread.append(f"clip_obs={clip_obs!r} applies to normalize=True, not "
+                          "normalize=False")
+    if unread:
+        raise ValueError("; ".join(unread))
+
+
 def _settings_record(algo: str, n_envs: int, wrapper: dict[str, Any], config: SwarmConfig,
                      params: dict[str, Any], normalize: bool, normalize_reward: bool,
                      clip_obs: float, shield_margin: float | None,
@@ -803,9 +836,9 @@ def _settings_record(algo: str, n_envs: int, wrapper: dict[str, Any], config: Sw
 
 def run_settings(algo: str = "ppo", n_envs: int = 4, wrapper: str = "pso",
                  env: dict[str, Any] | None = None, *, wrapper_max_speed: float | None = None,
-                 beta: float = 0.9, hyperparameters: dict[str, Any] | None = None,
+                 beta: float = DEFAULT_BETA, hyperparameters: dict[str, Any] | None = None,
                  normalize: bool = True, normalize_reward: bool | None = None,
-                 clip_obs: float = 10.0, shield_margin: float | None = None,
+                 clip_obs: float = DEFAULT_CLIP_OBS, shield_margin: float | None = None,
                  vec_env: str | None = "batched") -> dict[str, Any]:
     """What :func:`train` with these arguments records under :data:`RESUME_KEYS` (and
     ``backend``): the settings a resumed run must match, and what :mod:`agents.compare`
@@ -814,6 +847,8 @@ def run_settings(algo: str = "ppo", n_envs: int = 4, wrapper: str = "pso",
 
     algo = algo.lower()
     params = resolve_hyperparameters(algo, hyperparameters)
+    check_unread_options(wrapper, wrapper_max_speed, beta, normalize=bool(normalize),
+                         clip_obs=clip_obs)
     if normalize_reward is None:
         normalize_reward = bool(normalize) and algo == "ppo"
     config = SwarmConfig().with_overrides(**dict(env or {}))
@@ -872,7 +907,7 @@ def train(
     env: dict[str, Any] | None = None,
     *,
     wrapper_max_speed: float | None = None,
-    beta: float = 0.9,
+    beta: float = DEFAULT_BETA,
     hyperparameters: dict[str, Any] | None = None,
     checkpoint_every: int = 0,
     progress_bar: bool = True,
@@ -880,7 +915,7 @@ def train(
     threads: int = 1,
     normalize: bool = True,
     normalize_reward: bool | None = None,
-    clip_obs: float = 10.0,
+    clip_obs: float = DEFAULT_CLIP_OBS,
     resume: str | Path | bool | None = None,
     shield_margin: float | None = None,
     tensorboard: bool = True,
@@ -899,7 +934,8 @@ def train(
             *One run per folder*).
         env: flat env keywords (``n_robots``, ``dt``, ``max_steps``, ...); default the env's own.
         wrapper_max_speed, beta: VelocityBounds' desired max speed U (default 0.9 × the robot's
-            max speed) and β.
+            max speed) and β; with ``wrapper="none"`` (no VelocityBounds) any other value than
+            the default is a ValueError (:func:`check_unread_options`).
         hyperparameters: overrides of :data:`HYPERPARAMETERS` (None values are ignored).
         checkpoint_every: save a checkpoint every this many timesteps (0: never).
         progress_bar: SB3's tqdm/rich progress bar.
@@ -909,7 +945,8 @@ def train(
             as ``vecnormalize.pkl``.
         normalize_reward: also scale rewards by the discounted return's running std; default
             (None) on for PPO with ``normalize``, off otherwise.
-        clip_obs: ``VecNormalize``'s clip of normalized observations.
+        clip_obs: ``VecNormalize``'s clip of normalized observations (without ``normalize``
+            another value than the default is a ValueError: nothing would clip).
         resume: continue from a checkpoint or an interrupted run (:func:`find_resume_point`):
             a model zip or a folder, or True for the newest in ``out``; the other arguments
             must describe the same run (:func:`check_resume_config`).
@@ -943,6 +980,8 @@ def train(
     normalize, normalize_reward = bool(normalize), bool(normalize_reward)
     if not clip_obs > 0:
         raise ValueError(f"clip_obs must be > 0, got {clip_obs!r}")
+    check_unread_options(wrapper, wrapper_max_speed, beta, normalize=normalize,
+                         clip_obs=clip_obs)
     if tensorboard and importlib.util.find_spec("tensorboard") is None:
         raise ValueError("tensorboard=True but the tensorboard package is not installed "
                          "(install the rl extra, or pass --no-tensorboard)")
@@ -1232,8 +1271,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wrapper", choices=ACTION_WRAPPERS, default="pso",
                    help="action wrapper: VelocityBounds mode, or none")
     p.add_argument("--wrapper-max-speed", type=float, default=None,
-                   help="VelocityBounds' desired max speed U (default 0.9 × --max-speed)")
-    p.add_argument("--beta", type=float, default=0.9, help="VelocityBounds' β (ω = 1 − β)")
+                   help="VelocityBounds' desired max speed U (default 0.9 × --max-speed; "
+                        "not with --wrapper none)")
+    p.add_argument("--beta", type=float, default=DEFAULT_BETA,
+                   help="VelocityBounds' β (ω = 1 − β; not with --wrapper none)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                    help="save a checkpoint every STEPS timesteps (0: never)")
@@ -1249,8 +1290,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=None,
                    help="also scale rewards by the discounted return's std "
                         "(None: on for ppo with --normalize, off for sac/td3)")
-    p.add_argument("--clip-obs", type=float, default=10.0,
-                   help="VecNormalize's clip of normalized observations")
+    p.add_argument("--clip-obs", type=float, default=DEFAULT_CLIP_OBS,
+                   help="VecNormalize's clip of normalized observations (with --normalize)")
     p.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True,
                    help="TensorBoard event files in OUT/tb")
     p.add_argument("--shield", action="store_true",
@@ -1305,7 +1346,8 @@ def _train_rllib(args: argparse.Namespace, hyperparameters: dict[str, Any]) -> T
         raise ValueError(f"--backend rllib trains ppo, not --algo {args.algo}")
     ignored = [name for name, value, default in (
         ("--n-envs", args.n_envs, 4), ("--threads", args.threads, 1),
-        ("--normalize-reward", args.normalize_reward, None), ("--clip-obs", args.clip_obs, 10.0),
+        ("--normalize-reward", args.normalize_reward, None),
+        ("--clip-obs", args.clip_obs, DEFAULT_CLIP_OBS),
         ("--vec-env", args.vec_env, None))
         if value != default]
     if ignored:
@@ -1369,6 +1411,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ("--num-cpus", args.num_cpus, None)) if value != default]
             if ray_only and args.backend != "rllib":
                 raise ValueError(f"options {ray_only} apply to --backend rllib only")
+            # an option the wrapper or the normalization would drop (rllib reads no --clip-obs:
+            # _train_rllib names it as sb3-only)
+            check_unread_options(args.wrapper, args.wrapper_max_speed, args.beta,
+                                 normalize=args.normalize if args.backend == "sb3" else None,
+                                 clip_obs=args.clip_obs, cli=True)
             if args.backend == "rllib":
                 result = _train_rllib(args, given)
             else:

@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, fields
 from typing import Any
 
 from baselines.policies import (
@@ -45,11 +46,14 @@ from swarm_env.tuning import from_guideline, rpso_tuning
 __all__ = [
     "ALL_CASES",
     "CASE_LABELS",
+    "CASE_PARAMS",
     "RHO",
     "TABLE1_CASES",
     "PolicyParams",
     "make_policy",
+    "param_readers",
     "table1",
+    "unread_params",
 ]
 
 TABLE1_CASES: tuple[str, ...] = (
@@ -145,32 +149,69 @@ def _check_case(case: Any) -> str:
     return str(case)
 
 
+# Which PolicyParams fields each case reads: the one source of truth. make_policy passes a case
+# exactly these fields (so a field left out here never reaches the policy), and
+# baselines.evaluate.EvalConfig refuses a non-default field that none of a run's cases reads.
+# Model cases (agents.train models, ``--model``) are not here: they read no PolicyParams.
+_SPEED = ("desired_speed", "beta")
+_REPULSION = ("gamma", "epsilon")
+_DVC = ("alpha", "squash", *_REPULSION, *_SPEED)
+CASE_PARAMS: dict[str, frozenset[str]] = {
+    "pso": frozenset(_SPEED),
+    "adapted_pso": frozenset(("squash", *_SPEED)),
+    **{case: frozenset((*_REPULSION, *_SPEED)) for case in RHO if case.startswith("original_")},
+    **{case: frozenset(("squash", *_REPULSION, *_SPEED)) for case in RHO
+       if case.startswith("adapted_")},
+    "adapted_rpso_dvc": frozenset(_DVC),
+    "adapted_rpso_dvc_safe": frozenset(_DVC),
+}
+"""The :class:`PolicyParams` fields each case of :data:`ALL_CASES` reads."""
+
+
+def param_readers(name: str) -> list[str]:
+    """The cases of :data:`ALL_CASES` that read the PolicyParams field ``name``, in order."""
+    return [case for case in ALL_CASES if name in CASE_PARAMS[case]]
+
+
+def unread_params(params: PolicyParams, cases: Iterable[str]) -> list[str]:
+    """The fields of ``params`` that differ from their default and that none of ``cases``
+    reads (a name outside :data:`ALL_CASES`, a model case, reads none): a run would drop them.
+    """
+    default = PolicyParams()
+    read: set[str] = set()
+    for case in cases:
+        read |= CASE_PARAMS.get(case, frozenset())
+    return [f.name for f in fields(PolicyParams)
+            if f.name not in read and getattr(params, f.name) != getattr(default, f.name)]
+
+
 def make_policy(case: str, env: Any, params: PolicyParams | None = None) -> Policy:
     """The policy of ``case`` (one of :data:`ALL_CASES`) for ``env``; its ``name`` is ``case``.
 
     Layout, Δt, sensor range and max speed are read from the env (or ``env.unwrapped``); the
     policy is unseeded until ``reset(seed)`` (which :func:`swarm_env.policy.rollout` calls).
+    The case gets the fields :data:`CASE_PARAMS` lists for it; the others of ``params`` do not
+    apply to it (:func:`unread_params` finds those a whole run would drop).
     """
     case = _check_case(case)
     p = PolicyParams() if params is None else params
     if not isinstance(p, PolicyParams):
         raise ValueError(f"params must be a PolicyParams, got {type(p).__name__}")
-    common: dict[str, Any] = {"desired_speed": p.desired_speed, "beta": p.beta, "name": case}
+    kw: dict[str, Any] = {name: getattr(p, name) for name in sorted(CASE_PARAMS[case])}
+    kw["name"] = case
     if case == "pso":
-        return PSO.from_env(env, **common)
+        return PSO.from_env(env, **kw)
     if case == "adapted_pso":
-        return AdaptedPSO.from_env(env, squash=p.squash, **common)
-    repulsion = {"gamma": p.gamma, "epsilon": p.epsilon}
+        return AdaptedPSO.from_env(env, **kw)
     if case == "adapted_rpso_dvc":
-        return AdaptedRPSODVC.from_env(env, alpha=p.alpha, squash=p.squash, **repulsion, **common)
+        return AdaptedRPSODVC.from_env(env, **kw)
     if case == "adapted_rpso_dvc_safe":  # DVC scaled to a provably safe share (baselines.safe)
         from baselines.safe import AdaptedRPSODVCSafe
 
-        return AdaptedRPSODVCSafe.from_env(env, alpha=p.alpha, squash=p.squash, **repulsion,
-                                           **common)
+        return AdaptedRPSODVCSafe.from_env(env, **kw)
     if case.startswith("original_"):
-        return OriginalRPSO.from_env(env, rho=RHO[case], **repulsion, **common)
-    return AdaptedRPSO.from_env(env, rho=RHO[case], squash=p.squash, **repulsion, **common)
+        return OriginalRPSO.from_env(env, rho=RHO[case], **kw)
+    return AdaptedRPSO.from_env(env, rho=RHO[case], **kw)
 
 
 def table1(

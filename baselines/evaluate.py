@@ -23,7 +23,9 @@ Every env config field is an option spelled like the env keyword with dashes (``
 ``--dt``, ``--dynamics``, ``--max-steps``, ``--course-seed``, ``--layer-x`` …), and so are the
 controllers' α, β, γ (``--alpha``, ``--beta``, ``--gamma``). A trained model is one more case:
 ``--model runs/ppo/model.zip`` adds case ``ppo`` (see ``agents``). ``--cases`` takes names
-separated by spaces, commas or both (``--cases a,b c``).
+separated by spaces, commas or both (``--cases a,b c``). A controller parameter away from its
+default that none of the run's cases reads (``--cases pso --alpha 0.5``: only DVC reads α; a
+model case reads none; :data:`baselines.cases.CASE_PARAMS`) is an error before anything runs.
 
 While it runs, and only when writing to a folder, the evaluation keeps a journal, and an
 interrupted run can be finished later:
@@ -108,7 +110,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from baselines.cases import ALL_CASES, TABLE1_CASES, PolicyParams, make_policy
+from baselines.cases import (
+    ALL_CASES,
+    TABLE1_CASES,
+    PolicyParams,
+    make_policy,
+    param_readers,
+    unread_params,
+)
 from baselines.policies import _desired_speed
 from baselines.pool import results_of, worker_pool
 from swarm_env.cli import add_env_options, check_out, env_overrides, leaf_differences
@@ -155,6 +164,23 @@ class EvalConfig:
             _desired_speed(self.policy.desired_speed, env.robot.max_speed)
         except ValueError as err:
             raise ConfigError(str(err)) from None
+
+    def check_params_read(self) -> None:
+        """ConfigError naming a :class:`PolicyParams` field that differs from its default and
+        that none of the cases reads (:data:`baselines.cases.CASE_PARAMS`; a model case reads
+        none): the run would drop it silently, e.g. ``alpha`` (DVC's) with ``cases=("pso",)``.
+
+        Not part of ``__post_init__``: a run's parameters are shared by all its cases, and
+        internal one-case configs derived from a valid run (a backend's warm-up) must build.
+        :func:`evaluate`, the command line and :mod:`baselines.sweep` call it before any
+        episode runs.
+        """
+        for name in unread_params(self.policy, self.cases):
+            models = [case for case in self.cases if case in self.models]
+            note = f" (model cases {models} read no PolicyParams)" if models else ""
+            raise ConfigError(f"PolicyParams.{name}={getattr(self.policy, name)!r} is read by "
+                              f"none of the cases {list(self.cases)}{note}; cases that read "
+                              f"it: {param_readers(name)}")
 
     @property
     def seeds(self) -> list[int]:
@@ -728,11 +754,13 @@ def evaluate(cfg: EvalConfig, out: Path | None = None, *, progress: bool = True,
     """Run the evaluation; write the outputs under ``out`` if given; return the summary.
 
     With ``out``, finished episodes go to ``out/episodes.jsonl`` as they come, and ``resume``
-    finishes the run that journal records (see the module docstring). Raises
+    finishes the run that journal records (see the module docstring). Raises ConfigError for
+    a controller parameter none of the cases reads (:meth:`EvalConfig.check_params_read`),
     :class:`ResumeError` for a journal that does not fit, :class:`Interrupted` on SIGINT or
     SIGTERM (the journal kept). ``quiet`` leaves out the notes on stderr of what a resume
     found (a sweep resumes every cell).
     """
+    cfg.check_params_read()  # before the journal is made or anything runs
     start = time.perf_counter()
     note = (lambda message: None) if quiet else _note
     done: dict[tuple[str, int], EpisodeResult] = {}
@@ -931,6 +959,8 @@ def split_cases(values: Sequence[str]) -> list[str]:
 
 
 def config_from_args(args: argparse.Namespace) -> EvalConfig:
+    """The :class:`EvalConfig` of parsed options, checked (ConfigError naming the option, or
+    a controller parameter that none of ``--cases`` reads)."""
     models = _parse_models(args.model)
     cases = split_cases(args.cases)
     for key in models:
@@ -940,7 +970,7 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         raise ConfigError(f"--model-wrapper {args.model_wrapper} needs --model (it wraps "
                           "learned models only)")
     wrapper = args.model_wrapper or "auto"
-    return EvalConfig(
+    cfg = EvalConfig(
         cases=tuple(cases),
         repeats=args.repeats,
         seed=args.seed,
@@ -952,6 +982,8 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         models=models,
         wrapper=wrapper,
     )
+    cfg.check_params_read()
+    return cfg
 
 
 def main(argv: Sequence[str] | None = None) -> int:

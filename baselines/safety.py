@@ -18,8 +18,9 @@ The report covers every raw file under ``OUT/raw``, each row with its episodes. 
 its own settings × cases over seeds 0 … R − 1 of its ``--repeats`` R: a raw file that holds more
 (an earlier run at more repeats) keeps them, the report leaves them out and says so on stderr,
 so a row never counts other episodes than the command asked for. The raw files of other
-settings and cases, and ``--report-only`` (which takes no ``--repeats``), report every stored
-seed.
+settings and cases, and ``--report-only`` (which takes no ``--repeats``, nor any other option
+of a run: ``--settings``, ``--failures``, ``--cases``, ``--workers``, ``--backend``), report
+every stored seed. ``--failures`` runs every failure setting and takes no ``--settings``.
 
 The episodes run on :mod:`baselines.evaluate`'s backends (``--backend``, a key of
 :data:`baselines.evaluate.BACKENDS`; ``local`` is a process pool of ``--workers``): a task is
@@ -135,6 +136,7 @@ PPO_MODEL = _RESULTS / "ppo"
 PPO_SHIELD_MODEL = _RESULTS / "ppo_shield"
 SAVE_EVERY_S = 5.0  # how often a running case's raw file (the journal) is rewritten
 DEFAULT_REPEATS = 1000
+DEFAULT_SETTINGS: tuple[str, ...] = ("ideal", "physics")  # without --settings or --failures
 
 
 class RandomPolicy:
@@ -727,8 +729,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("results/safety"),
                    help="the study's folder: raw/ (the journal), results.md, summary.json, "
                         "failure_modes.md, fitness_vs_lost.png (default results/safety)")
-    p.add_argument("--settings", nargs="+", default=["ideal", "physics"], choices=list(SETTINGS),
-                   help="settings to run (the failure settings: " + " ".join(FAILURES) + ")")
+    p.add_argument("--settings", nargs="+", default=None, choices=list(SETTINGS),
+                   help="settings to run (default: " + " ".join(DEFAULT_SETTINGS) + "; the "
+                        "failure settings: " + " ".join(FAILURES) + ")")
     p.add_argument("--failures", action="store_true",
                    help="run every failure setting (instead of --settings)")
     p.add_argument("--cases", nargs="+", default=None, choices=list(CASES),
@@ -736,27 +739,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=None,
                    help="seeds 0 … R − 1 per setting and case (default 1000; the report "
                         "counts these, module docstring)")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--backend", choices=list(BACKENDS), default="local",
-                   help="where the episodes run (baselines.evaluate.BACKENDS)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default 1)")
+    p.add_argument("--backend", choices=list(BACKENDS), default=None,
+                   help="where the episodes run (baselines.evaluate.BACKENDS; default local)")
     p.add_argument("--report-only", action="store_true", help="only rewrite the report")
     args = p.parse_args(argv)
+    unused = _unused_options(args)
+    if unused:
+        print(f"error: {unused}", file=sys.stderr)
+        return 2
     if args.report_only and args.repeats is not None:
         print(f"error: --report-only reports every stored episode; --repeats {args.repeats} "
               "applies to a run (leave out --report-only to report seeds 0 … R − 1)",
               file=sys.stderr)
         return 2
     args.repeats = DEFAULT_REPEATS if args.repeats is None else args.repeats
-    if args.repeats < 1 or args.workers < 1:
-        print(f"error: --repeats and --workers must be >= 1, got {args.repeats} and "
-              f"{args.workers}", file=sys.stderr)
+    args.workers = 1 if args.workers is None else args.workers
+    args.backend = "local" if args.backend is None else args.backend
+    bad = [f"--{name} must be >= 1, got {getattr(args, name)}" for name in ("repeats", "workers")
+           if getattr(args, name) < 1]
+    if bad:
+        print(f"error: {'; '.join(bad)}", file=sys.stderr)
         return 2
     try:
         check_out(args.out)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    settings = list(FAILURES) if args.failures else args.settings
+    settings = list(FAILURES) if args.failures else args.settings or list(DEFAULT_SETTINGS)
     cases = args.cases or list(FAILURE_CASES if args.failures else CASES)
     if args.report_only and not (args.out / "raw").is_dir():
         print(f"error: --report-only needs the raw files of a run in --out {args.out} "
@@ -767,6 +777,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RawFileError, ConfigError) as err:  # a kept file that does not fit, a model missing
         print(f"error: {err}", file=sys.stderr)
         return 2
+
+
+def _unused_options(args: argparse.Namespace) -> str | None:
+    """The options given that this command would drop, said with what they apply to, or None:
+    ``--settings`` with ``--failures`` (which runs every failure setting instead), and with
+    ``--report-only`` (which reports every stored raw file) the run's options. (``--repeats``
+    with ``--report-only`` has its own message.)"""
+    if args.failures and args.settings is not None:
+        return (f"--settings {' '.join(args.settings)} and --failures are exclusive: "
+                "--failures runs every failure setting (" + " ".join(FAILURES) + ")")
+    if not args.report_only:
+        return None
+    given = []
+    if args.failures:
+        given.append("--failures")
+    for name in ("settings", "cases", "workers", "backend"):
+        value = getattr(args, name)
+        if value is not None:
+            text = " ".join(value) if isinstance(value, list) else str(value)
+            given.append(f"--{name} {text}")
+    if not given:
+        return None
+    verb = "apply" if len(given) > 1 else "applies"
+    return (f"--report-only reports every stored raw file and runs nothing; "
+            f"{', '.join(given)} {verb} to a run (leave out --report-only)")
 
 
 def _main(args: argparse.Namespace, settings: list[str], cases: list[str]) -> int:

@@ -22,8 +22,11 @@ field (``alpha`` eq. 40, ``beta`` eqs. 33–34, ``gamma`` eq. 11, ``desired_spee
 dashes or underscores). A tuple-valued keyword takes its numbers separated by ``/``, a keyword
 whose default is None takes ``none``. An unknown name, a value of the wrong type or out of its
 range is an error naming the parameter and the value (exit 2), before anything runs; so is an
-option out of its range (``--repeats``, ``--base-seed``, ``--workers`` …, named) and an
-``--out`` that is a file.
+option out of its range (``--repeats``, ``--base-seed``, ``--workers`` …, named), an
+``--out`` that is a file, and a controller parameter the cell's case does not read
+(``--grid alpha=0.5,0.7 --set case=pso``: PSO has no α, the cells would be identical; see
+:data:`baselines.cases.CASE_PARAMS`; a grid over ``case`` and such a parameter is refused too:
+sweep the cases that read it).
 
 Outputs in ``--out``:
 
@@ -308,11 +311,15 @@ def _draw(rng: np.random.Generator, name: str, space: Any) -> Any:
 
 
 def _eval_config(values: dict[str, Any], repeats: int, seed: int, workers: int) -> EvalConfig:
+    """One cell's evaluation; ConfigError for a bad value, or a controller parameter the
+    cell's case does not read (a grid over it would run identical cells)."""
     case = values.get("case", DEFAULT_CASE)
     policy = PolicyParams(**{k: v for k, v in values.items() if k in POLICY_PARAMETERS})
     env = {k: v for k, v in values.items() if k in ENV_OPTIONS}
-    return EvalConfig(cases=(case,), repeats=repeats, seed=seed, workers=workers, env=env,
-                      policy=policy)
+    config = EvalConfig(cases=(case,), repeats=repeats, seed=seed, workers=workers, env=env,
+                        policy=policy)
+    config.check_params_read()  # a parameter the cell's case does not read: cells that repeat
+    return config
 
 
 def parse_grid(specs: Sequence[str]) -> dict[str, tuple[Any, ...]]:
