@@ -1259,11 +1259,12 @@ class SafetyShield(BaseParallelWrapper):
     type dispatch), and the rule's kernels are compiled without reference counts. Measured in
     the loop (``python -m benchmarks.step_rate --safety-only``, replay without timers, 6
     robots, ``"physics"`` with random actions, which scale ~4–5 of 6 robots a step; an AMD
-    EPYC, ``results/bench/safety.md``): ~1 µs for the wrapper and the filter hook, ~8 µs for
+    EPYC at a 75 µs env step, 2026-12-21; the README's Speed table has later runs on a slower
+    moment of that host): ~1 µs for the wrapper and the filter hook, ~8 µs for
     the rule (the filter's Python and :func:`plan_scale`: per robot a sort of its ~11
     constraints, the whole rule ~1.8 times and its term search ~4.5 times), ~3.5–5 µs for the
     reports. A step that scales no robot (97 % of DVC's steps) sets the one shared dict without
-    reading the kernel's rows: ~1 µs. ``python -m benchmarks.shield_profile`` times the kernel
+    reading the kernel's rows: ~1–2 µs. ``python -m benchmarks.shield_profile`` times the kernel
     and the reports inside the steps and replayed alone on the same inputs: the two agree
     within the rounds' spread, so these costs are the work itself, not caches the env's work
     has cycled (``results/bench/shield_profile.md``).
