@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
@@ -501,6 +501,11 @@ def square_grid_capacity(size: float, separation: float) -> int:
 
 
 _OWN_PARTS = ("memory", "source", "forest", "gap")  # SwarmConfig parts after the five above
+# what a refused layer field may take instead (SwarmConfig._check_scenario_fields)
+_NO_LAYER_NOTES = {
+    "layer_x": "an empty layer_x (with layer_counts=()) builds no layer and is accepted",
+    "layer_counts": "a layer_counts of zeros (one per layer_x) builds no layer and is accepted",
+}
 
 
 @dataclass(frozen=True)
@@ -619,7 +624,16 @@ class SwarmConfig:
 
     def _check_scenario_fields(self) -> None:
         """ConfigError for a field of :data:`SCENARIO_PARTS` set away from its default that
-        the scenario does not read (``Scenario.config_fields``): it would be ignored."""
+        the scenario does not read (``Scenario.config_fields``), or a CourseConfig field set
+        away from its default that it does not read (``Scenario.course_config_fields``, e.g.
+        the jitter on the forest, the course seed on the gap course): it would be ignored.
+
+        The values that build no layer pass a scenario that does not read them (the reason
+        of :meth:`check_given_course`'s exception): a ``layer_counts`` of zeros, and an empty
+        ``layer_x`` (with ``layer_counts=()``). CourseConfig checks the layers against the
+        walls (one count per ``layer_x``, every layer inside the walls, its gaps at least
+        ``min_gap`` in the height), so another ``layer_x``, walls or height for the forest or
+        the gap course need them."""
         from swarm_env.scenario import _REGISTRY  # the registry imports this module
 
         for part in SCENARIO_PARTS:
@@ -628,6 +642,17 @@ class SwarmConfig:
                 "scenario", "scenarios",
                 lambda cls, name, part=part: bool({f"{part}.*", f"{part}.{name}"}
                                                   & cls.config_fields))
+
+        def reads_course(cls: Any, name: str) -> bool:
+            if name == "layer_counts" and not any(self.course.layer_counts):
+                return True  # zeros: no layer generated, what a scenario of its own means
+            if name == "layer_x" and not self.course.layer_x:
+                return True
+            return bool({"course.*", f"course.{name}"} & cls.course_config_fields)
+
+        self._refuse_unread(
+            "course", [f.name for f in fields(CourseConfig)], _REGISTRY, self.scenario,
+            "scenario", "scenarios", reads_course, notes=_NO_LAYER_NOTES)
 
     def check_given_course(self, geometry: bool) -> None:
         """ConfigError for a field set away from its default that only shapes the course the
@@ -656,11 +681,13 @@ class SwarmConfig:
 
     def _refuse_unread(self, part: str, names: Sequence[str], registry: dict[str, Any],
                        selected: str, kind: str, kinds: str,
-                       reads: Callable[[Any, str], bool], when: str | None = None) -> None:
+                       reads: Callable[[Any, str], bool], when: str | None = None,
+                       notes: Mapping[str, str] | None = None) -> None:
         """ConfigError for the first field ``names`` of the part ``part`` set away from its
         default that the ``selected`` class of ``registry`` does not read (``reads``): it would
         be ignored. The message names the field, its flat keyword if it has one, and the
-        registered ``kinds`` that read it, or says ``when`` it is unread if given."""
+        registered ``kinds`` that read it, or says ``when`` it is unread if given; then the
+        field's entry of ``notes`` if it has one (what value it would take)."""
         given = getattr(self, part)
         default = type(given)()
         for name in names:
@@ -671,12 +698,13 @@ class SwarmConfig:
                             if (v if isinstance(v, tuple) else (v, k)) == (part, name)), None)
             field_text = f"{type(given).__name__}.{name}={value!r}" + (
                 f" ({keyword})" if keyword else "")
+            note = f"; {notes[name]}" if notes and name in notes else ""
             if when is not None:
-                raise ConfigError(f"{field_text} is not read {when}")
+                raise ConfigError(f"{field_text} is not read {when}{note}")
             readers = [n for n, cls in registry.items() if reads(cls, name)]
             raise ConfigError(
                 f"{field_text} is not read by {kind} {selected!r}, "
-                f"which would ignore it; {kinds} that read it: {readers}")
+                f"which would ignore it; {kinds} that read it: {readers}{note}")
 
     @property
     def robot_model(self) -> str:

@@ -58,14 +58,15 @@ def test_forest_is_seeded_and_keeps_its_gap():
 
 def test_the_forest_band_ignores_the_layer_order_and_keeps_its_gap_from_every_wall():
     """A descending ``layer_x`` gave an empty forest (the band was first to last), and a band
-    reaching the right wall put obstacles 0.1 m from it (only the y walls were kept clear)."""
-    up = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 51.0), layer_counts=(5, 5))
-    down = swarm_env.parallel_env(scenario="forest", layer_x=(51.0, 7.0), layer_counts=(5, 5))
+    reaching the right wall put obstacles 0.1 m from it (only the y walls were kept clear).
+    The forest reads no layer counts (one per layer_x, zeros: no layer)."""
+    up = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 51.0), layer_counts=(0, 0))
+    down = swarm_env.parallel_env(scenario="forest", layer_x=(51.0, 7.0), layer_counts=(0, 0))
     assert len(up.course.obstacles) > 50
     np.testing.assert_array_equal(down.course.obstacles, up.course.obstacles)
     assert down.scenario.describe()["density_reached"] == up.scenario.describe()[
         "density_reached"] > 0
-    c = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 65.5), layer_counts=(5, 5),
+    c = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 65.5), layer_counts=(0, 0),
                                forest_density=0.15).course
     o = c.obstacles
     clear = np.minimum.reduce([o[:, 0] - c.x_min, c.x_max - o[:, 0],

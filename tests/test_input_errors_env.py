@@ -1,11 +1,13 @@
 """Bad input to the env gets a clear error naming the field and the bad value; nothing is
 silently dropped (an audit's findings: options beside ``course=`` or ``sensors=[]``, reset
-positions, course files, an empty forest, ``sensors`` that is not a list)."""
+positions, course files, an empty forest, ``sensors`` that is not a list, a course field the
+scenario does not read)."""
 
 from __future__ import annotations
 
 import json
 import re
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +15,9 @@ import pytest
 
 import swarm_env
 from swarm_env import SwarmConfig
-from swarm_env.config import ConfigError
+from swarm_env.config import ConfigError, CourseConfig
 from swarm_env.course import Course
+from swarm_env.scenario import _REGISTRY
 from swarm_env.sensors import SectorRangeSensor
 from swarm_env.vector import BatchedSwarmEnv
 
@@ -216,7 +219,7 @@ def test_a_forest_that_places_no_obstacle_is_refused():
     with pytest.raises(ConfigError, match=re.escape(
             "ForestConfig.density=0.064 (forest_density) over the band x in [20.0, 20.0] "
             "(CourseConfig.layer_x)")):
-        swarm_env.parallel_env(scenario="forest", layer_x=(20.0,), layer_counts=(5,))
+        swarm_env.parallel_env(scenario="forest", layer_x=(20.0,), layer_counts=(0,))
     with pytest.raises(ConfigError, match=re.escape(
             "ForestConfig.min_gap=36.0 (forest_min_gap) leaves no room for an obstacle of radius "
             "0.5 in the band x in [7.0, 51.0] (CourseConfig.layer_x)")):
@@ -233,3 +236,130 @@ def test_sensors_that_is_not_a_list_of_sensors_is_refused(sensors, shown):
             "sensors must be a list of Sensor objects (e.g. [SectorRangeSensor()]), got "
             f"{shown}")):
         swarm_env.parallel_env(sensors=sensors)
+
+
+# --- 7. a course field the scenario does not read ------------------------------------------------
+LAYERED = ['obstacle_course', 'moving_source', 'goal']  # the scenarios of Course.generate
+SEEDED = [*LAYERED, 'forest']
+ZEROS = "; a layer_counts of zeros (one per layer_x) builds no layer and is accepted"
+EMPTY = "; an empty layer_x (with layer_counts=()) builds no layer and is accepted"
+
+
+@pytest.mark.parametrize("scenario, keywords, field, readers", [
+    ("forest", {"layer_counts": (5, 5, 6, 6, 7, 8, 9, 10, 9)},
+     "CourseConfig.layer_counts=(5, 5, 6, 6, 7, 8, 9, 10, 9)", f"{LAYERED}{ZEROS}"),
+    ("forest", {"layer_x": (7.0, 51.0), "layer_counts": (5, 5)},
+     "CourseConfig.layer_counts=(5, 5)", f"{LAYERED}{ZEROS}"),
+    ("forest", {"jitter_x": 0.3}, "CourseConfig.jitter_x=0.3", f"{LAYERED}"),
+    ("forest", {"jitter_y_fraction": 0.3}, "CourseConfig.jitter_y_fraction=0.3", f"{LAYERED}"),
+    ("forest", {"min_gap": 1.0}, "CourseConfig.min_gap=1.0", f"{LAYERED}"),
+    ("gap_course", {"course_seed": 3}, "CourseConfig.seed=3 (course_seed)", f"{SEEDED}"),
+    ("gap_course", {"layer_x": (7.0, 51.0), "layer_counts": (0, 0)},
+     "CourseConfig.layer_x=(7.0, 51.0)", f"{SEEDED}{EMPTY}"),
+    ("gap_course", {"layer_counts": (5, 5, 6, 6, 7, 8, 9, 10, 9)},
+     "CourseConfig.layer_counts=(5, 5, 6, 6, 7, 8, 9, 10, 9)", f"{LAYERED}{ZEROS}"),
+    ("gap_course", {"jitter_x": 0.3}, "CourseConfig.jitter_x=0.3", f"{LAYERED}"),
+    ("gap_course", {"jitter_y_fraction": 0.3}, "CourseConfig.jitter_y_fraction=0.3",
+     f"{LAYERED}"),
+    ("gap_course", {"min_gap": 1.0}, "CourseConfig.min_gap=1.0", f"{LAYERED}"),
+    # beside a list of circles too: the config is refused before the course is looked at
+    ("gap_course", {"course": CIRCLES, "course_seed": 5}, "CourseConfig.seed=5 (course_seed)",
+     f"{SEEDED}"),
+])
+def test_a_course_field_the_scenario_does_not_read_is_refused(scenario, keywords, field,
+                                                               readers):
+    """``scenario="forest", jitter_x=0.3`` ran the forest without a word (the forest draws no
+    layers to jitter), and ``scenario="gap_course", course_seed=3`` the one gap course."""
+    with pytest.raises(ConfigError, match=re.escape(
+            f"{field} is not read by scenario {scenario!r}, which would ignore it; scenarios "
+            f"that read it: {readers}")):
+        swarm_env.parallel_env(scenario=scenario, **keywords)
+
+
+def test_a_course_field_the_scenario_does_not_read_is_refused_in_a_config_object_too():
+    with pytest.raises(ConfigError, match=re.escape(
+            "CourseConfig.jitter_x=0.3 is not read by scenario 'forest', which would ignore it; "
+            f"scenarios that read it: {LAYERED}")):
+        SwarmConfig(scenario="forest", course=CourseConfig(jitter_x=0.3))
+    with pytest.raises(ConfigError, match=re.escape("CourseConfig.seed=1 (course_seed) is not "
+                                                    "read by scenario 'gap_course'")):
+        SwarmConfig().with_overrides(scenario="gap_course", course_seed=1)
+
+
+# one value away from the default per CourseConfig field, valid together and on every scenario
+CHANGED = {
+    "source": (55.0, 1.0), "x_min": -7.0, "x_max": 65.0, "half_height": 12.0,
+    "layer_x": (7.0, 12.5, 18.0, 23.5, 29.0, 34.5, 40.0, 45.5, 52.0),
+    "layer_counts": (5, 5, 6, 6, 7, 8, 9, 10, 9), "obstacle_radius": 0.45, "jitter_x": 0.3,
+    "jitter_y_fraction": 0.3, "min_gap": 1.0, "start_center": (0.0, 0.5), "start_size": 4.5,
+    "start_min_separation": 2.1, "target_size": 5.0, "seed": 3,
+}
+
+
+def _declared(cls: type) -> set[str]:
+    names = {f.name for f in fields(CourseConfig)}
+    declared = cls.course_config_fields
+    return names if "course.*" in declared else {n for n in names if f"course.{n}" in declared}
+
+
+def _what_it_builds(cls: type, n_robots: int, **course: object) -> list[np.ndarray]:
+    """The course and a start the scenario class builds from a config of ``course`` fields
+    (built for obstacle_course, which reads them all: the check under test is bypassed)."""
+    scenario = cls(SwarmConfig(n_robots=n_robots, course=CourseConfig(**course)))
+    c = scenario.course
+    return [c.obstacles, np.array([c.x_min, c.x_max, c.half_height, c.start_size,
+                                   c.target_size, *c.source, *c.start_center]),
+            np.array(c.layer_x), scenario.sample_start(np.random.default_rng(0))]
+
+
+def test_the_course_fields_each_scenario_declares_are_the_ones_that_change_its_course():
+    """``Scenario.course_config_fields`` against the code: a field is read when changing it
+    changes the course or the start the scenario builds (at N = 6, and at N = 30 where the
+    course grows), and it is declared exactly then. A CourseConfig field added later needs an
+    entry in CHANGED (and a declaration where a scenario does not read it)."""
+    assert set(CHANGED) == {f.name for f in fields(CourseConfig)}
+    for name, cls in _REGISTRY.items():
+        read = set()
+        for n in (6, 30):
+            default = _what_it_builds(cls, n)
+            for field_name, value in CHANGED.items():
+                changed = _what_it_builds(cls, n, **{field_name: value})
+                if any(a.shape != b.shape or not np.array_equal(a, b)
+                       for a, b in zip(default, changed, strict=True)):
+                    read.add(field_name)
+        assert _declared(cls) == read, (name, sorted(_declared(cls) ^ read))
+        # what only make_course reads (course= leaves unread) is some of what it reads
+        only_course = {f.removeprefix("course.") for f in cls.course_fields
+                       if f.startswith("course.")}
+        assert only_course <= _declared(cls), (name, only_course - _declared(cls))
+
+
+@pytest.mark.parametrize("scenario", sorted(_REGISTRY))
+def test_every_scenario_takes_its_defaults_and_the_course_fields_it_reads(scenario):
+    """Defaults, every course field the scenario reads set away from its default (one at a
+    time and all together), and the values that build no layer."""
+    default = swarm_env.parallel_env(scenario=scenario)
+    read = _declared(_REGISTRY[scenario])
+    for name in read:
+        keyword = "course_seed" if name == "seed" else name
+        env = swarm_env.parallel_env(scenario=scenario, **{keyword: CHANGED[name]})
+        assert getattr(env.config.course, name) == CHANGED[name]
+    env = swarm_env.parallel_env(scenario=scenario, config=SwarmConfig(
+        scenario=scenario, course=CourseConfig(**{n: CHANGED[n] for n in read})))
+    assert env.course.x_max == 65.0 and env.course.target_size == 5.0
+    zeros = swarm_env.parallel_env(scenario=scenario, layer_counts=(0,) * 9)
+    if "layer_counts" not in read:  # zeros build no layer: the scenario's own course
+        np.testing.assert_array_equal(zeros.course.obstacles, default.course.obstacles)
+
+
+def test_the_values_that_build_no_layer_fit_other_walls():
+    """CourseConfig checks the layers against the walls, so a forest of other layers and a gap
+    course of other walls or height need zero counts or no layers, and take them."""
+    forest = swarm_env.parallel_env(scenario="forest", layer_x=(7.0, 51.0), layer_counts=(0, 0))
+    assert forest.course.layer_x == (7.0, 51.0) and len(forest.course.obstacles) > 50
+    short = swarm_env.parallel_env(scenario="gap_course", x_max=40.0, source=(35.0, 0.0),
+                                   layer_x=(), layer_counts=())
+    assert short.course.x_max == 40.0 and short.course.layer_x == (20.0,)
+    low = swarm_env.parallel_env(scenario="gap_course", half_height=6.0, layer_counts=(0,) * 9,
+                                 gap_widths=(1.2,))
+    assert low.course.half_height == 6.0

@@ -45,10 +45,19 @@ class Scenario(ABC):
     # swarm_env.config.SCENARIO_PARTS (source, forest, gap): a config that sets any other of
     # them away from its default is refused for this scenario (it would be ignored)
     config_fields: ClassVar[frozenset[str]] = frozenset()
+    # the CourseConfig fields it reads anywhere ("course.field", or "course.*" for all):
+    # make_course, the start sampling, and through the course it builds the metrics (layer_x
+    # for layers passed) and the rendering; a config that sets another away from its default
+    # is refused for this scenario (it would be ignored), but for the values that build no
+    # layer (SwarmConfig._check_scenario_fields). A scenario of one's own reads every one
+    # unless it names fewer; tests/test_input_errors_env.py checks the declarations against
+    # the courses and starts each field changes
+    course_config_fields: ClassVar[frozenset[str]] = frozenset({"course.*"})
     # the config fields only make_course reads ("part.field" or "part.*", of "course" and the
     # SCENARIO_PARTS): a course given instead (parallel_env(course=...)) leaves them unread,
     # so one set away from its default beside a course is refused (SwarmConfig.
-    # check_given_course); a make_course of one's own that reads others names them here
+    # check_given_course); a make_course of one's own that reads others names them here.
+    # Its course fields are some of course_config_fields (the others are refused anyway)
     course_fields: ClassVar[frozenset[str]] = frozenset()
     # the named random streams it draws (swarm_env.streams.source_generator): a sensor may not
     # take one of these names, or both would draw the same numbers

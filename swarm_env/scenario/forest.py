@@ -26,7 +26,9 @@ hexagonal packing of the gap could hold (a density beyond what the gap allows sa
 :meth:`Forest.describe` reports the count reached). A forest that would place no obstacle at
 all (a density that wants none over the band, a ``min_gap`` that leaves no room between the
 walls) is a ConfigError naming the fields. Start, cost, reward, metrics and episode end are
-the obstacle course's.
+the obstacle course's. The layered generator's ``layer_counts``, ``jitter_x``,
+``jitter_y_fraction`` and ``min_gap`` (CourseConfig's) are not read: one set away from its
+default is a ConfigError (a ``layer_counts`` of zeros is accepted, for another ``layer_x``).
 """
 
 from __future__ import annotations
@@ -107,7 +109,15 @@ class Forest(ObstacleCourse):
 
     name = "forest"
     config_fields = frozenset({"forest.*"})
-    course_fields = ObstacleCourse.course_fields | {"forest.*"}
+    # the obstacle course's walls, squares, source and start (course_for, Course.from_circles,
+    # the start sampling), the band and the metrics' layers (layer_x), the obstacles' radius
+    # and seed; not the layered generator's layer_counts, jitter_x, jitter_y_fraction and
+    # min_gap (the forest's own gap is ForestConfig.min_gap)
+    course_config_fields = frozenset({
+        "course.source", "course.x_min", "course.x_max", "course.half_height", "course.layer_x",
+        "course.obstacle_radius", "course.start_center", "course.start_size",
+        "course.start_min_separation", "course.target_size", "course.seed"})
+    course_fields = frozenset({"course.seed", "course.obstacle_radius", "forest.*"})
 
     def make_course(self) -> Course:
         c = course_for(self.config.course, self.config.n_robots)

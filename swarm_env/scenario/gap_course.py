@@ -22,7 +22,11 @@ circles along x = wall_x from one end to the other, centres at most 0.8 diameter
 overlap: no gap anywhere but the openings); the circles at an opening's edges stand exactly
 ``width`` apart, surface to surface. Layers for the metrics: the wall's x alone (a layer is
 passed when the centre of mass is past it). A stretch shorter than one obstacle diameter is an
-error (too many or too wide openings for the height).
+error (too many or too wide openings for the height). CourseConfig's ``layer_x``,
+``layer_counts``, ``jitter_x``, ``jitter_y_fraction``, ``min_gap`` and ``seed``
+(``course_seed``) are not read: one set away from its default is a ConfigError (an empty
+``layer_x`` and a ``layer_counts`` of zeros are accepted, for walls the default layers do not
+fit).
 """
 
 from __future__ import annotations
@@ -74,7 +78,14 @@ class GapCourse(ObstacleCourse):
 
     name = "gap_course"
     config_fields = frozenset({"gap.*"})
-    course_fields = ObstacleCourse.course_fields | {"gap.*"}
+    # the obstacle course's walls, squares, source and start (course_for, Course.from_circles,
+    # the start sampling) and the obstacles' radius; not the layers (layer_x, layer_counts:
+    # the wall's x is the one layer), the jitter, min_gap or the seed (nothing is random)
+    course_config_fields = frozenset({
+        "course.source", "course.x_min", "course.x_max", "course.half_height",
+        "course.obstacle_radius", "course.start_center", "course.start_size",
+        "course.start_min_separation", "course.target_size"})
+    course_fields = frozenset({"course.obstacle_radius", "gap.*"})
 
     def make_course(self) -> Course:
         base = self.config.course

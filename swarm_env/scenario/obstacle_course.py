@@ -61,6 +61,7 @@ class ObstacleCourse(Scenario):
     """The paper's obstacle course (see the module docstring and :mod:`swarm_env.env`)."""
 
     name = "obstacle_course"
+    course_config_fields = frozenset({"course.*"})  # Course.generate reads every one
     # what only Course.generate and course_for read (the walls, squares, source and layer_x
     # a list of circles takes too; start_min_separation the start sampling reads)
     course_fields = frozenset({"course.seed", "course.layer_counts", "course.obstacle_radius",
