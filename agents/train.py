@@ -109,7 +109,9 @@ empty buffer: since ``num_timesteps`` is already past ``learning_starts``, gradi
 resume at once, sampling (with replacement) a buffer of only the few fresh transitions; the
 weights and optimizers are kept. ``resumed_from["replay_buffer"]`` says which case it was.
 
-*A resumed run is not bit-identical to an uninterrupted one*, but it is reproducible: two
+A run interrupted before its first update (saved at 0 timesteps) has nothing to resume:
+``--resume`` starts it afresh, the uninterrupted run bit for bit. Otherwise,
+*a resumed run is not bit-identical to an uninterrupted one*, but it is reproducible: two
 resumes of one point with one seed are identical (CPU). The differences: the env copies restart
 at a reset (SB3's ``load`` discards the last observation; the episodes in progress are lost,
 and the resumed part seeds the vector env, torch, numpy and the action space from
@@ -1017,6 +1019,8 @@ def train(
         if point.timesteps % n_slots:
             raise ResumeError(f"--resume: {point.model} has {point.timesteps} timesteps, not a "
                               f"multiple of the {n_slots} slots")
+        if point.timesteps == 0:  # interrupted in its first rollout: nothing was trained, so
+            point = None          # start it afresh, the uninterrupted run bit for bit
 
     # Build the vector env and the model before anything in ``out`` is touched: a command
     # rejected here (by SB3, the env or the statistics file) leaves the folder as it was.

@@ -456,7 +456,8 @@ def _reproduce(args: argparse.Namespace, backend: Backend,
         pages.append("## Executed speed and acceleration against eqs. 25–30\n")
         pages.append(text)
     gif = args.out / "dvc_episode.gif"
-    if not (args.report_only and gif.exists() and (args.out / "course.png").exists()):
+    if not (args.report_only and gif.exists() and gif.stat().st_size > 0
+            and (args.out / "course.png").exists()):  # (an empty GIF: an older interrupted run)
         gif = record_dvc_episode(args.out)
     pages.append(f"One DVC episode (ideal dynamics, seed 0): ![DVC episode]({gif.name})\n")
     (args.out / "summary.md").write_text("\n".join(pages))

@@ -186,6 +186,26 @@ def test_save_gif_multi_frame_and_empty(course: Course, tmp_path: Path) -> None:
         save_gif([], tmp_path / "empty.gif")
 
 
+def test_an_interrupted_save_gif_leaves_the_old_file_whole(tmp_path: Path, monkeypatch) -> None:
+    """An interrupt while Pillow writes (a KeyboardInterrupt after the first bytes) leaves
+    the earlier GIF as it was and no partial file."""
+    from PIL import Image
+
+    frames = [np.zeros((8, 8, 3), dtype=np.uint8), np.full((8, 8, 3), 255, dtype=np.uint8)]
+    path = save_gif(frames, tmp_path / "run.gif")
+    before = path.read_bytes()
+
+    def interrupted(self, fp, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        Path(fp).write_bytes(b"GIF89a")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Image.Image, "save", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        save_gif(frames[::-1], path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.gif"]
+
+
 def test_render_state_validates_shapes() -> None:
     with pytest.raises(ValueError):
         RenderState(np.zeros((3, 3)), np.ones(3, bool), np.zeros(2), 0, 0, 0.0, 0)

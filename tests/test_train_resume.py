@@ -349,6 +349,26 @@ def test_an_interrupted_ppo_run_is_saved_at_its_rollouts_start_and_resumes_every
     assert resumed.model._n_updates == full.model._n_updates == 3
 
 
+def test_a_run_interrupted_in_its_first_rollout_resumes_as_the_uninterrupted_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """Saved at 0 timesteps (8 steps into the first rollout) nothing was trained: --resume
+    starts it afresh, so the run ends with the uninterrupted run's weights bit for bit (a
+    resumed run would reseed from SeedSequence([seed, 0]) and differ)."""
+    import torch
+
+    full = train("ppo", 2 * TINY_ROLLOUT, 0, 1, "pso", tmp_path / "full", dict(SMALL_ENV),
+                 hyperparameters=TINY_PPO, progress_bar=False, verbose=0)
+    out = tmp_path / "cut"
+    cfg = _interrupted_ppo(out, monkeypatch, "_update_info_buffer", 8)
+    assert cfg["status"] == "interrupted" and cfg["timesteps_done"] == 0
+    resumed = train("ppo", 2 * TINY_ROLLOUT, 0, 1, "pso", out, dict(SMALL_ENV),
+                    hyperparameters=TINY_PPO, progress_bar=False, verbose=0, resume=True)
+    assert "resumed_from" not in resumed.config
+    assert resumed.model.num_timesteps == full.model.num_timesteps == 2 * TINY_ROLLOUT
+    a, b = full.model.policy.state_dict(), resumed.model.policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_an_interrupt_between_a_ppo_updates_epochs_collects_its_rollout_again(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     """SB3's PPO counts _n_updates per epoch: an interrupt after the first of the last
