@@ -10,6 +10,8 @@ robots, Δt = 0.5 s) and writes ``results/safety/``:
   anything runs, naming the file and the difference, exit 2);
 * ``summary.json`` and ``results.md`` — per setting and case: robots lost (the total over all
   episodes, and the episodes with any loss), median fitness [q1, q3], shield interventions;
+* ``timings.json`` — per setting and case, the episodes run and their wall time summed over
+  every session (an interrupted one included), the report's wall-time table;
 * ``fitness_vs_lost.png`` — median fitness against robots lost per episode, one point per case;
 * ``failure_modes.md`` — the safe cases under the *failure settings* of :data:`FAILURES`
   (sensing noise, other robot models), each naming the assumption of the proof it breaks.
@@ -414,9 +416,10 @@ def run(out: Path, settings: Sequence[str], cases: Sequence[str], repeats: int,
                         close()
                     _save(path, setting, case, done, extra.get(case))
                     _CACHE.clear()
-                wall = time.perf_counter() - start
-                timings[f"{setting}/{case}"] = {"episodes": ran, "wall_s": round(wall, 1),
-                                                "workers": workers}
+                    wall = time.perf_counter() - start  # an interrupted session counts too
+                    if ran:
+                        timings[f"{setting}/{case}"] = _record_timing(
+                            out, f"{setting}/{case}", ran, wall, workers)
                 print(f"{setting}/{case}: {ran} episodes in {wall:.1f} s", file=sys.stderr)
     except KeyboardInterrupt as err:  # building a case, a refusal check: nothing lost
         if isinstance(err, StudyInterrupted):
@@ -557,11 +560,35 @@ def summarize(out: Path, repeats: dict[tuple[str, str], int] | None = None
     return summary
 
 
+TIMINGS_FILE = "timings.json"  # per (setting, case): episodes and wall time over all sessions
+
+
+def _record_timing(out: Path, key: str, episodes: int, wall: float, workers: int
+                   ) -> dict[str, Any]:
+    """Add one session's ``episodes`` and ``wall`` seconds of ``key`` (setting/case) to
+    ``OUT/timings.json`` (written whole or not at all) and return its totals: a run
+    interrupted and resumed reports every session's episodes and time, not the last one's."""
+    path = out / TIMINGS_FILE
+    journal = json.loads(path.read_text()) if path.is_file() else {}
+    entry = journal.get(key, {"episodes": 0, "wall_s": 0.0, "sessions": 0})
+    entry = {"episodes": entry["episodes"] + episodes,
+             "wall_s": round(entry["wall_s"] + wall, 1), "sessions": entry["sessions"] + 1,
+             "workers": workers}
+    journal[key] = entry
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(journal, indent=1) + "\n")
+    tmp.replace(path)
+    return entry
+
+
 def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) -> None:
-    """``summary.json``, ``results.md`` and ``fitness_vs_lost.png``."""
+    """``summary.json``, ``results.md`` and ``fitness_vs_lost.png``; the wall times are those of
+    ``OUT/timings.json`` (every session's), over the ones an earlier report recorded."""
     old = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() \
         else {}
-    all_timings = {**old.get("timings", {}), **timings}
+    journal = json.loads((out / TIMINGS_FILE).read_text()) if (out / TIMINGS_FILE).is_file() \
+        else {}
+    all_timings = {**old.get("timings", {}), **journal, **timings}
     (out / "summary.json").write_text(json.dumps({"cases": summary, "timings": all_timings},
                                                  indent=1) + "\n")
     lines = ["# Collision-free control: robots lost and fitness", "",

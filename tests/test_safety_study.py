@@ -85,6 +85,27 @@ def test_an_interrupt_keeps_the_finished_episodes(tmp_path: Path):
     assert not list((tmp_path / "raw" / "ideal").glob("*.tmp"))
 
 
+def test_an_interrupted_and_resumed_run_reports_every_sessions_episodes_and_time(
+        tmp_path: Path):
+    """The wall-time records add the sessions up: 2 episodes before the interrupt and 2
+    after it are 4 episodes in 2 sessions (the report showed only the last session's, and
+    nothing of a case that an interrupted session had finished)."""
+    with pytest.raises(safety.StudyInterrupted):
+        safety.run(tmp_path, ["ideal"], ["dvc", "random_shield"], 4, 1, Serial(stop_after=6))
+    journal = json.loads((tmp_path / safety.TIMINGS_FILE).read_text())
+    assert {k: (v["episodes"], v["sessions"]) for k, v in journal.items()} == {
+        "ideal/dvc": (4, 1), "ideal/random_shield": (2, 1)}
+    timings = safety.run(tmp_path, ["ideal"], ["dvc", "random_shield"], 4, 1, Serial())
+    assert set(timings) == {"ideal/random_shield"}
+    limits = {("ideal", c): 4 for c in ("dvc", "random_shield")}
+    safety.write_report(tmp_path, safety.summarize(tmp_path, limits), timings)
+    recorded = json.loads((tmp_path / "summary.json").read_text())["timings"]
+    assert {k: (v["episodes"], v["sessions"]) for k, v in recorded.items()} == {
+        "ideal/dvc": (4, 1), "ideal/random_shield": (4, 2)}
+    assert recorded["ideal/random_shield"]["wall_s"] >= journal["ideal/random_shield"]["wall_s"]
+    assert "| ideal/random_shield | 4 |" in (tmp_path / "results.md").read_text()
+
+
 def test_a_signal_while_a_case_is_being_built_is_an_interrupt_too(tmp_path: Path,
                                                                    monkeypatch, capsys):
     """A real SIGINT and SIGTERM, sent while the case's refusal check builds it (the PPO
