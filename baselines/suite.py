@@ -98,12 +98,17 @@ def _call(study: Study, out: Path, repeats: int, workers: int, progress: bool,
     return study(out, repeats, workers, **kwargs)
 
 
+PARTIAL_FILE = "partial_wall.json"  # wall time of a study's interrupted sessions so far
+
+
 def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: bool = True,
               quick: bool = False, refresh: bool = False) -> dict[str, Any]:
     """Run one registered study into ``out/name`` unless finished; its ``done.json`` record.
 
     ``refresh`` re-makes a finished study's tables and figures from its kept cells (nothing
-    reruns), keeping its recorded wall time (plus this session's, which is small).
+    reruns), keeping its recorded wall time (plus this session's, which is small). A session
+    that is interrupted keeps its wall time in ``out/name/partial_wall.json``, added to the
+    record when the study ends: ``wall_time_s`` covers every session.
     """
     folder = out / name
     done = folder / "done.json"
@@ -117,8 +122,18 @@ def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: boo
             earlier = float(record.get("wall_time_s", 0.0))
             workers = int(record.get("workers", workers))
     folder.mkdir(parents=True, exist_ok=True)
+    partial = folder / PARTIAL_FILE  # the sessions interrupted before the study was done
+    if partial.exists():
+        earlier += float(json.loads(partial.read_text())["wall_time_s"])
     start = time.perf_counter()
-    result = _call(STUDIES[name], folder, repeats, workers, progress, quick)
+    try:
+        result = _call(STUDIES[name], folder, repeats, workers, progress, quick)
+    except BaseException:  # an interrupt (or a failure): its time counts when the study ends
+        tmp = partial.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"wall_time_s": round(
+            earlier + time.perf_counter() - start, 1)}) + "\n")
+        tmp.replace(partial)
+        raise
     cpu = _episode_cpu(folder)
     record = {"study": name, "repeats": repeats, "quick": quick, "workers": workers,
               "wall_time_s": round(earlier + time.perf_counter() - start, 1),
@@ -126,6 +141,7 @@ def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: boo
               "headline": list(result.get("headline", [])),
               "files": list(result.get("files", []))}
     done.write_text(json.dumps(record, indent=1))
+    partial.unlink(missing_ok=True)
     return record
 
 

@@ -100,6 +100,29 @@ def test_a_registered_study_is_one_line(tmp_path, monkeypatch):
         suite.run_suite(tmp_path, 1, 1, only=["nope"], progress=False)
 
 
+def test_a_studys_wall_time_counts_its_interrupted_sessions(tmp_path, monkeypatch):
+    """done.json's wall time covers every session: the one interrupted (0.3 s of work) and
+    the one that finished it (0.1 s); before, only the last session counted."""
+    sessions = []
+
+    def study(out_dir: Path, repeats: int, workers: int) -> dict:
+        sessions.append(len(sessions))
+        time.sleep(0.3 if len(sessions) == 1 else 0.1)
+        if len(sessions) == 1:
+            raise KeyboardInterrupt
+        return {"headline": [], "files": []}
+
+    monkeypatch.setitem(suite.STUDIES, "extra", study)
+    with pytest.raises(KeyboardInterrupt):
+        suite.run_study("extra", tmp_path, 2, 1, progress=False)
+    assert (tmp_path / "extra" / suite.PARTIAL_FILE).exists()
+    record = suite.run_study("extra", tmp_path, 2, 1, progress=False)
+    assert record["wall_time_s"] >= 0.4 and sessions == [0, 1]
+    assert not (tmp_path / "extra" / suite.PARTIAL_FILE).exists()
+    assert json.loads((tmp_path / "extra" / "done.json").read_text())["wall_time_s"] == \
+        record["wall_time_s"]
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_study_command_interrupted_prints_one_line_and_exits_128_plus_the_signal(
         signum, capsys):
