@@ -9,7 +9,9 @@ the process that runs it).
 =====================  ======================================================================
 where Ray runs         what this module does
 =====================  ======================================================================
-no address (default)   starts a local Ray with ``num_cpus = workers``, no dashboard, its
+no address (default)   starts a local Ray with ``num_cpus = workers``, the dashboard UI off
+                       (``include_dashboard=False``; Ray 2.60 still starts its dashboard
+                       process, on port 8265, which ``ray.shutdown()`` stops), its
                        session, sockets and logs in a fresh short folder under the system temp
                        dir (never ``/tmp/ray``; Unix socket paths are limited to 107 bytes, so
                        not inside a deep run folder), and removes that folder after
