@@ -563,13 +563,19 @@ def summarize(out: Path, repeats: dict[tuple[str, str], int] | None = None
 TIMINGS_FILE = "timings.json"  # per (setting, case): episodes and wall time over all sessions
 
 
+def _read_timings(out: Path) -> dict[str, Any]:
+    """``OUT/timings.json`` (every session's episodes and wall time per setting/case), or {}."""
+    path = out / TIMINGS_FILE
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
 def _record_timing(out: Path, key: str, episodes: int, wall: float, workers: int
                    ) -> dict[str, Any]:
     """Add one session's ``episodes`` and ``wall`` seconds of ``key`` (setting/case) to
     ``OUT/timings.json`` (written whole or not at all) and return its totals: a run
     interrupted and resumed reports every session's episodes and time, not the last one's."""
     path = out / TIMINGS_FILE
-    journal = json.loads(path.read_text()) if path.is_file() else {}
+    journal = _read_timings(out)
     entry = journal.get(key, {"episodes": 0, "wall_s": 0.0, "sessions": 0})
     entry = {"episodes": entry["episodes"] + episodes,
              "wall_s": round(entry["wall_s"] + wall, 1), "sessions": entry["sessions"] + 1,
@@ -586,9 +592,7 @@ def write_report(out: Path, summary: dict[str, Any], timings: dict[str, Any]) ->
     ``OUT/timings.json`` (every session's), over the ones an earlier report recorded."""
     old = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() \
         else {}
-    journal = json.loads((out / TIMINGS_FILE).read_text()) if (out / TIMINGS_FILE).is_file() \
-        else {}
-    all_timings = {**old.get("timings", {}), **journal, **timings}
+    all_timings = {**old.get("timings", {}), **_read_timings(out), **timings}
     (out / "summary.json").write_text(json.dumps({"cases": summary, "timings": all_timings},
                                                  indent=1) + "\n")
     lines = ["# Collision-free control: robots lost and fitness", "",

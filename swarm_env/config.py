@@ -644,8 +644,8 @@ class SwarmConfig:
                                                   & cls.config_fields))
 
         def reads_course(cls: Any, name: str) -> bool:
-            if name == "layer_counts" and not any(self.course.layer_counts):
-                return True  # zeros: no layer generated, what a scenario of its own means
+            if self._zero_layer_counts(name):
+                return True
             if name == "layer_x" and not self.course.layer_x:
                 return True
             return bool({"course.*", f"course.{name}"} & cls.course_config_fields)
@@ -653,6 +653,12 @@ class SwarmConfig:
         self._refuse_unread(
             "course", [f.name for f in fields(CourseConfig)], _REGISTRY, self.scenario,
             "scenario", "scenarios", reads_course, notes=_NO_LAYER_NOTES)
+
+    def _zero_layer_counts(self, name: str) -> bool:
+        """Whether ``name`` is ``layer_counts`` and it is all zeros: no generated obstacle,
+        what a course of its own (a scenario's or a given one) means, while CourseConfig needs
+        one count per ``layer_x``; both unread-field checks accept it."""
+        return name == "layer_counts" and not any(self.course.layer_counts)
 
     def check_given_course(self, geometry: bool) -> None:
         """ConfigError for a field set away from its default that only shapes the course the
@@ -666,7 +672,7 @@ class SwarmConfig:
         from swarm_env.scenario import _REGISTRY  # the registry imports this module
 
         def reads(cls: Any, part: str, name: str) -> bool:
-            if part == "course" and name == "layer_counts" and not any(self.course.layer_counts):
+            if part == "course" and self._zero_layer_counts(name):
                 return True
             if geometry and part == "course" and name != "start_min_separation":
                 return False

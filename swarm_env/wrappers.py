@@ -20,7 +20,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_env import _jit
-from swarm_env.env import REAL_KINDS
+from swarm_env.env import REAL_KINDS, real_array
 from swarm_env.robots import HolonomicModel, RobotModel
 from swarm_env.robots.holonomic import (
     brake_distance,
@@ -277,11 +277,7 @@ class VelocityBounds(BaseParallelWrapper):
         return reachable_box(u, self._omega, self._c_hat, self._u_j)
 
     def _parse(self, agent: str, action: Any) -> NDArray[np.float64]:
-        try:  # real numbers only, as the env takes them (not str, not complex)
-            given = np.asarray(action)
-            value = given.astype(np.float64) if given.dtype.kind in REAL_KINDS else None
-        except (TypeError, ValueError):
-            value = None
+        value = real_array(action)  # real numbers only, the env's check (not str, complex)
         if value is None:
             raise ValueError(f"action for {agent!r} is not real numbers: {action!r}")
         if value.shape != (_DIMS,):
