@@ -52,6 +52,7 @@ __all__ = [
     "PolicyParams",
     "make_policy",
     "param_readers",
+    "params_read",
     "table1",
     "unread_params",
 ]
@@ -173,14 +174,26 @@ def param_readers(name: str) -> list[str]:
     return [case for case in ALL_CASES if name in CASE_PARAMS[case]]
 
 
+def params_read(case: str, params: PolicyParams) -> frozenset[str]:
+    """The fields of ``params`` that can change the commands of ``case``: its
+    :data:`CASE_PARAMS` (none for a name outside :data:`ALL_CASES`, such as a model case),
+    less ``gamma`` when ``squash="sign"`` squashes the case's repulsion: gamma scales every
+    component of F_t (eq. 11) alike and sgn (eq. 14) keeps only their signs."""
+    read = CASE_PARAMS.get(case, frozenset())
+    if "squash" in read and params.squash == "sign":
+        read = read - {"gamma"}
+    return read
+
+
 def unread_params(params: PolicyParams, cases: Iterable[str]) -> list[str]:
     """The fields of ``params`` that differ from their default and that none of ``cases``
-    reads (a name outside :data:`ALL_CASES`, a model case, reads none): a run would drop them.
+    reads (:func:`params_read`; a name outside :data:`ALL_CASES`, a model case, reads none):
+    a run would drop them, or run them to no effect.
     """
     default = PolicyParams()
     read: set[str] = set()
     for case in cases:
-        read |= CASE_PARAMS.get(case, frozenset())
+        read |= params_read(case, params)
     return [f.name for f in fields(PolicyParams)
             if f.name not in read and getattr(params, f.name) != getattr(default, f.name)]
 

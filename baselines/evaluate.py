@@ -50,11 +50,13 @@ Ctrl-C / SIGTERM         workers ignore SIGINT; the parent stops them (``termina
                          (SIGINT) or 143 (SIGTERM), with or without ``--workers 1``. A second
                          signal while stopping exits at once. No final outputs are written
 ``--resume``             reads the journal, checks that its config equals this run's (else exit 2
-                         naming every differing key and both values), runs only the missing
+                         naming every differing key and both values; the env as the whole
+                         config its options resolve to), runs only the missing
                          (case, seed) pairs and writes the final outputs: ``episodes.csv`` and
                          ``fitness_curves.csv.gz`` byte-identical to an uninterrupted run's,
-                         ``summary.json`` identical but for ``wall_time_s`` (and ``workers``,
-                         the finishing session's, if changed). A last line cut
+                         ``summary.json`` identical but for ``wall_time_s`` (and ``workers``
+                         and ``env_overrides``, the finishing session's, if given otherwise).
+                         A last line cut
                          mid-write is dropped (that episode runs again). Without a journal: a
                          ``summary.json`` of the same config means the run is complete (exit 0,
                          nothing runs); with neither, the run starts from scratch (said on
@@ -112,6 +114,7 @@ import numpy as np
 
 from baselines.cases import (
     ALL_CASES,
+    CASE_PARAMS,
     TABLE1_CASES,
     PolicyParams,
     make_policy,
@@ -167,8 +170,9 @@ class EvalConfig:
 
     def check_params_read(self) -> None:
         """ConfigError naming a :class:`PolicyParams` field that differs from its default and
-        that none of the cases reads (:data:`baselines.cases.CASE_PARAMS`; a model case reads
-        none): the run would drop it silently, e.g. ``alpha`` (DVC's) with ``cases=("pso",)``.
+        that none of the cases reads (:func:`baselines.cases.params_read`; a model case reads
+        none): the run would drop it silently, e.g. ``alpha`` (DVC's) with ``cases=("pso",)``,
+        or run it to no effect (``gamma`` under ``squash="sign"`` with only adapted cases).
 
         Not part of ``__post_init__``: a run's parameters are shared by all its cases, and
         internal one-case configs derived from a valid run (a backend's warm-up) must build.
@@ -178,6 +182,12 @@ class EvalConfig:
         for name in unread_params(self.policy, self.cases):
             models = [case for case in self.cases if case in self.models]
             note = f" (model cases {models} read no PolicyParams)" if models else ""
+            if name == "gamma" and any(name in CASE_PARAMS.get(case, ()) for case in self.cases):
+                raise ConfigError(
+                    f"PolicyParams.gamma={self.policy.gamma!r} changes no command of the cases "
+                    f"{list(self.cases)} under squash='sign': it scales every component of the "
+                    "repulsion F_t (eq. 11) alike and sgn (eq. 14) keeps only their signs; it "
+                    "matters under squash='tanh' and for the original_rpso cases")
             raise ConfigError(f"PolicyParams.{name}={getattr(self.policy, name)!r} is read by "
                               f"none of the cases {list(self.cases)}{note}; cases that read "
                               f"it: {param_readers(name)}")
@@ -454,7 +464,10 @@ def run_episodes(cfg: EvalConfig, progress: bool = True, *,
 
 # --- the journal ---------------------------------------------------------------------------
 JOURNAL_NAME = "episodes.jsonl"
-_NOT_RESULTS = ("workers",)  # config keys that cannot change a result
+# config keys that cannot change a result: the workers, and the env keywords as given
+# (``env``, the whole config they resolve to, is compared: ``--dt 1.0``, the default spelled
+# out, is the same evaluation as leaving it out)
+_NOT_RESULTS = ("workers", "env_overrides")
 
 
 class ResumeError(ConfigError):

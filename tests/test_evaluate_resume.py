@@ -159,6 +159,33 @@ def test_resume_with_another_config_names_the_differing_keys(tmp_path, capsys):
     assert path.read_bytes() == kept  # nothing was touched, not even the cut line
 
 
+def test_resume_takes_the_same_config_spelled_another_way(tmp_path):
+    """The resolved env config decides a result, not how its keywords were given: a default
+    spelled out (dt=1.0) resumes and finishes as the uninterrupted run; a real change does not."""
+    full = tmp_path / "full"
+    evaluate(CFG, full, progress=False, plots=False)
+    _journal(tmp_path / "ev", keep=2)
+    spelled = EvalConfig(cases=CFG.cases, repeats=CFG.repeats, workers=1,
+                         env={**CFG.env, "dt": 1.0})
+    assert spelled.swarm_config() == CFG.swarm_config() and spelled.env != CFG.env
+    evaluate(spelled, tmp_path / "ev", progress=False, plots=False, resume=True)
+    # the same episodes and summary; the summary's env_overrides record the keywords as this
+    # session gave them
+    summaries = [tmp_path / d / "summary.json" for d in ("ev", "full")]
+    given = [json.loads(p.read_text())["config"]["env_overrides"] for p in summaries]
+    assert given == [spelled.env, CFG.env]
+    for p in summaries:
+        s = json.loads(p.read_text())
+        s["config"]["env_overrides"] = {}
+        p.write_text(json.dumps(s))
+    _same_outputs(tmp_path / "ev", full)
+    _journal(tmp_path / "other", keep=2)
+    changed = EvalConfig(cases=CFG.cases, repeats=CFG.repeats, workers=1,
+                         env={**CFG.env, "dt": 0.5})
+    with pytest.raises(ResumeError, match=r"env.episode.dt: 1.0 there, 0.5 now"):
+        evaluate(changed, tmp_path / "other", progress=False, plots=False, resume=True)
+
+
 def test_a_journal_is_not_overwritten_without_resume(tmp_path):
     _journal(tmp_path / "ev", keep=2)
     with pytest.raises(ResumeError, match="--resume"):

@@ -85,6 +85,46 @@ def test_a_parameter_no_case_reads_is_refused(tmp_path: Path, no_episodes: None)
         squash.check_params_read()
 
 
+def _commands(case: str, params: PolicyParams, steps: int = 40) -> np.ndarray:
+    """The commands ``case`` gives over ``steps`` steps of a seeded episode (its positions
+    too: a command that differs moves the robots)."""
+    env = swarm_env.parallel_env(n_robots=6, max_steps=steps)
+    policy = make_policy(case, env, params)
+    obs, _ = env.reset(seed=3)
+    policy.reset(seed=3)
+    out = []
+    while env.agents:
+        live = env.agents
+        u = policy(np.stack([obs[a] for a in live]))
+        out.append(np.asarray(u, dtype=np.float64).copy())
+        obs = env.step({a: u[i] for i, a in enumerate(live)})[0]
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("case", [c for c in ALL_CASES if "gamma" in cases.CASE_PARAMS[c]])
+def test_gamma_changes_commands_exactly_where_the_check_says(case: str):
+    """The claim the gamma refusal rests on: under sgn, gamma changes no adapted case's
+    command; under tanh, and for the original cases, it does."""
+    for squash in ("sign", "tanh"):
+        if squash == "tanh" and "squash" not in cases.CASE_PARAMS[case]:
+            continue
+        base = PolicyParams(squash=squash)
+        changed = PolicyParams(gamma=20.0, squash=squash)
+        effect = not np.array_equal(_commands(case, base), _commands(case, changed))
+        reads = "gamma" in cases.params_read(case, changed)
+        assert effect == reads, (case, squash, effect)
+    cfg = ev.EvalConfig(cases=(case,), policy=PolicyParams(gamma=20.0))
+    if "squash" in cases.CASE_PARAMS[case]:
+        with pytest.raises(ConfigError, match=re.escape(
+                f"PolicyParams.gamma=20.0 changes no command of the cases ['{case}'] under "
+                "squash='sign'")):
+            cfg.check_params_read()
+        ev.EvalConfig(cases=(case,), policy=PolicyParams(gamma=20.0, squash="tanh")
+                      ).check_params_read()
+    else:
+        cfg.check_params_read()
+
+
 def test_a_parameter_one_case_reads_is_taken():
     """The parameters are shared by the run's cases: DVC reads α, so PSO beside it is fine,
     and so is a one-case config derived from such a run (a backend's warm-up builds those)."""

@@ -79,10 +79,10 @@ def test_a_random_sample_is_reproducible_and_inside_its_ranges(tmp_path):
         assert point["dynamics"] in ("ideal", "physics")
     out = tmp_path / "sample"
     assert main(["--out", str(out), "--sample", "3", "--seed", "1", "--range",
-                 "alpha=0.5:0.9", "gamma=0.5:2", "--set", "dynamics=ideal", "max_steps=20",
+                 "alpha=0.5:0.9", "epsilon=0.001:0.1", "--set", "dynamics=ideal", "max_steps=20",
                  "--repeats", "1", "--workers", "1", "--quiet"]) == 0
     assert len(_rows(out / "sweep.csv")) == 3
-    assert (out / "heatmap_alpha_gamma.png").exists()  # a scatter for a sample
+    assert (out / "heatmap_alpha_epsilon.png").exists()  # a scatter for a sample
 
 
 def test_values_are_typed_like_their_defaults():
@@ -145,11 +145,10 @@ MESSAGE = re.compile(r"^interrupted( \(SIGTERM\))?: (\d) of 4 cells finished; ce
                      r"(\d+) of 4 episodes in (\S+); run the same command again to finish$")
 
 
-def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupted_one(
-        tmp_path, reference):
-    out = tmp_path / "sweep"
-    command = [sys.executable, "-m", "baselines.sweep", "--out", str(out), *GRID, "--mark",
-               "alpha=0.9", "beta=0.8"]
+def _interrupt_mid_cell(command: list[str], out: Path) -> str:
+    """Run ``command`` and SIGINT it once a cell has finished and another one's journal holds
+    episodes; its one line of stderr (after checking the exit code and that no table was
+    written)."""
     # faulthandler: a sweep that hangs after the signal dumps every thread's stack on SIGABRT
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONFAULTHANDLER": "1"})
@@ -183,10 +182,27 @@ def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupt
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
-    match = MESSAGE.match(lines[0])
-    assert match, lines[0]
-    assert int(match.group(2)) >= 1 and int(match.group(4)) >= 1
     assert not (out / "sweep.csv").exists()
+    return lines[0]
+
+
+def test_an_interrupted_sweep_finished_by_running_it_again_equals_an_uninterrupted_one(
+        tmp_path, reference):
+    # the signal can land after the watched cell finished (its last episodes run in the
+    # few ms between the check and the signal; under load it did, once): then the cut is at a
+    # cell boundary, which tests nothing the journal adds, and the attempt is made again
+    for attempt in range(3):
+        out = tmp_path / f"sweep{attempt}"
+        command = [sys.executable, "-m", "baselines.sweep", "--out", str(out), *GRID, "--mark",
+                   "alpha=0.9", "beta=0.8"]
+        line = _interrupt_mid_cell(command, out)
+        match = MESSAGE.match(line)
+        if match and int(match.group(4)) >= 1:
+            break
+        assert match or line.startswith("interrupted: the finished cells are kept"), line
+    else:
+        pytest.fail(f"three SIGINTs all landed between cells, none mid-cell; the last: {line}")
+    assert int(match.group(2)) >= 1
 
     done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
