@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.cases import PolicyParams, make_policy
+from baselines.cases import PolicyParams, make_policy, unread_params
 from baselines.evaluate import ResumeError, config_differences, differences_text
 from baselines.pool import results_of, worker_pool
 from swarm_env.config import SwarmConfig
@@ -82,6 +82,15 @@ class Cell:
     labels: dict[str, Any] = field(default_factory=dict)
     policy: PolicyParams = field(default_factory=PolicyParams)
     curve_every_s: float | None = None
+
+    def __post_init__(self) -> None:
+        """A parameter none of the cell's cases reads would make cells that differ only in
+        their labels (as :meth:`baselines.evaluate.EvalConfig.check_params_read` refuses)."""
+        unread = unread_params(self.policy, self.cases)
+        if unread:
+            raise ValueError(f"cell {self.key}: PolicyParams.{unread[0]}="
+                             f"{getattr(self.policy, unread[0])!r} changes no command of its "
+                             f"cases {list(self.cases)}")
 
 
 def episode_record(env: Any, policy: Any, seed: int,

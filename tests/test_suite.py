@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import time
@@ -249,3 +250,15 @@ def test_a_study_module_run_directly_is_its_suite_study(name: str):
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("usage: python -m baselines.suite") and "--only" in done.stdout
+
+
+def test_a_cell_whose_cases_read_none_of_its_parameters_is_refused():
+    """A parameter no case of a cell reads would give cells that differ in their labels only."""
+    from baselines.cases import PolicyParams
+
+    with pytest.raises(ValueError, match=re.escape(
+            "cell a0.5: PolicyParams.alpha=0.5 changes no command of its cases ['pso']")):
+        Cell("a0.5", {}, ("pso",), policy=PolicyParams(alpha=0.5))
+    with pytest.raises(ValueError, match="PolicyParams.gamma=2.0"):  # sgn drops gamma
+        Cell("g2", {}, ("adapted_rpso_dvc",), policy=PolicyParams(gamma=2.0))
+    Cell("a0.5", {}, ("pso", "adapted_rpso_dvc"), policy=PolicyParams(alpha=0.5))
