@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,6 +215,58 @@ def test_compiled_controller_matches_plain_python_bit_for_bit(model):
     module._forces_kernel(*args, compiled)
     np.testing.assert_array_equal(plain, compiled)
     assert not plain[2].any()  # a frozen robot gets no force
+    # many commands below the speed clamp, each from a velocity near it (the rows above all
+    # saturate, which hid a plain-Python hypot rounding unlike the compiled one)
+    n = 4000
+    u = rng.uniform(-2.0, 2.0, (n, 2))
+    state = np.zeros((n + 1, 6))
+    state[:n, 0] = np.arctan2(u[:, 1], u[:, 0]) + rng.normal(scale=0.3, size=n)
+    state[:n, 3:5] = 0.99 * u
+    state[:n, 5] = rng.normal(scale=0.5, size=n)
+    args = (u, state, np.ones(n, dtype=bool), m.params)
+    plain, compiled = np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
+    module._forces(*args, plain)
+    module._forces_kernel(*args, compiled)
+    np.testing.assert_array_equal(plain, compiled)
+
+
+_EPISODES_CODE = """
+import hashlib, sys
+import numpy as np
+import swarm_env
+digest = hashlib.sha256()
+for model in ("mecanum", "diff_drive"):
+    env = swarm_env.parallel_env(robot_model=model, n_robots=6, max_steps=150)
+    for seed in range(8):
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        while env.agents:
+            obs, rewards, *_ = env.step({a: rng.uniform(-3.0, 3.0, 2) for a in env.agents})
+            for a in sorted(obs):
+                digest.update(obs[a].tobytes() + np.float64(rewards[a]).tobytes())
+print(digest.hexdigest())
+"""
+
+
+def test_force_model_episodes_are_the_same_without_numba():
+    """Whole episodes of both force models, compiled and in plain Python (a subprocess with
+    SWARM_ENV_NO_NUMBA=1), bit for bit: the plain path once took CPython's math.hypot, which
+    rounds unlike the C library's hypot numba compiles, and 3 of 40 diff_drive episodes
+    drifted apart."""
+    import os
+    import subprocess
+    import sys
+
+    if diff_drive._forces_kernel is None:
+        pytest.skip("numba not installed")
+    root = Path(__file__).parents[1]
+    runs = [subprocess.run([sys.executable, "-c", _EPISODES_CODE], capture_output=True,
+                           text=True, timeout=600, cwd=root,
+                           env={**os.environ, **extra})
+            for extra in ({}, {"SWARM_ENV_NO_NUMBA": "1"})]
+    for run in runs:
+        assert run.returncode == 0, run.stderr
+    assert runs[0].stdout == runs[1].stdout
 
 
 # --- mecanum ---------------------------------------------------------------------------------

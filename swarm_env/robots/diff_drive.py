@@ -128,7 +128,9 @@ def _forces(u, state, active, params, out):  # noqa: ANN001
         ahead = theta + h * w  # θ': the heading of the coming sub-step
         ux = u[i, 0]
         uy = u[i, 1]
-        speed = math.hypot(ux, uy)
+        # np.hypot: the C library's hypot, as numba compiles it (CPython's math.hypot
+        # rounds differently in ~0.6 % of cases, so the plain path would drift)
+        speed = np.hypot(ux, uy)
         v_set = 0.0
         w_set = 0.0
         if speed > 0.0:
