@@ -22,6 +22,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from swarm_env import _jit
 from swarm_env.env import REAL_KINDS, real_array
 from swarm_env.robots import HolonomicModel, RobotModel
+from swarm_env.robots.base import tame_command, tame_command_kernel
 from swarm_env.robots.holonomic import (
     brake_distance,
     brake_distance_kernel,
@@ -874,6 +875,7 @@ def plan_scale(wx, wy, vx, vy, cons, k, params, sb, order, work):  # noqa: ANN00
     bounds by at most :data:`ROUNDING` (the rounding of a plan the last step brought exactly to
     the bound with static factor 1) counts as feasible: λ = 0, flag 1."""
     max_speed = params[6]
+    wx, wy = tame_command(wx, wy)  # as the env's saturation: a huge command keeps its direction
     speed = np.hypot(wx, wy)
     if speed > max_speed:  # the env's saturation, by magnitude
         wx = wx * (max_speed / speed)
@@ -1033,6 +1035,7 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
             out[i, 4] = 0.0
         else:
             flagged += 1
+            x, y = tame_command(x, y)
             speed = np.hypot(x, y)
             sat = min(1.0, max_speed / max(speed, 1e-300))
             out[i, 2] = x * sat * lam
@@ -1078,13 +1081,15 @@ if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tes
         _pair_root, refcounts=False, _pair_term=_jit.compile_with(
             _pair_term, inline=True, brake_distance=brake_distance_kernel))
     plan_scale_kernel = _jit.compile_with(
-        plan_scale, refcounts=False, _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
+        plan_scale, refcounts=False, tame_command=tame_command_kernel,
+        _sup_arc=_sup_arc_kernel, _slack_bound=_slack_bound_kernel,
         _sort_bounds=_jit.compile_with(_sort_bounds, refcounts=False,
                                        _slack_bound=_slack_bound_kernel),
         _plan_worst=_plan_worst_kernel, _plan_violation=_plan_violation_kernel,
         _pair_root=_pair_root_kernel, _itp_point=_jit.jit(_itp_point, inline=True))
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
-    shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel)
+    shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel,
+                                      tame_command=tame_command_kernel)
     shield_parsed_kernel = _jit.compile_with(_shield_parsed, _shield_step=shield_kernel)
 else:  # pragma: no cover - without numba
     plan_scale_kernel = plan_scale
@@ -1441,11 +1446,12 @@ class SafetyShield(BaseParallelWrapper):
         else:
             return env.step(actions)
         try:
-            commands = np.array(list(actions.values()), dtype=np.float64)
+            given = np.array(list(actions.values()))
         except (TypeError, ValueError):
             return env.step(actions)
-        if commands.shape != (len(keys), 2):
-            return env.step(actions)
+        if given.dtype.kind not in REAL_KINDS or given.shape != (len(keys), 2):
+            return env.step(actions)  # (strings, complex numbers: the env refuses them)
+        commands = given.astype(np.float64)
         flagged, out = self._run(index, commands)
         if flagged < 0:  # a non-finite command
             return env.step(actions)

@@ -302,3 +302,21 @@ def test_compiled_saturate_matches_numpy():
                           [1e300, -1e300], [1e-320, 0.0], [2.9999999, 0.0]]])
     for speed in (3.0, 0.5, 1e-6):
         assert np.array_equal(saturate(commands, speed), _saturate_numpy(commands, speed))
+    huge = np.array([[1.5e308, 1.5e308], [-1.7e308, 1e308], [1e301, 0.0], [0.0, -1e305]])
+    assert np.array_equal(saturate(huge, 3.0), _saturate_numpy(huge, 3.0))
+
+
+@pytest.mark.parametrize("dynamics", MODES)
+def test_a_finite_command_of_any_size_drives_at_max_speed_along_it(dynamics):
+    """|u| can overflow float64 (hypot(1.5e308, 1.5e308) is inf) while u is finite: such a
+    command saturates along its direction like any other, instead of to 0 (max_speed/inf)."""
+    from swarm_env.robots.base import _saturate_numpy
+
+    for u, unit in (([1.5e308, 1.5e308], [0.5**0.5, 0.5**0.5]), ([-1.7e308, 0.0], [-1.0, 0.0]),
+                    ([1e308, -1e308], [0.5**0.5, -(0.5**0.5)])):
+        env = one_robot_env(dynamics, [], [[0.0, 0.0]], max_steps=5)
+        env.step({"robot_0": np.array(u)})
+        np.testing.assert_allclose(env.last_command[0], 3.0 * np.array(unit), rtol=1e-12)
+        np.testing.assert_allclose(_saturate_numpy(np.array([u]), 3.0)[0],
+                                   3.0 * np.array(unit), rtol=1e-12)
+        assert np.linalg.norm(env.world.positions[0]) > 0.5  # it moved

@@ -325,6 +325,21 @@ def test_velocity_bounds_refuses_what_the_env_refuses(action: Any) -> None:
         env.unwrapped.step({"robot_0": action})
 
 
+@pytest.mark.parametrize("action", [["3", "0"], ["0.1", "0"], [0.5 + 1j, 0.0]],
+                         ids=["strings-it-would-scale", "strings-it-would-not", "complex"])
+def test_the_shield_behind_a_wrapper_refuses_what_the_env_refuses(action: Any) -> None:
+    """Behind another wrapper the shield parses the action dict itself: strings and complex
+    numbers reach the env, which refuses them, whether or not the command would be scaled
+    (NumPy's float cast would have parsed "3" and sent the shield's own row)."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    env = SafetyShield(BaseParallelWrapper(swarm_env.parallel_env(n_robots=1,
+                                                                  dynamics="ideal")))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape("action for 'robot_0' must be real numbers")):
+        env.step({"robot_0": action})
+
+
 # --- safe DVC -------------------------------------------------------------------------------
 @pytest.mark.parametrize("mode", MODES)
 def test_dvc_safe_loses_no_robot_where_dvc_does(mode: str) -> None:

@@ -145,6 +145,50 @@ def test_compiled_plan_scale_matches_plain_python() -> None:
         assert a == b
 
 
+@pytest.mark.parametrize("mode", MODES)
+def test_a_command_too_large_for_hypot_is_shielded_as_its_direction_at_max_speed(
+        mode: str) -> None:
+    """hypot(1.5e308, 1.5e308) overflows: the shield saturates such a command as the env does
+    (along its direction, :func:`~swarm_env.robots.base.tame_command`), so it checks and sends
+    the command the robot drives, in both of its paths, compiled and plain."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    huge = np.array([[1.5e308, 1.5e308], [-1.7e308, 2.0], [0.0, 3.0]])
+    tamed = np.array([[1e300, 1e300], [-1e300, 2.0 / 1.7e308 * 1e300], [0.0, 3.0]])
+    model = SafetyModel.from_env(swarm_env.parallel_env(dynamics=mode))
+    cons = np.empty((6, 7))
+    cons[:, :5] = sector_arcs(6)
+    cons[:, 5] = [0.3, 0.9, 2.0, 0.4, 3.0, 1.1]
+    cons[:, 6] = STATIC_FACTOR
+    for w, t in zip(huge, tamed, strict=True):
+        rule = [f(w[0], w[1], 0.5, -0.2, cons, 6, model.params(),
+                  *plan_scratch(6, model.substeps)) for f in (plan_scale, plan_scale_kernel)]
+        assert rule[0] == rule[1] == plan_scale(t[0], t[1], 0.5, -0.2, cons, 6, model.params(),
+                                                *plan_scratch(6, model.substeps))
+    direct = SafetyShield(swarm_env.parallel_env(dynamics=mode, max_steps=20))
+    behind = SafetyShield(BaseParallelWrapper(swarm_env.parallel_env(dynamics=mode,
+                                                                      max_steps=20)))
+    reference = SafetyShield(swarm_env.parallel_env(dynamics=mode, max_steps=20))
+    for env in (direct, behind, reference):
+        env.reset(seed=1)
+    rng = np.random.default_rng(3)
+    moved = 0.0
+    while direct.agents:
+        sign = rng.choice([-1.0, 1.0], (len(direct.agents), 2))
+        big = {a: 1.5e308 * sign[i] for i, a in enumerate(direct.agents)}
+        small = {a: 1e300 * sign[i] for i, a in enumerate(direct.agents)}  # its tamed value
+        before = direct.unwrapped.world.positions.copy()
+        one, two, ref = direct.step(big), behind.step(dict(big)), reference.step(small)
+        for a in one[4]:
+            assert one[4][a]["safety_shield"] == two[4][a]["safety_shield"] == \
+                ref[4][a]["safety_shield"]
+            assert not one[2][a]  # no collision
+        for env in (behind, reference):
+            assert np.array_equal(direct.unwrapped.world.positions, env.unwrapped.world.positions)
+        moved += float(np.abs(direct.unwrapped.world.positions - before).sum())
+    assert moved > 1.0  # the robots drove (a command saturated to 0 would leave them standing)
+
+
 def _random_rule(rng: np.random.Generator, model: SafetyModel, k: int) -> np.ndarray:
     """k random constraints: sector arcs and single directions, bounds from just below 0 to
     3 m, static or robot braking factors."""

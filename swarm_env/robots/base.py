@@ -233,7 +233,30 @@ def saturate(commands: np.ndarray, max_speed: float) -> np.ndarray:
     return _saturate_numpy(commands, max_speed)
 
 
+# A command with a component beyond this (m/s) could overflow hypot (past ~1.8e308, where the
+# saturation's scale max_speed/|u| would be 0 and the robot would stop): it is first brought
+# down to this size along its own direction (tame_command), which saturates the same way.
+TAME_COMMAND = 1e300
+
+
+def tame_command(x, y):  # noqa: ANN001, ANN201
+    """``(x, y)`` itself unless a component exceeds :data:`TAME_COMMAND` in magnitude (then
+    |(x, y)| could overflow); else the same direction with its larger component at
+    TAME_COMMAND. Every saturation of a command (the env's, the safety shield's) goes through
+    it, so a finite command of any size drives at max speed along its direction, and every
+    command up to 1e300 is left as it is, bit for bit."""
+    if not (abs(x) > TAME_COMMAND or abs(y) > TAME_COMMAND):  # (NaN passes as it is)
+        return x, y
+    m = max(abs(x), abs(y))
+    return x / m * TAME_COMMAND, y / m * TAME_COMMAND
+
+
 def _saturate_numpy(commands: np.ndarray, max_speed: float) -> np.ndarray:
+    big = (np.abs(commands) > TAME_COMMAND).any(axis=1)
+    if big.any():  # tame_command, row by row
+        commands = commands.astype(np.float64)
+        for i in np.flatnonzero(big).tolist():
+            commands[i] = tame_command(float(commands[i, 0]), float(commands[i, 1]))
     speed = np.hypot(commands[:, 0], commands[:, 1])
     scale = np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))
     return commands * scale[:, None]
@@ -243,11 +266,11 @@ def _saturate(commands, max_speed, out):  # noqa: ANN001
     """:func:`saturate` row by row: each command scaled to at most
     ``max_speed`` in magnitude, the same operations as the NumPy version."""
     for i in range(commands.shape[0]):
-        x = commands[i, 0]
-        y = commands[i, 1]
+        x, y = tame_command(commands[i, 0], commands[i, 1])
         scale = min(1.0, max_speed / max(math.hypot(x, y), 1e-300))
         out[i, 0] = x * scale
         out[i, 1] = y * scale
 
 
-_saturate_kernel = _jit.jit(_saturate)
+tame_command_kernel = _jit.jit(tame_command, inline=True)
+_saturate_kernel = _jit.compile_with(_saturate, tame_command=tame_command_kernel)
