@@ -30,6 +30,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from swarm_env.contacts import CONTACT_EPS
+
 Dynamics = Literal["physics", "ideal"]
 DYNAMICS_MODES: tuple[str, ...] = ("physics", "ideal")
 
@@ -204,7 +206,8 @@ class CourseConfig:
         min_gap: the smallest free gap the generator guarantees, m (1.2 m: the paper's
             1 m robots pass 1.2 m openings).
         start_center, start_size: the start square (robot centres are sampled inside it), m.
-        start_min_separation: smallest centre-to-centre distance of the starting robots, m.
+        start_min_separation: smallest centre-to-centre distance of the starting robots, m
+            (more than a robot diameter, so no robot starts in contact).
         target_size: side of the target square around the source, m (drawn only).
         seed: the course seed: the same seed gives the same obstacle jitter.
     """
@@ -492,12 +495,20 @@ def _physical_models() -> tuple[str, ...]:
     return tuple(m for m in robot_models() if m != "ideal")
 
 
+def square_grid_side(size: float, separation: float) -> int:
+    """Points per side of the densest square grid over a square of side ``size`` whose pitch
+    size/(side − 1) is at least ``separation`` (> 0): the start sampling's fallback grid."""
+    per_side = math.floor(size / separation + 1e-9) + 1  # 1e-9: a pitch exactly fits
+    while per_side > 2 and size / (per_side - 1) < separation:  # ... unless it overshot
+        per_side -= 1
+    return per_side
+
+
 def square_grid_capacity(size: float, separation: float) -> int:
     """Robots a square of side ``size`` holds on a square grid of pitch ≥ ``separation``."""
     if separation <= 0:
         return 10**9
-    per_side = math.floor(size / separation + 1e-9) + 1
-    return per_side * per_side
+    return square_grid_side(size, separation) ** 2
 
 
 _OWN_PARTS = ("memory", "source", "forest", "gap")  # SwarmConfig parts after the five above
@@ -553,10 +564,11 @@ class SwarmConfig:
                     f"SwarmConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}"
                 )
         r, c = self.robot.radius, self.course
-        if c.start_min_separation < 2 * r:
+        if not c.start_min_separation > 2 * r + CONTACT_EPS:
             raise ConfigError(
-                f"CourseConfig.start_min_separation={c.start_min_separation} must be at least "
-                f"a robot diameter ({2 * r}) so that robots never start overlapping"
+                f"CourseConfig.start_min_separation={c.start_min_separation} must exceed a "
+                f"robot diameter ({2 * r}) by more than the contact test's slack "
+                f"({CONTACT_EPS:g} m), so that no robot starts in contact"
             )
         # No tunnelling: in one sub-step two robots close at most 2·max_speed·physics_dt, which
         # must stay below the smallest sum of radii, so every contact is seen (see world.py).

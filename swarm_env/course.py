@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env import _jit
-from swarm_env.config import ConfigError, CourseConfig, _finite
+from swarm_env.config import ConfigError, CourseConfig, _finite, square_grid_side
 
 
 def _point(name: str, value: Any) -> tuple[float, float]:
@@ -306,7 +306,7 @@ def sample_start(
             allowed[i + 1:] &= np.hypot(rest[:, 0] - candidates[i, 0],
                                         rest[:, 1] - candidates[i, 1]) >= min_separation
             start = i + 1
-    per_side = math.floor(size / min_separation + 1e-9) + 1 if min_separation > 0 else n
+    per_side = square_grid_side(size, min_separation) if min_separation > 0 else n
     pitch = size / (per_side - 1) if per_side > 1 else 0.0
     cells = rng.choice(per_side * per_side, size=n, replace=False)
     points = lo + np.column_stack([cells % per_side, cells // per_side]) * pitch

@@ -38,6 +38,37 @@ def test_every_swarm_size_constructs_and_steps_with_defaults(n):
     assert env.step_count == 3
 
 
+def test_a_start_separation_of_one_diameter_is_refused():
+    """At exactly a diameter (or within the contact test's slack of it) the fallback grid
+    placed robots touching: every one collided on the first step, even standing still."""
+    for sep in (1.0, 1.0 + 1e-10):
+        with pytest.raises(ConfigError, match=re.escape(
+                f"CourseConfig.start_min_separation={sep} must exceed a robot diameter (1.0)")):
+            swarm_env.parallel_env(n_robots=25, start_min_separation=sep)
+
+
+@pytest.mark.parametrize("sep", [1.0 + 1e-8, 1.0 + 1e-6, 4.0 / 3.0, 4.0 / 3.0 + 1e-10, 2.0])
+def test_a_packed_start_keeps_its_separation_and_touches_nothing(sep):
+    """A swarm at the start square's capacity comes from the fallback grid, whose pitch is at
+    least the separation (its 1e-9 rounding once gave a pitch of 1.0 for 1.0 + 1e-10)."""
+    from swarm_env.config import square_grid_capacity, square_grid_side
+
+    size = 4.0
+    side = square_grid_side(size, sep)
+    assert size / (side - 1) >= sep and size / side < sep
+    n = square_grid_capacity(size, sep)
+    env = swarm_env.parallel_env(n_robots=n, course=[(30.0, 0.0, 0.5)],
+                                 start_min_separation=sep, dynamics="ideal", max_steps=2)
+    for seed in range(3):
+        env.reset(seed=seed)
+        p = env.world.positions
+        gap = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+        np.fill_diagonal(gap, np.inf)
+        assert gap.min() >= sep
+        _, _, terminations, _, _ = env.step({a: np.zeros(2) for a in env.agents})
+        assert not any(terminations.values())
+
+
 def test_parallel_api_on_a_large_swarm():
     parallel_api_test(swarm_env.parallel_env(n_robots=100, max_steps=30), num_cycles=40)
 
