@@ -38,6 +38,8 @@ DYNAMICS_MODES: tuple[str, ...] = ("physics", "ideal")
 
 MAX_SUBSTEPS = 100_000  # physics sub-steps per controller step (dt / physics_dt)
 _MAX_GROWTH_EXPONENT = 700.0  # e^700 is finite in float64 (the largest is e^709.78)
+# strides a moving source may travel per step (SwarmConfig._check_source_stride)
+_MAX_SOURCE_STRIDE = 1000
 
 
 class ConfigError(ValueError):
@@ -603,6 +605,7 @@ class SwarmConfig:
                 "and noisy readings fall below 0 (an aged one would grow ever more attractive); "
                 "use one of the two")
 
+        self._check_source_stride()
         if not isinstance(self.scenario, str) or not self.scenario:
             raise ConfigError(
                 f"SwarmConfig.scenario must be a scenario name, got {self.scenario!r}")
@@ -619,6 +622,29 @@ class SwarmConfig:
                 "dynamics='ideal' is the kinematic model"
             )
         self._check_robot_model()
+
+    def _check_source_stride(self) -> None:
+        """A moving source may travel at most :data:`_MAX_SOURCE_STRIDE` strides per step: the
+        walls' width for ``"linear"``, its radius for ``"circle"`` and ``"waypoints"`` (a leg
+        is about a radius long). Beyond that the field is noise at the step rate, and a
+        waypoint source whose legs are ~0 long never reaches the step's time (a hang), a
+        circle's angle or a drift's travel overflow."""
+        src = self.source
+        if src.motion == "static" or float(src.speed) == 0.0:
+            return
+        travel = float(src.speed) * float(self.episode.dt)
+        if src.motion == "linear":
+            stride = float(self.course.x_max) - float(self.course.x_min)
+            what, fix = f"the walls' width ({stride:g} m)", "lower the speed"
+        else:
+            stride = float(src.radius)
+            what = f"SourceConfig.radius={src.radius!r} m"
+            fix = "lower the speed or raise the radius"
+        if not travel <= _MAX_SOURCE_STRIDE * stride:
+            raise ConfigError(
+                f"SourceConfig.speed={src.speed!r} with EpisodeConfig.dt={self.episode.dt!r}: "
+                f"a {src.motion!r} source would travel {travel:.3g} m per step, more than "
+                f"{_MAX_SOURCE_STRIDE} times {what}; {fix}")
 
     def _check_robot_model(self) -> None:
         """The robot model's fields: one of :data:`MODEL_FIELDS` set away from its default for

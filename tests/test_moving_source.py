@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -229,3 +230,25 @@ def test_the_study_writes_its_table_figure_and_csv(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     static0 = next(r for r in rows if r["memory"] == "static" and r["source_speed"] == 0.0)
     assert static0["final_distance_median"] > 5.0  # 25 steps: far from the source
+
+
+@pytest.mark.parametrize(("motion", "extra", "shown"), [
+    ("waypoints", {"source_speed": 1.0, "source_radius": 1e-12}, "SourceConfig.radius=1e-12 m"),
+    ("waypoints", {"source_speed": 1e308}, "SourceConfig.radius=5.0 m"),
+    ("circle", {"source_speed": 1.0, "source_radius": 1e-320}, "SourceConfig.radius=1e-320 m"),
+    ("linear", {"source_speed": 1e308}, "the walls' width (72 m); lower the speed"),
+])
+def test_a_source_too_fast_for_its_stride_is_refused(motion, extra, shown):
+    """Legs of ~0 m made the waypoint draw loop never reach the step's time (a step that
+    never returned); a circle's angle and a drift's travel overflowed (a math error, NaN)."""
+    with pytest.raises(ConfigError, match=re.escape(shown)):
+        swarm_env.parallel_env(scenario="moving_source", source_motion=motion, **extra)
+
+
+def test_a_source_at_its_largest_stride_steps():
+    env = swarm_env.parallel_env(scenario="moving_source", source_motion="waypoints",
+                                 source_speed=1.0, source_radius=1e-3, max_steps=3)
+    env.reset(seed=0)
+    while env.agents:
+        obs = env.step({a: np.zeros(2) for a in env.agents})[0]
+    assert all(np.isfinite(o).all() for o in obs.values())
