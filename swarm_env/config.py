@@ -67,9 +67,12 @@ def _non_negative(owner: str, name: str, value: Any) -> None:
         raise ConfigError(f"{owner}.{name} must be >= 0, got {value!r}")
 
 
-def _integer(owner: str, name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+def _integer(owner: str, name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int (a NumPy integer too; no bool), or a ConfigError naming it."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral) \
+            or value < minimum:
         raise ConfigError(f"{owner}.{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def _pair(owner: str, name: str, value: Any) -> None:
@@ -177,7 +180,8 @@ class SensorConfig:
         if not isinstance(self.robot_ranges, bool):
             raise ConfigError(f"SensorConfig.robot_ranges must be True or False, "
                               f"got {self.robot_ranges!r}")
-        _integer("SensorConfig", "n_sectors", self.n_sectors, 1)
+        object.__setattr__(self, "n_sectors", _integer("SensorConfig", "n_sectors",
+                                                       self.n_sectors, 1))
         for name in ("range_noise", "sector_dropout", "position_noise", "cost_noise"):
             _non_negative("SensorConfig", name, getattr(self, name))
         if self.sector_dropout > 1.0:
@@ -232,7 +236,7 @@ class CourseConfig:
 
     def __post_init__(self) -> None:
         own = "CourseConfig"
-        _integer(own, "seed", self.seed, 0)
+        object.__setattr__(self, "seed", _integer(own, "seed", self.seed, 0))
         _pair(own, "source", self.source)
         _pair(own, "start_center", self.start_center)
         for name in ("x_min", "x_max"):
@@ -252,7 +256,8 @@ class CourseConfig:
                 raise ConfigError(f"{own}.{name} must be a sequence of numbers, got {value!r}")
         object.__setattr__(self, "layer_x", tuple(_finite(own, "layer_x", x)
                                                   for x in self.layer_x))
-        object.__setattr__(self, "layer_counts", tuple(self.layer_counts))
+        object.__setattr__(self, "layer_counts", tuple(_integer(own, "layer_counts", n, 0)
+                                                       for n in self.layer_counts))
         if len(self.layer_x) != len(self.layer_counts):
             raise ConfigError(
                 f"{own}.layer_counts must have one entry per layer_x ({len(self.layer_x)}), "
@@ -302,7 +307,8 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         _positive("EpisodeConfig", "dt", self.dt)
         _positive("EpisodeConfig", "physics_dt", self.physics_dt)
-        _integer("EpisodeConfig", "max_steps", self.max_steps, 1)
+        object.__setattr__(self, "max_steps", _integer("EpisodeConfig", "max_steps",
+                                                       self.max_steps, 1))
         if self.dynamics not in DYNAMICS_MODES:
             raise ConfigError(
                 f"EpisodeConfig.dynamics must be one of {DYNAMICS_MODES}, got {self.dynamics!r}"
@@ -382,7 +388,7 @@ class MemoryConfig:
                               "the static memory never ages")
         if self.comm_range is not None:
             _non_negative(own, "comm_range", self.comm_range)
-        _integer(own, "comm_delay", self.comm_delay, 0)
+        object.__setattr__(self, "comm_delay", _integer(own, "comm_delay", self.comm_delay, 0))
 
 
 # --- the source's motion (SPEC section 10.2) and arrival (10.6) -------------------------------
@@ -549,7 +555,8 @@ class SwarmConfig:
     gap: GapConfig = field(default_factory=GapConfig)
 
     def __post_init__(self) -> None:
-        _integer("SwarmConfig", "n_robots", self.n_robots, 1)
+        object.__setattr__(self, "n_robots", _integer("SwarmConfig", "n_robots", self.n_robots,
+                                                      1))
         for name, kind in (
             ("robot", RobotConfig),
             ("sensor", SensorConfig),

@@ -363,3 +363,22 @@ def test_the_values_that_build_no_layer_fit_other_walls():
     low = swarm_env.parallel_env(scenario="gap_course", half_height=6.0, layer_counts=(0,) * 9,
                                  gap_widths=(1.2,))
     assert low.course.half_height == 6.0
+
+
+def test_numpy_integers_are_integers_and_floats_and_bools_are_not():
+    """A count given as a NumPy integer (an array's element, a sweep's value) is taken as the
+    int it is, and the config stays JSON-serializable; bools and floats are refused."""
+    env = swarm_env.parallel_env(n_robots=np.int64(6), max_steps=np.int32(5),
+                                 n_sectors=np.int64(6), course_seed=np.uint8(3),
+                                 layer_counts=np.array(SwarmConfig().course.layer_counts),
+                                 comm_delay=np.int16(1))
+    config = env.config
+    values = (config.n_robots, config.episode.max_steps, config.sensor.n_sectors,
+              config.course.seed, config.memory.comm_delay, *config.course.layer_counts)
+    assert all(type(v) is int for v in values)
+    assert config == SwarmConfig().with_overrides(max_steps=5, course_seed=3, comm_delay=1)
+    json.dumps(config.to_dict())
+    for bad in (True, np.bool_(True), 6.0, np.float64(6.0)):
+        with pytest.raises(ConfigError, match=re.escape(
+                f"SwarmConfig.n_robots must be an integer >= 1, got {bad!r}")):
+            swarm_env.parallel_env(n_robots=bad)
