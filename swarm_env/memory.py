@@ -13,7 +13,9 @@ option              behaviour (:class:`~swarm_env.config.MemoryConfig`)
                     measured only at a robot's own position (Problem 3). ``"decay"``: before
                     each step's measurements every stored personal-best cost is multiplied by
                     e^(λΔt) (λ = ``memory_decay``), so an old best loses to a fresh
-                    measurement after a while; λ = 0 is the static memory exactly
+                    measurement after a while; λ = 0 is the static memory exactly. An aged
+                    cost stops at :data:`AGED_COST_CAP` (1e30), far above any reading and
+                    finite in the float32 observation (a disabled robot's best ages forever)
 ``comm_range``      ``None`` (default, the paper): y_g is the best personal best of the whole
                     swarm, disabled robots included, the same for every robot; ties go to the
                     lowest robot index. r_c ≥ 0: robot i's y_g is the best personal best among
@@ -116,8 +118,9 @@ class SwarmMemory:
                locations: np.ndarray | None = None) -> None:
         """Age the stored costs (``"decay"``), record the new measurements of the operational
         robots (eq. 4), then each robot's y_g (eq. 5, within range and delay)."""
-        if self._decay:
-            self.personal_best_cost *= self._growth
+        if self._decay:  # (age(), row by row)
+            np.minimum(self.personal_best_cost * self._growth, AGED_COST_CAP,
+                       out=self.personal_best_cost)
         if _update_kernel is not None:  # the same updates, compiled
             i = _update_kernel(positions, costs, operational, self.personal_best,
                                self.personal_best_cost)
@@ -173,6 +176,18 @@ class SwarmMemory:
                 self._received_cost)
 
 
+# An aged cost stops growing here: far above any cost a reading gives, it has lost to every
+# fresh one long before, and it stays finite in the float32 observation (e^(λΔt) per step would
+# reach inf there after ~88/(λΔt) steps, in float64 after ~709/(λΔt)).
+AGED_COST_CAP = 1e30
+
+
+def age(cost, growth):  # noqa: ANN001, ANN201
+    """A stored cost aged by ``growth`` (e^(λΔt) a step, e^(λkΔt) for a best sent k steps
+    ago), at most :data:`AGED_COST_CAP` (the same numbers below it)."""
+    return min(cost * growth, AGED_COST_CAP)
+
+
 def heard_best(own_best: np.ndarray, own_cost: np.ndarray, best: np.ndarray,
                cost: np.ndarray, where: np.ndarray, comm_range: float | None,
                delayed_growth: float) -> tuple[np.ndarray, np.ndarray]:
@@ -187,7 +202,7 @@ def heard_best(own_best: np.ndarray, own_cost: np.ndarray, best: np.ndarray,
     if comm_range is not None:
         d = where[:, None, :] - where[None, :, :]
         heard = np.hypot(d[..., 0], d[..., 1]) <= comm_range
-    table = np.where(heard, (cost * delayed_growth)[None, :], np.inf)
+    table = np.where(heard, np.minimum(cost * delayed_growth, AGED_COST_CAP)[None, :], np.inf)
     index = np.arange(n)
     table[index, index] = own_cost  # a robot knows its own best now
     g = np.argmin(table, axis=1)
@@ -213,3 +228,4 @@ def _update(positions, costs, operational, best, best_cost):  # noqa: ANN001, AN
 
 
 _update_kernel = _jit.jit(_update)
+age_kernel = _jit.jit(age, inline=True)

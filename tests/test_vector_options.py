@@ -251,3 +251,29 @@ def test_batched_evaluation_with_options_equals_rollout(case: str) -> None:
         warnings.simplefilter("error", BatchedFallbackWarning)  # on the compiled step
         batched = run_case(case, [5, 6], cfg)
     assert batched == [rollout(env, policy, s) for s in (5, 6)]
+
+
+def test_an_aged_cost_stops_at_its_cap_in_every_path() -> None:
+    """memory_decay=30 ages a disabled robot's best by e^30 per step: within 3 steps it
+    reaches AGED_COST_CAP and stays there (it reached inf in the float32 observation within 3
+    steps and in float64 within 24), the same in the single env, the batched env and its
+    NumPy path."""
+    from swarm_env.memory import AGED_COST_CAP
+
+    kw = {"memory": "decay", "memory_decay": 30.0, "comm_range": 4.0, "comm_delay": 2,
+          "dynamics": "ideal", "max_steps": 60}
+    _check_identity(kw, 2, 5, steps=60)
+    env = swarm_env.parallel_env(**kw)
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    capped = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow on the way
+        while env.agents:
+            env.step({a: rng.uniform(-3.0, 3.0, 2) for a in env.agents})
+            state = env.state()
+            assert np.isfinite(state).all()
+            capped += int(np.count_nonzero(env.memory.personal_best_cost == AGED_COST_CAP))
+    assert capped > 0
+    args = [(json.dumps(kw), 2, 5, 60)]
+    assert _plain_fingerprints(args, timeout=600) == [_fingerprint(*a) for a in args]

@@ -44,6 +44,8 @@ import numpy as np
 from swarm_env import _jit, contacts
 from swarm_env.memory import _update as _memory_update
 from swarm_env.memory import _update_kernel as _memory_update_kernel
+from swarm_env.memory import age as _age
+from swarm_env.memory import age_kernel as _age_kernel
 from swarm_env.robots.holonomic import _controller, _controller_kernel
 from swarm_env.sensors.sectors import (
     _robot_sectors,
@@ -308,7 +310,7 @@ def share_local(t, delay, has_range, comm_range, delayed_growth, where, best, be
                 if not has_range or math.hypot(
                         history_where[old, i, 0] - history_where[old, j, 0],
                         history_where[old, i, 1] - history_where[old, j, 1]) <= comm_range:
-                    v = history_cost[old, j] * delayed_growth
+                    v = _age(history_cost[old, j], delayed_growth)
             if j == 0 or v < value:
                 g = j
                 value = v
@@ -407,7 +409,7 @@ def measure(stepping, first, step_count, dt, positions, active, collided, source
                 personal_best_cost[b, i] = np.inf
         elif decay:
             for i in range(n):
-                personal_best_cost[b, i] *= growth
+                personal_best_cost[b, i] = _age(personal_best_cost[b, i], growth)
         g = _memory_update(odometry[b], measured_cost[b], active[b], personal_best[b],
                            personal_best_cost[b])
         if pinned:
@@ -481,9 +483,10 @@ if _jit.AVAILABLE:
                                        candidate_pairs=candidate_pairs_kernel,
                                        _resolve=contacts.resolve_kernel)
     clip_kernel = _jit.jit(clip, inline=True)
-    share_local_kernel = _jit.jit(share_local)
+    share_local_kernel = _jit.compile_with(share_local, _age=_age_kernel)
     corrupt_kernel = _jit.compile_with(corrupt, clip=clip_kernel)
     measure_kernel = _jit.compile_with(measure, _memory_update=_memory_update_kernel,
+                                       _age=_age_kernel,
                                        _sense_dense=_sense_kernel,
                                        _robot_sectors=_robot_sectors_kernel,
                                        pairwise_sum=pairwise_sum_kernel,
