@@ -49,6 +49,13 @@ beta = 0.9, so omega = 0.1 and c_hat = 1.7183; rho = c3/(c1 + c2) = 1 for the RP
 ``from_env`` derives them from the env instead: ``desired_speed`` (default 0.9 x the robot's
 max speed), ``beta`` and, for the RPSO variants, ``rho`` go through
 :func:`swarm_env.tuning.rpso_tuning` (the guideline of Section 3.5, eqs. 31-34 and 37).
+That is the guideline's inversion without its robot checks (step 2: U within the robot's
+speed; step 3: A+ = βU/Δt and |A−| = 2A+ within its acceleration): a tuning the robot cannot
+follow (e.g. β = 0.9 at Δt = 0.5 s, |A−| = 9.72 > 5 m/s²) is built and runs as tuned, the
+robot model saturating what it cannot do, as the Δt study's fixed-β rows do on purpose.
+:class:`~swarm_env.wrappers.VelocityBounds` and ``python -m swarm_env.tuning
+--physical-max-speed S --physical-max-accel A`` run the checks (a GuidelineError names the
+failing step).
 """
 
 from __future__ import annotations
