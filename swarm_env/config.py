@@ -263,9 +263,16 @@ class CourseConfig:
                 f"{own}.layer_counts must have one entry per layer_x ({len(self.layer_x)}), "
                 f"got {self.layer_counts!r}"
             )
-        for x in self.layer_x:
+        for x, count in zip(self.layer_x, self.layer_counts, strict=True):
             if not (self.x_min < x < self.x_max):
                 raise ConfigError(f"{own}.layer_x must lie inside the walls, got {x!r}")
+            if count > 0 and not (
+                    self.x_min < x - self.jitter_x and x + self.jitter_x < self.x_max):
+                raise ConfigError(
+                    f"{own}.layer_x={x!r} with jitter_x={self.jitter_x!r}: the layer's "
+                    f"obstacles may be placed at x in [{x - self.jitter_x:g}, "
+                    f"{x + self.jitter_x:g}], not inside the walls (x_min={self.x_min!r}, "
+                    f"x_max={self.x_max!r})")
         height = 2.0 * self.half_height
         for n in self.layer_counts:
             _integer(own, "layer_counts", n, 0)

@@ -513,8 +513,11 @@ def brake_factor(max_speed: float, max_dv: float, h: float, substeps: int) -> fl
             rest = _brake(max(speed - substeps * max_dv, 0.0), max_dv, h)
             rho = max(rho, rest / full)
     if rho >= 0.5:
-        raise ValueError(f"braking leaves {rho:.2f} of its length after a step (≥ 1/2): the "
-                         "safe bound needs a stronger brake or a longer Δt")
+        raise ValueError(
+            f"braking from RobotConfig.max_speed={max_speed!r} m/s at RobotConfig.max_accel="
+            f"{max_dv / h:.6g} m/s² leaves {rho:.2f} of its length after one step of "
+            f"EpisodeConfig.dt={substeps * h:.6g} s (≥ 1/2): the safe bound needs a stronger "
+            "brake (max_accel), a longer dt or a lower max_speed")
     return 2.0 * (1.0 - rho) / (1.0 - 2.0 * rho)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -118,6 +119,13 @@ def test_gap_wall_rejects_openings_that_do_not_fit():
         swarm_env.parallel_env(scenario="gap_course", gap_widths=(2.0,) * 12)
     with pytest.raises(ConfigError, match="wall_x"):
         swarm_env.parallel_env(scenario="gap_course", gap_wall_x=70.0)
+    # too close to the start square by less than a robot radius: named as wall_x (it was the
+    # start check's "obstacle [2.6, ...] reaches into the start square")
+    with pytest.raises(ConfigError, match=re.escape(
+            "GapConfig.wall_x=2.6 must lie between the start square and the source: x in [3, "
+            "60)")):
+        swarm_env.parallel_env(scenario="gap_course", gap_wall_x=2.6)
+    swarm_env.parallel_env(scenario="gap_course", gap_wall_x=3.0)  # its lower end
     with pytest.raises(ConfigError, match="widths"):
         swarm_env.parallel_env(scenario="gap_course", gap_widths=(1.0, -1.0))
     circles, centres = gap_wall(10.0, 5.0, 0.5, (1.2, 1.5))
@@ -168,3 +176,13 @@ def test_evaluate_runs_every_case_on_the_scenario(name, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["cases"]) == set(TABLE1_CASES)
     assert summary["config"]["env"]["scenario"] == name
+
+
+def test_a_layer_whose_jitter_reaches_past_a_wall_names_layer_x_and_jitter_x():
+    """It was Course's "obstacles centre (66.06, ...) lies outside the walls", naming neither."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "CourseConfig.layer_x=65.9 with jitter_x=0.25: the layer's obstacles may be placed "
+            "at x in [65.65, 66.15], not inside the walls")):
+        swarm_env.parallel_env(layer_x=(65.9,), layer_counts=(5,))
+    swarm_env.parallel_env(layer_x=(65.9,), layer_counts=(5,), jitter_x=0.0)
+    swarm_env.parallel_env(layer_x=(65.9,), layer_counts=(0,))  # no obstacle to place

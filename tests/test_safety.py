@@ -340,6 +340,18 @@ def test_the_shield_behind_a_wrapper_refuses_what_the_env_refuses(action: Any) -
         env.step({"robot_0": action})
 
 
+def test_a_brake_too_weak_for_the_step_is_refused_naming_the_fields() -> None:
+    """ρ ≥ 1/2 (a full brake leaves half its length after a step) has no braking factor; the
+    refusal names the config fields behind it, the shield's and DVC-safe's alike."""
+    message = ("braking from RobotConfig.max_speed=3.0 m/s at RobotConfig.max_accel=2 m/s² "
+               "leaves 0.75 of its length after one step of EpisodeConfig.dt=0.2 s (≥ 1/2)")
+    env = swarm_env.parallel_env(dt=0.2, physics_dt=0.05, max_accel=2.0)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        SafetyShield(env)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        make_policy("adapted_rpso_dvc_safe", env)
+
+
 # --- safe DVC -------------------------------------------------------------------------------
 @pytest.mark.parametrize("mode", MODES)
 def test_dvc_safe_loses_no_robot_where_dvc_does(mode: str) -> None:

@@ -93,10 +93,14 @@ class GapCourse(ObstacleCourse):
         shift = (c.start_size - base.start_size) / 2.0  # as the grown course's layers move
         g = self.config.gap
         wall_x = g.wall_x + shift
-        if not (c.start_center[0] + c.start_size / 2.0 + c.obstacle_radius < wall_x
-                < c.source[0]):
-            raise ConfigError(f"GapConfig.wall_x={g.wall_x} must lie between the start square "
-                              f"and the source (x = {c.source[0] - shift})")
+        # the wall's circles clear of the start square by a robot radius (the start check)
+        low = c.start_center[0] + c.start_size / 2.0 + c.obstacle_radius + \
+            self.config.robot.radius
+        if not (low <= wall_x < c.source[0]):
+            raise ConfigError(
+                f"GapConfig.wall_x={g.wall_x} must lie between the start square and the source: "
+                f"x in [{low - shift:g}, {c.source[0] - shift:g}), the lower end leaving the "
+                "wall's circles a robot radius clear of the start square")
         circles, self.openings = gap_wall(wall_x, c.half_height, c.obstacle_radius, g.widths,
                                           c.source[1])
         return Course.from_circles(circles, base=c, layer_x=(wall_x,))
