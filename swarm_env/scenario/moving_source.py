@@ -26,7 +26,9 @@ Source motion                 ``source_motion`` at ``source_speed`` m/s (SourceC
                               ``source_radius`` around the start point (clipped 1 m inside the
                               walls), drawn from the stream ``"source_waypoints"``
                               (:func:`swarm_env.streams.source_generator` of the reset seed;
-                              without a new seed it continues)
+                              without a new seed it continues). At most 1000 strides a step:
+                              ``source_speed``·Δt ≤ 1000 ``source_radius`` (the walls' width
+                              for ``"linear"``), else a ConfigError
 Termination, truncation       as ``obstacle_course`` (a collision; ``max_steps``)
 Infos ``swarm``               the swarm metrics plus ``source_x``, ``source_y``,
                               ``source_distance`` (mean over the operational robots),
