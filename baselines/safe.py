@@ -81,6 +81,7 @@ import numpy as np
 
 from baselines.policies import AdaptedRPSODVC, _desired_speed, _env_info
 from swarm_env import _jit
+from swarm_env.robots.base import tame_command, tame_command_kernel
 from swarm_env.wrappers import (
     DEFAULT_MARGIN,
     MIN_ROOM,
@@ -189,6 +190,7 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
                             order, work)
         info[i, 0] = lam
         info[i, 1] = f
+        x, y = tame_command(x, y)  # the env's saturation (robots.base.saturate)
         sat = min(1.0, max_speed / max(np.hypot(x, y), 1e-300))  # C hypot, as compiled
         out[i, 0] = x * sat * lam
         out[i, 1] = y * sat * lam
@@ -196,6 +198,7 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
 
 # compiled with the rule's compiled copy; the plain function above calls the plain rule
 _safe_dvc_kernel = _jit.compile_with(_safe_dvc, plan_scale=plan_scale_kernel,
+                                     tame_command=tame_command_kernel,
                                      _reading_bound=_jit.jit(_reading_bound, inline=True))
 
 

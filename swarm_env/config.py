@@ -514,7 +514,7 @@ def square_grid_side(size: float, separation: float) -> int:
     """Points per side of the densest square grid over a square of side ``size`` whose pitch
     size/(side − 1) is at least ``separation`` (> 0): the start sampling's fallback grid."""
     per_side = math.floor(size / separation + 1e-9) + 1  # 1e-9: a pitch exactly fits
-    while per_side > 2 and size / (per_side - 1) < separation:  # ... unless it overshot
+    while per_side > 1 and size / (per_side - 1) < separation:  # ... unless it overshot
         per_side -= 1
     return per_side
 
@@ -654,6 +654,13 @@ class SwarmConfig:
             stride = float(src.radius)
             what = f"SourceConfig.radius={src.radius!r} m"
             fix = "lower the speed or raise the radius"
+            sx, sy = self.course.source
+            floor = 1e-9 * (1.0 + abs(float(sx)) + abs(float(sy)))
+            if not stride > floor:  # waypoints that round to the start point: legs of 0 m
+                raise ConfigError(
+                    f"SourceConfig.radius={src.radius!r} m must exceed {floor:.3g} m (1e-9 of "
+                    f"the source's coordinates {self.course.source}) for a {src.motion!r} "
+                    "source: below it the waypoints and the circle round to the start point")
         if not travel <= _MAX_SOURCE_STRIDE * stride:
             raise ConfigError(
                 f"SourceConfig.speed={src.speed!r} with EpisodeConfig.dt={self.episode.dt!r}: "

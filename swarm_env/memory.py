@@ -118,9 +118,10 @@ class SwarmMemory:
                locations: np.ndarray | None = None) -> None:
         """Age the stored costs (``"decay"``), record the new measurements of the operational
         robots (eq. 4), then each robot's y_g (eq. 5, within range and delay)."""
-        if self._decay:  # (age(), row by row)
-            np.minimum(self.personal_best_cost * self._growth, AGED_COST_CAP,
-                       out=self.personal_best_cost)
+        if self._decay:  # (age(), row by row; a capped cost times e^(λΔt) may be inf first)
+            with np.errstate(over="ignore"):
+                np.minimum(self.personal_best_cost * self._growth, AGED_COST_CAP,
+                           out=self.personal_best_cost)
         if _update_kernel is not None:  # the same updates, compiled
             i = _update_kernel(positions, costs, operational, self.personal_best,
                                self.personal_best_cost)
@@ -202,7 +203,9 @@ def heard_best(own_best: np.ndarray, own_cost: np.ndarray, best: np.ndarray,
     if comm_range is not None:
         d = where[:, None, :] - where[None, :, :]
         heard = np.hypot(d[..., 0], d[..., 1]) <= comm_range
-    table = np.where(heard, np.minimum(cost * delayed_growth, AGED_COST_CAP)[None, :], np.inf)
+    with np.errstate(over="ignore"):  # (a capped cost times the growth may be inf first)
+        aged = np.minimum(cost * delayed_growth, AGED_COST_CAP)
+    table = np.where(heard, aged[None, :], np.inf)
     index = np.arange(n)
     table[index, index] = own_cost  # a robot knows its own best now
     g = np.argmin(table, axis=1)

@@ -237,6 +237,8 @@ def test_the_study_writes_its_table_figure_and_csv(tmp_path):
     ("waypoints", {"source_speed": 1e308}, "SourceConfig.radius=5.0 m"),
     ("circle", {"source_speed": 1.0, "source_radius": 1e-320}, "SourceConfig.radius=1e-320 m"),
     ("linear", {"source_speed": 1e308}, "the walls' width (72 m); lower the speed"),
+    ("waypoints", {"source_speed": 1e-13, "source_radius": 1e-16, "source": (60.0, 3.0)},
+     "SourceConfig.radius=1e-16 m must exceed 6.4e-08 m (1e-9 of the source's coordinates"),
 ])
 def test_a_source_too_fast_for_its_stride_is_refused(motion, extra, shown):
     """Legs of ~0 m made the waypoint draw loop never reach the step's time (a step that

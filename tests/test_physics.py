@@ -304,6 +304,10 @@ def test_compiled_saturate_matches_numpy():
         assert np.array_equal(saturate(commands, speed), _saturate_numpy(commands, speed))
     huge = np.array([[1.5e308, 1.5e308], [-1.7e308, 1e308], [1e301, 0.0], [0.0, -1e305]])
     assert np.array_equal(saturate(huge, 3.0), _saturate_numpy(huge, 3.0))
+    infinite = np.array([[np.inf, 1.0], [1e301, -np.inf]])  # (the envs refuse these)
+    with np.errstate(invalid="ignore"):
+        assert np.array_equal(saturate(infinite, 3.0), _saturate_numpy(infinite, 3.0),
+                              equal_nan=True)
 
 
 @pytest.mark.parametrize("dynamics", MODES)

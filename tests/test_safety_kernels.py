@@ -18,6 +18,7 @@ from swarm_env import ConfigError, wrappers
 from swarm_env.config import SwarmConfig
 from swarm_env.policy import act, rollout
 from swarm_env.robots import HolonomicModel, IdealModel, MotionBound, holonomic
+from swarm_env.robots.base import saturate
 from swarm_env.sensors import SectorRangeSensor, sectors
 from swarm_env.wrappers import (
     STATIC_FACTOR,
@@ -346,6 +347,13 @@ def test_compiled_safe_dvc_matches_plain_python(robots: bool) -> None:
             outs.append(res)
         for a, b in zip(*outs, strict=True):
             assert np.array_equal(a, b)
+        # a command too large for hypot is sent as the env saturates it: λ·saturate(w)
+        huge = np.where(commands >= 0.0, 1.5e308, -1.5e308)
+        for kernel in (safe._safe_dvc_kernel, safe._safe_dvc):
+            out, info = np.empty((len(batch), 2)), np.empty((len(batch), 2))
+            kernel(batch, huge, policy._index, policy._consts, out, info)
+            np.testing.assert_array_equal(out, saturate(huge, 3.0) * info[:, :1])
+            assert (info[:, 0] > 0.0).any()
         obs, *_ = env.step(act(policy, obs, list(env.agents)))
 
 

@@ -56,6 +56,8 @@ def test_a_packed_start_keeps_its_separation_and_touches_nothing(sep):
     size = 4.0
     side = square_grid_side(size, sep)
     assert size / (side - 1) >= sep and size / side < sep
+    assert square_grid_side(4.0, 4.0 + 1e-10) == 1  # (a side of 2 had a pitch of 4.0)
+    assert square_grid_side(4.0, 4.0) == 2
     n = square_grid_capacity(size, sep)
     env = swarm_env.parallel_env(n_robots=n, course=[(30.0, 0.0, 0.5)],
                                  start_min_separation=sep, dynamics="ideal", max_steps=2)

@@ -277,3 +277,24 @@ def test_an_aged_cost_stops_at_its_cap_in_every_path() -> None:
     assert capped > 0
     args = [(json.dumps(kw), 2, 5, 60)]
     assert _plain_fingerprints(args, timeout=600) == [_fingerprint(*a) for a in args]
+
+
+def test_a_capped_cost_aged_again_warns_of_no_overflow() -> None:
+    """At decay·dt near its limit (700) a capped cost times e^(λΔt) is inf before the cap
+    takes it back: the NumPy paths say nothing of it (as the kernels)."""
+    from swarm_env.config import MemoryConfig
+    from swarm_env.memory import AGED_COST_CAP, SwarmMemory
+
+    memory = SwarmMemory(3, config=MemoryConfig(mode="decay", decay=690.0), dt=1.0)
+    p, c = np.zeros((3, 2)), np.ones(3)
+    memory.reset(p, c)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(3):
+            memory.update(p, c, np.array([True, False, True]))
+    assert memory.personal_best_cost.tolist() == [1.0, AGED_COST_CAP, 1.0]
+    kw = {"memory": "decay", "memory_decay": 690.0, "comm_delay": 0, "dynamics": "ideal",
+          "max_steps": 12}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _check_identity(kw, 2, 5, steps=12)

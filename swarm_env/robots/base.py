@@ -244,8 +244,10 @@ def tame_command(x, y):  # noqa: ANN001, ANN201
     |(x, y)| could overflow); else the same direction with its larger component at
     TAME_COMMAND. Every saturation of a command (the env's, the safety shield's) goes through
     it, so a finite command of any size drives at max speed along its direction, and every
-    command up to 1e300 is left as it is, bit for bit."""
+    command up to 1e300 (and any non-finite one, which the envs refuse) is left as it is."""
     if not (abs(x) > TAME_COMMAND or abs(y) > TAME_COMMAND):  # (NaN passes as it is)
+        return x, y
+    if not (math.isfinite(x) and math.isfinite(y)):  # inf passes as it is too
         return x, y
     m = max(abs(x), abs(y))
     return x / m * TAME_COMMAND, y / m * TAME_COMMAND

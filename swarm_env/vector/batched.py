@@ -790,7 +790,8 @@ def _measure_numpy(backend: _FastBackend, stepping: np.ndarray, first: np.ndarra
     pb, pbc = bk.personal_best[rows], bk.personal_best_cost[rows]
     new = first[rows]
     if bk.decay:
-        pbc[~new] = np.minimum(pbc[~new] * bk.growth, AGED_COST_CAP)  # (memory.age)
+        with np.errstate(over="ignore"):  # (memory.age; a capped cost times growth: inf)
+            pbc[~new] = np.minimum(pbc[~new] * bk.growth, AGED_COST_CAP)
     pbc[new] = np.inf
     better = (bk.active[rows] | new[:, None]) & (measured < pbc)
     pb[better] = p[better]
