@@ -680,6 +680,12 @@ class SwarmConfig:
         if issubclass(_REGISTRY[self.robot_model], MecanumModel) and robot.damping * h >= 1.0:
             raise ConfigError(f"RobotConfig.damping={robot.damping} times physics_dt={h} must "
                               "be < 1 (the resistance may not reverse v)")
+        if self.robot_model == "diff_drive" and not robot.max_turn_accel * h * h >= 1e-12:
+            # the turn law counts its braking decrements, ~√(π/(α_max·h²)) of them: an int
+            raise ConfigError(
+                f"RobotConfig.max_turn_accel={robot.max_turn_accel!r} rad/s² with physics_dt="
+                f"{h!r} s: max_turn_accel·physics_dt² must be >= 1e-12 (the diff-drive turn "
+                "law brakes in steps of it; millions of them at most)")
 
     def _check_scenario_fields(self) -> None:
         """ConfigError for a field of :data:`SCENARIO_PARTS` set away from its default that

@@ -546,3 +546,18 @@ def test_mecanum_tuning_fits_the_box_of_commands_inside_the_wheel_diamond():
     holonomic = from_guideline(2.7, 0.9, 1.0)
     assert 2.0 * holonomic.U_j > 3.0
     assert mecanum_speed_bound(math.pi / 4, 3.0) < holonomic.U
+
+
+def test_a_turn_acceleration_too_small_for_the_turn_law_is_refused():
+    """α_max·h² below ~4e-38 made the compiled turn law's braking count overflow an int64
+    (a step that never returned); the bound 1e-12 keeps it to millions at most."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "RobotConfig.max_turn_accel=1e-37 rad/s² with physics_dt=0.1 s: "
+            "max_turn_accel·physics_dt² must be >= 1e-12")):
+        swarm_env.parallel_env(config=SwarmConfig(robot=RobotConfig(model="diff_drive",
+                                                                    max_turn_accel=1e-37)))
+    env = swarm_env.parallel_env(config=SwarmConfig(
+        robot=RobotConfig(model="diff_drive", max_turn_accel=1e-10)), max_steps=2)
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: np.array([0.0, 3.0]) for a in env.agents})

@@ -147,3 +147,47 @@ def test_compiled_kernel_matches_the_numpy_pass_bit_for_bit():
     p = np.array([[0.0, 0.0]])
     a, b = edge._sense_kernel(p), edge._sense_dense(p)
     assert np.array_equal(a.body, b.body) and np.array_equal(a.distance, b.distance)
+
+
+@pytest.mark.skipif(not __import__("swarm_env._jit")._jit.AVAILABLE,
+                    reason="numba not installed")
+def test_directions_an_ulp_from_a_sector_edge_are_filed_as_the_compiled_scan_files_them():
+    """NumPy's SIMD arctan2 differs from the C library's atan2 (the compiled scan's) by an ulp
+    in ~7 % of inputs: a direction that close to a (1e-9-shifted) sector edge was filed in the
+    next sector by the NumPy passes. Directions placed at the edge, ulp by ulp."""
+    from swarm_env.sensors.sectors import _sector_index
+
+    for n_sectors in (4, 6, 7):
+        for k in range(n_sectors):
+            edge = (k - 1e-9) * 2.0 * math.pi / n_sectors
+            angles = edge + np.arange(-40, 41) * 2e-16 * max(1.0, abs(edge))
+            dx, dy = np.cos(angles) * 2.5, np.sin(angles) * 2.5
+            expected = [int(math.atan2(y, x) % (2.0 * math.pi) * (n_sectors / (2.0 * math.pi))
+                            + 1e-9) % n_sectors for x, y in zip(dx.tolist(), dy.tolist(),
+                                                                strict=True)]
+            assert _sector_index(dy, dx, n_sectors).tolist() == expected
+    # a robot the audit found filed apart (numba: sector 4, NumPy: sector 3)
+    positions = np.array([[0.0, 0.0], [1.0000000018137998, 1.7320508065216795],
+                          [-2.5, -2.5], [-2.5, 2.5], [2.5, -2.5], [0.0, -2.5]])
+    s = sensor([])
+    a, b, c = s._sense_kernel(positions), s._sense_dense(positions), s._sense_sparse(positions)
+    for field in ("distance", "direction", "present", "body"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+        assert np.array_equal(getattr(a, field), getattr(c, field)), field
+
+
+@pytest.mark.skipif(not __import__("swarm_env._jit")._jit.AVAILABLE,
+                    reason="numba not installed")
+def test_a_pair_exactly_at_range_is_seen_by_the_sparse_pass_of_a_large_swarm():
+    """Beyond 48 robots the sparse NumPy pass takes robot pairs from a grid: its cells were
+    exactly range + 2r wide, so a pair at exactly range could fall two cells apart and be
+    dropped; the compiled scan's cells are a hair wider."""
+    m, a, b = -7.302132862361297, -3.8021328623612978, -0.30213286236129777  # b − a = 3 + 2r
+    positions = np.column_stack([np.full(49, m + 1.0), 20.0 + 10.0 * np.arange(49)])
+    positions[0], positions[1], positions[2] = [m, 0.0], [a, 0.0], [b, 0.0]
+    s = Sensor(np.zeros((0, 3)), np.array([[-1e3, -1e3, 1e3, -1e3]]), 0.25, 3.0, 6,
+               bounds=(-1e3, 1e3, -1e3, 1e3))
+    kernel, sparse = s._sense_kernel(positions), s._sense_sparse(positions)
+    for field in ("distance", "direction", "present", "body"):
+        assert np.array_equal(getattr(kernel, field), getattr(sparse, field)), field
+    assert sparse.body[1, 0] == 2 and sparse.distance[1, 0] == 3.0

@@ -235,8 +235,9 @@ class SectorScanner:
             i, j = np.divmod(np.arange(n * n), n)
             keep = i != j
             return i[keep], j[keep]
-        reach = self.range + 2.0 * self.radius
-        cell = np.floor((positions - positions.min(axis=0)) / reach).astype(np.intp)
+        # the compiled scan's cell (a hair wider than range + 2r), so a pair exactly at range
+        # lands in neighbouring cells as it does there
+        cell = np.floor((positions - positions.min(axis=0)) / self._robot_cell).astype(np.intp)
         ny = int(cell[:, 1].max()) + 3
         ids = (cell[:, 0] + 1) * ny + (cell[:, 1] + 1)
         order = np.argsort(ids, kind="stable")
@@ -297,8 +298,7 @@ class SectorScanner:
     def _sense_dense(self, positions: np.ndarray) -> SectorReadings:
         n, s = len(positions), self.n_sectors
         offsets, free, bodies = self._offsets_grid(positions)
-        angle = np.arctan2(offsets[..., 1], offsets[..., 0]) % (2.0 * np.pi)
-        sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
+        sector = _sector_index(offsets[..., 1], offsets[..., 0], s)
         key = np.where(free <= self.range, free, np.inf)
         # (N, B, S): each body's distance in its own sector, inf elsewhere; argmin per sector.
         per_sector = np.where(sector[..., None] == np.arange(s), key[..., None], np.inf)
@@ -349,10 +349,9 @@ class SectorScanner:
         free = np.concatenate([free_rob, free_obs, free_wall])
         inside = free <= self.range
         owner, body, offset, free = owner[inside], body[inside], offset[inside], free[inside]
-        angle = np.arctan2(offset[:, 1], offset[:, 0]) % (2.0 * np.pi)
         # A direction within 1e-9 of a sector's first edge belongs to that sector, whatever
         # the rounding of atan2 (so a body at exactly 60° is in sector 1, not 0).
-        sector = (angle * (s / (2.0 * np.pi)) + _EDGE_EPS).astype(np.intp) % s
+        sector = _sector_index(offset[:, 1], offset[:, 0], s)
         slot = owner * s + sector
         order = np.lexsort((body, free, slot))
         slot_sorted = slot[order]
@@ -377,6 +376,23 @@ class SectorScanner:
             present=present.reshape(n, s),
             body=closest.reshape(n, s),
         )
+
+
+def _sector_index(dy: np.ndarray, dx: np.ndarray, n_sectors: int) -> np.ndarray:
+    """The sector of each direction (dx, dy), as the compiled scan (:func:`_offer`) files it:
+    ``int(atan2 % 2π · S/2π + 1e-9) % S``. NumPy's SIMD arctan2 differs from the C library's
+    atan2 (``math.atan2``, what numba compiles) by an ulp in ~7 % of inputs, which moves a
+    direction within an ulp of the (shifted) edge into the next sector: those within 1e-12 of
+    an edge are filed again with ``math.atan2``, so both paths give the same readings."""
+    per_radian = n_sectors / (2.0 * np.pi)
+    scaled = (np.arctan2(dy, dx) % (2.0 * np.pi)) * per_radian + _EDGE_EPS
+    near = np.flatnonzero(np.abs(scaled - np.rint(scaled)) < 1e-12)
+    if len(near):
+        flat, ys, xs = scaled.reshape(-1), dy.reshape(-1), dx.reshape(-1)
+        for q in near.tolist():
+            flat[q] = math.atan2(float(ys[q]), float(xs[q])) % (2.0 * np.pi) * per_radian \
+                + _EDGE_EPS
+    return scaled.astype(np.intp) % n_sectors
 
 
 def _offer(i, dx, dy, sub1, sub2, key, sensor_range, scale, n_sectors, edge_eps, distance,
