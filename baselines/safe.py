@@ -81,7 +81,7 @@ import numpy as np
 
 from baselines.policies import AdaptedRPSODVC, _desired_speed, _env_info
 from swarm_env import _jit
-from swarm_env.robots.base import tame_command, tame_command_kernel
+from swarm_env.robots.base import saturated_command, saturated_command_kernel
 from swarm_env.wrappers import (
     DEFAULT_MARGIN,
     MIN_ROOM,
@@ -151,8 +151,8 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
     constraints (module docstring: with the robot field two per sector, the static one with
     braking factor STATIC_FACTOR and the robot one with the model's brake factor; without it
     one, half the gap, with the brake factor), its λ and flag (``plan_scale``: ``info[i]`` =
-    (λ, flag)) and the command it sends, ``out[i]`` = saturate(w)·λ (the operations of
-    :func:`~swarm_env.robots.saturate` and the NumPy product). ``index``: the layout starts of
+    (λ, flag)) and the command it sends, ``out[i]`` = saturate(w)·λ (the env's saturation,
+    :func:`~swarm_env.robots.base.saturated_command`). ``index``: the layout starts of
     velocity, sector_distance, sector_present, the robot field (−1: none) and S; ``consts``:
     the rule's 7 params, range R, margin m, then the S arcs (5 values each)."""
     i_v, i_s, i_p, i_r, n_sectors = index[0], index[1], index[2], index[3], index[4]
@@ -190,15 +190,14 @@ def _safe_dvc(obs, commands, index, consts, out, info):  # noqa: ANN001, ANN202
                             order, work)
         info[i, 0] = lam
         info[i, 1] = f
-        x, y = tame_command(x, y)  # the env's saturation (robots.base.saturate)
-        sat = min(1.0, max_speed / max(np.hypot(x, y), 1e-300))  # C hypot, as compiled
-        out[i, 0] = x * sat * lam
-        out[i, 1] = y * sat * lam
+        sx, sy, _ = saturated_command(x, y, max_speed)  # the env's saturation
+        out[i, 0] = sx * lam
+        out[i, 1] = sy * lam
 
 
 # compiled with the rule's compiled copy; the plain function above calls the plain rule
 _safe_dvc_kernel = _jit.compile_with(_safe_dvc, plan_scale=plan_scale_kernel,
-                                     tame_command=tame_command_kernel,
+                                     saturated_command=saturated_command_kernel,
                                      _reading_bound=_jit.jit(_reading_bound, inline=True))
 
 

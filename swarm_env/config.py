@@ -275,7 +275,6 @@ class CourseConfig:
                     f"x_max={self.x_max!r})")
         height = 2.0 * self.half_height
         for n in self.layer_counts:
-            _integer(own, "layer_counts", n, 0)
             gap = (height - 2.0 * self.obstacle_radius * n) / (n + 1)
             if gap < self.min_gap:
                 raise ConfigError(

@@ -118,10 +118,8 @@ class SwarmMemory:
                locations: np.ndarray | None = None) -> None:
         """Age the stored costs (``"decay"``), record the new measurements of the operational
         robots (eq. 4), then each robot's y_g (eq. 5, within range and delay)."""
-        if self._decay:  # (age(), row by row; a capped cost times e^(λΔt) may be inf first)
-            with np.errstate(over="ignore"):
-                np.minimum(self.personal_best_cost * self._growth, AGED_COST_CAP,
-                           out=self.personal_best_cost)
+        if self._decay:
+            self.personal_best_cost[:] = age_costs(self.personal_best_cost, self._growth)
         if _update_kernel is not None:  # the same updates, compiled
             i = _update_kernel(positions, costs, operational, self.personal_best,
                                self.personal_best_cost)
@@ -189,6 +187,13 @@ def age(cost, growth):  # noqa: ANN001, ANN201
     return min(cost * growth, AGED_COST_CAP)
 
 
+def age_costs(costs: np.ndarray, growth: float) -> np.ndarray:
+    """:func:`age` of every cost (the NumPy paths'). A capped cost times the growth may be inf
+    before the cap takes it back: no overflow is reported."""
+    with np.errstate(over="ignore"):
+        return np.minimum(costs * growth, AGED_COST_CAP)
+
+
 def heard_best(own_best: np.ndarray, own_cost: np.ndarray, best: np.ndarray,
                cost: np.ndarray, where: np.ndarray, comm_range: float | None,
                delayed_growth: float) -> tuple[np.ndarray, np.ndarray]:
@@ -203,9 +208,7 @@ def heard_best(own_best: np.ndarray, own_cost: np.ndarray, best: np.ndarray,
     if comm_range is not None:
         d = where[:, None, :] - where[None, :, :]
         heard = np.hypot(d[..., 0], d[..., 1]) <= comm_range
-    with np.errstate(over="ignore"):  # (a capped cost times the growth may be inf first)
-        aged = np.minimum(cost * delayed_growth, AGED_COST_CAP)
-    table = np.where(heard, aged[None, :], np.inf)
+    table = np.where(heard, age_costs(cost, delayed_growth)[None, :], np.inf)
     index = np.arange(n)
     table[index, index] = own_cost  # a robot knows its own best now
     g = np.argmin(table, axis=1)

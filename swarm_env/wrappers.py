@@ -22,7 +22,12 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from swarm_env import _jit
 from swarm_env.env import REAL_KINDS, real_array
 from swarm_env.robots import HolonomicModel, RobotModel
-from swarm_env.robots.base import tame_command, tame_command_kernel
+from swarm_env.robots.base import (
+    saturated_command,
+    saturated_command_kernel,
+    tame_command,
+    tame_command_kernel,
+)
 from swarm_env.robots.holonomic import (
     brake_distance,
     brake_distance_kernel,
@@ -970,7 +975,8 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
     braking factor :data:`STATIC_FACTOR`; per other live robot j half the free gap along the
     exact direction with the model's brake_factor, unless no plan can approach that far), its
     λ and flag (:func:`plan_scale`), the command it sends (the saturated command times λ, as
-    :func:`saturate` and the NumPy product compute it; the command as given when λ = 1) and
+    :func:`~swarm_env.robots.base.saturated_command` saturates it for the env; the command as
+    given when λ = 1) and
     the change |w − λ·w| (m/s; 0 when unchanged), written to the row ``out[i]`` = (λ, flag,
     sent x, sent y, change). ``consts``: the rule's params, radius, margin, reach, the S arcs
     (5 values each), packed so one call takes few arguments. Returns how many robots were
@@ -1038,11 +1044,9 @@ def _shield_step(commands, index, pos, vel, dist, consts, out):  # noqa: ANN001,
             out[i, 4] = 0.0
         else:
             flagged += 1
-            x, y = tame_command(x, y)
-            speed = np.hypot(x, y)
-            sat = min(1.0, max_speed / max(speed, 1e-300))
-            out[i, 2] = x * sat * lam
-            out[i, 3] = y * sat * lam
+            sx, sy, speed = saturated_command(x, y, max_speed)
+            out[i, 2] = sx * lam
+            out[i, 3] = sy * lam
             out[i, 4] = (1.0 - lam) * min(speed, max_speed)
     return flagged
 
@@ -1092,7 +1096,7 @@ if _jit.AVAILABLE:  # compiled copies; the plain functions above stay plain (tes
         _pair_root=_pair_root_kernel, _itp_point=_jit.jit(_itp_point, inline=True))
     safe_scale_kernel = _jit.compile_with(_safe_scale, plan_scale=plan_scale_kernel)
     shield_kernel = _jit.compile_with(_shield_step, plan_scale=plan_scale_kernel,
-                                      tame_command=tame_command_kernel)
+                                      saturated_command=saturated_command_kernel)
     shield_parsed_kernel = _jit.compile_with(_shield_parsed, _shield_step=shield_kernel)
 else:  # pragma: no cover - without numba
     plan_scale_kernel = plan_scale
@@ -1448,13 +1452,9 @@ class SafetyShield(BaseParallelWrapper):
             index = np.array([mapping[a] for a in keys], dtype=np.int64)
         else:
             return env.step(actions)
-        try:
-            given = np.array(list(actions.values()))
-        except (TypeError, ValueError):
-            return env.step(actions)
-        if given.dtype.kind not in REAL_KINDS or given.shape != (len(keys), 2):
+        commands = real_array(list(actions.values()))  # the env's check of real numbers
+        if commands is None or commands.shape != (len(keys), 2):
             return env.step(actions)  # (strings, complex numbers: the env refuses them)
-        commands = given.astype(np.float64)
         flagged, out = self._run(index, commands)
         if flagged < 0:  # a non-finite command
             return env.step(actions)

@@ -264,15 +264,24 @@ def _saturate_numpy(commands: np.ndarray, max_speed: float) -> np.ndarray:
     return commands * scale[:, None]
 
 
+def saturated_command(x, y, max_speed):  # noqa: ANN001, ANN201
+    """One command as :func:`saturate` makes it: ``(sx, sy, speed)``, the command
+    (:func:`tame_command`) scaled to at most ``max_speed`` in magnitude, and its magnitude
+    before. The safety shield and the safe DVC send λ times it: what the env would run."""
+    x, y = tame_command(x, y)
+    speed = np.hypot(x, y)  # the C library's hypot (compiled, and NumPy's in plain Python)
+    scale = min(1.0, max_speed / max(speed, 1e-300))
+    return x * scale, y * scale, speed
+
+
 def _saturate(commands, max_speed, out):  # noqa: ANN001
     """:func:`saturate` row by row: each command scaled to at most
     ``max_speed`` in magnitude, the same operations as the NumPy version."""
     for i in range(commands.shape[0]):
-        x, y = tame_command(commands[i, 0], commands[i, 1])
-        scale = min(1.0, max_speed / max(math.hypot(x, y), 1e-300))
-        out[i, 0] = x * scale
-        out[i, 1] = y * scale
+        out[i, 0], out[i, 1], _ = saturated_command(commands[i, 0], commands[i, 1], max_speed)
 
 
 tame_command_kernel = _jit.jit(tame_command, inline=True)
-_saturate_kernel = _jit.compile_with(_saturate, tame_command=tame_command_kernel)
+saturated_command_kernel = _jit.compile_with(saturated_command, inline=True,
+                                             tame_command=tame_command_kernel)
+_saturate_kernel = _jit.compile_with(_saturate, saturated_command=saturated_command_kernel)

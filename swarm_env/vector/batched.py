@@ -91,7 +91,7 @@ from gymnasium import spaces
 
 from swarm_env import _jit, contacts, streams
 from swarm_env.env import REAL_KINDS, SwarmEnv, real_array
-from swarm_env.memory import AGED_COST_CAP, SwarmMemory, heard_best
+from swarm_env.memory import SwarmMemory, age_costs, heard_best
 from swarm_env.metrics import source_distance_stats
 from swarm_env.robots import HolonomicModel, IdealModel, saturate
 from swarm_env.scenario import (
@@ -790,8 +790,7 @@ def _measure_numpy(backend: _FastBackend, stepping: np.ndarray, first: np.ndarra
     pb, pbc = bk.personal_best[rows], bk.personal_best_cost[rows]
     new = first[rows]
     if bk.decay:
-        with np.errstate(over="ignore"):  # (memory.age; a capped cost times growth: inf)
-            pbc[~new] = np.minimum(pbc[~new] * bk.growth, AGED_COST_CAP)
+        pbc[~new] = age_costs(pbc[~new], bk.growth)
     pbc[new] = np.inf
     better = (bk.active[rows] | new[:, None]) & (measured < pbc)
     pb[better] = p[better]
