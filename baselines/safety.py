@@ -83,6 +83,7 @@ from baselines.evaluate import (
     local_backend,
     signum_of,
 )
+from baselines.study_common import write_json
 from swarm_env.cli import check_out
 from swarm_env.config import ConfigError
 from swarm_env.policy import EpisodeResult
@@ -581,9 +582,7 @@ def _record_timing(out: Path, key: str, episodes: int, wall: float, workers: int
              "wall_s": round(entry["wall_s"] + wall, 1), "sessions": entry["sessions"] + 1,
              "workers": workers}
     journal[key] = entry
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(journal, indent=1) + "\n")
-    tmp.replace(path)
+    write_json(path, journal)
     return entry
 
 

@@ -221,10 +221,12 @@ def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     tmp.replace(path)
 
 
-def _write_settings(path: Path, settings: dict[str, Any]) -> None:
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as JSON through a temporary file renamed into place (all or nothing):
+    an interrupt never leaves a half-written record."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(settings, indent=1) + "\n")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(path)
 
 
@@ -354,7 +356,7 @@ def run_cells(out: Path, cells: Sequence[Cell], repeats: int, workers: int = 1, 
         if len(pending[key]) == len(cell.cases) * repeats:
             rows = [{**cell.labels, "case": c, "seed": s, **pending[key][c, s]}
                     for c in cell.cases for s in range(repeats)]
-            _write_settings(raw / f"{key}.json", cell_settings(cell, repeats))  # before the
+            write_json(raw / f"{key}.json", cell_settings(cell, repeats))  # before the
             write_rows(raw / f"{key}.csv", rows)  # CSV: a cell on disk has its record
 
     try:

@@ -68,7 +68,7 @@ from baselines import (
     study_scale,
 )
 from baselines.evaluate import ResumeError
-from baselines.study_common import interruptible
+from baselines.study_common import interruptible, write_json
 from swarm_env.cli import check_out
 from swarm_env.config import ConfigError
 
@@ -129,10 +129,7 @@ def run_study(name: str, out: Path, repeats: int, workers: int, *, progress: boo
     try:
         result = _call(STUDIES[name], folder, repeats, workers, progress, quick)
     except BaseException:  # an interrupt (or a failure): its time counts when the study ends
-        tmp = partial.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps({"wall_time_s": round(
-            earlier + time.perf_counter() - start, 1)}) + "\n")
-        tmp.replace(partial)
+        write_json(partial, {"wall_time_s": round(earlier + time.perf_counter() - start, 1)})
         raise
     cpu = _episode_cpu(folder)
     record = {"study": name, "repeats": repeats, "quick": quick, "workers": workers,
